@@ -1,0 +1,37 @@
+//! Output files, written atomically (temporary file + rename): an interrupted run leaves no
+//! half-written file.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Writes `bytes` to `path` atomically.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+/// Writes a value as pretty JSON atomically.
+pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> std::io::Result<()> {
+    let s = serde_json::to_string_pretty(v).map_err(std::io::Error::other)?;
+    write_atomic(path, (s + "\n").as_bytes())
+}
+
+/// A new run folder `runs/<prefix>-<n>` that does not exist yet.
+pub fn new_run_dir(prefix: &str) -> PathBuf {
+    let base = PathBuf::from("runs");
+    for n in 1.. {
+        let d = base.join(format!("{prefix}-{n:03}"));
+        if !d.exists() {
+            return d;
+        }
+    }
+    unreachable!()
+}

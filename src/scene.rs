@@ -1,0 +1,478 @@
+//! The RON scene schema, loading, `--set` overrides and validation with file/line/field errors.
+//!
+//! Every value carries its unit in its name (`_m`, `_pa`, `_m_s`, ...) or is a ratio. Every section
+//! and field has a default, so a scene file names only what differs (usually its composition).
+//! Unknown keys are errors.
+
+use crate::material::{Composition, CountConvention, MaterialTable, Materials};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A scene error, naming the file, the line (when known) and the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}{}: {}{message}", line.map(|l| format!(":{l}")).unwrap_or_default(), field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default())]
+pub struct SceneError {
+    pub file: String,
+    pub line: Option<usize>,
+    pub field: Option<String>,
+    pub message: String,
+}
+
+/// How the specimen's particles are placed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Packing {
+    /// The paper's four-step genesis: random disks, radius growth, floater deletion, bonding.
+    #[default]
+    Random,
+    /// A regular hexagonal (triangular) lattice of equal disks, for verification.
+    Hexagonal,
+}
+
+/// Specimen genesis parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpecimenSpec {
+    pub packing: Packing,
+    /// Mean particle radius at full resolution, m (paper: 24 um).
+    pub mean_radius_m: f64,
+    /// R_max / R_min (paper: 1.13); radii are uniform in [R_min, R_max].
+    pub radius_ratio: f64,
+    /// Target porosity of the disk packing, 1 - (sum of disk areas) / (box area). The default 0.116
+    /// is what the paper's 87,852 disks of mean radius 24 um in 30 x 6 mm occupy; its nominal 0.08
+    /// is out of reach without large overlaps (see README).
+    pub porosity: f64,
+    /// Bonds are installed on pairs whose gap is below this fraction of the smaller radius.
+    pub bond_gap_ratio: f64,
+    /// Particles with fewer contacts than this are floaters and are deleted (paper step 3).
+    pub floater_min_contacts: u32,
+    /// Target mean unbalanced-force ratio of the balanced packing.
+    pub balance_force_ratio: f64,
+}
+
+impl Default for SpecimenSpec {
+    fn default() -> Self {
+        SpecimenSpec {
+            packing: Packing::Random,
+            mean_radius_m: 24e-6,
+            radius_ratio: 1.13,
+            porosity: 0.116,
+            bond_gap_ratio: 0.02,
+            floater_min_contacts: 3,
+            balance_force_ratio: 1e-3,
+        }
+    }
+}
+
+/// Three-point bending (paper Section 3.3, Figure 6b).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BendingSpec {
+    pub length_m: f64,
+    pub height_m: f64,
+    pub span_m: f64,
+    /// Radius of the two supports and the loading roller, m.
+    pub roller_radius_m: f64,
+    pub roller_friction: f64,
+    /// Loading-roller speed, m/s (quasi-static default from the rate study in docs/).
+    pub speed_m_s: f64,
+    /// Stop when, after the peak, the force falls below this fraction of the peak.
+    pub stop_force_fraction: f64,
+    /// Stop at this roller travel, m.
+    pub max_deflection_m: f64,
+    /// Read the force back every this many steps.
+    pub sample_every: u64,
+}
+
+impl Default for BendingSpec {
+    fn default() -> Self {
+        BendingSpec {
+            length_m: 0.030,
+            height_m: 0.006,
+            span_m: 0.025,
+            roller_radius_m: 1.0e-3,
+            roller_friction: 0.0,
+            speed_m_s: 0.1,
+            stop_force_fraction: 0.6,
+            max_deflection_m: 3.0e-3,
+            sample_every: 50,
+        }
+    }
+}
+
+/// Uniaxial compression between rigid platens (Figure 6a).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CompressionSpec {
+    pub width_m: f64,
+    pub height_m: f64,
+    pub platen_friction: f64,
+    /// Top-platen speed, m/s.
+    pub speed_m_s: f64,
+    pub stop_force_fraction: f64,
+    /// Stop at this axial strain.
+    pub max_strain: f64,
+    pub sample_every: u64,
+}
+
+impl Default for CompressionSpec {
+    fn default() -> Self {
+        CompressionSpec {
+            width_m: 0.006,
+            height_m: 0.006,
+            platen_friction: 0.0,
+            speed_m_s: 0.1,
+            stop_force_fraction: 0.7,
+            max_strain: 0.4,
+            sample_every: 50,
+        }
+    }
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverSpec {
+    /// Cundall local damping alpha.
+    pub damping: f64,
+    /// Time step = safety x critical step.
+    pub dt_safety: f64,
+    /// Fixed time step, s (0: derived from the stiffest contact).
+    pub dt_s: f64,
+    /// Per-particle density scaling (see physics::timestep).
+    pub density_scaling: bool,
+    /// Contact-detection skin as a fraction of the mean radius.
+    pub skin_ratio: f64,
+}
+
+impl Default for SolverSpec {
+    fn default() -> Self {
+        SolverSpec { damping: 0.7, dt_safety: 0.8, dt_s: 0.0, density_scaling: true, skin_ratio: 0.3 }
+    }
+}
+
+/// Per-additive pair of coefficients.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerAdditive {
+    pub wc: f64,
+    pub ni: f64,
+}
+
+impl Default for PerAdditive {
+    fn default() -> Self {
+        PerAdditive { wc: 0.0, ni: 0.0 }
+    }
+}
+
+/// Model extensions (all off by default; the diagnosis library switches them on).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Extensions {
+    /// `additive-porosity`: extra porosity per wt% of additive (porosity += c_wc wc_wt + c_ni ni_wt).
+    pub additive_porosity_per_wt: PerAdditive,
+    /// `weak-interface`: strength factor of bonds touching WC / Ni particles (1 = off).
+    pub interface_strength_factor: PerAdditive,
+    /// `additive-clustering`: mean number of additive particles per cluster (1 = independent).
+    pub additive_cluster_size: f64,
+    /// `machine-compliance`: reported E is apparent, 1/E_app = 1/E + c; c in 1/GPa (0 = off).
+    pub machine_compliance_per_gpa: f64,
+}
+
+impl Default for Extensions {
+    fn default() -> Self {
+        Extensions {
+            additive_porosity_per_wt: PerAdditive::default(),
+            interface_strength_factor: PerAdditive { wc: 1.0, ni: 1.0 },
+            additive_cluster_size: 1.0,
+            machine_compliance_per_gpa: 0.0,
+        }
+    }
+}
+
+/// A scene: one composition with its specimen, tests and solver settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub name: String,
+    pub composition: Composition,
+    /// Material table, a path relative to the scene file (default: materials.ron beside it).
+    #[serde(default = "default_materials")]
+    pub materials: String,
+    #[serde(default)]
+    pub count_convention: CountConvention,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    #[serde(default)]
+    pub specimen: SpecimenSpec,
+    #[serde(default)]
+    pub bending: BendingSpec,
+    #[serde(default)]
+    pub compression: CompressionSpec,
+    #[serde(default)]
+    pub solver: SolverSpec,
+    #[serde(default)]
+    pub extensions: Extensions,
+}
+
+fn default_materials() -> String {
+    "materials.ron".into()
+}
+fn default_seed() -> u64 {
+    1
+}
+
+/// Resolution of a run: the box is kept, the mean radius is scaled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Resolution {
+    /// The paper's size (mean radius 24 um, about 88k particles in bending).
+    Full,
+    /// Mean radius x 3 (about 9,800 particles in bending).
+    Quick,
+    /// Mean radius x 6 (about 2,400 particles in bending).
+    Coarse,
+}
+
+impl Resolution {
+    pub fn radius_scale(self) -> f64 {
+        match self {
+            Resolution::Full => 1.0,
+            Resolution::Quick => 3.0,
+            Resolution::Coarse => 6.0,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Resolution::Full => "full",
+            Resolution::Quick => "quick",
+            Resolution::Coarse => "coarse",
+        }
+    }
+}
+
+/// A loaded scene with its resolved material table.
+#[derive(Debug, Clone)]
+pub struct LoadedScene {
+    pub scene: Scene,
+    pub path: PathBuf,
+    pub materials: Materials,
+    pub table: MaterialTable,
+}
+
+/// Directory of the bundled scenes: `$GPU_DEM_SCENES`, else `./scenes`, else the crate's own.
+pub fn scenes_dir() -> PathBuf {
+    if let Ok(d) = std::env::var("GPU_DEM_SCENES") {
+        return PathBuf::from(d);
+    }
+    let local = PathBuf::from("scenes");
+    if local.is_dir() {
+        return local;
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes")
+}
+
+/// Resolves `NAME|PATH`: an existing path as given, else a bare name against the scenes
+/// directory (`.ron` added when missing).
+pub fn resolve_scene_path(name: &str) -> Result<PathBuf, SceneError> {
+    let p = PathBuf::from(name);
+    if p.is_file() {
+        return Ok(p);
+    }
+    let mut candidates = vec![scenes_dir().join(name)];
+    if !name.ends_with(".ron") {
+        candidates.push(scenes_dir().join(format!("{name}.ron")));
+    }
+    for c in &candidates {
+        if c.is_file() {
+            return Ok(c.clone());
+        }
+    }
+    Err(SceneError {
+        file: name.into(),
+        line: None,
+        field: None,
+        message: format!("no such scene (looked for {})", candidates.iter().map(|c| c.display().to_string()).collect::<Vec<_>>().join(", ")),
+    })
+}
+
+/// Line (1-based) of `field` (a dotted path) in RON text: the last segment's first key occurrence
+/// after the parent's.
+pub fn find_field_line(text: &str, path: &str) -> Option<usize> {
+    let mut from = 0usize;
+    let mut found = None;
+    for seg in path.split('.') {
+        let seg = seg.trim_matches('"');
+        let mut pos = None;
+        let mut search = from;
+        while let Some(k) = text[search..].find(seg) {
+            let at = search + k;
+            let before_ok = at == 0 || !text[..at].chars().last().map(|c| c.is_alphanumeric() || c == '_').unwrap_or(false);
+            let rest = &text[at + seg.len()..];
+            let rest = rest.trim_start_matches('"');
+            let after_ok = rest.trim_start().starts_with(':');
+            if before_ok && after_ok {
+                pos = Some(at);
+                break;
+            }
+            search = at + seg.len();
+        }
+        match pos {
+            Some(p) => {
+                from = p;
+                found = Some(p);
+            }
+            None => return found.map(|p| text[..p].lines().count().max(1)),
+        }
+    }
+    found.map(|p| text[..p].matches('\n').count() + 1)
+}
+
+/// Parses a RON value from the command line into JSON: numbers, bools, quoted or bare strings.
+fn parse_set_value(v: &str) -> serde_json::Value {
+    if let Ok(j) = serde_json::from_str::<serde_json::Value>(v) {
+        return j;
+    }
+    serde_json::Value::String(v.to_string())
+}
+
+/// Applies `path=value` overrides to a scene.
+pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneError> {
+    if sets.is_empty() {
+        return Ok(scene.clone());
+    }
+    let mut v = serde_json::to_value(scene).expect("scene serialises");
+    for s in sets {
+        let err = |m: String| SceneError { file: format!("--set {s}"), line: None, field: s.split('=').next().map(|x| x.to_string()), message: m };
+        let (path, value) = s.split_once('=').ok_or_else(|| err("expected path=value".into()))?;
+        let mut cur = &mut v;
+        let segs: Vec<&str> = path.split('.').collect();
+        for (k, seg) in segs.iter().enumerate() {
+            let obj = cur.as_object_mut().ok_or_else(|| err(format!("`{seg}` is not inside a section")))?;
+            if !obj.contains_key(*seg) {
+                let known: Vec<String> = obj.keys().cloned().collect();
+                return Err(err(format!("unknown field `{seg}` (known: {})", known.join(", "))));
+            }
+            if k + 1 == segs.len() {
+                obj.insert(seg.to_string(), parse_set_value(value));
+                break;
+            }
+            cur = obj.get_mut(*seg).unwrap();
+        }
+    }
+    serde_json::from_value::<Scene>(v).map_err(|e| SceneError { file: "--set".into(), line: None, field: None, message: e.to_string() })
+}
+
+impl Scene {
+    /// Range checks; returns (field path, message) of the first bad value.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let pos = |f: &str, v: f64| -> Result<(), (String, String)> {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err((f.to_string(), format!("must be a positive number, got {v}")))
+            }
+        };
+        self.composition.validate().map_err(|(f, m)| (format!("composition.{f}"), m))?;
+        let s = &self.specimen;
+        pos("specimen.mean_radius_m", s.mean_radius_m)?;
+        if !(s.radius_ratio >= 1.0 && s.radius_ratio.is_finite()) {
+            return Err(("specimen.radius_ratio".into(), format!("R_max/R_min must be >= 1, got {}", s.radius_ratio)));
+        }
+        if !(s.porosity > 0.0 && s.porosity < 1.0) {
+            return Err(("specimen.porosity".into(), format!("must be in (0, 1), got {}", s.porosity)));
+        }
+        if !(s.bond_gap_ratio >= 0.0 && s.bond_gap_ratio < 1.0) {
+            return Err(("specimen.bond_gap_ratio".into(), format!("must be in [0, 1), got {}", s.bond_gap_ratio)));
+        }
+        pos("specimen.balance_force_ratio", s.balance_force_ratio)?;
+        let b = &self.bending;
+        pos("bending.length_m", b.length_m)?;
+        pos("bending.height_m", b.height_m)?;
+        pos("bending.span_m", b.span_m)?;
+        if b.span_m >= b.length_m {
+            return Err(("bending.span_m".into(), format!("span {} m must be shorter than the specimen length {} m", b.span_m, b.length_m)));
+        }
+        pos("bending.roller_radius_m", b.roller_radius_m)?;
+        pos("bending.speed_m_s", b.speed_m_s)?;
+        pos("bending.max_deflection_m", b.max_deflection_m)?;
+        if !(b.stop_force_fraction > 0.0 && b.stop_force_fraction < 1.0) {
+            return Err(("bending.stop_force_fraction".into(), "must be in (0, 1)".into()));
+        }
+        if b.sample_every == 0 {
+            return Err(("bending.sample_every".into(), "must be >= 1".into()));
+        }
+        let c = &self.compression;
+        pos("compression.width_m", c.width_m)?;
+        pos("compression.height_m", c.height_m)?;
+        pos("compression.speed_m_s", c.speed_m_s)?;
+        pos("compression.max_strain", c.max_strain)?;
+        if !(c.stop_force_fraction > 0.0 && c.stop_force_fraction < 1.0) {
+            return Err(("compression.stop_force_fraction".into(), "must be in (0, 1)".into()));
+        }
+        if c.sample_every == 0 {
+            return Err(("compression.sample_every".into(), "must be >= 1".into()));
+        }
+        let v = &self.solver;
+        if !(v.damping >= 0.0 && v.damping < 1.0) {
+            return Err(("solver.damping".into(), format!("local damping must be in [0, 1), got {}", v.damping)));
+        }
+        if !(v.dt_safety > 0.0 && v.dt_safety <= 1.0) {
+            return Err(("solver.dt_safety".into(), "must be in (0, 1]".into()));
+        }
+        if !(v.dt_s >= 0.0) {
+            return Err(("solver.dt_s".into(), "must be >= 0".into()));
+        }
+        pos("solver.skin_ratio", v.skin_ratio)?;
+        let e = &self.extensions;
+        for (f, x) in [("extensions.interface_strength_factor.wc", e.interface_strength_factor.wc), ("extensions.interface_strength_factor.ni", e.interface_strength_factor.ni)] {
+            pos(f, x)?;
+        }
+        if !(e.additive_cluster_size >= 1.0) {
+            return Err(("extensions.additive_cluster_size".into(), "must be >= 1".into()));
+        }
+        if !(e.machine_compliance_per_gpa >= 0.0) {
+            return Err(("extensions.machine_compliance_per_gpa".into(), "must be >= 0".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Parses scene text (for files and tests).
+pub fn parse_scene(text: &str, file: &str) -> Result<Scene, SceneError> {
+    ron::from_str::<Scene>(text).map_err(|e| SceneError {
+        file: file.into(),
+        line: Some(e.span.start.line),
+        field: None,
+        message: e.code.to_string(),
+    })
+}
+
+/// Loads a material table file.
+pub fn load_materials(path: &Path) -> Result<(Materials, MaterialTable), SceneError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| SceneError { file: file.clone(), line: None, field: None, message: format!("cannot read: {e}") })?;
+    let m: Materials = ron::from_str(&text).map_err(|e| SceneError { file: file.clone(), line: Some(e.span.start.line), field: None, message: e.code.to_string() })?;
+    let t = m.table().map_err(|(f, msg)| SceneError { file: file.clone(), line: find_field_line(&text, &f), field: Some(f), message: msg })?;
+    Ok((m, t))
+}
+
+/// Loads a scene by name or path, applies `--set` overrides, `--materials`, validates.
+pub fn load_scene(name: &str, sets: &[String], materials_override: Option<&Path>) -> Result<LoadedScene, SceneError> {
+    let path = resolve_scene_path(name)?;
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(&path).map_err(|e| SceneError { file: file.clone(), line: None, field: None, message: format!("cannot read: {e}") })?;
+    let scene = parse_scene(&text, &file)?;
+    if let Err((f, m)) = scene.validate() {
+        return Err(SceneError { file, line: find_field_line(&text, &f), field: Some(f), message: m });
+    }
+    let scene = apply_overrides(&scene, sets)?;
+    if let Err((f, m)) = scene.validate() {
+        return Err(SceneError { file: format!("{file} (after --set)"), line: None, field: Some(f), message: m });
+    }
+    let mpath = match materials_override {
+        Some(p) => p.to_path_buf(),
+        None => path.parent().unwrap_or(Path::new(".")).join(&scene.materials),
+    };
+    let (materials, table) = load_materials(&mpath)?;
+    Ok(LoadedScene { scene, path, materials, table })
+}

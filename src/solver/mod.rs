@@ -1,0 +1,39 @@
+//! Solvers: the CPU reference path (`cpu`) and the WGSL/wgpu path (`gpu`), behind one trait.
+
+pub mod cpu;
+pub mod grid;
+
+use crate::state::{BreakEvent, System};
+
+/// Errors a run can stop with.
+#[derive(Debug, thiserror::Error)]
+pub enum SolverError {
+    #[error("numerical blow-up at step {step}: {what}. Likely cause: {cause}")]
+    BlowUp {
+        step: u64,
+        what: String,
+        cause: String,
+    },
+    #[error("GPU backend: {0}")]
+    Gpu(String),
+}
+
+/// What both backends offer: advance, read back wall forces and break events, move walls.
+pub trait Solver {
+    /// Advances `n` steps.
+    fn advance(&mut self, n: u64) -> Result<(), SolverError>;
+    /// Force each wall received from the particles during the last step, N (per unit thickness).
+    fn wall_forces(&mut self) -> Vec<[f64; 2]>;
+    /// Current reference position of each wall (line point or roller centre), m.
+    fn wall_positions(&mut self) -> Vec<[f64; 2]>;
+    /// Sets a wall's velocity, m/s.
+    fn set_wall_velocity(&mut self, wall: usize, v: [f64; 2]);
+    /// Break events since the last call, in the order they happened.
+    fn take_break_events(&mut self) -> Vec<BreakEvent>;
+    /// The full state (downloaded from the device where needed).
+    fn system(&mut self) -> &System;
+    /// Steps taken so far.
+    fn steps(&self) -> u64;
+    /// Name of the backend and adapter, for reports.
+    fn backend_name(&self) -> String;
+}

@@ -1,0 +1,189 @@
+//! Specimen genesis (the paper's Figure 1, four steps) and the hexagonal verification packing.
+//!
+//! 1. `generate`: disks with radii uniform in [R_min, R_max] at random positions in the box, at
+//!    reduced radii;
+//! 2. radius growth and balancing inside four walls until the target porosity and a low mean
+//!    unbalanced-force ratio are reached, then the locked-in isotropic stress is released by a
+//!    uniform radius reduction;
+//! 3. floaters (fewer than 3 contacts) deleted;
+//! 4. contact and parallel bonds installed on all near-touching pairs, additive particles
+//!    assigned (replacing Co at random, or in clusters with the `additive-clustering` extension).
+
+pub mod bonds;
+pub mod generate;
+pub mod hexagonal;
+
+use crate::material::{Kind, PAIR_NAMES};
+use crate::state::System;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// A built specimen and its statistics.
+#[derive(Debug, Clone)]
+pub struct Specimen {
+    pub system: System,
+    pub stats: SpecimenStats,
+}
+
+/// Statistics written to specimen.json (key names are a contract).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SpecimenStats {
+    pub particles: usize,
+    pub particles_by_kind: BTreeMap<String, usize>,
+    pub bonds: usize,
+    pub bonds_by_pair: BTreeMap<String, usize>,
+    pub bond_fraction_by_pair: BTreeMap<String, f64>,
+    /// 1 - (disk area) / (box area).
+    pub porosity: f64,
+    /// Mean number of bonds per particle, 2 N_b / N_p.
+    pub coordination: f64,
+    pub unbalanced_force_ratio: f64,
+    pub seed: u64,
+    pub width_m: f64,
+    pub height_m: f64,
+    pub mean_radius_m: f64,
+    pub floaters_deleted: usize,
+    pub genesis_steps: u64,
+    /// Mean isotropic stress of the packing when the bonds were installed, Pa. The bonds take the
+    /// overlaps of that moment as their reference, so it is not locked into the bonded specimen.
+    pub packing_stress_pa: f64,
+}
+
+impl SpecimenStats {
+    pub fn from_system(sys: &System, width: f64, height: f64, seed: u64) -> SpecimenStats {
+        let p = &sys.particles;
+        let mut by_kind = BTreeMap::new();
+        for k in Kind::ALL {
+            by_kind.insert(k.name().to_string(), p.kind.iter().filter(|&&x| x == k as u8).count());
+        }
+        let mut by_pair: BTreeMap<String, usize> = PAIR_NAMES.iter().map(|n| (n.to_string(), 0)).collect();
+        for b in &sys.bonds {
+            *by_pair.get_mut(PAIR_NAMES[b.pair as usize]).unwrap() += 1;
+        }
+        let nb = sys.bonds.len().max(1) as f64;
+        let frac = by_pair.iter().map(|(k, v)| (k.clone(), *v as f64 / nb)).collect();
+        let area: f64 = p.radius.iter().map(|r| std::f64::consts::PI * r * r).sum();
+        SpecimenStats {
+            particles: p.len(),
+            particles_by_kind: by_kind,
+            bonds: sys.bonds.len(),
+            bonds_by_pair: by_pair,
+            bond_fraction_by_pair: frac,
+            porosity: 1.0 - area / (width * height),
+            coordination: 2.0 * sys.bonds.len() as f64 / p.len().max(1) as f64,
+            unbalanced_force_ratio: 0.0,
+            seed,
+            width_m: width,
+            height_m: height,
+            mean_radius_m: p.radius.iter().sum::<f64>() / p.len().max(1) as f64,
+            floaters_deleted: 0,
+            genesis_steps: 0,
+            packing_stress_pa: 0.0,
+        }
+    }
+}
+
+use crate::scene::{LoadedScene, Packing, Resolution};
+use crate::state::{BondScale, Settings};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Which lab specimen to build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpecimenShape {
+    /// 30 x 6 mm (the bending specimen of the scene).
+    Bending,
+    /// 6 x 6 mm (the compression specimen of the scene).
+    Compression,
+}
+
+/// Errors of genesis.
+#[derive(Debug, thiserror::Error)]
+pub enum GenesisError {
+    #[error("specimen genesis failed: {0}")]
+    Solver(#[from] crate::solver::SolverError),
+    #[error("specimen genesis: {0}")]
+    Invalid(String),
+}
+
+/// Effective porosity of a scene: the base porosity plus the `additive-porosity` extension.
+pub fn effective_porosity(ls: &LoadedScene) -> f64 {
+    let s = &ls.scene;
+    let e = &s.extensions.additive_porosity_per_wt;
+    s.specimen.porosity + e.wc * s.composition.wc_wt + e.ni * s.composition.ni_wt
+}
+
+/// Solver settings of a scene for a given mean radius (skin scales with it).
+pub fn settings_for(ls: &LoadedScene, mean_radius: f64) -> Settings {
+    Settings {
+        damping: ls.scene.solver.damping,
+        dt_s: ls.scene.solver.dt_s,
+        skin_m: ls.scene.solver.skin_ratio * mean_radius,
+        kappa: ls.table.kappa,
+        gravity_y: 0.0,
+    }
+}
+
+/// Builds the bending or compression specimen of a scene at a resolution, with a seed.
+/// Walls are not included (the lab test adds its own).
+pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, seed: u64) -> Result<Specimen, GenesisError> {
+    let s = &ls.scene;
+    let (w, h) = match shape {
+        SpecimenShape::Bending => (s.bending.length_m, s.bending.height_m),
+        SpecimenShape::Compression => (s.compression.width_m, s.compression.height_m),
+    };
+    let mean_r = s.specimen.mean_radius_m * resolution.radius_scale();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let gap = s.specimen.bond_gap_ratio;
+    let (mut particles, mut stats_extra) = match s.specimen.packing {
+        Packing::Hexagonal => {
+            let (c, r) = hexagonal::fit_box(w, h, mean_r);
+            (hexagonal::hexagonal_particles(c, r, mean_r, &ls.table), (0u64, 0.0, 0.0, 0usize))
+        }
+        Packing::Random => {
+            let porosity = effective_porosity(ls);
+            if !(porosity > 0.0 && porosity < 1.0) {
+                return Err(GenesisError::Invalid(format!("effective porosity {porosity} (with additive-porosity) is outside (0, 1)")));
+            }
+            let g = generate::GenesisParams {
+                width_m: w,
+                height_m: h,
+                mean_radius_m: mean_r,
+                radius_ratio: s.specimen.radius_ratio,
+                porosity,
+                balance_force_ratio: s.specimen.balance_force_ratio,
+                floater_min_contacts: s.specimen.floater_min_contacts,
+                contact_gap_ratio: gap,
+                kappa: ls.table.kappa,
+            };
+            let packed = generate::pack_random(&g, &mut rng, &ls.table)?;
+            (packed.particles, (packed.steps, packed.unbalanced_force_ratio, packed.locked_in_stress_pa, packed.floaters_deleted))
+        }
+    };
+    generate::spatial_sort(&mut particles);
+    let pairs = bonds::near_pairs(&particles, gap);
+    let counts = s.composition.counts(particles.len(), s.count_convention, &ls.table);
+    bonds::assign_kinds(&mut particles, counts, s.extensions.additive_cluster_size, &pairs, &mut rng, &ls.table);
+    let scale = BondScale { wc: s.extensions.interface_strength_factor.wc, ni: s.extensions.interface_strength_factor.ni };
+    let (bond_list, params) = bonds::install_bonds(&particles, &pairs, &ls.table, &scale);
+    let mut system = System {
+        particles,
+        bonds: bond_list,
+        bond_params: params,
+        walls: Vec::new(),
+        settings: settings_for(ls, mean_r),
+        step: 0,
+        time_s: 0.0,
+    };
+    if ls.scene.solver.dt_s > 0.0 {
+        system.settings.dt_s = ls.scene.solver.dt_s;
+    }
+    let mut stats = SpecimenStats::from_system(&system, w, h, seed);
+    stats.genesis_steps = stats_extra.0;
+    stats.unbalanced_force_ratio = stats_extra.1;
+    stats.packing_stress_pa = stats_extra.2;
+    stats.floaters_deleted = stats_extra.3;
+    stats_extra.0 = 0;
+    let _ = stats_extra;
+    Ok(Specimen { system, stats })
+}

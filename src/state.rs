@@ -1,0 +1,364 @@
+//! Particle, bond and wall state as plain arrays (structure of arrays for particles), shared by
+//! both solvers. `System` is the host-side truth: the CPU solver steps it in place, the GPU
+//! solver uploads it and downloads into it.
+
+use crate::material::{pair_index, Kind, MaterialTable};
+use crate::physics::{contact, contact_bond, parallel_bond, BreakMode};
+use serde::Serialize;
+
+/// Particles as structure of arrays, SI units. Velocities are at the half step (leapfrog).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Particles {
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub vx: Vec<f64>,
+    pub vy: Vec<f64>,
+    /// Angular velocity, rad/s.
+    pub w: Vec<f64>,
+    /// Rotation angle, rad (for output only).
+    pub theta: Vec<f64>,
+    pub radius: Vec<f64>,
+    /// Inertial (possibly density-scaled) mass, kg.
+    pub mass: Vec<f64>,
+    /// Inertial (possibly density-scaled) moment of inertia, kg m^2.
+    pub inertia: Vec<f64>,
+    /// Ball normal stiffness kn_ball = 2 t E_c, N/m.
+    pub kn_ball: Vec<f64>,
+    pub friction: Vec<f64>,
+    pub kind: Vec<u8>,
+    /// Unbalanced force and moment of the last step (before damping).
+    pub fx: Vec<f64>,
+    pub fy: Vec<f64>,
+    pub moment: Vec<f64>,
+}
+
+impl Particles {
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+    /// Appends a particle at rest with physical mass `rho pi R^2 t` and inertia `m R^2 / 2`.
+    pub fn push(&mut self, x: f64, y: f64, r: f64, kind: Kind, table: &MaterialTable) {
+        let pm = &table.particle[kind as usize];
+        let mass = pm.density_kg_m3 * std::f64::consts::PI * r * r * crate::physics::THICKNESS_M;
+        self.x.push(x);
+        self.y.push(y);
+        self.vx.push(0.0);
+        self.vy.push(0.0);
+        self.w.push(0.0);
+        self.theta.push(0.0);
+        self.radius.push(r);
+        self.mass.push(mass);
+        self.inertia.push(0.5 * mass * r * r);
+        self.kn_ball.push(contact::ball_normal_stiffness(pm.modulus_pa));
+        self.friction.push(pm.friction);
+        self.kind.push(kind as u8);
+        self.fx.push(0.0);
+        self.fy.push(0.0);
+        self.moment.push(0.0);
+    }
+    /// Re-assigns a particle's kind: stiffness, friction and physical mass follow.
+    pub fn set_kind(&mut self, i: usize, kind: Kind, table: &MaterialTable) {
+        let pm = &table.particle[kind as usize];
+        let r = self.radius[i];
+        let mass = pm.density_kg_m3 * std::f64::consts::PI * r * r * crate::physics::THICKNESS_M;
+        self.kind[i] = kind as u8;
+        self.mass[i] = mass;
+        self.inertia[i] = 0.5 * mass * r * r;
+        self.kn_ball[i] = contact::ball_normal_stiffness(pm.modulus_pa);
+        self.friction[i] = pm.friction;
+    }
+    /// Keeps only the particles with `keep[i]`; returns the old -> new index map.
+    pub fn retain(&mut self, keep: &[bool]) -> Vec<Option<u32>> {
+        let mut map = vec![None; self.len()];
+        let mut n = 0u32;
+        for (i, k) in keep.iter().enumerate() {
+            if *k {
+                map[i] = Some(n);
+                n += 1;
+            }
+        }
+        macro_rules! filt {
+            ($($f:ident),*) => {$(
+                let v = std::mem::take(&mut self.$f);
+                self.$f = v.into_iter().zip(keep).filter(|(_, k)| **k).map(|(x, _)| x).collect();
+            )*};
+        }
+        filt!(x, y, vx, vy, w, theta, radius, mass, inertia, kn_ball, friction, kind, fx, fy, moment);
+        map
+    }
+}
+
+/// Which of the two bonds of a pair broke.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub enum BondPart {
+    Contact,
+    Parallel,
+}
+
+/// Constant parameters of a bonded pair (contact + contact bond + parallel bond).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BondParams {
+    /// Contact normal and shear stiffness, N/m.
+    pub kn: f64,
+    pub ks: f64,
+    /// Coulomb friction min(mu_A, mu_B).
+    pub mu: f64,
+    /// Reference overlap of the contact part, m: the overlap when the bond was installed. The
+    /// contact's normal force is `kn (U - U_ref)` (with tension while the contact bond holds), so
+    /// a specimen bonded in a dense packing starts force-free (as Yade's cohesive contacts and
+    /// LAMMPS BPM bonds do); PFC2D 3.1 would keep the overlap force locked in.
+    pub overlap_ref_m: f64,
+    /// Contact-bond strengths as forces, N.
+    pub cb_normal_n: f64,
+    pub cb_shear_n: f64,
+    pub pb: parallel_bond::ParallelBondGeometry,
+    pub pb_normal_strength_pa: f64,
+    pub pb_shear_strength_pa: f64,
+}
+
+/// A bonded pair (i < j), installed at genesis. It keeps acting as a frictional contact after
+/// both its bonds have broken.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bond {
+    pub i: u32,
+    pub j: u32,
+    /// Index into [`crate::material::PAIR_NAMES`].
+    pub pair: u8,
+    pub cb_intact: bool,
+    pub pb_intact: bool,
+    /// Shear force of the contact part, N (along t, on j).
+    pub cs_fs: f64,
+    /// Parallel-bond normal force, shear force and moment.
+    pub pb_fn: f64,
+    pub pb_fs: f64,
+    pub pb_m: f64,
+}
+
+/// A broken bond, logged when it breaks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BreakEvent {
+    pub step: u64,
+    pub time_s: f64,
+    pub bond: u32,
+    pub i: u32,
+    pub j: u32,
+    pub pair: &'static str,
+    pub part: BondPart,
+    pub mode: BreakMode,
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+/// Bond parameters of pair (i, j) from the material table.
+pub fn bond_params(p: &Particles, i: usize, j: usize, table: &MaterialTable, extension: &BondScale) -> BondParams {
+    let (ki, kj) = (Kind::from_index(p.kind[i]), Kind::from_index(p.kind[j]));
+    let pm = &table.pair[pair_index(ki, kj)];
+    let (ri, rj) = (p.radius[i], p.radius[j]);
+    let kn = contact::series_stiffness(p.kn_ball[i], p.kn_ball[j]);
+    let s = extension.strength_factor(ki, kj);
+    BondParams {
+        kn,
+        ks: kn / table.kappa,
+        mu: contact::pair_friction(p.friction[i], p.friction[j]),
+        overlap_ref_m: {
+            let d = ((p.x[j] - p.x[i]).powi(2) + (p.y[j] - p.y[i]).powi(2)).sqrt();
+            ri + rj - d
+        },
+        cb_normal_n: s * contact_bond::strength_force(pm.contact_bond_normal_strength_pa, ri, rj),
+        cb_shear_n: s * contact_bond::strength_force(pm.contact_bond_shear_strength_pa, ri, rj),
+        pb: parallel_bond::parallel_bond_geometry(ri, rj, table.lambda, pm.parallel_bond_modulus_pa, table.kappa_bar),
+        pb_normal_strength_pa: s * pm.parallel_bond_normal_strength_pa,
+        pb_shear_strength_pa: s * pm.parallel_bond_shear_strength_pa,
+    }
+}
+
+/// Strength scaling of bonds that touch an additive particle (the `weak-interface` extension).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BondScale {
+    /// Factor on bond strengths of pairs touching WC / Ni (1.0 = the base model).
+    pub wc: f64,
+    pub ni: f64,
+}
+
+impl Default for BondScale {
+    fn default() -> Self {
+        BondScale { wc: 1.0, ni: 1.0 }
+    }
+}
+
+impl BondScale {
+    pub fn strength_factor(&self, a: Kind, b: Kind) -> f64 {
+        let mut f = 1.0;
+        if a == Kind::WC || b == Kind::WC {
+            f *= self.wc;
+        }
+        if a == Kind::Ni || b == Kind::Ni {
+            f *= self.ni;
+        }
+        f
+    }
+}
+
+/// Shape of a rigid wall.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum WallShape {
+    /// Infinite line through (px, py) with unit normal (nx, ny) pointing into the particles.
+    Line { px: f64, py: f64, nx: f64, ny: f64 },
+    /// Rigid circular roller (does not rotate), particles outside it.
+    Circle { cx: f64, cy: f64, radius: f64 },
+}
+
+/// A rigid wall with controlled velocity. Wall-particle contacts are linear with the ball's own
+/// stiffness (a rigid wall in series with the ball: kn = kn_ball, ks = kn / kappa) and Coulomb
+/// friction `friction`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Wall {
+    pub name: String,
+    pub shape: WallShape,
+    pub vx: f64,
+    pub vy: f64,
+    pub friction: f64,
+}
+
+impl Wall {
+    /// Overlap (m) and unit normal (from wall into particle) for a particle at (x, y) radius r.
+    #[inline]
+    pub fn overlap(&self, x: f64, y: f64, r: f64) -> (f64, f64, f64) {
+        match self.shape {
+            WallShape::Line { px, py, nx, ny } => (r - ((x - px) * nx + (y - py) * ny), nx, ny),
+            WallShape::Circle { cx, cy, radius } => {
+                let (dx, dy) = (x - cx, y - cy);
+                let d = (dx * dx + dy * dy).sqrt();
+                (r + radius - d, dx / d, dy / d)
+            }
+        }
+    }
+    pub fn translate(&mut self, dx: f64, dy: f64) {
+        match &mut self.shape {
+            WallShape::Line { px, py, .. } => {
+                *px += dx;
+                *py += dy;
+            }
+            WallShape::Circle { cx, cy, .. } => {
+                *cx += dx;
+                *cy += dy;
+            }
+        }
+    }
+    pub fn position(&self) -> [f64; 2] {
+        match self.shape {
+            WallShape::Line { px, py, .. } => [px, py],
+            WallShape::Circle { cx, cy, .. } => [cx, cy],
+        }
+    }
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Local damping coefficient alpha.
+    pub damping: f64,
+    /// Time step, s.
+    pub dt_s: f64,
+    /// Contact-detection skin, m (pairs closer than R_i + R_j + skin are tracked).
+    pub skin_m: f64,
+    /// Contact shear-stiffness ratio kappa (for wall contacts and unbonded contacts).
+    pub kappa: f64,
+    /// Gravity is off in all lab tests (PFC default); kept for completeness, m/s^2.
+    pub gravity_y: f64,
+}
+
+/// The whole simulated system.
+#[derive(Debug, Clone)]
+pub struct System {
+    pub particles: Particles,
+    pub bonds: Vec<Bond>,
+    pub bond_params: Vec<BondParams>,
+    pub walls: Vec<Wall>,
+    pub settings: Settings,
+    pub step: u64,
+    pub time_s: f64,
+}
+
+impl System {
+    /// Number of intact contact bonds and parallel bonds.
+    pub fn intact_counts(&self) -> (usize, usize) {
+        let cb = self.bonds.iter().filter(|b| b.cb_intact).count();
+        let pb = self.bonds.iter().filter(|b| b.pb_intact).count();
+        (cb, pb)
+    }
+
+    /// Translational and rotational stiffness carried by each particle (for the time step).
+    pub fn particle_stiffness(&self) -> (Vec<f64>, Vec<f64>) {
+        let n = self.particles.len();
+        let mut kt = vec![0.0; n];
+        let mut kr = vec![0.0; n];
+        let p = &self.particles;
+        for (b, bp) in self.bonds.iter().zip(&self.bond_params) {
+            let (i, j) = (b.i as usize, b.j as usize);
+            let k = bp.kn.max(bp.ks) + bp.pb.kn_area_n_m.max(bp.pb.ks_area_n_m);
+            kt[i] += k;
+            kt[j] += k;
+            kr[i] += bp.ks * p.radius[i] * p.radius[i] + bp.pb.kn_inertia_nm_rad;
+            kr[j] += bp.ks * p.radius[j] * p.radius[j] + bp.pb.kn_inertia_nm_rad;
+        }
+        // one wall or unbonded contact with the particle's own stiffness
+        for i in 0..n {
+            kt[i] += p.kn_ball[i];
+            kr[i] += p.kn_ball[i] / self.settings.kappa * p.radius[i] * p.radius[i];
+        }
+        (kt, kr)
+    }
+
+    /// Sets the time step to `safety * min_i dt_i`; with density scaling, first raises the inertia
+    /// of particles whose critical step is below `safety`-free target `dt_target` (the median
+    /// particle's critical step), then uses `safety * dt_target`. Returns the step, s.
+    pub fn set_time_step(&mut self, safety: f64, density_scaling: bool) -> f64 {
+        use crate::physics::timestep;
+        let (kt, kr) = self.particle_stiffness();
+        let p = &mut self.particles;
+        let mut dts: Vec<f64> = (0..p.len())
+            .map(|i| timestep::particle_critical_step(p.mass[i], p.inertia[i], kt[i], kr[i]))
+            .collect();
+        let dt_crit = if density_scaling && !dts.is_empty() {
+            let mut sorted = dts.clone();
+            sorted.sort_by(|a, b| a.total_cmp(b));
+            let target = sorted[sorted.len() / 2];
+            for i in 0..p.len() {
+                let (m, inertia) = timestep::density_scaled(p.mass[i], p.inertia[i], kt[i], kr[i], target);
+                p.mass[i] = m;
+                p.inertia[i] = inertia;
+                dts[i] = timestep::particle_critical_step(m, inertia, kt[i], kr[i]);
+            }
+            dts.iter().cloned().fold(f64::INFINITY, f64::min)
+        } else {
+            dts.iter().cloned().fold(f64::INFINITY, f64::min)
+        };
+        self.settings.dt_s = safety * dt_crit;
+        self.settings.dt_s
+    }
+
+    /// Bounding box (xmin, ymin, xmax, ymax) of the particles including radii.
+    pub fn bounds(&self) -> [f64; 4] {
+        let p = &self.particles;
+        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        for i in 0..p.len() {
+            b[0] = b[0].min(p.x[i] - p.radius[i]);
+            b[1] = b[1].min(p.y[i] - p.radius[i]);
+            b[2] = b[2].max(p.x[i] + p.radius[i]);
+            b[3] = b[3].max(p.y[i] + p.radius[i]);
+        }
+        b
+    }
+}
+
+/// Break mode as a short word.
+pub fn mode_name(m: BreakMode) -> &'static str {
+    match m {
+        BreakMode::Tensile => "tensile",
+        BreakMode::Shear => "shear",
+    }
+}
