@@ -3,6 +3,7 @@
 use crate::report;
 use crate::scene::{load_scene, LoadedScene, Resolution};
 use crate::specimen::{self, SpecimenShape};
+use crate::lab::job::{self, Measured, Test};
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -74,6 +75,16 @@ pub enum Command {
         #[arg(long, value_enum, default_value = "bending")]
         shape: ShapeArg,
     },
+    /// Three-point bending: TRS and E, load curve, crack-pattern images.
+    Bending {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Uniaxial compression: UCS and E, load curve, crack-pattern images.
+    Compression {
+        #[command(flatten)]
+        common: Common,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -86,6 +97,8 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
     let cli = Cli::parse_from(args);
     match cli.command {
         Command::Specimen { common, shape } => cmd_specimen(&common, shape),
+        Command::Bending { common } => cmd_lab(&common, Test::Bending),
+        Command::Compression { common } => cmd_lab(&common, Test::Compression),
     }
 }
 
@@ -105,9 +118,216 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
     v["composition"] = ls.scene.composition.label().into();
     v["wall_seconds"] = t0.elapsed().as_secs_f64().into();
     report::write_json(&out.join("specimen.json"), &v)?;
+    crate::render::specimen_png(&sp.system, &out.join("specimen.png"), &format!("{} specimen ({} resolution, seed {seed}): {} particles, {} bonds", ls.scene.composition.label(), c.resolution.name(), sp.stats.particles, sp.stats.bonds))?;
     if !c.quiet {
         println!("{}", serde_json::to_string_pretty(&v)?);
         println!("wrote {}", out.join("specimen.json").display());
+    }
+    Ok(())
+}
+
+/// Chooses the solver factory for `--backend`; returns it with a line saying what was chosen.
+pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>, String)> {
+    match choice {
+        BackendChoice::Cpu => Ok((Box::new(job::cpu_factory), "cpu (reference path)".into())),
+        BackendChoice::Auto => Ok((Box::new(job::cpu_factory), "cpu (auto: no GPU backend in this build)".into())),
+        BackendChoice::Gpu => anyhow::bail!("--backend gpu: the GPU backend is not available in this build"),
+    }
+}
+
+fn curve_csv(run: &crate::lab::LoadingRun) -> String {
+    let mut s = String::from("step,time_s,travel_m,displacement_m,force_n,broken_bonds\n");
+    for c in &run.curve {
+        s += &format!("{},{:e},{:e},{:e},{:e},{}\n", c.step, c.time_s, c.travel_m, c.displacement_m, c.force_n, c.broken);
+    }
+    s
+}
+
+fn events_csv(run: &crate::lab::LoadingRun) -> String {
+    let mut s = String::from("step,time_s,bond,i,j,pair,bond_part,mode,x_m,y_m\n");
+    for e in &run.events {
+        s += &format!(
+            "{},{:e},{},{},{},{},{},{},{:e},{:e}\n",
+            e.step,
+            e.time_s,
+            e.bond,
+            e.i,
+            e.j,
+            e.pair,
+            match e.part {
+                crate::state::BondPart::Contact => "contact",
+                crate::state::BondPart::Parallel => "parallel",
+            },
+            crate::state::mode_name(e.mode),
+            e.x_m,
+            e.y_m
+        );
+    }
+    s
+}
+
+/// Broken bonds by mode and by pair.
+pub fn broken_summary(run: &crate::lab::LoadingRun) -> (serde_json::Value, serde_json::Value, serde_json::Value) {
+    use crate::physics::BreakMode;
+    use crate::state::BondPart;
+    let t = run.events.iter().filter(|e| e.mode == BreakMode::Tensile).count();
+    let sh = run.events.len() - t;
+    let mut by_pair = std::collections::BTreeMap::new();
+    for e in &run.events {
+        *by_pair.entry(e.pair.to_string()).or_insert(0usize) += 1;
+    }
+    let mut by_part = serde_json::Map::new();
+    for (part, name) in [(BondPart::Contact, "contact_bond"), (BondPart::Parallel, "parallel_bond")] {
+        let tt = run.events.iter().filter(|e| e.part == part && e.mode == BreakMode::Tensile).count();
+        let ss = run.events.iter().filter(|e| e.part == part && e.mode == BreakMode::Shear).count();
+        by_part.insert(name.into(), serde_json::json!({"tensile": tt, "shear": ss}));
+    }
+    (serde_json::json!({"tensile": t, "shear": sh}), serde_json::to_value(by_pair).unwrap(), serde_json::Value::Object(by_part))
+}
+
+fn cmd_lab(c: &Common, test: Test) -> Result<()> {
+    let ls = c.load()?;
+    let seed = c.seed(&ls);
+    let (factory, chosen) = solver_factory(c.backend)?;
+    if !c.quiet {
+        eprintln!("backend: {chosen}");
+    }
+    let tname = match test {
+        Test::Bending => "bending",
+        Test::Compression => "compression",
+    };
+    let out = c.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("{tname}-{}", ls.scene.name)));
+    let t0 = std::time::Instant::now();
+    let jo = job::run_job(&ls, test, c.resolution, seed, factory.as_ref(), c.quiet).with_context(|| format!("{tname} test of {}", ls.path.display()))?;
+    let wall = t0.elapsed().as_secs_f64();
+    let run = &jo.run;
+    let (broken, by_pair, by_part) = broken_summary(run);
+    let n = jo.specimen.particles;
+    let loading_seconds = run.wall_seconds;
+    let mut v = serde_json::json!({
+        "test": tname,
+        "scene": ls.scene.name,
+        "scene_file": ls.path.display().to_string(),
+        "composition": ls.scene.composition.label(),
+        "backend": jo.backend_name,
+        "seed": seed,
+        "resolution": c.resolution.name(),
+        "particles": n,
+        "bonds": jo.specimen.bonds,
+        "peak_force_n": jo.measured_peak(),
+        "broken_bonds": broken,
+        "broken_bonds_by_pair": by_pair,
+        "broken_bonds_by_part": by_part,
+        "steps": run.steps,
+        "time_step_s": jo.dt_s,
+        "stop_reason": run.stop,
+        "wall_seconds": wall,
+        "genesis_seconds": jo.genesis_seconds,
+        "loading_seconds": loading_seconds,
+        "particle_steps_per_s": (n as f64) * (run.steps as f64) / loading_seconds.max(1e-9),
+        "specimen": jo.specimen,
+    });
+    match &jo.measured {
+        Measured::Bending(b) => {
+            v["trs_mpa"] = b.trs_mpa.into();
+            v["e_gpa"] = b.e_gpa.into();
+            v["deflection_at_peak_m"] = b.deflection_at_peak_m.into();
+            v["travel_at_peak_m"] = b.travel_at_peak_m.into();
+            v["e_definition"] = b.e_definition.clone().into();
+            v["deflection_definition"] = b.deflection_definition.clone().into();
+            v["slope_fit"] = serde_json::to_value(b.slope_fit)?;
+            v["speed_m_s"] = ls.scene.bending.speed_m_s.into();
+        }
+        Measured::Compression(m) => {
+            v["ucs_mpa"] = m.ucs_mpa.into();
+            v["e_gpa"] = m.e_gpa.into();
+            v["strain_at_peak"] = m.strain_at_peak.into();
+            v["e_definition"] = m.e_definition.clone().into();
+            v["speed_m_s"] = ls.scene.compression.speed_m_s.into();
+        }
+    }
+    std::fs::create_dir_all(&out)?;
+    report::write_atomic(&out.join("curve.csv"), curve_csv(run).as_bytes())?;
+    report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
+    write_pictures(&out, &ls, test, &jo, c.vtk)?;
+    report::write_json(&out.join("result.json"), &v)?;
+    if !c.quiet {
+        print_summary(&v, &out);
+    }
+    Ok(())
+}
+
+fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
+    let f = |k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
+    println!("{} of {} ({}), {} resolution, seed {}, backend {}", v["test"].as_str().unwrap_or(""), v["scene"].as_str().unwrap_or(""), v["composition"].as_str().unwrap_or(""), v["resolution"].as_str().unwrap_or(""), v["seed"], v["backend"].as_str().unwrap_or(""));
+    println!("  particles {}  bonds {}  porosity {:.4}  coordination {:.2}", v["particles"], v["bonds"], v["specimen"]["porosity"].as_f64().unwrap_or(0.0), v["specimen"]["coordination"].as_f64().unwrap_or(0.0));
+    if v.get("trs_mpa").is_some() {
+        println!("  TRS {:.1} MPa   E {:.2} GPa   peak force {:.4e} N   deflection at peak {:.4} mm", f("trs_mpa"), f("e_gpa"), f("peak_force_n"), f("deflection_at_peak_m") * 1e3);
+    } else {
+        println!("  UCS {:.1} MPa   E {:.2} GPa   peak force {:.4e} N   strain at peak {:.4}", f("ucs_mpa"), f("e_gpa"), f("peak_force_n"), f("strain_at_peak"));
+    }
+    println!("  broken bonds: tensile {}  shear {}   ({:?})", v["broken_bonds"]["tensile"], v["broken_bonds"]["shear"], v["stop_reason"]);
+    println!("  steps {}  dt {:.3e} s  wall {:.1} s  {:.3e} particle-steps/s", v["steps"], f("time_step_s"), f("wall_seconds"), f("particle_steps_per_s"));
+    println!("  output: {}", out.display());
+}
+
+/// Crack-pattern images at the peak and the end (same view), the load-curve plot, and VTK files.
+fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job::JobOutput, vtk: bool) -> Result<()> {
+    use crate::{plot, render, vtk as vtkio};
+    let run = &jo.run;
+    // frame the specimen as it was before loading: ejected fragments must not shrink the picture
+    let b = run.initial_bounds;
+    let m = 0.03 * (b[2] - b[0]).max(b[3] - b[1]);
+    let view = render::View::from_box([b[0] - m, b[1] - m, b[2] + m, b[3] + m], 3000, 2400);
+    let peak_step = run.peak_system.step;
+    let at_peak: Vec<_> = run.events.iter().filter(|e| e.step <= peak_step).cloned().collect();
+    let name = ls.scene.composition.label();
+    let tname = match test {
+        Test::Bending => "three-point bending",
+        Test::Compression => "compression",
+    };
+    render::crack_png_in_view(&run.peak_system, &at_peak, &view, &out.join("crack_peak.png"), &format!("{name} {tname}: broken bonds at the peak (step {peak_step})"))?;
+    render::crack_png_in_view(&run.end_system, &run.events, &view, &out.join("crack_end.png"), &format!("{name} {tname}: broken bonds at the end (step {})", run.end_system.step))?;
+    let pk = &run.curve[run.peak_index];
+    match &jo.measured {
+        Measured::Bending(b) => {
+            let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m * 1e3).collect();
+            let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n / 1e3).collect();
+            let fit = b.slope_fit.map(|f| ((f.x_from * 1e3, (f.slope * f.x_from + f.intercept) / 1e3), (f.x_to * 1e3, (f.slope * f.x_to + f.intercept) / 1e3)));
+            plot::curve_png(
+                &out.join("curve.png"),
+                &format!("{name} three-point bending: TRS {:.0} MPa, E {:.2} GPa", b.trs_mpa, b.e_gpa),
+                "mid-span deflection (mm)",
+                "loading-roller force per unit thickness (kN/m)",
+                &xs,
+                &ys,
+                Some((pk.displacement_m * 1e3, pk.force_n / 1e3)),
+                fit,
+            )?;
+        }
+        Measured::Compression(m) => {
+            let h = ls.scene.compression.height_m;
+            let w = ls.scene.compression.width_m;
+            let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m / h * 100.0).collect();
+            let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n / w / 1e6).collect();
+            let sec = crate::lab::measure::secant_at(&xs, &ys, run.peak_index, 0.5).map(|(_, x, y)| ((0.0, 0.0), (x, y)));
+            plot::curve_png(
+                &out.join("curve.png"),
+                &format!("{name} compression: UCS {:.0} MPa, E {:.2} GPa", m.ucs_mpa, m.e_gpa),
+                "axial strain (%)",
+                "axial stress (MPa)",
+                &xs,
+                &ys,
+                Some((pk.displacement_m / h * 100.0, pk.force_n / w / 1e6)),
+                sec,
+            )?;
+        }
+    }
+    if vtk {
+        vtkio::write_particles_vtk(&run.peak_system, &out.join("particles_peak.vtk"))?;
+        vtkio::write_bonds_vtk(&run.peak_system, &at_peak, &out.join("bonds_peak.vtk"))?;
+        vtkio::write_particles_vtk(&run.end_system, &out.join("particles_end.vtk"))?;
+        vtkio::write_bonds_vtk(&run.end_system, &run.events, &out.join("bonds_end.vtk"))?;
     }
     Ok(())
 }

@@ -5,10 +5,14 @@
 //! outputs. See ARCHITECTURE.md.
 
 pub mod cli;
+pub mod lab;
 pub mod material;
 pub mod physics;
+pub mod plot;
+pub mod render;
 pub mod report;
 pub mod scene;
 pub mod solver;
 pub mod specimen;
 pub mod state;
+pub mod vtk;

@@ -37,10 +37,18 @@ pub struct SpecimenSpec {
     pub mean_radius_m: f64,
     /// R_max / R_min (paper: 1.13); radii are uniform in [R_min, R_max].
     pub radius_ratio: f64,
-    /// Target porosity of the disk packing, 1 - (sum of disk areas) / (box area). The default 0.116
-    /// is what the paper's 87,852 disks of mean radius 24 um in 30 x 6 mm occupy; its nominal 0.08
-    /// is out of reach without large overlaps (see README).
+    /// Target porosity of the disk packing, 1 - (sum of disk areas) / (box area); the paper's 0.08.
+    /// Above the densest packing of equal disks (0.093 porosity), so the packing has overlaps; see
+    /// README, "Genesis".
     pub porosity: f64,
+    /// Step 1 places the disks on the sites of a hexagonal lattice, each displaced at random by up
+    /// to this fraction of the lattice spacing; 0 places them uniformly at random in the box.
+    /// Jittered sites give the paper's mean coordination (5.6); uniform placement jams into an
+    /// amorphous packing with coordination 4.4 (see README).
+    pub lattice_jitter: f64,
+    /// Hexagonal packing only: columns and rows of the lattice (0: as many as fit the box).
+    pub columns: u32,
+    pub rows: u32,
     /// Bonds are installed on pairs whose gap is below this fraction of the smaller radius.
     pub bond_gap_ratio: f64,
     /// Particles with fewer contacts than this are floaters and are deleted (paper step 3).
@@ -55,8 +63,11 @@ impl Default for SpecimenSpec {
             packing: Packing::Random,
             mean_radius_m: 24e-6,
             radius_ratio: 1.13,
-            porosity: 0.116,
-            bond_gap_ratio: 0.02,
+            porosity: 0.08,
+            lattice_jitter: 0.1,
+            columns: 0,
+            rows: 0,
+            bond_gap_ratio: 0.1,
             floater_min_contacts: 3,
             balance_force_ratio: 1e-3,
         }
@@ -380,6 +391,9 @@ impl Scene {
         }
         if !(s.porosity > 0.0 && s.porosity < 1.0) {
             return Err(("specimen.porosity".into(), format!("must be in (0, 1), got {}", s.porosity)));
+        }
+        if !(s.lattice_jitter >= 0.0 && s.lattice_jitter <= 0.5) {
+            return Err(("specimen.lattice_jitter".into(), format!("must be in [0, 0.5], got {}", s.lattice_jitter)));
         }
         if !(s.bond_gap_ratio >= 0.0 && s.bond_gap_ratio < 1.0) {
             return Err(("specimen.bond_gap_ratio".into(), format!("must be in [0, 1), got {}", s.bond_gap_ratio)));

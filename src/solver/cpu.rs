@@ -68,6 +68,17 @@ impl Out {
     }
 }
 
+#[derive(Clone, Copy)]
+struct PackedOut(*mut [f64; 6]);
+unsafe impl Send for PackedOut {}
+unsafe impl Sync for PackedOut {}
+impl PackedOut {
+    #[inline]
+    unsafe fn set(self, i: usize, v: [f64; 6]) {
+        *self.0.add(i) = v;
+    }
+}
+
 const BROKE_CB_T: u8 = 1;
 const BROKE_CB_S: u8 = 2;
 const BROKE_PB_T: u8 = 4;
@@ -182,6 +193,13 @@ pub struct CpuSolver {
     pool: Option<rayon::ThreadPool>,
     max_disp2: f64,
     rebuilds: u64,
+    /// Packed copy of the kinematic state (x, y, vx, vy, w, r) per particle, so the pair loops
+    /// read one cache line per particle instead of six arrays; refreshed by every integration.
+    packed: Vec<[f64; 6]>,
+}
+
+fn pack(p: &crate::state::Particles) -> Vec<[f64; 6]> {
+    (0..p.len()).map(|i| [p.x[i], p.y[i], p.vx[i], p.vy[i], p.w[i], p.radius[i]]).collect()
 }
 
 impl CpuSolver {
@@ -213,6 +231,7 @@ impl CpuSolver {
             pool: threads.map(|t| rayon::ThreadPoolBuilder::new().num_threads(t).build().expect("thread pool")),
             max_disp2: 0.0,
             rebuilds: 0,
+            packed: pack(&sys.particles),
             sys,
         };
         s.rebuild();
@@ -231,8 +250,11 @@ impl CpuSolver {
 
     /// Rebuilds unbonded contact candidates and wall candidates from a cell list, carrying the
     /// shear history of pairs that stay candidates (matched by particle ids).
+    /// Also refreshes the packed kinematic copy from the system (call it after editing
+    /// `sys.particles` by hand).
     pub fn rebuild(&mut self) {
         self.rebuilds += 1;
+        self.packed = pack(&self.sys.particles);
         let p = &self.sys.particles;
         let n = p.len();
         let skin = self.sys.settings.skin_m;
@@ -325,6 +347,9 @@ impl CpuSolver {
 
     /// One time step.
     pub fn step(&mut self) -> Result<(), SolverError> {
+        if self.packed.len() != self.sys.particles.len() {
+            self.packed = pack(&self.sys.particles);
+        }
         if self.needs_rebuild() {
             self.rebuild();
         }
@@ -336,17 +361,10 @@ impl CpuSolver {
         let time = self.sys.time_s;
         let sys = &mut self.sys;
         let p = &sys.particles;
+        let pk = &self.packed;
         let kin = |i: usize, j: usize| {
-            physics::pair_kinematics(
-                p.x[j] - p.x[i],
-                p.y[j] - p.y[i],
-                p.radius[i],
-                p.radius[j],
-                p.vx[j] - p.vx[i],
-                p.vy[j] - p.vy[i],
-                p.w[i],
-                p.w[j],
-            )
+            let (a, b) = (&pk[i], &pk[j]);
+            physics::pair_kinematics(b[0] - a[0], b[1] - a[1], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4])
         };
         // 1. bonded pairs, one slot each
         let broke: u32 = sys
@@ -465,6 +483,7 @@ impl CpuSolver {
         ];
         let p = &sys.particles;
         let (rx, ry) = (&self.ref_x, &self.ref_y);
+        let pkp = PackedOut(self.packed.as_mut_ptr());
         let maxd2 = (0..n)
             .into_par_iter()
             .with_min_len(2048)
@@ -486,6 +505,7 @@ impl CpuSolver {
                     ptr[3].set(i, vy);
                     ptr[4].set(i, w);
                     ptr[5].set(i, p.theta[i] + w * dt);
+                    pkp.set(i, [x, y, vx, vy, w, p.radius[i]]);
                 }
                 let (ddx, ddy) = (x - rx[i], y - ry[i]);
                 ddx * ddx + ddy * ddy
@@ -595,6 +615,9 @@ impl Solver for CpuSolver {
     }
     fn steps(&self) -> u64 {
         self.sys.step
+    }
+    fn system_time(&self) -> f64 {
+        self.sys.time_s
     }
     fn backend_name(&self) -> String {
         "cpu".into()

@@ -34,6 +34,8 @@ pub trait Solver {
     fn system(&mut self) -> &System;
     /// Steps taken so far.
     fn steps(&self) -> u64;
+    /// Simulated time so far, s.
+    fn system_time(&self) -> f64;
     /// Name of the backend and adapter, for reports.
     fn backend_name(&self) -> String;
 }

@@ -9,7 +9,7 @@ use rand::Rng;
 /// Pairs (i < j, sorted) whose gap `d - R_i - R_j` is below `gap_ratio * min(R_i, R_j)`.
 pub fn near_pairs(p: &Particles, gap_ratio: f64) -> Vec<(u32, u32)> {
     let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
-    let grid = CellGrid::build(&p.x, &p.y, 2.0 * rmax * (1.0 + gap_ratio) + 1e-12);
+    let grid = CellGrid::build(&p.x, &p.y, 2.0 * rmax * (1.0 + gap_ratio.max(0.0)) + 1e-12);
     let mut out = Vec::new();
     for i in 0..p.len() {
         let mut js = Vec::new();

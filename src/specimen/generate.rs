@@ -28,6 +28,8 @@ pub struct GenesisParams {
     pub floater_min_contacts: u32,
     pub contact_gap_ratio: f64,
     pub kappa: f64,
+    /// 0: uniform random positions; > 0: jittered hexagonal sites (fraction of the spacing).
+    pub lattice_jitter: f64,
 }
 
 /// R_min and R_max for a mean radius and ratio (uniform distribution).
@@ -100,10 +102,47 @@ pub fn pack_random<R: Rng>(g: &GenesisParams, rng: &mut R, table: &MaterialTable
     let n = disk_count(g.width_m, g.height_m, rmin, rmax, g.porosity);
     let radii: Vec<f64> = (0..n).map(|_| if rmax > rmin { rng.random_range(rmin..rmax) } else { rmin }).collect();
     let mut p = Particles::default();
-    for &r in &radii {
-        let x = rng.random_range(rmax..(g.width_m - rmax));
-        let y = rng.random_range(rmax..(g.height_m - rmax));
-        p.push(x, y, r, Kind::Co, table);
+    if g.lattice_jitter > 0.0 {
+        // sites of a hexagonal lattice holding at least n disks, a random n of them used, each
+        // displaced by up to `lattice_jitter` lattice spacings
+        let mut a = (2.0 * g.width_m * g.height_m / (3f64.sqrt() * n as f64)).sqrt();
+        let mut sites = Vec::new();
+        for _ in 0..200 {
+            sites.clear();
+            let dy = a * 3f64.sqrt() / 2.0;
+            let ny = ((g.height_m - 2.0 * rmax) / dy).floor() as usize + 1;
+            let nx = ((g.width_m - 2.0 * rmax) / a).floor() as usize + 1;
+            for r in 0..ny {
+                for c in 0..nx {
+                    let x = rmax + c as f64 * a + if r % 2 == 1 { 0.5 * a } else { 0.0 };
+                    if x <= g.width_m - rmax {
+                        sites.push((x, rmax + r as f64 * dy));
+                    }
+                }
+            }
+            if sites.len() >= n {
+                break;
+            }
+            a *= 0.998;
+        }
+        let n_sites = sites.len();
+        let keep = rand::seq::index::sample(rng, n_sites, n.min(n_sites)).into_vec();
+        let mut keep = keep;
+        keep.sort_unstable();
+        for (k, &s) in keep.iter().enumerate() {
+            let (x, y) = sites[s];
+            let jx = rng.random_range(-1.0..1.0) * g.lattice_jitter * a;
+            let jy = rng.random_range(-1.0..1.0) * g.lattice_jitter * a;
+            let x = (x + jx).clamp(rmax, g.width_m - rmax);
+            let y = (y + jy).clamp(rmax, g.height_m - rmax);
+            p.push(x, y, radii[k], Kind::Co, table);
+        }
+    } else {
+        for &r in &radii {
+            let x = rng.random_range(rmax..(g.width_m - rmax));
+            let y = rng.random_range(rmax..(g.height_m - rmax));
+            p.push(x, y, r, Kind::Co, table);
+        }
     }
     let sys = System {
         particles: p,
@@ -117,7 +156,10 @@ pub fn pack_random<R: Rng>(g: &GenesisParams, rng: &mut R, table: &MaterialTable
     let mut s = CpuSolver::new(sys);
     let mut steps = 0u64;
     // step 2: radius growth in stages
-    for scale in [0.55, 0.7, 0.8, 0.87, 0.9, 0.92, 0.935, 0.95, 0.96, 0.97, 0.98, 0.99, 1.0] {
+    // from random positions the disks must first come together; from lattice sites they are
+    // nearly in place
+    let stages: &[f64] = if g.lattice_jitter > 0.0 { &[0.97, 1.0] } else { &[0.55, 0.7, 0.8, 0.87, 0.9, 0.92, 0.935, 0.95, 0.96, 0.97, 0.98, 0.99, 1.0] };
+    for &scale in stages {
         set_radii(&mut s, &radii, scale, table);
         let (k, r) = balance(&mut s, 2e-2, 1500)?;
         steps += k;

@@ -137,7 +137,13 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     let gap = s.specimen.bond_gap_ratio;
     let (mut particles, mut stats_extra) = match s.specimen.packing {
         Packing::Hexagonal => {
-            let (c, r) = hexagonal::fit_box(w, h, mean_r);
+            let (mut c, mut r) = hexagonal::fit_box(w, h, mean_r);
+            if s.specimen.columns > 0 {
+                c = s.specimen.columns as usize;
+            }
+            if s.specimen.rows > 0 {
+                r = s.specimen.rows as usize;
+            }
             (hexagonal::hexagonal_particles(c, r, mean_r, &ls.table), (0u64, 0.0, 0.0, 0usize))
         }
         Packing::Random => {
@@ -155,6 +161,7 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
                 floater_min_contacts: s.specimen.floater_min_contacts,
                 contact_gap_ratio: gap,
                 kappa: ls.table.kappa,
+                lattice_jitter: s.specimen.lattice_jitter,
             };
             let packed = generate::pack_random(&g, &mut rng, &ls.table)?;
             (packed.particles, (packed.steps, packed.unbalanced_force_ratio, packed.locked_in_stress_pa, packed.floaters_deleted))

@@ -1,0 +1,56 @@
+//! CPU step rate in bonded particle-steps per second, with 1 and 2 threads, on
+//! - scenes/bench-hex17k.ron: 17,484 bonded disks compressed between platens, 5,000 steps at 5e-9 s;
+//! - the full-size bending specimen of coX100 (about 91k particles), 2,000 steps under the rollers.
+//!
+//! Run: `cargo bench --bench cpu_step` (add `-- hex` or `-- bending` for one of them).
+//! Prints one line per case; figures go to docs/BENCHMARKS.md with the machine named.
+
+use gpu_dem::lab::{bending, compression, job};
+use gpu_dem::scene::{load_scene, Resolution};
+use gpu_dem::solver::cpu::CpuSolver;
+use gpu_dem::solver::Solver;
+use gpu_dem::specimen::{self, SpecimenShape};
+use std::time::Instant;
+
+fn rate(sys: gpu_dem::state::System, steps: u64, threads: usize) -> (f64, f64) {
+    let n = sys.particles.len() as f64;
+    let mut s = CpuSolver::with_threads(sys, Some(threads));
+    s.advance(50).unwrap(); // warm-up
+    let t0 = Instant::now();
+    s.advance(steps).unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    (n * steps as f64 / secs, secs)
+}
+
+fn main() {
+    let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let want = |k: &str| filter.is_empty() || filter.iter().any(|f| k.contains(f.as_str()));
+    println!("machine: {} cores", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    if want("hex") {
+        let ls = load_scene("bench-hex17k", &[], None).expect("scene");
+        let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Full, 1).unwrap();
+        let mut sys = sp.system;
+        compression::add_platens(&mut sys, 0.0);
+        job::prepare_time_step(&ls, &mut sys);
+        sys.walls[compression::TOP_PLATEN].vy = -ls.scene.compression.speed_m_s;
+        println!("bench-hex17k: {} particles, {} bonds, dt {:.1e} s", sys.particles.len(), sys.bonds.len(), sys.settings.dt_s);
+        for threads in [1, 2] {
+            let (r, secs) = rate(sys.clone(), 5000, threads);
+            println!("  cpu {threads} thread(s): 5000 steps in {secs:.2} s = {r:.3e} particle-steps/s");
+        }
+    }
+    if want("bending") {
+        let ls = load_scene("coX100", &[], None).expect("scene");
+        let t0 = Instant::now();
+        let sp = specimen::build(&ls, SpecimenShape::Bending, Resolution::Full, 1).unwrap();
+        println!("full bending specimen coX100: {} particles, {} bonds, genesis {:.1} s", sp.stats.particles, sp.stats.bonds, t0.elapsed().as_secs_f64());
+        let mut sys = sp.system;
+        bending::add_rollers(&mut sys, ls.scene.bending.span_m, ls.scene.bending.roller_radius_m, 0.0);
+        job::prepare_time_step(&ls, &mut sys);
+        sys.walls[bending::LOAD_ROLLER].vy = -ls.scene.bending.speed_m_s;
+        for threads in [1, 2] {
+            let (r, secs) = rate(sys.clone(), 2000, threads);
+            println!("  cpu {threads} thread(s): 2000 steps in {secs:.2} s = {r:.3e} particle-steps/s");
+        }
+    }
+}

@@ -1,0 +1,142 @@
+//! Three-point bending (paper Section 3.3, Figure 6b): a 30 x 6 mm beam on two supporting rollers
+//! 25 mm apart, loaded at mid-span by a third roller driven down at constant speed.
+//!
+//! Deflection is measured on the specimen, not from roller travel: the mean vertical displacement
+//! of the bottom-fibre particles at mid-span minus that of the bottom-fibre particles above the
+//! supports, so that indentation at the rollers does not enter the modulus. Roller travel is
+//! recorded beside it in the curve.
+
+use super::{measure, run_loading, LoadingParams, LoadingRun, Probe};
+use crate::solver::{Solver, SolverError};
+use crate::state::{System, Wall, WallShape};
+use serde::Serialize;
+
+/// Wall indices of the bending set-up.
+pub const LOAD_ROLLER: usize = 0;
+pub const LEFT_SUPPORT: usize = 1;
+pub const RIGHT_SUPPORT: usize = 2;
+
+/// Geometry of a bending test, m.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct BendingGeometry {
+    pub span_m: f64,
+    pub height_m: f64,
+    pub thickness_m: f64,
+    pub roller_radius_m: f64,
+    pub mid_x_m: f64,
+}
+
+/// Adds the three rollers to a specimen lying in [0, length] x [0, height].
+pub fn add_rollers(sys: &mut System, span: f64, roller_r: f64, friction: f64) -> BendingGeometry {
+    let b = sys.bounds();
+    let mid = 0.5 * (b[0] + b[2]);
+    let p = &sys.particles;
+    // place each roller touching the nearest particle surface below/above its x
+    let touch = |x0: f64, below: bool| -> f64 {
+        let mut best = if below { f64::INFINITY } else { f64::NEG_INFINITY };
+        for i in 0..p.len() {
+            let dx = p.x[i] - x0;
+            let rr = roller_r + p.radius[i];
+            if dx.abs() < rr {
+                let dy = (rr * rr - dx * dx).sqrt();
+                if below {
+                    best = best.min(p.y[i] - dy);
+                } else {
+                    best = best.max(p.y[i] + dy);
+                }
+            }
+        }
+        best
+    };
+    let mk = |name: &str, cx: f64, cy: f64| Wall { name: name.into(), shape: WallShape::Circle { cx, cy, radius: roller_r }, vx: 0.0, vy: 0.0, friction };
+    let top = touch(mid, false);
+    let left = touch(mid - 0.5 * span, true);
+    let right = touch(mid + 0.5 * span, true);
+    sys.walls = vec![mk("loading roller", mid, top), mk("left support", mid - 0.5 * span, left), mk("right support", mid + 0.5 * span, right)];
+    BendingGeometry { span_m: span, height_m: b[3] - b[1], thickness_m: crate::physics::THICKNESS_M, roller_radius_m: roller_r, mid_x_m: mid }
+}
+
+/// Deflection probe: bottom-fibre particles at mid-span and above the supports.
+pub struct BendingProbe {
+    mid: Vec<usize>,
+    supports: Vec<usize>,
+    y0_mid: f64,
+    y0_sup: f64,
+}
+
+impl BendingProbe {
+    pub fn new(sys: &System, g: &BendingGeometry) -> BendingProbe {
+        let p = &sys.particles;
+        let b = sys.bounds();
+        let rmean = p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
+        let band = 2.5 * rmean;
+        let pick = |xc: f64| -> Vec<usize> { (0..p.len()).filter(|&i| (p.x[i] - xc).abs() < band && p.y[i] - p.radius[i] < b[1] + 1.5 * rmean).collect() };
+        let mid = pick(g.mid_x_m);
+        let mut supports = pick(g.mid_x_m - 0.5 * g.span_m);
+        supports.extend(pick(g.mid_x_m + 0.5 * g.span_m));
+        let mean = |v: &[usize]| v.iter().map(|&i| p.y[i]).sum::<f64>() / v.len().max(1) as f64;
+        BendingProbe { y0_mid: mean(&mid), y0_sup: mean(&supports), mid, supports }
+    }
+}
+
+impl Probe for BendingProbe {
+    fn displacement(&mut self, solver: &mut dyn Solver, _travel: f64) -> f64 {
+        let sys = solver.system();
+        let p = &sys.particles;
+        let mean = |v: &[usize]| v.iter().map(|&i| p.y[i]).sum::<f64>() / v.len().max(1) as f64;
+        (self.y0_mid - mean(&self.mid)) - (self.y0_sup - mean(&self.supports))
+    }
+    fn force(&self, wf: [f64; 2]) -> f64 {
+        wf[1]
+    }
+}
+
+/// Results of a bending test.
+#[derive(Debug, Clone, Serialize)]
+pub struct BendingResult {
+    pub trs_mpa: f64,
+    pub e_gpa: f64,
+    pub peak_force_n: f64,
+    pub deflection_at_peak_m: f64,
+    pub travel_at_peak_m: f64,
+    pub slope_fit: Option<measure::LineFit>,
+    pub e_definition: String,
+    pub deflection_definition: String,
+}
+
+/// Evaluates a finished run.
+pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) -> BendingResult {
+    let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m).collect();
+    let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n).collect();
+    let pk = &run.curve[run.peak_index];
+    let fit = measure::fit_pre_peak(&xs, &ys, run.peak_index, 0.1, 0.5);
+    let e = fit.map(|f| measure::bending_modulus_pa(f.slope, g.span_m, g.thickness_m, g.height_m) / 1e9).unwrap_or(f64::NAN);
+    BendingResult {
+        trs_mpa: measure::trs_pa(pk.force_n, g.span_m, g.thickness_m, g.height_m) / 1e6,
+        e_gpa: measure::apparent_modulus_gpa(e, compliance_per_gpa),
+        peak_force_n: pk.force_n,
+        deflection_at_peak_m: pk.displacement_m,
+        travel_at_peak_m: pk.travel_m,
+        slope_fit: fit,
+        e_definition: "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between 10% and 50% of the peak force".into(),
+        deflection_definition: "mid-span bottom-fibre deflection relative to the bottom fibre above the supports (mean of particles within 2.5 mean radii)".into(),
+    }
+}
+
+/// Runs the bending test on a solver whose system already has the rollers.
+pub fn run(solver: &mut dyn Solver, g: &BendingGeometry, speed_m_s: f64, sample_every: u64, stop_fraction: f64, max_travel_m: f64, quiet: bool, label: &str) -> Result<LoadingRun, SolverError> {
+    let mut probe = BendingProbe::new(solver.system(), g);
+    let lp = LoadingParams {
+        driven_wall: LOAD_ROLLER,
+        velocity: [0.0, -speed_m_s],
+        sample_every,
+        stop_force_fraction: stop_fraction,
+        max_travel_m,
+        ramp_travel_m: 0.01 * max_travel_m,
+        min_broken: 10,
+        max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
+        quiet,
+        label: label.into(),
+    };
+    run_loading(solver, &lp, &mut probe)
+}

@@ -1,0 +1,108 @@
+//! Uniaxial compression between two rigid platens (Figure 6a): the top platen is driven down at
+//! constant speed, the bottom one is fixed. Stress = platen force / (width b); strain = platen
+//! travel / initial height. UCS = peak stress; E = secant modulus at 50% of the peak (Potyondy &
+//! Cundall 2004).
+
+use super::{measure, run_loading, LoadingParams, LoadingRun, Probe};
+use crate::solver::{Solver, SolverError};
+use crate::state::{System, Wall, WallShape};
+use serde::Serialize;
+
+pub const TOP_PLATEN: usize = 0;
+pub const BOTTOM_PLATEN: usize = 1;
+
+/// Geometry of a compression test, m.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct CompressionGeometry {
+    pub width_m: f64,
+    pub height_m: f64,
+    pub thickness_m: f64,
+}
+
+/// Adds the two platens touching the specimen's top and bottom.
+pub fn add_platens(sys: &mut System, friction: f64) -> CompressionGeometry {
+    let b = sys.bounds();
+    let mk = |name: &str, py: f64, ny: f64| Wall { name: name.into(), shape: WallShape::Line { px: 0.5 * (b[0] + b[2]), py, nx: 0.0, ny }, vx: 0.0, vy: 0.0, friction };
+    sys.walls = vec![mk("top platen", b[3], -1.0), mk("bottom platen", b[1], 1.0)];
+    CompressionGeometry { width_m: b[2] - b[0], height_m: b[3] - b[1], thickness_m: crate::physics::THICKNESS_M }
+}
+
+/// Strain-gauge probe: the distance between the mean heights of the particles in a top band and
+/// a bottom band (each two mean diameters thick), as an extensometer on the specimen would read
+/// it, so that platen-contact compliance does not enter E. Its displacement is scaled to the
+/// specimen height: `(shortening of the gauge length) * H / L_gauge`, so strain = displacement / H.
+pub struct GaugeProbe {
+    top: Vec<usize>,
+    bottom: Vec<usize>,
+    gauge0: f64,
+    height: f64,
+}
+
+impl GaugeProbe {
+    pub fn new(sys: &System, g: &CompressionGeometry) -> GaugeProbe {
+        let p = &sys.particles;
+        let b = sys.bounds();
+        let rmean = p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
+        let top: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] > b[3] - 4.0 * rmean).collect();
+        let bottom: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] < b[1] + 4.0 * rmean).collect();
+        let mut gp = GaugeProbe { top, bottom, gauge0: 0.0, height: g.height_m };
+        gp.gauge0 = gp.gauge(sys);
+        gp
+    }
+    fn gauge(&self, sys: &System) -> f64 {
+        let p = &sys.particles;
+        let mean = |v: &[usize]| v.iter().map(|&i| p.y[i]).sum::<f64>() / v.len().max(1) as f64;
+        mean(&self.top) - mean(&self.bottom)
+    }
+}
+
+impl Probe for GaugeProbe {
+    fn displacement(&mut self, solver: &mut dyn Solver, _travel: f64) -> f64 {
+        (self.gauge0 - self.gauge(solver.system())) * self.height / self.gauge0
+    }
+    fn force(&self, wf: [f64; 2]) -> f64 {
+        wf[1]
+    }
+}
+
+/// Results of a compression test.
+#[derive(Debug, Clone, Serialize)]
+pub struct CompressionResult {
+    pub ucs_mpa: f64,
+    pub e_gpa: f64,
+    pub peak_force_n: f64,
+    pub strain_at_peak: f64,
+    pub e_definition: String,
+}
+
+pub fn evaluate(run: &LoadingRun, g: &CompressionGeometry, compliance_per_gpa: f64) -> CompressionResult {
+    let area = g.width_m * g.thickness_m;
+    let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m / g.height_m).collect();
+    let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n / area).collect();
+    let pk = &run.curve[run.peak_index];
+    let e = measure::secant_at(&xs, &ys, run.peak_index, 0.5).map(|(e, _, _)| e / 1e9).unwrap_or(f64::NAN);
+    CompressionResult {
+        ucs_mpa: pk.force_n / area / 1e6,
+        e_gpa: measure::apparent_modulus_gpa(e, compliance_per_gpa),
+        peak_force_n: pk.force_n,
+        strain_at_peak: pk.displacement_m / g.height_m,
+        e_definition: "secant modulus at 50% of the peak stress (pre-peak) of platen stress against specimen strain; strain from a gauge between the mean heights of the top and bottom particle bands (4 mean radii each)".into(),
+    }
+}
+
+pub fn run(solver: &mut dyn Solver, g: &CompressionGeometry, speed_m_s: f64, sample_every: u64, stop_fraction: f64, max_travel_m: f64, quiet: bool, label: &str) -> Result<LoadingRun, SolverError> {
+    let lp = LoadingParams {
+        driven_wall: TOP_PLATEN,
+        velocity: [0.0, -speed_m_s],
+        sample_every,
+        stop_force_fraction: stop_fraction,
+        max_travel_m,
+        ramp_travel_m: 0.01 * max_travel_m,
+        min_broken: 10,
+        max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
+        quiet,
+        label: label.into(),
+    };
+    let mut probe = GaugeProbe::new(solver.system(), g);
+    run_loading(solver, &lp, &mut probe)
+}

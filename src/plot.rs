@@ -1,0 +1,572 @@
+//! Headless PNG charts through `plotters` (bitmap backend into memory, DejaVu Sans, written with
+//! [`crate::report::write_atomic`]):
+//!
+//! * [`curve_png`]: one measured curve (force-deflection, stress-strain), with the peak and the
+//!   straight segment whose slope gave the modulus;
+//! * [`scatter_errorbars_png`]: simulated vs measured values with error bars and the identity line
+//!   (calibration reports);
+//! * [`residuals_png`]: residual vs additive content, one colour per property, before and after a
+//!   calibration.
+//!
+//! Units belong in the axis labels the caller passes ("deflection (mm)", "force (kN)"); values are
+//! plotted as given. Non-finite values are skipped.
+
+use crate::render::{encode_png, ensure_font};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::ops::Range;
+use std::path::Path;
+
+/// Chart size, px.
+pub const CHART_WIDTH_PX: u32 = 1600;
+pub const CHART_HEIGHT_PX: u32 = 1000;
+/// Font sizes, px.
+pub const CAPTION_FONT_PX: u32 = 40;
+pub const AXIS_DESC_FONT_PX: u32 = 32;
+pub const TICK_FONT_PX: u32 = 26;
+pub const LEGEND_FONT_PX: u32 = 28;
+/// Width of a legend swatch, px.
+pub const LEGEND_SWATCH_PX: i32 = 44;
+/// The measured curve.
+pub const CURVE_COLOUR: RGBColor = RGBColor(31, 119, 180);
+pub const CURVE_WIDTH_PX: u32 = 3;
+/// The peak marker and its label.
+pub const PEAK_COLOUR: RGBColor = RGBColor(214, 39, 40);
+pub const PEAK_MARKER_PX: i32 = 10;
+/// The fitted straight segment (dashed).
+pub const FIT_COLOUR: RGBColor = RGBColor(255, 127, 14);
+pub const FIT_WIDTH_PX: u32 = 5;
+/// Identity line and zero line.
+pub const REFERENCE_LINE_COLOUR: RGBColor = RGBColor(120, 120, 120);
+/// Simulated-vs-measured points and error bars.
+pub const SCATTER_COLOUR: RGBColor = RGBColor(31, 119, 180);
+pub const ERRORBAR_COLOUR: RGBColor = RGBColor(60, 60, 60);
+/// Series colours of [`residuals_png`], one per property (cycled).
+pub const SERIES_PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(140, 86, 75),
+];
+
+fn io_err<E: std::fmt::Debug>(e: E) -> std::io::Error {
+    std::io::Error::other(format!("plot: {e:?}"))
+}
+
+/// A number with about 4 significant digits, plain or in exponent form when very large/small.
+pub fn fmt_sig(v: f64) -> String {
+    if !v.is_finite() {
+        return format!("{v}");
+    }
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        return format!("{v:.3e}");
+    }
+    let digits = if a == 0.0 {
+        0
+    } else {
+        (3 - a.log10().floor() as i32).max(0) as usize
+    };
+    let s = format!("{v:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// Padded axis range over values; starts at 0 when `from_zero` and all values are >= 0.
+fn axis_range(vals: impl Iterator<Item = f64>, from_zero: bool) -> Range<f64> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    if from_zero && lo >= 0.0 {
+        lo = 0.0;
+    }
+    if hi - lo <= 0.0 {
+        let d = if hi.abs() > 0.0 { 0.1 * hi.abs() } else { 1.0 };
+        return (lo - d)..(hi + d);
+    }
+    let pad = 0.05 * (hi - lo);
+    let lo2 = if from_zero && lo == 0.0 {
+        0.0
+    } else {
+        lo - pad
+    };
+    lo2..(hi + pad)
+}
+
+/// Points along the polyline `pts` (10 per segment), for [`legend_corner`].
+fn densify(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut out = pts.to_vec();
+    for w in pts.windows(2) {
+        for k in 1..10 {
+            let t = k as f64 / 10.0;
+            out.push((
+                w[0].0 + t * (w[1].0 - w[0].0),
+                w[0].1 + t * (w[1].1 - w[0].1),
+            ));
+        }
+    }
+    out
+}
+
+/// The corner of the plot whose legend-sized box (40 % x 30 % of the axes) covers the fewest
+/// of `pts`; ties go to upper left, upper right, lower right, lower left, in that order.
+fn legend_corner(pts: &[(f64, f64)], xr: &Range<f64>, yr: &Range<f64>) -> SeriesLabelPosition {
+    let (w, h) = (xr.end - xr.start, yr.end - yr.start);
+    let fx = |x: f64| (x - xr.start) / w;
+    let fy = |y: f64| (y - yr.start) / h;
+    let corners = [
+        (SeriesLabelPosition::UpperLeft, (0.0, 0.4), (0.7, 1.0)),
+        (SeriesLabelPosition::UpperRight, (0.6, 1.0), (0.7, 1.0)),
+        (SeriesLabelPosition::LowerRight, (0.6, 1.0), (0.0, 0.3)),
+        (SeriesLabelPosition::LowerLeft, (0.0, 0.4), (0.0, 0.3)),
+    ];
+    let mut best = (usize::MAX, SeriesLabelPosition::UpperLeft);
+    for (pos, (x0, x1), (y0, y1)) in corners {
+        let n = pts
+            .iter()
+            .filter(|p| {
+                let (u, v) = (fx(p.0), fy(p.1));
+                u >= x0 && u <= x1 && v >= y0 && v <= y1
+            })
+            .count();
+        if n < best.0 {
+            best = (n, pos);
+        }
+    }
+    best.1
+}
+
+/// Renders into an in-memory bitmap with `draw`, encodes PNG, writes it atomically.
+fn render_chart(
+    path: &Path,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    ensure_font();
+    let (w, h) = (CHART_WIDTH_PX, CHART_HEIGHT_PX);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(io_err)?;
+        draw(&root)?;
+        root.present().map_err(io_err)?;
+    }
+    let png = encode_png(&buf, w, h)?;
+    crate::report::write_atomic(path, &png)
+}
+
+/// A line plot of `ys` over `xs` (pairs with a non-finite value are skipped), with labelled axes,
+/// the `peak` (x, y) as a red marker with a text label, and `fit = ((x0, y0), (x1, y1))` as a
+/// dashed orange segment (the range whose slope gave the modulus). The legend names the curve
+/// `y_label`, the peak and the fit. Both axes start at 0 when all values are >= 0.
+#[allow(clippy::too_many_arguments)]
+pub fn curve_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    xs: &[f64],
+    ys: &[f64],
+    peak: Option<(f64, f64)>,
+    fit: Option<((f64, f64), (f64, f64))>,
+) -> std::io::Result<()> {
+    let pts: Vec<(f64, f64)> = xs
+        .iter()
+        .zip(ys)
+        .map(|(a, b)| (*a, *b))
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .collect();
+    let mut all_x: Vec<f64> = pts.iter().map(|p| p.0).collect();
+    let mut all_y: Vec<f64> = pts.iter().map(|p| p.1).collect();
+    if let Some((px, py)) = peak {
+        all_x.push(px);
+        all_y.push(py);
+    }
+    if let Some((a, b)) = fit {
+        all_x.extend([a.0, b.0]);
+        all_y.extend([a.1, b.1]);
+    }
+    let xr = axis_range(all_x.into_iter(), true);
+    let yr = axis_range(all_y.into_iter(), true);
+    let yr = yr.start..(yr.end + 0.06 * (yr.end - yr.start)); // room for the peak label
+    let mut occupied = densify(&pts);
+    if let Some((a, b)) = fit {
+        occupied.extend(densify(&[a, b]));
+    }
+    if let Some(pk) = peak {
+        occupied.extend([pk, (pk.0, pk.1 + 0.05 * (yr.end - yr.start))]);
+    }
+    let corner = legend_corner(&occupied, &xr, &yr);
+    render_chart(path, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", CAPTION_FONT_PX))
+            .margin(30)
+            .x_label_area_size(100)
+            .y_label_area_size(150)
+            .build_cartesian_2d(xr.clone(), yr.clone())
+            .map_err(io_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
+            .label_style(("sans-serif", TICK_FONT_PX))
+            .x_label_formatter(&|v| fmt_sig(*v))
+            .y_label_formatter(&|v| fmt_sig(*v))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(io_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().cloned(),
+                CURVE_COLOUR.stroke_width(CURVE_WIDTH_PX),
+            ))
+            .map_err(io_err)?
+            .label(y_label)
+            .legend(|(x, y)| {
+                Rectangle::new(
+                    [(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)],
+                    CURVE_COLOUR.filled(),
+                )
+            });
+        if let Some((a, b)) = fit {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [a, b],
+                    18,
+                    10,
+                    FIT_COLOUR.stroke_width(FIT_WIDTH_PX),
+                ))
+                .map_err(io_err)?
+                .label(format!(
+                    "linear fit, slope {}",
+                    fmt_sig((b.1 - a.1) / (b.0 - a.0))
+                ))
+                .legend(|(x, y)| {
+                    Rectangle::new(
+                        [(x, y - 3), (x + LEGEND_SWATCH_PX, y + 3)],
+                        FIT_COLOUR.filled(),
+                    )
+                });
+        }
+        if let Some((px, py)) = peak {
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    (px, py),
+                    PEAK_MARKER_PX,
+                    PEAK_COLOUR.filled(),
+                )))
+                .map_err(io_err)?
+                .label(format!("peak {} at {}", fmt_sig(py), fmt_sig(px)))
+                .legend(|(x, y)| {
+                    Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, PEAK_COLOUR.filled())
+                });
+            // label above the marker, left or right of it so it stays inside the plot
+            let right_half = px > 0.5 * (xr.start + xr.end);
+            let anchor = if right_half { HPos::Right } else { HPos::Left };
+            let style = TextStyle::from(("sans-serif", LEGEND_FONT_PX).into_font())
+                .color(&PEAK_COLOUR)
+                .pos(Pos::new(anchor, VPos::Bottom));
+            let (mx, my) = chart.backend_coord(&(px, py));
+            let dx = if right_half { -14 } else { 14 };
+            root.draw(&Text::new(
+                format!("peak {}", fmt_sig(py)),
+                (mx + dx, my - 12),
+                style,
+            ))
+            .map_err(io_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(corner)
+            .legend_area_size(LEGEND_SWATCH_PX + 16)
+            .label_font(("sans-serif", LEGEND_FONT_PX))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .margin(20)
+            .draw()
+            .map_err(io_err)?;
+        Ok(())
+    })
+}
+
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+/// One calibration target: a measured value with its uncertainty and the simulated value with
+/// its spread (e.g. one standard deviation over seeds). Errors are half-widths; 0 draws no bar.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScatterPoint {
+    pub label: String,
+    pub measured: f64,
+    pub measured_err: f64,
+    pub simulated: f64,
+    pub simulated_err: f64,
+}
+
+/// Simulated (y) vs measured (x): points with horizontal (measured) and vertical (simulated)
+/// error bars, each labelled with its `label`, and the dashed identity line y = x. Both axes
+/// share one range (the values with their bars, padded) so the identity is the diagonal. Points with non-finite values are skipped.
+pub fn scatter_errorbars_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    points: &[ScatterPoint],
+) -> std::io::Result<()> {
+    let pts: Vec<&ScatterPoint> = points
+        .iter()
+        .filter(|p| p.measured.is_finite() && p.simulated.is_finite())
+        .collect();
+    let e = |v: f64| if v.is_finite() { v.abs() } else { 0.0 };
+    let vals = pts.iter().flat_map(|p| {
+        [
+            p.measured - e(p.measured_err),
+            p.measured + e(p.measured_err),
+            p.simulated - e(p.simulated_err),
+            p.simulated + e(p.simulated_err),
+        ]
+    });
+    let r = axis_range(vals, false);
+    let corner = legend_corner(
+        &pts.iter()
+            .map(|p| (p.measured, p.simulated))
+            .collect::<Vec<_>>(),
+        &r,
+        &r,
+    );
+    render_chart(path, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", CAPTION_FONT_PX))
+            .margin(30)
+            .x_label_area_size(100)
+            .y_label_area_size(150)
+            .build_cartesian_2d(r.clone(), r.clone())
+            .map_err(io_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
+            .label_style(("sans-serif", TICK_FONT_PX))
+            .x_label_formatter(&|v| fmt_sig(*v))
+            .y_label_formatter(&|v| fmt_sig(*v))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(io_err)?;
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(r.start, r.start), (r.end, r.end)],
+                14,
+                10,
+                REFERENCE_LINE_COLOUR.stroke_width(3),
+            ))
+            .map_err(io_err)?
+            .label("simulated = measured")
+            .legend(|(x, y)| {
+                Rectangle::new(
+                    [(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)],
+                    REFERENCE_LINE_COLOUR.filled(),
+                )
+            });
+        let cap = 0.008 * (r.end - r.start);
+        for p in &pts {
+            let (x, y) = (p.measured, p.simulated);
+            let (ex, ey) = (e(p.measured_err), e(p.simulated_err));
+            let st = ERRORBAR_COLOUR.stroke_width(2);
+            if ey > 0.0 {
+                chart
+                    .draw_series([
+                        PathElement::new(vec![(x, y - ey), (x, y + ey)], st),
+                        PathElement::new(vec![(x - cap, y - ey), (x + cap, y - ey)], st),
+                        PathElement::new(vec![(x - cap, y + ey), (x + cap, y + ey)], st),
+                    ])
+                    .map_err(io_err)?;
+            }
+            if ex > 0.0 {
+                chart
+                    .draw_series([
+                        PathElement::new(vec![(x - ex, y), (x + ex, y)], st),
+                        PathElement::new(vec![(x - ex, y - cap), (x - ex, y + cap)], st),
+                        PathElement::new(vec![(x + ex, y - cap), (x + ex, y + cap)], st),
+                    ])
+                    .map_err(io_err)?;
+            }
+        }
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|p| Circle::new((p.measured, p.simulated), 9, SCATTER_COLOUR.filled())),
+            )
+            .map_err(io_err)?
+            .label("simulated vs measured")
+            .legend(|(x, y)| {
+                Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, SCATTER_COLOUR.filled())
+            });
+        let style = TextStyle::from(("sans-serif", LEGEND_FONT_PX).into_font()).color(&BLACK);
+        for p in &pts {
+            let (mx, my) = chart.backend_coord(&(p.measured, p.simulated));
+            // labels of points in the right quarter go to the left of the point
+            let right = p.measured > r.start + 0.75 * (r.end - r.start);
+            let (h, dx) = if right {
+                (HPos::Right, -12)
+            } else {
+                (HPos::Left, 12)
+            };
+            root.draw(&Text::new(
+                p.label.clone(),
+                (mx + dx, my - 10),
+                style.pos(Pos::new(h, VPos::Bottom)),
+            ))
+            .map_err(io_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(corner)
+            .legend_area_size(LEGEND_SWATCH_PX + 16)
+            .label_font(("sans-serif", LEGEND_FONT_PX))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .margin(20)
+            .draw()
+            .map_err(io_err)?;
+        Ok(())
+    })
+}
+
+/// Residuals of one property (e.g. "flexural strength") over the additive content, before and
+/// after calibration: points `(additive content, residual)` in the caller's units (say wt% and
+/// relative error in %).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualSeries {
+    pub property: String,
+    pub before: Vec<(f64, f64)>,
+    pub after: Vec<(f64, f64)>,
+}
+
+/// Residual vs additive content: one colour per property ([`SERIES_PALETTE`]); "before" as hollow
+/// markers on a dashed line, "after" as filled markers on a solid line; a zero line. Points are
+/// joined in the order given (sort them by additive content).
+pub fn residuals_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[ResidualSeries],
+) -> std::io::Result<()> {
+    let fin = |v: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        v.iter()
+            .cloned()
+            .filter(|(a, b)| a.is_finite() && b.is_finite())
+            .collect()
+    };
+    let data: Vec<ResidualSeries> = series
+        .iter()
+        .map(|s| ResidualSeries {
+            property: s.property.clone(),
+            before: fin(&s.before),
+            after: fin(&s.after),
+        })
+        .collect();
+    let xr = axis_range(
+        data.iter()
+            .flat_map(|d| d.before.iter().chain(&d.after).map(|p| p.0)),
+        false,
+    );
+    let yr = axis_range(
+        data.iter()
+            .flat_map(|d| d.before.iter().chain(&d.after).map(|p| p.1))
+            .chain([0.0]),
+        false,
+    );
+    let occupied: Vec<(f64, f64)> = data
+        .iter()
+        .flat_map(|d| densify(&d.before).into_iter().chain(densify(&d.after)))
+        .collect();
+    let corner = legend_corner(&occupied, &xr, &yr);
+    render_chart(path, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", CAPTION_FONT_PX))
+            .margin(30)
+            .x_label_area_size(100)
+            .y_label_area_size(150)
+            .build_cartesian_2d(xr.clone(), yr.clone())
+            .map_err(io_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
+            .label_style(("sans-serif", TICK_FONT_PX))
+            .x_label_formatter(&|v| fmt_sig(*v))
+            .y_label_formatter(&|v| fmt_sig(*v))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(io_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                [(xr.start, 0.0), (xr.end, 0.0)],
+                REFERENCE_LINE_COLOUR.stroke_width(2),
+            ))
+            .map_err(io_err)?;
+        for (
+            k,
+            ResidualSeries {
+                property: name,
+                before,
+                after,
+            },
+        ) in data.iter().enumerate()
+        {
+            let c = SERIES_PALETTE[k % SERIES_PALETTE.len()];
+            if !before.is_empty() {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        before.iter().cloned(),
+                        12,
+                        8,
+                        c.stroke_width(2),
+                    ))
+                    .map_err(io_err)?;
+                chart
+                    .draw_series(before.iter().map(|p| Circle::new(*p, 9, c.stroke_width(3))))
+                    .map_err(io_err)?
+                    .label(format!("{name}, before"))
+                    .legend(move |(x, y)| {
+                        Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, c.stroke_width(3))
+                    });
+            }
+            if !after.is_empty() {
+                chart
+                    .draw_series(LineSeries::new(after.iter().cloned(), c.stroke_width(3)))
+                    .map_err(io_err)?;
+                chart
+                    .draw_series(after.iter().map(|p| Circle::new(*p, 9, c.filled())))
+                    .map_err(io_err)?
+                    .label(format!("{name}, after"))
+                    .legend(move |(x, y)| {
+                        Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, c.filled())
+                    });
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(corner)
+            .legend_area_size(LEGEND_SWATCH_PX + 16)
+            .label_font(("sans-serif", LEGEND_FONT_PX))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .margin(20)
+            .draw()
+            .map_err(io_err)?;
+        Ok(())
+    })
+}

@@ -1,0 +1,47 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use gpu_dem::material::{Kind, MaterialTable};
+use gpu_dem::scene::load_materials;
+use gpu_dem::state::{BondScale, Particles, Settings, System};
+use std::path::Path;
+
+/// The paper's material table (scenes/materials.ron).
+pub fn table() -> MaterialTable {
+    load_materials(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron"))).unwrap().1
+}
+
+/// A system from particles, with bonds on all near pairs (gap < gap_ratio R) and no walls.
+pub fn bonded_system(p: Particles, table: &MaterialTable, gap_ratio: f64, damping: f64) -> System {
+    let pairs = gpu_dem::specimen::bonds::near_pairs(&p, gap_ratio);
+    let (bonds, params) = gpu_dem::specimen::bonds::install_bonds(&p, &pairs, table, &BondScale::default());
+    let rmin = p.radius.iter().cloned().fold(f64::INFINITY, f64::min);
+    System {
+        particles: p,
+        bonds,
+        bond_params: params,
+        walls: Vec::new(),
+        settings: Settings { damping, dt_s: 1e-9, skin_m: 0.2 * rmin, kappa: table.kappa, gravity_y: 0.0 },
+        step: 0,
+        time_s: 0.0,
+    }
+}
+
+/// Two Co disks of radius r on the x axis, centres `gap + 2r` apart.
+pub fn pair(r: f64, gap: f64, table: &MaterialTable) -> Particles {
+    let mut p = Particles::default();
+    p.push(0.0, 0.0, r, Kind::Co, table);
+    p.push(2.0 * r + gap, 0.0, r, Kind::Co, table);
+    p
+}
+
+/// Makes particle i kinematic (practically infinite mass and inertia).
+pub fn pin(p: &mut Particles, i: usize) {
+    p.mass[i] = 1e30;
+    p.inertia[i] = 1e30;
+}
+
+/// Relative difference.
+pub fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1e-300)
+}

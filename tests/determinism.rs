@@ -1,0 +1,46 @@
+//! Same seed, same build, same backend: bit-identical results, whatever the thread count.
+
+use gpu_dem::lab::{compression, job};
+use gpu_dem::scene::{load_scene, Resolution};
+use gpu_dem::solver::cpu::CpuSolver;
+use gpu_dem::solver::Solver;
+use gpu_dem::specimen::{self, SpecimenShape};
+
+fn digest(s: &CpuSolver) -> Vec<u64> {
+    let p = &s.sys.particles;
+    let mut v: Vec<u64> = p.x.iter().chain(&p.y).chain(&p.vx).chain(&p.vy).chain(&p.w).map(|x| x.to_bits()).collect();
+    for b in &s.sys.bonds {
+        v.push(b.pb_fn.to_bits());
+        v.push(b.pb_m.to_bits());
+        v.push(b.cs_fs.to_bits());
+        v.push(b.cb_intact as u64 | (b.pb_intact as u64) << 1);
+    }
+    v
+}
+
+#[test]
+fn cpu_runs_are_bit_identical_across_runs_and_thread_counts() {
+    let ls = load_scene("coX90wc10", &[], None).unwrap();
+    let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 2).unwrap();
+    let mut sys = sp.system;
+    compression::add_platens(&mut sys, 0.0);
+    job::prepare_time_step(&ls, &mut sys);
+    // a fast squeeze so bonds break within the few thousand steps
+    sys.walls[compression::TOP_PLATEN].vy = -20.0;
+    let run = |threads| {
+        let mut s = CpuSolver::with_threads(sys.clone(), Some(threads));
+        s.advance(4000).unwrap();
+        let ev = s.take_break_events().len();
+        (digest(&s), ev, s.wall_forces())
+    };
+    let (a, ea, fa) = run(1);
+    let (b, eb, fb) = run(2);
+    let (c, ec, fc) = run(2);
+    assert!(ea > 0, "no bond broke: the test would not exercise breaks");
+    assert_eq!(ea, eb);
+    assert_eq!(eb, ec);
+    assert_eq!(a, b, "1 thread vs 2 threads");
+    assert_eq!(b, c, "two runs with 2 threads");
+    assert_eq!(fa, fb);
+    assert_eq!(fb, fc);
+}

@@ -1,0 +1,692 @@
+//! Output files: specimen and crack-pattern PNGs, charts, legacy VTK. The pictures are decoded
+//! back and checked pixel by pixel against the named colours of `gpu_dem::render`.
+
+use gpu_dem::material::Kind;
+use gpu_dem::physics::BreakMode;
+use gpu_dem::plot::{self, ResidualSeries, ScatterPoint};
+use gpu_dem::render::{self, View};
+use gpu_dem::scene::load_materials;
+use gpu_dem::specimen::bonds::{install_bonds, near_pairs};
+use gpu_dem::specimen::hexagonal::{fit_box, hexagonal_particles};
+use gpu_dem::state::{BondPart, BondScale, BreakEvent, Settings, System, Wall, WallShape};
+use gpu_dem::vtk;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("outputs-test")
+        .join(name);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A hexagonal packing of `cols x rows` disks of radius `r` with some WC and Ni, bonded, with
+/// two support rollers, a loading roller and a line wall under the specimen.
+fn system(cols: usize, rows: usize, r: f64) -> System {
+    let (_, table) = load_materials(Path::new("scenes/materials.ron")).unwrap();
+    let mut p = hexagonal_particles(cols, rows, r, &table);
+    for i in 0..p.len() {
+        // a fixed pseudo-random scatter: ~14 % WC, ~8 % Ni
+        let mut h = (i as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
+        h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        let h = (h ^ (h >> 31)) % 100;
+        if h < 14 {
+            p.set_kind(i, Kind::WC, &table);
+        } else if h < 22 {
+            p.set_kind(i, Kind::Ni, &table);
+        }
+    }
+    let pairs = near_pairs(&p, 0.01);
+    let (bonds, bond_params) = install_bonds(&p, &pairs, &table, &BondScale::default());
+    let sys0 = System {
+        particles: p,
+        bonds,
+        bond_params,
+        walls: Vec::new(),
+        settings: Settings {
+            damping: 0.7,
+            dt_s: 1e-9,
+            skin_m: 1e-6,
+            kappa: 2.5,
+            gravity_y: 0.0,
+        },
+        step: 1234,
+        time_s: 1.234e-6,
+    };
+    let b = sys0.bounds();
+    let (len, h) = (b[2] - b[0], b[3] - b[1]);
+    let rr = 0.08 * h.max(len / 20.0);
+    let wall = |name: &str, shape| Wall {
+        name: name.into(),
+        shape,
+        vx: 0.0,
+        vy: 0.0,
+        friction: 0.0,
+    };
+    let walls = vec![
+        wall(
+            "support-left",
+            WallShape::Circle {
+                cx: b[0] + 0.1 * len,
+                cy: b[1] - rr,
+                radius: rr,
+            },
+        ),
+        wall(
+            "support-right",
+            WallShape::Circle {
+                cx: b[0] + 0.9 * len,
+                cy: b[1] - rr,
+                radius: rr,
+            },
+        ),
+        wall(
+            "load",
+            WallShape::Circle {
+                cx: b[0] + 0.5 * len,
+                cy: b[3] + rr,
+                radius: rr,
+            },
+        ),
+        wall(
+            "floor",
+            WallShape::Line {
+                px: b[0],
+                py: b[1] - 2.0 * rr,
+                nx: 0.0,
+                ny: 1.0,
+            },
+        ),
+    ];
+    System { walls, ..sys0 }
+}
+
+/// Breaks every bond that crosses the curve x = `xc(y)` (both bonds of the pair), logs a parallel
+/// tensile event and a contact event (tensile below `y_split`, shear above) for each, and moves
+/// the particles right of the curve by `open` (the crack opens). Returns the events.
+fn crack(
+    sys: &mut System,
+    xc: impl Fn(f64) -> f64,
+    y_top: f64,
+    y_split: f64,
+    open: f64,
+) -> Vec<BreakEvent> {
+    let p = &sys.particles;
+    let mut events = Vec::new();
+    for (k, b) in sys.bonds.iter_mut().enumerate() {
+        let (i, j) = (b.i as usize, b.j as usize);
+        let ym = 0.5 * (p.y[i] + p.y[j]);
+        if ym > y_top {
+            continue;
+        }
+        let c = xc(ym);
+        if (p.x[i] - c) * (p.x[j] - c) >= 0.0 {
+            continue;
+        }
+        b.cb_intact = false;
+        b.pb_intact = false;
+        let xm = 0.5 * (p.x[i] + p.x[j]);
+        let ev = |part, mode| BreakEvent {
+            step: 1000,
+            time_s: 1e-6,
+            bond: k as u32,
+            i: b.i,
+            j: b.j,
+            pair: gpu_dem::material::PAIR_NAMES[b.pair as usize],
+            part,
+            mode,
+            x_m: xm,
+            y_m: ym,
+        };
+        events.push(ev(BondPart::Parallel, BreakMode::Tensile));
+        events.push(ev(
+            BondPart::Contact,
+            if ym < y_split {
+                BreakMode::Tensile
+            } else {
+                BreakMode::Shear
+            },
+        ));
+    }
+    let p = &mut sys.particles;
+    for i in 0..p.len() {
+        if p.x[i] > xc(p.y[i]) {
+            p.x[i] += open;
+        }
+    }
+    events
+}
+
+fn load(path: &Path) -> image::RgbImage {
+    image::open(path)
+        .unwrap_or_else(|e| panic!("decode {}: {e}", path.display()))
+        .to_rgb8()
+}
+
+fn count(img: &image::RgbImage, c: [u8; 3]) -> usize {
+    img.pixels().filter(|p| p.0 == c).count()
+}
+
+fn distinct_colours(img: &image::RgbImage) -> usize {
+    let mut s = std::collections::HashSet::new();
+    for p in img.pixels() {
+        s.insert(p.0);
+        if s.len() > 1000 {
+            break;
+        }
+    }
+    s.len()
+}
+
+#[test]
+fn specimen_png_shows_materials_walls_and_legend() {
+    let sys = system(60, 12, 5e-5);
+    let dir = out_dir("specimen");
+    let view = View::fit_size(&sys, 1200, 1000);
+    let path = dir.join("specimen.png");
+    render::specimen_png_in_view(&sys, &view, &path, "specimen 60 x 12 hexagonal").unwrap();
+    let img = load(&path);
+    assert_eq!((img.width(), img.height()), (view.width_px, view.height_px));
+    assert_eq!(img.width(), 1200);
+    // aspect preserved: the plot area shows the padded box at one scale
+    let pr = view.plot_rect();
+    let b = sys.bounds();
+    let (x0, _) = view.to_px(b[0], b[1]);
+    let (x1, _) = view.to_px(b[2], b[1]);
+    assert!((x1 - x0 - (b[2] - b[0]) * view.px_per_m).abs() < 1e-6);
+    assert!(x0 >= pr[0] as f64 && x1 <= pr[2] as f64);
+    // every material colour appears, in proportion to the counts
+    let n_kind: Vec<usize> = (0..3u8)
+        .map(|k| sys.particles.kind.iter().filter(|&&x| x == k).count())
+        .collect();
+    let px_kind: Vec<usize> = render::KIND_COLOURS
+        .iter()
+        .map(|c| count(&img, *c))
+        .collect();
+    for k in 0..3 {
+        assert!(
+            px_kind[k] > 20 * n_kind[k],
+            "kind {k}: {} px for {} particles",
+            px_kind[k],
+            n_kind[k]
+        );
+    }
+    assert!(
+        px_kind[0] > px_kind[1] && px_kind[1] > px_kind[2],
+        "{px_kind:?}"
+    );
+    // walls and rollers are drawn
+    assert!(count(&img, render::WALL_COLOUR) > 500);
+    assert!(count(&img, render::ROLLER_FILL) > 500);
+    // legend band: not blank, has dark (text) pixels and the three material swatches
+    let top = view.legend_top_px();
+    let mut dark = 0;
+    let mut non_bg = 0;
+    for y in top..img.height() {
+        for x in 0..img.width() {
+            let p = img.get_pixel(x, y).0;
+            if p != render::BACKGROUND {
+                non_bg += 1;
+            }
+            if p.iter().all(|&v| v < 80) {
+                dark += 1;
+            }
+        }
+    }
+    assert!(
+        non_bg > 2000 && dark > 300,
+        "legend: {non_bg} non-background, {dark} dark pixels"
+    );
+    for c in render::KIND_COLOURS {
+        let in_legend = (top..img.height())
+            .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == c)
+            .count();
+        assert!(in_legend > 20, "legend swatch {c:?}: {in_legend} px");
+    }
+    // title band has text
+    let title_dark = (0..pr[1])
+        .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+        .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&v| v < 80))
+        .count();
+    assert!(title_dark > 200, "title: {title_dark} dark px");
+}
+
+#[test]
+fn crack_png_draws_broken_bonds_along_the_crack_only() {
+    let mut sys = system(60, 12, 5e-5);
+    let r = 5e-5;
+    let b = sys.bounds();
+    let xc = b[0] + 0.3 * (b[2] - b[0]) + 0.37 * r;
+    let y_split = 0.5 * (b[1] + b[3]);
+    let view = View::fit_size(&sys, 1200, 1000); // the view of the intact specimen, kept
+    let events = crack(&mut sys, |_| xc, f64::INFINITY, y_split, 0.4 * r);
+    assert!(events.len() >= 2 * 12, "{} events", events.len());
+    let dir = out_dir("crack");
+    let path = dir.join("crack.png");
+    render::crack_png_in_view(&sys, &events, &view, &path, "crack along x = const").unwrap();
+    let img = load(&path);
+    assert_eq!((img.width(), img.height()), (view.width_px, view.height_px));
+    let pr = view.plot_rect();
+    let (xc_px, _) = view.to_px(xc, 0.0);
+    let tol = 2.0 * r * view.px_per_m + 0.4 * r * view.px_per_m + 8.0;
+    let (yt, yb) = (view.to_px(0.0, b[3]).1, view.to_px(0.0, b[1]).1);
+    let nbins = 10;
+    let mut bins = vec![0usize; nbins];
+    let mut hits = [0usize; 3];
+    let colours = [
+        render::BREAK_PB_TENSILE,
+        render::BREAK_CB_TENSILE,
+        render::BREAK_CB_SHEAR,
+    ];
+    for y in 0..img.height() {
+        for x in 0..img.width() {
+            let p = img.get_pixel(x, y).0;
+            let Some(k) = colours.iter().position(|c| *c == p) else {
+                continue;
+            };
+            if y >= view.legend_top_px() {
+                continue; // legend swatch
+            }
+            assert!(
+                x >= pr[0] && x < pr[2] && y >= pr[1] && y < pr[3],
+                "break colour outside the plot at ({x}, {y})"
+            );
+            assert!(
+                (x as f64 + 0.5 - xc_px).abs() <= tol,
+                "break colour {p:?} at ({x}, {y}), crack at x = {xc_px:.1} px (tol {tol:.1})"
+            );
+            hits[k] += 1;
+            if k == 0 {
+                let f = ((y as f64 - yt) / (yb - yt) * nbins as f64).floor();
+                if f >= 0.0 && (f as usize) < nbins {
+                    bins[f as usize] += 1;
+                }
+            }
+            // dark-blue (shear contact) dots only in the upper half, dark red in the lower half
+            let (_, ys) = view.to_px(0.0, y_split);
+            if k == 2 {
+                assert!(
+                    (y as f64) < ys + 12.0,
+                    "shear dot below the split at y = {y}"
+                );
+            }
+            if k == 1 {
+                assert!(
+                    (y as f64) > ys - 12.0,
+                    "tensile dot above the split at y = {y}"
+                );
+            }
+        }
+    }
+    assert!(
+        bins.iter().all(|&n| n > 0),
+        "crack not continuous over the height: {bins:?}"
+    );
+    assert!(hits.iter().all(|&n| n > 30), "{hits:?}");
+    let top = view.legend_top_px();
+    let pb_shear_plot = (0..top)
+        .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+        .filter(|&(x, y)| img.get_pixel(x, y).0 == render::BREAK_PB_SHEAR)
+        .count();
+    assert_eq!(
+        pb_shear_plot, 0,
+        "no shear parallel-bond breaks were logged"
+    );
+    // muted material colours, not the specimen ones
+    for c in render::KIND_COLOURS_MUTED {
+        assert!(count(&img, c) > 500, "{c:?}");
+    }
+    assert_eq!(count(&img, render::KIND_COLOURS[1]), 0);
+    // legend band is not blank and carries the swatches of the logged break kinds
+    for c in colours {
+        let n = (top..img.height())
+            .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == c)
+            .count();
+        assert!(n > 10, "legend swatch {c:?}: {n} px");
+    }
+    let counts = render::break_counts(&sys, &events);
+    assert_eq!(
+        counts.by_mode_part[0][0] + counts.by_mode_part[1][0],
+        events.len() / 2
+    );
+    assert_eq!(counts.without_event, [0, 0]);
+
+    // the default view: 3000 px wide, aspect preserved
+    let path2 = dir.join("crack_default.png");
+    render::crack_png(&sys, &events, &path2, "default view").unwrap();
+    let img2 = load(&path2);
+    let v2 = View::fit(&sys);
+    assert_eq!(
+        (img2.width(), img2.height()),
+        (render::DEFAULT_WIDTH_PX, v2.height_px)
+    );
+    assert!(count(&img2, render::BREAK_PB_TENSILE) > 100);
+}
+
+#[test]
+fn crack_png_marks_bonds_broken_without_events() {
+    let mut sys = system(30, 8, 5e-5);
+    for b in sys.bonds.iter_mut().take(5) {
+        b.pb_intact = false;
+    }
+    let path = out_dir("no-events").join("crack.png");
+    render::crack_png(&sys, &[], &path, "broken, no events").unwrap();
+    let img = load(&path);
+    assert!(count(&img, render::BREAK_UNKNOWN) > 50);
+    assert_eq!(render::break_counts(&sys, &[]).without_event, [5, 0]);
+}
+
+#[test]
+fn curve_png_has_curve_peak_and_fit() {
+    let xs: Vec<f64> = (0..200).map(|i| i as f64 * 0.005).collect();
+    let ys: Vec<f64> = xs
+        .iter()
+        .map(|x| {
+            if *x < 0.6 {
+                3.0 * x - 2.0 * x * x
+            } else {
+                (1.08 - 4.0 * (x - 0.6)).max(0.0)
+            }
+        })
+        .collect();
+    let (ip, _) = ys.iter().enumerate().fold(
+        (0, f64::MIN),
+        |a, (i, y)| if *y > a.1 { (i, *y) } else { a },
+    );
+    let path = out_dir("plot").join("curve.png");
+    plot::curve_png(
+        &path,
+        "three-point bending",
+        "deflection (mm)",
+        "force (kN)",
+        &xs,
+        &ys,
+        Some((xs[ip], ys[ip])),
+        Some(((0.05, 0.145), (0.25, 0.625))),
+    )
+    .unwrap();
+    let img = load(&path);
+    assert_eq!(
+        (img.width(), img.height()),
+        (plot::CHART_WIDTH_PX, plot::CHART_HEIGHT_PX)
+    );
+    assert!(distinct_colours(&img) > 10);
+    let c = |c: plotters::style::RGBColor| [c.0, c.1, c.2];
+    assert!(count(&img, c(plot::CURVE_COLOUR)) > 500);
+    assert!(count(&img, c(plot::PEAK_COLOUR)) > 100);
+    assert!(count(&img, c(plot::FIT_COLOUR)) > 100);
+    // without peak and fit, with NaN samples: still a plot, no peak colour
+    let mut ys2 = ys.clone();
+    ys2[10] = f64::NAN;
+    let path2 = out_dir("plot").join("curve_plain.png");
+    plot::curve_png(
+        &path2,
+        "plain",
+        "strain (-)",
+        "stress (MPa)",
+        &xs,
+        &ys2,
+        None,
+        None,
+    )
+    .unwrap();
+    let img2 = load(&path2);
+    assert!(count(&img2, c(plot::CURVE_COLOUR)) > 500);
+    assert_eq!(count(&img2, c(plot::PEAK_COLOUR)), 0);
+}
+
+#[test]
+fn scatter_and_residual_plots() {
+    let c = |c: plotters::style::RGBColor| [c.0, c.1, c.2];
+    let pts: Vec<ScatterPoint> = [
+        ("Co", 100.0, 95.0),
+        ("Co-3WC", 120.0, 126.0),
+        ("Co-5Ni", 110.0, 104.0),
+        ("Co-10WC", 150.0, 139.0),
+    ]
+    .iter()
+    .map(|(l, m, s)| ScatterPoint {
+        label: l.to_string(),
+        measured: *m,
+        measured_err: 5.0,
+        simulated: *s,
+        simulated_err: 3.0,
+    })
+    .collect();
+    let path = out_dir("plot").join("scatter.png");
+    plot::scatter_errorbars_png(
+        &path,
+        "flexural strength",
+        "measured (MPa)",
+        "simulated (MPa)",
+        &pts,
+    )
+    .unwrap();
+    let img = load(&path);
+    assert_eq!(
+        (img.width(), img.height()),
+        (plot::CHART_WIDTH_PX, plot::CHART_HEIGHT_PX)
+    );
+    assert!(distinct_colours(&img) > 10);
+    assert!(count(&img, c(plot::SCATTER_COLOUR)) > 4 * 150);
+    assert!(count(&img, c(plot::ERRORBAR_COLOUR)) > 100);
+
+    let series = vec![
+        ResidualSeries {
+            property: "E".into(),
+            before: vec![(0.0, 12.0), (3.0, -8.0), (5.0, 15.0)],
+            after: vec![(0.0, 2.0), (3.0, -1.0), (5.0, 3.0)],
+        },
+        ResidualSeries {
+            property: "strength".into(),
+            before: vec![(0.0, -20.0), (3.0, 10.0), (5.0, 5.0)],
+            after: vec![(0.0, -4.0), (3.0, 1.5), (5.0, 0.5)],
+        },
+    ];
+    let path = out_dir("plot").join("residuals.png");
+    plot::residuals_png(
+        &path,
+        "residuals",
+        "additive content (wt%)",
+        "residual (%)",
+        &series,
+    )
+    .unwrap();
+    let img = load(&path);
+    assert!(distinct_colours(&img) > 10);
+    assert!(count(&img, c(plot::SERIES_PALETTE[0])) > 200);
+    assert!(count(&img, c(plot::SERIES_PALETTE[1])) > 200);
+}
+
+/// The lines of the block following `header` (skipping a LOOKUP_TABLE line), `n` of them.
+fn block<'a>(lines: &[&'a str], header: &str, n: usize) -> Vec<&'a str> {
+    let k = lines
+        .iter()
+        .position(|l| *l == header)
+        .unwrap_or_else(|| panic!("no '{header}'"));
+    let start = if lines[k + 1].starts_with("LOOKUP_TABLE") {
+        k + 2
+    } else {
+        k + 1
+    };
+    lines[start..start + n].to_vec()
+}
+
+#[test]
+fn vtk_files_parse_back() {
+    let mut sys = system(20, 6, 5e-5);
+    let n = sys.particles.len();
+    let nb = sys.bonds.len();
+    sys.particles.vx[3] = f64::NAN;
+    sys.particles.w[4] = f64::INFINITY;
+    sys.particles.vy[5] = 2.5;
+    sys.bonds[0].cb_intact = false;
+    sys.bonds[1].pb_intact = false;
+    sys.bonds[2].cb_intact = false;
+    sys.bonds[2].pb_intact = false;
+    let ev = |bond: usize, part, mode| BreakEvent {
+        step: 1,
+        time_s: 0.0,
+        bond: bond as u32,
+        i: sys.bonds[bond].i,
+        j: sys.bonds[bond].j,
+        pair: "Co-Co",
+        part,
+        mode,
+        x_m: 0.0,
+        y_m: 0.0,
+    };
+    let events = vec![
+        ev(0, BondPart::Contact, BreakMode::Tensile),
+        ev(2, BondPart::Contact, BreakMode::Tensile),
+        ev(2, BondPart::Parallel, BreakMode::Shear),
+    ];
+    let dir = out_dir("vtk");
+    let pp = dir.join("particles.vtk");
+    let bp = dir.join("bonds.vtk");
+    vtk::write_particles_vtk(&sys, &pp).unwrap();
+    vtk::write_bonds_vtk(&sys, &events, &bp).unwrap();
+
+    let text = std::fs::read_to_string(&pp).unwrap();
+    for bad in ["NaN", "nan", "inf"] {
+        assert!(!text.contains(bad), "particles.vtk contains {bad}");
+    }
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "# vtk DataFile Version 3.0");
+    assert!(lines[1].contains("replaced by 0: 2"), "{}", lines[1]);
+    assert_eq!(lines[2], "ASCII");
+    assert_eq!(lines[3], "DATASET POLYDATA");
+    assert_eq!(lines[4], format!("POINTS {n} double"));
+    let p0: Vec<f64> = lines[5].split(' ').map(|s| s.parse().unwrap()).collect();
+    assert_eq!(p0, vec![sys.particles.x[0], sys.particles.y[0], 0.0]);
+    assert_eq!(
+        block(&lines, &format!("VERTICES {n} {}", 2 * n), n).len(),
+        n
+    );
+    assert!(lines.contains(&format!("POINT_DATA {n}").as_str()));
+    let kinds: Vec<u8> = block(&lines, "SCALARS kind int 1", n)
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    assert_eq!(kinds, sys.particles.kind);
+    let vel = block(&lines, "VECTORS velocity double", n);
+    assert_eq!(vel[5], "0e0 2.5e0 0e0");
+    assert_eq!(vel[3].split(' ').next().unwrap(), "0");
+    for name in [
+        "SCALARS radius double 1",
+        "VECTORS force double",
+        "SCALARS angular_velocity double 1",
+        "SCALARS moment double 1",
+    ] {
+        for l in block(&lines, name, n) {
+            for v in l.split(' ') {
+                assert!(v.parse::<f64>().unwrap().is_finite());
+            }
+        }
+    }
+
+    let text = std::fs::read_to_string(&bp).unwrap();
+    assert!(!text.contains("NaN") && !text.contains("nan") && !text.contains("inf"));
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "# vtk DataFile Version 3.0");
+    assert_eq!(lines[4], format!("POINTS {n} double"));
+    let cells = block(&lines, &format!("LINES {nb} {}", 3 * nb), nb);
+    assert_eq!(cells[7], format!("2 {} {}", sys.bonds[7].i, sys.bonds[7].j));
+    assert!(lines.contains(&format!("CELL_DATA {nb}").as_str()));
+    let ints = |name: &str| -> Vec<u8> {
+        block(&lines, &format!("SCALARS {name} int 1"), nb)
+            .iter()
+            .map(|s| s.parse().unwrap())
+            .collect()
+    };
+    let state = ints("state");
+    assert_eq!(&state[..4], &[1, 2, 3, 0]);
+    assert_eq!(state.iter().filter(|&&s| s != 0).count(), 3);
+    assert_eq!(&ints("contact_bond_intact")[..4], &[0, 1, 0, 1]);
+    assert_eq!(&ints("parallel_bond_intact")[..4], &[1, 0, 0, 1]);
+    let modes = ints("break_mode");
+    assert_eq!(
+        &modes[..4],
+        &[1, 0, 2, 0],
+        "last event of bond 2 was a shear break"
+    );
+    let pair = ints("pair");
+    assert!(pair.iter().zip(&sys.bonds).all(|(p, b)| *p == b.pair));
+    assert!(pair.iter().any(|&p| p != 0), "mixed pairs expected");
+    // nothing beyond the last block
+    assert_eq!(
+        lines.len(),
+        lines.iter().rposition(|l| !l.is_empty()).unwrap() + 1
+    );
+}
+
+/// ~88k particles, the size of the paper's 30 x 6 mm beam: timing of both pictures.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "timing test: run with --release")]
+fn render_88k_particles_is_fast() {
+    let r = 24.3e-6;
+    let (cols, rows) = fit_box(30e-3, 6e-3, r);
+    let mut sys = system(cols, rows, r);
+    let n = sys.particles.len();
+    assert!((80_000..100_000).contains(&n), "{n} particles");
+    let b = sys.bounds();
+    let view = View::fit(&sys);
+    let dir = out_dir("88k");
+    let t = Instant::now();
+    render::specimen_png_in_view(
+        &sys,
+        &view,
+        &dir.join("specimen.png"),
+        &format!("specimen, {n} particles"),
+    )
+    .unwrap();
+    let t_spec = t.elapsed().as_secs_f64();
+    // a wavy crack from the bottom to 70 % of the height, slightly left of the loading roller
+    let (x0, h) = (b[0] + 0.47 * (b[2] - b[0]), b[3] - b[1]);
+    let events = crack(
+        &mut sys,
+        |y| x0 + 0.04 * h * (y / (0.1 * h)).sin(),
+        b[1] + 0.7 * h,
+        b[1] + 0.4 * h,
+        0.5 * r,
+    );
+    let t = Instant::now();
+    render::crack_png_in_view(
+        &sys,
+        &events,
+        &view,
+        &dir.join("crack.png"),
+        &format!("crack pattern, {} breaks", events.len()),
+    )
+    .unwrap();
+    let t_crack = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    vtk::write_particles_vtk(&sys, &dir.join("particles.vtk")).unwrap();
+    vtk::write_bonds_vtk(&sys, &events, &dir.join("bonds.vtk")).unwrap();
+    let t_vtk = t.elapsed().as_secs_f64();
+    println!("88k render: {n} particles, {} bonds, {} events: specimen {t_spec:.3} s, crack {t_crack:.3} s, vtk (both) {t_vtk:.3} s", sys.bonds.len(), events.len());
+    let img = load(&dir.join("crack.png"));
+    assert_eq!(img.width(), render::DEFAULT_WIDTH_PX);
+    // a 4x enlarged crop around the crack, to look at
+    let (cx, cy) = view.to_px(x0, b[1] + 0.35 * h);
+    let crop = image::imageops::crop_imm(
+        &img,
+        (cx as u32).saturating_sub(120),
+        (cy as u32).saturating_sub(220),
+        240,
+        440,
+    )
+    .to_image();
+    image::imageops::resize(&crop, 960, 1760, image::imageops::FilterType::Nearest)
+        .save(dir.join("crack_crop_x4.png"))
+        .unwrap();
+    assert!(count(&img, render::BREAK_PB_TENSILE) > 1000);
+    assert!(
+        t_spec < 3.0 && t_crack < 3.0,
+        "specimen {t_spec:.2} s, crack {t_crack:.2} s"
+    );
+}

@@ -1,0 +1,193 @@
+//! The laws against closed forms: bonded pair in tension and bending, energy conservation,
+//! Coulomb slip.
+
+mod common;
+use common::*;
+use gpu_dem::physics::{contact, parallel_bond, BreakMode};
+use gpu_dem::solver::cpu::CpuSolver;
+use gpu_dem::solver::Solver;
+use gpu_dem::state::BondPart;
+
+/// Two bonded disks pulled apart at constant speed: while both bonds hold, the force grows with
+/// slope kn + kn_bar A; the contact bond breaks in tension at its strength 2 R t sigma_cb, then the
+/// parallel bond alone (slope kn_bar A) breaks in tension at sigma_c A.
+#[test]
+fn bonded_pair_in_tension() {
+    let t = table();
+    let r = 24e-6;
+    let mut p = pair(r, 0.0, &t);
+    pin(&mut p, 0);
+    pin(&mut p, 1);
+    let v = 0.1;
+    p.vx[1] = v;
+    let mut sys = bonded_system(p, &t, 0.01, 0.0);
+    assert_eq!(sys.bonds.len(), 1);
+    let bp = sys.bond_params[0];
+    let dt = 1e-9;
+    sys.settings.dt_s = dt;
+    let k_total = bp.kn + bp.pb.kn_area_n_m;
+    let mut s = CpuSolver::new(sys);
+    let mut trace = Vec::new();
+    let mut events = Vec::new();
+    for _ in 0..200_000 {
+        s.step().unwrap();
+        events.extend(s.take_break_events());
+        // force on particle 0 (pulled towards +x by the bond) and the separation
+        let sep = s.sys.particles.x[1] - s.sys.particles.x[0] - 2.0 * r;
+        trace.push((sep, s.sys.particles.fx[0], s.sys.bonds[0].cb_intact, s.sys.bonds[0].pb_intact));
+        if !s.sys.bonds[0].pb_intact {
+            break;
+        }
+    }
+    // slope while both bonds hold. The force of step n uses the displacement accumulated up to the
+    // start of the step, i.e. the separation before the position update: sep_n - v dt.
+    let both: Vec<_> = trace.iter().filter(|x| x.2 && x.3).collect();
+    assert!(both.len() > 100);
+    let (a, b) = (both[10], both[both.len() - 10]);
+    let slope = (b.1 - a.1) / (b.0 - a.0);
+    assert!(rel(slope, k_total) < 1e-6, "slope {slope} vs kn + kn_bar A = {k_total}");
+    // contact bond breaks in tension when the contact's tensile force reaches its strength
+    assert_eq!(events[0].part, BondPart::Contact);
+    assert_eq!(events[0].mode, BreakMode::Tensile);
+    let cb_strength = 6.0e7 * 2.0 * r;
+    let sep_cb = cb_strength / bp.kn;
+    let sep_at = trace[events[0].step as usize].0 - v * dt;
+    assert!(rel(sep_at, sep_cb) < 1e-3, "contact bond broke at {sep_at}, expected {sep_cb}");
+    // parallel bond alone: slope kn_bar A, then a tensile break at sigma_c A
+    let pb_only: Vec<_> = trace.iter().filter(|x| !x.2 && x.3).collect();
+    let (a, b) = (pb_only[10], pb_only[pb_only.len() - 10]);
+    let slope = (b.1 - a.1) / (b.0 - a.0);
+    assert!(rel(slope, bp.pb.kn_area_n_m) < 1e-6, "pb slope {slope} vs {}", bp.pb.kn_area_n_m);
+    assert_eq!(events.len(), 2);
+    assert_eq!(events[1].part, BondPart::Parallel);
+    assert_eq!(events[1].mode, BreakMode::Tensile);
+    // the parallel bond is incremental: the step's increment is v dt, the same as the position update
+    let sep_pb = 3.0e8 * bp.pb.area_m2 / bp.pb.kn_area_n_m;
+    let sep_at = trace[events[1].step as usize].0;
+    assert!(rel(sep_at, sep_pb) < 1e-3, "parallel bond broke at {sep_at}, expected {sep_pb}");
+    // after both broke, the pair carries nothing
+    let last = trace.last().unwrap();
+    assert_eq!(last.1, 0.0);
+}
+
+/// Bending a bonded pair: counter-rotating the two disks (no shear at the contact for equal radii)
+/// gives a bond moment M = -kn_bar I dtheta; it breaks in tension when |M| R_bar / I reaches sigma_c.
+#[test]
+fn bonded_pair_bending_moment_stiffness() {
+    let t = table();
+    let r = 24e-6;
+    let mut p = pair(r, 0.0, &t);
+    pin(&mut p, 0);
+    pin(&mut p, 1);
+    let w = 1000.0;
+    p.w[0] = -w;
+    p.w[1] = w;
+    let mut sys = bonded_system(p, &t, 0.01, 0.0);
+    let dt = 1e-9;
+    sys.settings.dt_s = dt;
+    let bp = sys.bond_params[0];
+    let mut s = CpuSolver::new(sys);
+    let n = 5000;
+    for _ in 0..n {
+        s.step().unwrap();
+    }
+    let dtheta = 2.0 * w * dt * n as f64;
+    // the increment of each step is w dt from the half-step velocity, so n steps have used n w dt
+    let dtheta_used = dtheta;
+    let m_expected = -bp.pb.kn_inertia_nm_rad * dtheta_used;
+    let m1 = s.sys.particles.moment[1];
+    assert!(rel(m1, m_expected) < 1e-9, "moment {m1} vs -kn_bar I dtheta {m_expected}");
+    assert!(rel(s.sys.particles.moment[0], -m_expected) < 1e-9);
+    assert!(s.sys.particles.fx[1].abs() < 1e-6 * m_expected.abs() / r, "no force in pure bending");
+    assert!(dtheta > 0.0);
+    // keep rotating until the parallel bond breaks in tension at sigma_c = |M| R / I
+    let mut ev = Vec::new();
+    for _ in 0..2_000_000 {
+        s.step().unwrap();
+        ev.extend(s.take_break_events().into_iter().filter(|e| e.part == BondPart::Parallel));
+        if !ev.is_empty() {
+            break;
+        }
+    }
+    assert_eq!(ev[0].mode, BreakMode::Tensile);
+    let steps = ev[0].step as f64 + 1.0; // steps are counted from 0
+    let m_break = bp.pb.kn_inertia_nm_rad * 2.0 * w * dt * steps;
+    let sigma = m_break * bp.pb.radius_m / bp.pb.inertia_m4;
+    assert!(rel(sigma, 3.0e8) < 1e-3, "broke at sigma {sigma}");
+    // geometry: I = 2/3 R^3 t, A = 2 R t
+    assert!(rel(bp.pb.inertia_m4, 2.0 / 3.0 * r.powi(3)) < 1e-12);
+    assert!(rel(bp.pb.area_m2, 2.0 * r) < 1e-12);
+}
+
+/// A head-on and an oblique collision of unbonded, frictionless disks without damping conserve
+/// kinetic energy (linear springs, leapfrog): after the contact the energy is back to its start.
+#[test]
+fn elastic_collision_conserves_energy() {
+    let t = table();
+    let r = 24e-6;
+    for (dy, label) in [(0.0, "head-on"), (0.6 * r, "oblique")] {
+        let mut p = pair(r, 2e-6, &t);
+        p.y[1] = dy;
+        p.friction[0] = 0.0;
+        p.friction[1] = 0.0;
+        p.vx[0] = 0.5;
+        p.vx[1] = -0.5;
+        let mut sys = bonded_system(p, &t, -1.0, 0.0); // gap ratio -1: no bonds
+        assert!(sys.bonds.is_empty());
+        let m = sys.particles.mass[0];
+        let kn = contact::series_stiffness(sys.particles.kn_ball[0], sys.particles.kn_ball[1]);
+        sys.settings.dt_s = 0.05 * (m / kn).sqrt();
+        let mut s = CpuSolver::new(sys);
+        let e0 = s.kinetic_energy();
+        let mut touched = false;
+        for _ in 0..20_000 {
+            s.step().unwrap();
+            let p = &s.sys.particles;
+            if p.fx[0] != 0.0 {
+                touched = true;
+            }
+        }
+        assert!(touched, "{label}: the disks never met");
+        let e1 = s.kinetic_energy();
+        assert!(rel(e1, e0) < 1e-3, "{label}: energy {e0} -> {e1}");
+        // momentum is conserved exactly up to rounding
+        let p = &s.sys.particles;
+        let px = p.mass[0] * p.vx[0] + p.mass[1] * p.vx[1];
+        assert!(px.abs() < 1e-12 * m, "{label}: momentum {px}");
+    }
+}
+
+/// An unbonded contact sheared at constant normal overlap: the shear force grows with slope ks and
+/// saturates at mu Fn (Coulomb slip).
+#[test]
+fn coulomb_slip_at_mu_fn() {
+    let t = table();
+    let r = 24e-6;
+    let overlap = 1e-7;
+    let mut p = pair(r, -overlap, &t);
+    pin(&mut p, 0);
+    pin(&mut p, 1);
+    p.vy[1] = 0.1; // slide j along +y (the tangent t = (0, 1) for n = +x)
+    let mut sys = bonded_system(p, &t, -1.0, 0.0);
+    sys.settings.dt_s = 1e-9;
+    let mut s = CpuSolver::new(sys);
+    let kn = contact::series_stiffness(s.sys.particles.kn_ball[0], s.sys.particles.kn_ball[1]);
+    let ks = kn / t.kappa;
+    let mu = 0.8;
+    let mut fy = Vec::new();
+    for _ in 0..5000 {
+        s.step().unwrap();
+        // the shear force in the contact frame (along t)
+        fy.push(s.contacts()[0].fs);
+    }
+    // early: elastic, slope -ks per unit tangential displacement (v dt per step)
+    let slope = (fy[20] - fy[10]) / (10.0 * 0.1 * 1e-9);
+    assert!(rel(-slope, ks) < 1e-6, "shear slope {slope} vs ks {ks}");
+    // late: slipping at mu Fn (Fn = kn U, the overlap is constant up to the tiny y drift)
+    let fs_end = fy.last().unwrap().abs();
+    let fn_now = kn * (2.0 * r - ((s.sys.particles.x[1] - s.sys.particles.x[0]).powi(2) + (s.sys.particles.y[1] - s.sys.particles.y[0]).powi(2)).sqrt());
+    // Fn here is from the positions after the last update (the step used those before it, the
+    // overlap drifting by about 1e-5 relative per step as j slides), hence 1e-4
+    assert!(rel(fs_end, mu * fn_now) < 1e-4, "slip force {fs_end} vs mu Fn {}", mu * fn_now);
+    let _ = parallel_bond::parallel_bond_geometry;
+}

@@ -1,0 +1,126 @@
+//! Bad input gives a clear error naming the file, line and field, and nothing is written.
+
+use gpu_dem::scene::{apply_overrides, find_field_line, load_scene, parse_scene};
+use std::path::PathBuf;
+
+fn tmp_scene(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-scene-errors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron"), dir.join("materials.ron")).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn err_of(name: &str, text: &str) -> gpu_dem::scene::SceneError {
+    let p = tmp_scene(name, text);
+    load_scene(p.to_str().unwrap(), &[], None).unwrap_err()
+}
+
+#[test]
+fn unknown_key_names_line() {
+    let e = err_of("unknown.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (mean_radius_m: 24e-6, radious_ratio: 1.1),\n)\n");
+    let s = e.to_string();
+    assert!(s.contains("unknown.ron:4"), "{s}");
+    assert!(s.contains("radious_ratio"), "{s}");
+}
+
+#[test]
+fn negative_radius_names_file_line_and_field() {
+    let e = err_of("neg.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (\n        mean_radius_m: -24e-6,\n    ),\n)\n");
+    assert_eq!(e.line, Some(5), "{e}");
+    assert_eq!(e.field.as_deref(), Some("specimen.mean_radius_m"));
+    assert!(e.to_string().contains("neg.ron:5: field `specimen.mean_radius_m`"), "{e}");
+}
+
+#[test]
+fn porosity_ratio_and_composition_ranges() {
+    let e = err_of("por.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (porosity: 1.2),\n)\n");
+    assert_eq!(e.field.as_deref(), Some("specimen.porosity"));
+    assert_eq!(e.line, Some(4));
+    let e = err_of("ratio.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (radius_ratio: 0.9),\n)\n");
+    assert_eq!(e.field.as_deref(), Some("specimen.radius_ratio"));
+    assert!(e.message.contains(">= 1"), "{e}");
+    let e = err_of("comp.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 90.0, wc_wt: 5.0),\n)\n");
+    assert_eq!(e.field.as_deref(), Some("composition.cox_wt"));
+    assert!(e.message.contains("sums to 95"), "{e}");
+    assert_eq!(e.line, Some(3));
+}
+
+#[test]
+fn missing_pair_in_material_table() {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-pair-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron")).unwrap();
+    // drop the two lines of the Ni-WC entry
+    let lines: Vec<&str> = m.lines().collect();
+    let k = lines.iter().position(|l| l.contains("\"Ni-WC\"")).unwrap();
+    let m2: String = lines.iter().enumerate().filter(|(i, _)| *i != k && *i != k + 1).map(|(_, l)| format!("{l}\n")).collect();
+    std::fs::write(dir.join("materials.ron"), &m2).unwrap();
+    std::fs::write(dir.join("s.ron"), "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))").unwrap();
+    let e = load_scene(dir.join("s.ron").to_str().unwrap(), &[], None).unwrap_err();
+    let s = e.to_string();
+    assert!(s.contains("materials.ron"), "{s}");
+    assert!(s.contains("field `pairs.Ni-WC`: missing pair Ni-WC"), "{s}");
+}
+
+#[test]
+fn reversed_pair_name_is_the_same_pair() {
+    let m = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron")).unwrap();
+    let mats: gpu_dem::material::Materials = ron::from_str(&m.replace("\"Co-WC\"", "\"WC-Co\"")).unwrap();
+    let t = mats.table().unwrap();
+    let t0: gpu_dem::material::Materials = ron::from_str(&m).unwrap();
+    assert_eq!(t, t0.table().unwrap());
+    use gpu_dem::material::{pair_index, Kind};
+    for a in Kind::ALL {
+        for b in Kind::ALL {
+            assert_eq!(pair_index(a, b), pair_index(b, a));
+        }
+    }
+}
+
+#[test]
+fn set_overrides_and_their_errors() {
+    let s = parse_scene("(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))", "inline").unwrap();
+    let s2 = apply_overrides(&s, &["bending.speed_m_s=0.05".into(), "specimen.packing=Hexagonal".into(), "seed=9".into()]).unwrap();
+    assert_eq!(s2.bending.speed_m_s, 0.05);
+    assert_eq!(s2.seed, 9);
+    assert_eq!(s2.specimen.packing, gpu_dem::scene::Packing::Hexagonal);
+    let e = apply_overrides(&s, &["bending.sped=1".into()]).unwrap_err();
+    assert!(e.to_string().contains("unknown field `sped`"), "{e}");
+    assert!(e.to_string().contains("--set bending.sped=1"), "{e}");
+    let e = apply_overrides(&s, &["bending.speed_m_s=fast".into()]).unwrap_err();
+    assert!(e.to_string().contains("--set"), "{e}");
+    let e = apply_overrides(&s, &["nonsense".into()]).unwrap_err();
+    assert!(e.to_string().contains("path=value"), "{e}");
+    // a --set value out of range is caught by validation
+    let p = tmp_scene("ok.ron", "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))");
+    let e = load_scene(p.to_str().unwrap(), &["solver.damping=1.5".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("solver.damping"));
+}
+
+#[test]
+fn field_line_lookup() {
+    let text = "(\n  a: (x: 1),\n  b: (\n    x: 2,\n  ),\n)";
+    assert_eq!(find_field_line(text, "b.x"), Some(4));
+    assert_eq!(find_field_line(text, "a.x"), Some(2));
+}
+
+#[test]
+fn bad_scene_writes_nothing() {
+    let p = tmp_scene("bad.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (porosity: -1.0),\n)\n");
+    let out = std::env::temp_dir().join(format!("gpu-dem-bad-out-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .args(["specimen", "--scene", p.to_str().unwrap(), "--resolution", "coarse", "--quiet", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!st.status.success());
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(err.contains("bad.ron:4") && err.contains("specimen.porosity"), "{err}");
+    assert!(!out.exists(), "output written despite the error");
+    // a bad flag too
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem")).args(["bending", "--resolution", "tiny"]).output().unwrap();
+    assert!(!st.status.success());
+    assert!(String::from_utf8_lossy(&st.stderr).contains("tiny"));
+}
