@@ -29,7 +29,13 @@ fn hex_system(n_target: usize) -> System {
         bonds: b,
         bond_params: bp,
         walls: Vec::new(),
-        settings: Settings { damping: 0.7, dt_s: 1e-8, skin_m: 0.3 * r, kappa: ls.table.kappa, gravity_y: 0.0 },
+        settings: Settings {
+            damping: 0.7,
+            dt_s: 1e-8,
+            skin_m: 0.3 * r,
+            kappa: ls.table.kappa,
+            gravity_y: 0.0,
+        },
         step: 0,
         time_s: 0.0,
     };
@@ -44,7 +50,11 @@ fn hex_system(n_target: usize) -> System {
 }
 
 fn main() {
-    let max_n: usize = std::env::var("GPU_STEP_MAX_N").ok().and_then(|s| s.parse::<f64>().ok()).map(|v| v as usize).unwrap_or(1_000_000);
+    let max_n: usize = std::env::var("GPU_STEP_MAX_N")
+        .ok()
+        .and_then(|s| s.parse::<f64>().ok())
+        .map(|v| v as usize)
+        .unwrap_or(1_000_000);
     let steps: u64 = std::env::var("GPU_STEP_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(200);
     let ctx = match open_device(false) {
         Ok(c) => Arc::new(c),
@@ -55,7 +65,14 @@ fn main() {
     };
     let label = ctx.describe();
     let software = ctx.info.device_type == wgpu::DeviceType::Cpu;
-    println!("gpu_step on {label}{}", if software { " -- software adapter: correctness figures, not GPU performance" } else { "" });
+    println!(
+        "gpu_step on {label}{}",
+        if software {
+            " -- software adapter: correctness figures, not GPU performance"
+        } else {
+            ""
+        }
+    );
     println!("{:>9} {:>9} {:>7} {:>10} {:>16}", "particles", "bonds", "steps", "seconds", "particle-steps/s");
     for n in [1_000usize, 10_000, 100_000, 1_000_000] {
         if n > max_n {

@@ -127,11 +127,28 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
 }
 
 /// Chooses the solver factory for `--backend`; returns it with a line saying what was chosen.
+/// `auto` takes a hardware GPU when one is present and the CPU path otherwise; `gpu` takes any
+/// wgpu adapter, software ones (lavapipe) included.
 pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>, String)> {
+    use crate::solver::gpu;
+    let gpu_factory = |require_hardware: bool| -> Result<(Box<job::SolverFactory>, String)> {
+        let ctx = std::sync::Arc::new(gpu::open_device(require_hardware).map_err(|e| anyhow::anyhow!("--backend gpu: {e}"))?);
+        let name = ctx.describe();
+        let f = move |sys: crate::state::System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
+            Ok(Box::new(gpu::GpuSolver::with_context(ctx.clone(), sys, gpu::GpuOptions::default())?))
+        };
+        Ok((Box::new(f), name))
+    };
     match choice {
         BackendChoice::Cpu => Ok((Box::new(job::cpu_factory), "cpu (reference path)".into())),
-        BackendChoice::Auto => Ok((Box::new(job::cpu_factory), "cpu (auto: no GPU backend in this build)".into())),
-        BackendChoice::Gpu => anyhow::bail!("--backend gpu: the GPU backend is not available in this build"),
+        BackendChoice::Gpu => gpu_factory(false),
+        BackendChoice::Auto => {
+            if gpu::hardware_gpu_available() {
+                gpu_factory(true)
+            } else {
+                Ok((Box::new(job::cpu_factory), "cpu (auto: no hardware GPU found)".into()))
+            }
+        }
     }
 }
 

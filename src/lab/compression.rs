@@ -28,7 +28,8 @@ pub fn add_platens(sys: &mut System, friction: f64) -> CompressionGeometry {
 }
 
 /// Strain-gauge probe: the distance between the mean heights of the particles in a top band and
-/// a bottom band (each two mean diameters thick), as an extensometer on the specimen would read
+/// a bottom band (centres 3 to 7 mean radii from the specimen's top and bottom, clear of the
+/// layer the platens load point by point), as an extensometer on the specimen would read
 /// it, so that platen-contact compliance does not enter E. Its displacement is scaled to the
 /// specimen height: `(shortening of the gauge length) * H / L_gauge`, so strain = displacement / H.
 pub struct GaugeProbe {
@@ -43,8 +44,8 @@ impl GaugeProbe {
         let p = &sys.particles;
         let b = sys.bounds();
         let rmean = p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
-        let top: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] > b[3] - 4.0 * rmean).collect();
-        let bottom: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] < b[1] + 4.0 * rmean).collect();
+        let top: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] > b[3] - 7.0 * rmean && p.y[i] < b[3] - 3.0 * rmean).collect();
+        let bottom: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] < b[1] + 7.0 * rmean && p.y[i] > b[1] + 3.0 * rmean).collect();
         let mut gp = GaugeProbe { top, bottom, gauge0: 0.0, height: g.height_m };
         gp.gauge0 = gp.gauge(sys);
         gp
@@ -86,7 +87,7 @@ pub fn evaluate(run: &LoadingRun, g: &CompressionGeometry, compliance_per_gpa: f
         e_gpa: measure::apparent_modulus_gpa(e, compliance_per_gpa),
         peak_force_n: pk.force_n,
         strain_at_peak: pk.displacement_m / g.height_m,
-        e_definition: "secant modulus at 50% of the peak stress (pre-peak) of platen stress against specimen strain; strain from a gauge between the mean heights of the top and bottom particle bands (4 mean radii each)".into(),
+        e_definition: "secant modulus at 50% of the peak stress (pre-peak) of platen stress against specimen strain; strain from a gauge between the mean heights of two particle bands 3 to 7 mean radii inside the top and bottom faces".into(),
     }
 }
 

@@ -1,6 +1,7 @@
 //! Solvers: the CPU reference path (`cpu`) and the WGSL/wgpu path (`gpu`), behind one trait.
 
 pub mod cpu;
+pub mod gpu;
 pub mod grid;
 
 use crate::state::{BreakEvent, System};

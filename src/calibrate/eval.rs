@@ -1,0 +1,318 @@
+//! The evaluation layer: simulated TRS / UCS / E of compositions at a parameter point, averaged
+//! over specimen seeds, run in parallel.
+//!
+//! * Specimens are built once per (geometry, composition, test, seed) with the *reference*
+//!   materials of the evaluator and cached; a parameter point only re-assigns particle properties
+//!   (`Particles::set_kind`) and bond parameters (`state::bond_params`) on that geometry. Every
+//!   point therefore sees the same specimens (common random numbers), and genesis is paid once.
+//!   Scene overrides that change the geometry (`specimen.*`, `bending.length_m`, ...,
+//!   `extensions.additive_*`) are part of the cache key, so they are free parameters too.
+//! * Results are cached by the inputs that can change them (the material entries of the kinds
+//!   present in the composition, the overrides, composition, test, seed), so re-evaluating a
+//!   composition whose materials did not change costs nothing.
+//! * Jobs (point x composition x test x seed) run on a rayon pool, each on a single-threaded
+//!   `CpuSolver`.
+
+use super::params::ParamSet;
+use crate::lab::job::{self, Test};
+use crate::material::{Composition, Kind, Materials, PAIR_NAMES};
+use crate::measured::Property;
+use crate::scene::{apply_overrides, LoadedScene, Resolution};
+use crate::solver::cpu::CpuSolver;
+use crate::specimen::{self, Specimen, SpecimenShape};
+use crate::state::{bond_params, BondScale, System};
+use serde::Serialize;
+use std::collections::{BTreeMap, HashMap};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// Which test gives a property: TRS from bending; UCS and E from compression (the paper's E_c;
+/// see docs/CALIBRATION.md for why not the bending E).
+pub fn test_of(p: Property) -> Test {
+    match p {
+        Property::Trs => Test::Bending,
+        Property::Ucs | Property::E => Test::Compression,
+    }
+}
+
+/// Settings of an evaluator.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalSettings {
+    pub resolution: Resolution,
+    /// Specimen seeds; every point uses all of them (common random numbers).
+    pub seeds: Vec<u64>,
+    /// Worker threads (jobs in parallel).
+    pub threads: usize,
+}
+
+/// A composition to evaluate and the properties wanted.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Case {
+    pub name: String,
+    pub composition: Composition,
+    pub properties: Vec<Property>,
+}
+
+/// Mean and seed spread of one simulated property.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PropStats {
+    pub mean: f64,
+    /// Sample standard deviation over the seeds (0 with one seed).
+    pub seed_std: f64,
+    /// Standard error of the mean, seed_std / sqrt(n).
+    pub std_error: f64,
+    pub values: Vec<f64>,
+}
+
+impl PropStats {
+    pub fn from_values(values: Vec<f64>) -> PropStats {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n.max(1.0);
+        let var = if values.len() > 1 { values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        let sd = var.sqrt();
+        PropStats { mean, seed_std: sd, std_error: sd / n.max(1.0).sqrt(), values }
+    }
+}
+
+/// Result of one case at one point.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CaseResult {
+    pub name: String,
+    pub composition: Composition,
+    pub properties: BTreeMap<Property, PropStats>,
+    /// Set when a job failed (the point is then unusable).
+    pub error: Option<String>,
+}
+
+/// Output of one job: strength (MPa) and E (GPa) of a test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct JobValues {
+    strength_mpa: f64,
+    e_gpa: f64,
+}
+
+type SpecimenCell = Arc<OnceLock<Result<Arc<Specimen>, String>>>;
+type ResultCell = Arc<OnceLock<Result<JobValues, String>>>;
+
+/// Runs simulations for the calibration.
+pub struct Evaluator {
+    /// Base scene (fixed `--set` overrides applied); its composition is replaced per case.
+    pub base: LoadedScene,
+    /// Materials used to build the cached specimens (the calibration's start).
+    pub reference: Materials,
+    pub settings: EvalSettings,
+    pool: rayon::ThreadPool,
+    specimens: Mutex<HashMap<String, SpecimenCell>>,
+    results: Mutex<HashMap<String, ResultCell>>,
+    sims: AtomicUsize,
+    sim_seconds: Mutex<f64>,
+}
+
+fn shape_of(t: Test) -> SpecimenShape {
+    match t {
+        Test::Bending => SpecimenShape::Bending,
+        Test::Compression => SpecimenShape::Compression,
+    }
+}
+
+fn test_name(t: Test) -> &'static str {
+    match t {
+        Test::Bending => "bending",
+        Test::Compression => "compression",
+    }
+}
+
+/// Kinds present in a composition.
+fn kinds_of(c: &Composition) -> Vec<Kind> {
+    let mut k = vec![Kind::Co];
+    if c.wc_wt > 0.0 {
+        k.push(Kind::WC);
+    }
+    if c.ni_wt > 0.0 {
+        k.push(Kind::Ni);
+    }
+    k
+}
+
+/// The material entries that can matter for a composition, as JSON.
+fn relevant_materials(m: &Materials, c: &Composition) -> serde_json::Value {
+    let kinds = kinds_of(c);
+    let mut parts = serde_json::Map::new();
+    for k in &kinds {
+        parts.insert(k.name().into(), serde_json::to_value(m.particles.get(k.name())).unwrap());
+    }
+    let mut pairs = serde_json::Map::new();
+    for (idx, name) in PAIR_NAMES.iter().enumerate() {
+        let (a, b) = name.split_once('-').unwrap();
+        let (a, b) = (Kind::parse(a).unwrap(), Kind::parse(b).unwrap());
+        if kinds.contains(&a) && kinds.contains(&b) {
+            let p = m.find_pair(a, b);
+            pairs.insert(PAIR_NAMES[idx].into(), serde_json::to_value(p).unwrap());
+        }
+    }
+    serde_json::json!({"particles": parts, "pairs": pairs, "kappa": m.contact_stiffness_ratio, "kappa_bar": m.parallel_bond_stiffness_ratio, "lambda": m.parallel_bond_radius_multiplier})
+}
+
+/// Re-applies the material table and the interface extension of a scene to a built specimen.
+pub fn apply_materials(sys: &mut System, ls: &LoadedScene) {
+    let t = &ls.table;
+    for i in 0..sys.particles.len() {
+        let k = Kind::from_index(sys.particles.kind[i]);
+        sys.particles.set_kind(i, k, t);
+    }
+    let e = &ls.scene.extensions.interface_strength_factor;
+    let scale = BondScale { wc: e.wc, ni: e.ni };
+    let p = &sys.particles;
+    for (b, bp) in sys.bonds.iter().zip(sys.bond_params.iter_mut()) {
+        *bp = bond_params(p, b.i as usize, b.j as usize, t, &scale);
+    }
+    let mean_r = ls.scene.specimen.mean_radius_m;
+    let _ = mean_r;
+    sys.settings.kappa = t.kappa;
+    sys.settings.damping = ls.scene.solver.damping;
+}
+
+impl Evaluator {
+    /// A new evaluator on `settings.threads` worker threads.
+    pub fn new(base: LoadedScene, reference: Materials, settings: EvalSettings) -> anyhow::Result<Evaluator> {
+        anyhow::ensure!(!settings.seeds.is_empty(), "at least one seed is needed");
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(settings.threads.max(1)).build()?;
+        Ok(Evaluator { base, reference, settings, pool, specimens: Mutex::new(HashMap::new()), results: Mutex::new(HashMap::new()), sims: AtomicUsize::new(0), sim_seconds: Mutex::new(0.0) })
+    }
+
+    /// Simulations run so far (cache hits not counted).
+    pub fn simulations(&self) -> usize {
+        self.sims.load(Ordering::Relaxed)
+    }
+    /// Sum of the wall time of all simulations (genesis included), s.
+    pub fn simulated_seconds(&self) -> f64 {
+        *self.sim_seconds.lock().unwrap()
+    }
+
+    /// The scene of a case at a point (composition replaced, overrides applied, materials set).
+    pub fn scene_for(&self, ps: &ParamSet, case_name: &str, c: &Composition) -> Result<LoadedScene, String> {
+        let mut scene = self.base.scene.clone();
+        scene.composition = *c;
+        scene.name = case_name.to_string();
+        let scene = apply_overrides(&scene, &ps.override_strings()).map_err(|e| e.to_string())?;
+        scene.validate().map_err(|(f, m)| format!("scene of {case_name}: field `{f}`: {m}"))?;
+        let table = ps.materials.table().map_err(|(f, m)| format!("materials: field `{f}`: {m}"))?;
+        Ok(LoadedScene { scene, path: self.base.path.clone(), materials: ps.materials.clone(), table })
+    }
+
+    fn geometry_key(ls: &LoadedScene, test: Test, res: Resolution, seed: u64) -> String {
+        let s = &ls.scene;
+        let dims = match test {
+            Test::Bending => serde_json::json!([s.bending.length_m, s.bending.height_m]),
+            Test::Compression => serde_json::json!([s.compression.width_m, s.compression.height_m]),
+        };
+        serde_json::json!({
+            "specimen": s.specimen, "composition": s.composition, "count": s.count_convention, "dims": dims,
+            "porosity_ext": s.extensions.additive_porosity_per_wt, "cluster": s.extensions.additive_cluster_size,
+            "test": test_name(test), "res": res.name(), "seed": seed,
+        })
+        .to_string()
+    }
+
+    fn specimen(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<Arc<Specimen>, String> {
+        let key = Self::geometry_key(ls, test, self.settings.resolution, seed);
+        let cell = self.specimens.lock().unwrap().entry(key).or_default().clone();
+        cell.get_or_init(|| {
+            let mut gls = ls.clone();
+            gls.materials = self.reference.clone();
+            gls.table = self.reference.table().map_err(|(f, m)| format!("reference materials: `{f}`: {m}"))?;
+            specimen::build(&gls, shape_of(test), self.settings.resolution, seed).map(Arc::new).map_err(|e| e.to_string())
+        })
+        .clone()
+    }
+
+    fn run_one(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<JobValues, String> {
+        let key = serde_json::json!({
+            "materials": relevant_materials(&ls.materials, &ls.scene.composition),
+            "scene": ls.scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
+        })
+        .to_string();
+        let cell = self.results.lock().unwrap().entry(key).or_default().clone();
+        cell.get_or_init(|| {
+            let t0 = std::time::Instant::now();
+            let sp = self.specimen(ls, test, seed)?;
+            let mut sys = sp.system.clone();
+            apply_materials(&mut sys, ls);
+            let factory = |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> { Ok(Box::new(CpuSolver::with_threads(sys, Some(1)))) };
+            let out = job::run_on_specimen(ls, test, sys, sp.stats.clone(), &factory, true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name));
+            self.sims.fetch_add(1, Ordering::Relaxed);
+            *self.sim_seconds.lock().unwrap() += t0.elapsed().as_secs_f64();
+            let out = out?;
+            let v = JobValues { strength_mpa: out.measured.strength_mpa(), e_gpa: out.measured.e_gpa() };
+            if !(v.strength_mpa.is_finite() && v.strength_mpa > 0.0) {
+                return Err(format!("{} of {} (seed {seed}): no finite strength", test_name(test), ls.scene.name));
+            }
+            Ok(v)
+        })
+        .clone()
+    }
+
+    /// Evaluates every case at every point; `out[point][case]`.
+    pub fn evaluate(&self, points: &[ParamSet], cases: &[Case]) -> Vec<Vec<CaseResult>> {
+        use rayon::prelude::*;
+        // scenes per (point, case)
+        let scenes: Vec<Vec<Result<LoadedScene, String>>> = points.iter().map(|ps| cases.iter().map(|c| self.scene_for(ps, &c.name, &c.composition)).collect()).collect();
+        let mut jobs: Vec<(usize, usize, Test, u64)> = Vec::new();
+        for (pi, _) in points.iter().enumerate() {
+            for (ci, c) in cases.iter().enumerate() {
+                let mut tests: Vec<Test> = c.properties.iter().map(|p| test_of(*p)).collect();
+                tests.dedup();
+                if tests.len() == 2 && tests[0] == tests[1] {
+                    tests.pop();
+                }
+                // bending first: the long jobs start early
+                tests.sort_by_key(|t| if *t == Test::Bending { 0 } else { 1 });
+                tests.dedup();
+                for t in tests {
+                    for &s in &self.settings.seeds {
+                        jobs.push((pi, ci, t, s));
+                    }
+                }
+            }
+        }
+        jobs.sort_by_key(|j| if j.2 == Test::Bending { 0 } else { 1 });
+        let results: Vec<Result<JobValues, String>> = self.pool.install(|| {
+            jobs.par_iter()
+                .with_max_len(1)
+                .map(|&(pi, ci, t, s)| match &scenes[pi][ci] {
+                    Ok(ls) => self.run_one(ls, t, s),
+                    Err(e) => Err(e.clone()),
+                })
+                .collect()
+        });
+        let mut out = Vec::new();
+        for (pi, _) in points.iter().enumerate() {
+            let mut row = Vec::new();
+            for (ci, c) in cases.iter().enumerate() {
+                let mut error = None;
+                let mut props = BTreeMap::new();
+                for p in &c.properties {
+                    let t = test_of(*p);
+                    let mut vals = Vec::new();
+                    for (k, j) in jobs.iter().enumerate() {
+                        if j.0 == pi && j.1 == ci && j.2 == t {
+                            match &results[k] {
+                                Ok(v) => vals.push(match p {
+                                    Property::Trs | Property::Ucs => v.strength_mpa,
+                                    Property::E => v.e_gpa,
+                                }),
+                                Err(e) => error = Some(e.clone()),
+                            }
+                        }
+                    }
+                    if !vals.is_empty() {
+                        props.insert(*p, PropStats::from_values(vals));
+                    }
+                }
+                row.push(CaseResult { name: c.name.clone(), composition: c.composition, properties: props, error });
+            }
+            out.push(row);
+        }
+        out
+    }
+}

@@ -1,0 +1,654 @@
+//! Calibration (inversion) of the micro-parameters against measured TRS / UCS / E, validation on
+//! held-out compositions and prediction of new ones. See docs/CALIBRATION.md.
+//!
+//! Layers:
+//! * [`params`]: named parameters (material entries and arbitrary numeric scene values) and ties;
+//! * [`eval`]: the evaluator (cached specimens, common random numbers, parallel jobs);
+//! * [`optim`]: Levenberg-Marquardt and Nelder-Mead over log-parameters;
+//! * this module: the paper's stepwise plan (R1..R4) and the joint fit, validation, prediction;
+//! * [`report`]: materials file, JSON, Markdown and PNG outputs; [`cli`]: the commands.
+
+pub mod cli;
+pub mod eval;
+pub mod optim;
+pub mod params;
+pub mod report;
+
+use crate::material::{pair_index, Composition, Kind, Materials};
+use crate::measured::{same_composition, MeasuredRow, MeasuredSet, Property, SimulatedRow};
+use eval::{Case, CaseResult, Evaluator};
+use optim::{OptOptions, OptResult};
+use params::{apply_ties, Param, ParamSet, Tie};
+use serde::Serialize;
+
+/// How the parameters are fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Strategy {
+    /// The paper's sequence: R1 (Co, Co-Co, parallel bond) on CoX100, R2 (WC, Co-WC, WC-WC) on
+    /// CoX-WC, R3 (Ni, Co-Ni, Ni-Ni) on CoX-Ni, R4 (Ni-WC) on CoX-WC-Ni.
+    Stepwise,
+    /// All free parameters at once on all calibration data.
+    Joint,
+}
+
+/// Which optimiser.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Optimizer {
+    /// Levenberg-Marquardt on the z-scores (finite-difference Jacobian + Broyden updates).
+    Lm,
+    /// Nelder-Mead simplex on the sum of squared z-scores.
+    NelderMead,
+}
+
+/// The Table 8 compositions (validation in the paper), held out of fitting by default.
+pub const PAPER_HOLD_OUT: [&str; 2] = ["CoX90-WC5-Ni5", "CoX80-WC10-Ni10"];
+
+/// Configuration of a calibration.
+#[derive(Debug, Clone)]
+pub struct CalibrationConfig {
+    pub strategy: Strategy,
+    pub optimizer: Optimizer,
+    pub opt: OptOptions,
+    /// Compositions (by the file's name or by the label `CoX90-WC5-Ni5`) never used in fitting.
+    pub hold_out: Vec<String>,
+    /// Extra free parameters (e.g. `Param::Scene("extensions.interface_strength_factor.wc")`),
+    /// with the step that fits them in the stepwise strategy (None: the last step with data).
+    pub extra_free: Vec<(Param, Option<String>)>,
+    /// Relative sigma used where a row has no (or a zero) standard deviation.
+    pub std_fallback_rel: f64,
+    /// Also simulate every calibration composition at the start parameters (the "before" column).
+    pub baseline: bool,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        CalibrationConfig {
+            strategy: Strategy::Stepwise,
+            optimizer: Optimizer::Lm,
+            opt: OptOptions::default(),
+            hold_out: PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
+            extra_free: Vec::new(),
+            std_fallback_rel: 0.05,
+            baseline: true,
+        }
+    }
+}
+
+/// A calibration target.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Target {
+    pub composition_name: String,
+    pub composition: Composition,
+    pub property: Property,
+    pub mean: f64,
+    pub std: Option<f64>,
+    /// The weight's sigma: std, or `std_fallback_rel x mean` where std is missing or zero.
+    pub sigma: f64,
+}
+
+impl Target {
+    fn from_row(r: &MeasuredRow, fallback: f64) -> Target {
+        let sigma = match r.std {
+            Some(s) if s > 0.0 => s,
+            _ => fallback * r.mean,
+        };
+        Target { composition_name: r.composition_name.clone(), composition: r.composition, property: r.property, mean: r.mean, std: r.std, sigma }
+    }
+}
+
+/// A held parameter and why.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Held {
+    pub parameter: String,
+    pub reason: String,
+}
+
+/// One step of a plan.
+#[derive(Debug, Clone)]
+pub struct StepPlan {
+    pub name: String,
+    pub description: String,
+    pub targets: Vec<Target>,
+    pub free: Vec<Param>,
+    pub held: Vec<Held>,
+    /// Ties applied while fitting (held parameters that follow the free ones).
+    pub ties: Vec<Tie>,
+    /// Ties applied before the step (its parameters start at start x ratios fitted so far); they
+    /// are the final values when the step has no data.
+    pub init_ties: Vec<Tie>,
+}
+
+/// Which step a composition belongs to: R1 CoX only, R2 with WC, R3 with Ni, R4 with both.
+pub fn step_of(c: &Composition) -> usize {
+    match (c.wc_wt > 0.0, c.ni_wt > 0.0) {
+        (false, false) => 0,
+        (true, false) => 1,
+        (false, true) => 2,
+        (true, true) => 3,
+    }
+}
+
+fn cb(a: Kind, b: Kind) -> Param {
+    Param::ContactBondStrength(pair_index(a, b))
+}
+
+/// Is `name` one of the hold-out entries (by name or by label)?
+pub fn is_held_out(hold_out: &[String], name: &str, c: &Composition) -> bool {
+    hold_out.iter().any(|h| h == name || *h == c.label())
+}
+
+/// The paper's stepwise plan for the calibration rows (hold-outs already removed).
+pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
+    use Kind::*;
+    let mut steps = Vec::new();
+    let defs: [(&str, &str); 4] = [
+        ("R1", "Co particle, Co-Co contact bond and the parallel bond shared by all pairs, on CoX100"),
+        ("R2", "WC particle, Co-WC and WC-WC contact bonds, on the CoX-WC compositions"),
+        ("R3", "Ni particle, Co-Ni and Ni-Ni contact bonds, on the CoX-Ni compositions"),
+        ("R4", "Ni-WC contact bond, on the CoX-WC-Ni compositions"),
+    ];
+    // (parameter, properties that identify it)
+    let strength = [Property::Trs, Property::Ucs];
+    for (k, (name, desc)) in defs.iter().enumerate() {
+        let targets: Vec<Target> = rows.iter().filter(|r| step_of(&r.composition) == k).map(|r| Target::from_row(r, fallback)).collect();
+        let props: Vec<Property> = targets.iter().map(|t| t.property).collect();
+        let has = |ps: &[Property]| ps.iter().any(|p| props.contains(p));
+        let mut free = Vec::new();
+        let mut held = Vec::new();
+        let mut ties = Vec::new();
+        let mut init_ties = Vec::new();
+        let mut cand = |p: Param, by: &[Property], why_missing: &str, free: &mut Vec<Param>, held: &mut Vec<Held>| {
+            if has(by) {
+                free.push(p);
+            } else {
+                held.push(Held { parameter: p.name(), reason: why_missing.into() });
+            }
+        };
+        match k {
+            0 => {
+                cand(cb(Co, Co), &[Property::Trs], "no TRS of CoX100 in the calibration data", &mut free, &mut held);
+                cand(Param::ParallelBondStrength, &[Property::Ucs], "no UCS of CoX100 in the calibration data", &mut free, &mut held);
+                cand(Param::ParticleModulus(Co), &[Property::E], "no E of CoX100 in the calibration data", &mut free, &mut held);
+                held.push(Held {
+                    parameter: Param::ParallelBondModulus.name(),
+                    reason: "not identified by R1's data: E, TRS and UCS of CoX100 fix a stiffness scale, a strength scale and the tensile/compressive strength ratio; how the stiffness splits between the particle contacts (E_c) and the parallel bonds (E_bar, about 9% of a bond's normal stiffness at Table 6 values) would need a fourth measurement (e.g. Poisson's ratio), so E_bar keeps its start value and the Co modulus carries E".into(),
+                });
+            }
+            1 => {
+                init_ties.push(Tie::new(Param::ParticleModulus(WC), &[Param::ParticleModulus(Co)], "start: paper value x the Co modulus ratio of R1"));
+                init_ties.push(Tie::new(cb(Co, WC), &[cb(Co, Co)], "start: paper value x the Co-Co strength ratio of R1"));
+                init_ties.push(Tie::new(cb(WC, WC), &[cb(Co, Co)], "start: paper value x the Co-Co strength ratio of R1"));
+                cand(cb(Co, WC), &strength, "no TRS or UCS of a CoX-WC composition in the calibration data", &mut free, &mut held);
+                cand(Param::ParticleModulus(WC), &[Property::E], "no E of a CoX-WC composition in the calibration data", &mut free, &mut held);
+                let t = Tie::new(cb(WC, WC), &[cb(Co, WC)], "WC-WC bonds are at most 1.9% of all bonds (Table 1: 10 wt% WC), too few for TRS/UCS/E to identify their strength; it keeps the paper's WC-WC/Co-WC ratio");
+                held.push(Held { parameter: t.target.name(), reason: t.reason.clone() });
+                ties.push(t);
+            }
+            2 => {
+                init_ties.push(Tie::new(Param::ParticleModulus(Ni), &[Param::ParticleModulus(Co)], "paper value x the Co modulus ratio of R1"));
+                init_ties.push(Tie::new(cb(Co, Ni), &[cb(Co, Co)], "paper value x the Co-Co strength ratio of R1"));
+                init_ties.push(Tie::new(cb(Ni, Ni), &[cb(Co, Co)], "paper value x the Co-Co strength ratio of R1"));
+                cand(cb(Co, Ni), &strength, "no TRS or UCS of a CoX-Ni composition in the calibration data", &mut free, &mut held);
+                cand(Param::ParticleModulus(Ni), &[Property::E], "no E of a CoX-Ni composition in the calibration data", &mut free, &mut held);
+                let t = Tie::new(cb(Ni, Ni), &[cb(Co, Ni)], "Ni-Ni bonds are a few per cent of all bonds at most, too few to be identified; it keeps the paper's Ni-Ni/Co-Ni ratio");
+                held.push(Held { parameter: t.target.name(), reason: t.reason.clone() });
+                ties.push(t);
+            }
+            _ => {
+                init_ties.push(Tie::new(cb(Ni, WC), &[cb(Co, WC), cb(Co, Ni)], "paper value x the geometric mean of the Co-WC and Co-Ni strength ratios"));
+                cand(cb(Ni, WC), &[Property::Trs, Property::Ucs, Property::E], "no data of a CoX-WC-Ni composition in the calibration data", &mut free, &mut held);
+            }
+        }
+        if targets.is_empty() {
+            held.clear();
+            for t in &init_ties {
+                held.push(Held { parameter: t.target.name(), reason: format!("no calibration data for this step: {}", t.reason) });
+            }
+            free.clear();
+            ties.clear();
+        }
+        steps.push(StepPlan { name: name.to_string(), description: desc.to_string(), targets, free, held, ties, init_ties });
+    }
+    steps
+}
+
+/// Summary of one step's optimisation.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepOutcome {
+    pub name: String,
+    pub description: String,
+    pub compositions: Vec<String>,
+    pub targets: usize,
+    pub free: Vec<String>,
+    pub held: Vec<Held>,
+    pub fitted: bool,
+    pub note: String,
+    pub iterations: usize,
+    /// Parameter points evaluated.
+    pub evaluations: usize,
+    pub objective_start: f64,
+    pub objective_end: f64,
+    pub stop_reason: String,
+    pub simulations: usize,
+    pub wall_seconds: f64,
+    /// Every evaluated point: log-ratio to the step's start and the z-scores.
+    pub trace: Vec<optim::TracePoint>,
+}
+
+/// One composition and property: measured against simulated.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub composition: String,
+    pub cox_wt: f64,
+    pub wc_wt: f64,
+    pub ni_wt: f64,
+    pub property: Property,
+    pub measured: f64,
+    pub measured_std: Option<f64>,
+    pub sigma: f64,
+    pub simulated: f64,
+    /// Standard deviation of the simulated value over the seeds.
+    pub seed_std: f64,
+    pub seed_values: Vec<f64>,
+    pub error_pct: f64,
+    /// (simulated - measured) / sigma.
+    pub z: f64,
+    pub within_10pct: bool,
+    /// |z| <= 1 (only where the file gives a standard deviation).
+    pub within_1std: Option<bool>,
+    /// At the start parameters (calibration only, when the baseline was run).
+    pub start_simulated: Option<f64>,
+    /// A published simulated value (the paper's PFC2D), when given.
+    pub reference_simulated: Option<f64>,
+    pub reference_error_pct: Option<f64>,
+    pub step: String,
+}
+
+/// A parameter before and after.
+#[derive(Debug, Clone, Serialize)]
+pub struct ParamChange {
+    pub parameter: String,
+    pub before: f64,
+    pub after: f64,
+    pub ratio: f64,
+    pub status: String,
+}
+
+/// A finished calibration.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    pub strategy: Strategy,
+    pub optimizer: Optimizer,
+    pub measured_file: String,
+    pub settings: eval::EvalSettings,
+    pub scene: String,
+    pub scene_sets: Vec<String>,
+    pub hold_out: Vec<String>,
+    /// Compositions used in fitting (validate predicts the others).
+    pub fit_compositions: Vec<String>,
+    pub steps: Vec<StepOutcome>,
+    pub targets: Vec<Comparison>,
+    pub parameters: Vec<ParamChange>,
+    pub simulations: usize,
+    pub simulated_seconds: f64,
+    pub wall_seconds: f64,
+    pub notes: Vec<String>,
+    #[serde(skip)]
+    pub start: ParamSet,
+    #[serde(skip)]
+    pub result: ParamSet,
+}
+
+/// Cases (one per composition) for a list of targets.
+pub fn cases_for(targets: &[Target]) -> Vec<Case> {
+    let mut cases: Vec<Case> = Vec::new();
+    for t in targets {
+        match cases.iter_mut().find(|c| same_composition(&c.composition, &t.composition)) {
+            Some(c) => {
+                if !c.properties.contains(&t.property) {
+                    c.properties.push(t.property)
+                }
+            }
+            None => cases.push(Case { name: t.composition_name.clone(), composition: t.composition, properties: vec![t.property] }),
+        }
+    }
+    cases
+}
+
+/// Looks up a simulated property of a target in case results.
+pub fn lookup<'a>(results: &'a [CaseResult], c: &Composition, p: Property) -> Option<&'a eval::PropStats> {
+    results.iter().find(|r| same_composition(&r.composition, c)).and_then(|r| r.properties.get(&p))
+}
+
+/// z-scores of targets from case results (None if any is missing or a job failed).
+fn residuals(targets: &[Target], results: &[CaseResult]) -> Option<Vec<f64>> {
+    if results.iter().any(|r| r.error.is_some()) {
+        return None;
+    }
+    targets.iter().map(|t| lookup(results, &t.composition, t.property).map(|s| (s.mean - t.mean) / t.sigma)).collect()
+}
+
+/// The parameters a plan touches, in a stable order (for the before/after table).
+fn all_params() -> Vec<Param> {
+    let mut v = vec![Param::ParticleModulus(Kind::Co), Param::ParticleModulus(Kind::WC), Param::ParticleModulus(Kind::Ni)];
+    for i in 0..6 {
+        v.push(Param::ContactBondStrength(i));
+    }
+    v.push(Param::ParallelBondModulus);
+    v.push(Param::ParallelBondStrength);
+    v
+}
+
+/// Builds one comparison row.
+pub fn compare(t: &Target, sim: Option<&eval::PropStats>, start: Option<f64>, reference: Option<f64>, step: &str) -> Comparison {
+    let (simulated, seed_std, seed_values) = match sim {
+        Some(s) => (s.mean, s.seed_std, s.values.clone()),
+        None => (f64::NAN, f64::NAN, Vec::new()),
+    };
+    let error_pct = 100.0 * (simulated - t.mean) / t.mean;
+    let z = (simulated - t.mean) / t.sigma;
+    Comparison {
+        composition: t.composition_name.clone(),
+        cox_wt: t.composition.cox_wt,
+        wc_wt: t.composition.wc_wt,
+        ni_wt: t.composition.ni_wt,
+        property: t.property,
+        measured: t.mean,
+        measured_std: t.std,
+        sigma: t.sigma,
+        simulated,
+        seed_std,
+        seed_values,
+        error_pct,
+        z,
+        within_10pct: error_pct.abs() <= 10.0,
+        within_1std: t.std.filter(|s| *s > 0.0).map(|_| z.abs() <= 1.0),
+        start_simulated: start,
+        reference_simulated: reference,
+        reference_error_pct: reference.map(|r| 100.0 * (r - t.mean) / t.mean),
+        step: step.into(),
+    }
+}
+
+/// The reference (published) simulated value of a composition and property.
+pub fn reference_value(refs: &[SimulatedRow], c: &Composition, p: Property) -> Option<f64> {
+    refs.iter().find(|r| r.property == p && same_composition(&r.composition, c)).map(|r| r.simulated)
+}
+
+/// Fits the free parameters of one step; returns the best point and the optimiser's result.
+fn fit_step(ev: &Evaluator, cur: &ParamSet, start: &ParamSet, free: &[Param], ties: &[Tie], targets: &[Target], cfg: &CalibrationConfig) -> (ParamSet, OptResult) {
+    let cases = cases_for(targets);
+    let v0: Vec<f64> = free.iter().map(|p| cur.get(p)).collect();
+    let point = |x: &[f64]| -> ParamSet {
+        let mut ps = cur.clone();
+        for (k, p) in free.iter().enumerate() {
+            ps.set(p, v0[k] * x[k].exp());
+        }
+        apply_ties(&mut ps, start, ties);
+        ps
+    };
+    let mut f = |xs: &[Vec<f64>]| -> Vec<Option<Vec<f64>>> {
+        let pts: Vec<ParamSet> = xs.iter().map(|x| point(x)).collect();
+        ev.evaluate(&pts, &cases).iter().map(|rs| residuals(targets, rs)).collect()
+    };
+    let x0 = vec![0.0; free.len()];
+    let r = match cfg.optimizer {
+        Optimizer::Lm => optim::levenberg_marquardt(&mut f, &x0, &cfg.opt),
+        Optimizer::NelderMead => optim::nelder_mead(&mut f, &x0, 0.2, &cfg.opt),
+    };
+    (point(&r.x), r)
+}
+
+/// Runs a calibration. `start` is the starting point (usually the paper's materials); the
+/// evaluator's reference materials build the specimens. `reference` values (the paper's own
+/// simulated values) only fill a column of the report.
+pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, reference: &[SimulatedRow], cfg: &CalibrationConfig) -> anyhow::Result<Calibration> {
+    let t0 = std::time::Instant::now();
+    let mut notes = Vec::new();
+    for h in &cfg.hold_out {
+        if !measured.rows.iter().any(|r| is_held_out(std::slice::from_ref(h), &r.composition_name, &r.composition)) {
+            notes.push(format!("hold-out `{h}` matches no composition of {}", measured.file));
+        }
+    }
+    let rows: Vec<&MeasuredRow> = measured.rows.iter().filter(|r| !is_held_out(&cfg.hold_out, &r.composition_name, &r.composition)).collect();
+    anyhow::ensure!(!rows.is_empty(), "{}: every row is held out (hold-out: {}), nothing to calibrate on", measured.file, cfg.hold_out.join(", "));
+    let mut start = start.clone();
+    // extra scene parameters start at the base scene's value
+    for (p, _) in &cfg.extra_free {
+        if let Param::Scene(path) = p {
+            if !start.get(p).is_finite() {
+                let v = scene_value(&ev.base.scene, path)?;
+                start.set(p, v);
+            }
+        }
+    }
+    let mut steps = match cfg.strategy {
+        Strategy::Stepwise => paper_steps(&rows, cfg.std_fallback_rel),
+        Strategy::Joint => {
+            let st = paper_steps(&rows, cfg.std_fallback_rel);
+            let mut j = StepPlan { name: "joint".into(), description: "all free parameters at once on all calibration data".into(), targets: Vec::new(), free: Vec::new(), held: Vec::new(), ties: Vec::new(), init_ties: Vec::new() };
+            for s in st {
+                j.targets.extend(s.targets.iter().cloned());
+                j.free.extend(s.free.iter().cloned());
+                j.held.extend(s.held.iter().cloned());
+                if s.targets.is_empty() {
+                    // no data: the step's parameters follow the fitted ratios throughout
+                    j.ties.extend(s.init_ties.iter().cloned());
+                } else {
+                    j.ties.extend(s.ties.iter().cloned());
+                    // their start: paper x the ratios of the start (= paper values)
+                }
+            }
+            vec![j]
+        }
+    };
+    // extra free parameters
+    for (p, at) in &cfg.extra_free {
+        let idx = match at {
+            Some(name) => steps.iter().position(|s| &s.name == name).ok_or_else(|| anyhow::anyhow!("--free {}@{name}: no step {name} (steps: {})", p.name(), steps.iter().map(|s| s.name.clone()).collect::<Vec<_>>().join(", ")))?,
+            None => steps.iter().rposition(|s| !s.targets.is_empty()).unwrap_or(0),
+        };
+        anyhow::ensure!(!steps[idx].targets.is_empty(), "--free {}: step {} has no calibration data", p.name(), steps[idx].name);
+        steps[idx].free.push(p.clone());
+    }
+    // validate the scene parameters once
+    if let Some(t) = rows.first() {
+        ev.scene_for(&start, &t.composition_name, &t.composition).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let all_targets: Vec<Target> = rows.iter().map(|r| Target::from_row(r, cfg.std_fallback_rel)).collect();
+    let all_cases = cases_for(&all_targets);
+    let baseline = if cfg.baseline { Some(ev.evaluate(std::slice::from_ref(&start), &all_cases).remove(0)) } else { None };
+    let mut cur = start.clone();
+    let mut outcomes = Vec::new();
+    let mut status: std::collections::BTreeMap<String, String> = Default::default();
+    for s in &steps {
+        let ts = std::time::Instant::now();
+        let sims0 = ev.simulations();
+        apply_ties(&mut cur, &start, &s.init_ties);
+        let comps: Vec<String> = cases_for(&s.targets).into_iter().map(|c| c.name).collect();
+        for h in &s.held {
+            status.entry(h.parameter.clone()).or_insert_with(|| format!("held ({})", s.name));
+        }
+        let mut out = StepOutcome {
+            name: s.name.clone(),
+            description: s.description.clone(),
+            compositions: comps,
+            targets: s.targets.len(),
+            free: s.free.iter().map(|p| p.name()).collect(),
+            held: s.held.clone(),
+            fitted: false,
+            note: String::new(),
+            iterations: 0,
+            evaluations: 0,
+            objective_start: f64::NAN,
+            objective_end: f64::NAN,
+            stop_reason: String::new(),
+            simulations: 0,
+            wall_seconds: 0.0,
+            trace: Vec::new(),
+        };
+        if s.targets.is_empty() {
+            out.note = format!("no calibration data for {}: its parameters are the start values scaled by the ratios already fitted ({})", s.name, s.init_ties.iter().map(|t| t.describe()).collect::<Vec<_>>().join("; "));
+            notes.push(out.note.clone());
+        } else if s.free.is_empty() {
+            out.note = "no free parameter is identified by this step's data".into();
+        } else {
+            for p in &s.free {
+                status.insert(p.name(), format!("fitted ({})", s.name));
+            }
+            for t in &s.ties {
+                status.insert(t.target.name(), format!("tied ({}): {}", s.name, t.describe()));
+            }
+            let (best, r) = fit_step(ev, &cur, &start, &s.free, &s.ties, &s.targets, cfg);
+            cur = best;
+            out.fitted = true;
+            out.iterations = r.iterations;
+            out.evaluations = r.evaluations;
+            out.objective_start = r.trace.first().map(|t| t.objective).unwrap_or(f64::NAN);
+            out.objective_end = r.objective;
+            out.stop_reason = r.stop_reason.clone();
+            out.trace = r.trace;
+        }
+        out.simulations = ev.simulations() - sims0;
+        out.wall_seconds = ts.elapsed().as_secs_f64();
+        outcomes.push(out);
+    }
+    // final values of every calibration target (cache hits where nothing changed)
+    let fin = ev.evaluate(std::slice::from_ref(&cur), &all_cases).remove(0);
+    if let Some(e) = fin.iter().find_map(|r| r.error.clone()) {
+        notes.push(format!("a simulation at the calibrated parameters failed: {e}"));
+    }
+    let targets: Vec<Comparison> = all_targets
+        .iter()
+        .map(|t| {
+            let step = match cfg.strategy {
+                Strategy::Joint => "joint".to_string(),
+                Strategy::Stepwise => steps[step_of(&t.composition)].name.clone(),
+            };
+            compare(t, lookup(&fin, &t.composition, t.property), baseline.as_ref().and_then(|b| lookup(b, &t.composition, t.property)).map(|s| s.mean), reference_value(reference, &t.composition, t.property), &step)
+        })
+        .collect();
+    let mut plist = all_params();
+    for (p, _) in &cfg.extra_free {
+        plist.push(p.clone());
+    }
+    let parameters = plist
+        .iter()
+        .map(|p| {
+            let (b, a) = (start.get(p), cur.get(p));
+            ParamChange { parameter: p.name(), before: b, after: a, ratio: a / b, status: status.get(&p.name()).cloned().unwrap_or_else(|| "not calibrated".into()) }
+        })
+        .collect();
+    let mut fit_compositions: Vec<String> = Vec::new();
+    for c in &all_cases {
+        fit_compositions.push(c.name.clone());
+    }
+    Ok(Calibration {
+        strategy: cfg.strategy,
+        optimizer: cfg.optimizer,
+        measured_file: measured.file.clone(),
+        settings: ev.settings.clone(),
+        scene: ev.base.path.display().to_string(),
+        scene_sets: Vec::new(),
+        hold_out: cfg.hold_out.clone(),
+        fit_compositions,
+        steps: outcomes,
+        targets,
+        parameters,
+        simulations: ev.simulations(),
+        simulated_seconds: ev.simulated_seconds(),
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        notes,
+        start,
+        result: cur,
+    })
+}
+
+/// A numeric value of a scene by its `--set` path.
+pub fn scene_value(scene: &crate::scene::Scene, path: &str) -> anyhow::Result<f64> {
+    let v = serde_json::to_value(scene)?;
+    let mut cur = &v;
+    for seg in path.split('.') {
+        cur = cur.get(seg).ok_or_else(|| anyhow::anyhow!("free parameter `{path}`: no scene field `{seg}`"))?;
+    }
+    cur.as_f64().ok_or_else(|| anyhow::anyhow!("free parameter `{path}` is not a number in the scene"))
+}
+
+/// A validation (or any prediction of measured rows).
+#[derive(Debug, Clone, Serialize)]
+pub struct Validation {
+    pub measured_file: String,
+    pub materials_file: String,
+    pub settings: eval::EvalSettings,
+    pub excluded: Vec<String>,
+    pub rows: Vec<Comparison>,
+    pub simulations: usize,
+    pub wall_seconds: f64,
+    pub notes: Vec<String>,
+}
+
+/// Predicts every row of `measured` whose composition is not in `exclude` (the fitted ones).
+pub fn validate(ev: &Evaluator, ps: &ParamSet, measured: &MeasuredSet, exclude: &[String], reference: &[SimulatedRow], fallback: f64) -> Validation {
+    let t0 = std::time::Instant::now();
+    let rows: Vec<&MeasuredRow> = measured.rows.iter().filter(|r| !is_held_out(exclude, &r.composition_name, &r.composition)).collect();
+    let targets: Vec<Target> = rows.iter().map(|r| Target::from_row(r, fallback)).collect();
+    let cases = cases_for(&targets);
+    let res = if cases.is_empty() { Vec::new() } else { ev.evaluate(std::slice::from_ref(ps), &cases).remove(0) };
+    let mut notes = Vec::new();
+    for r in &res {
+        if let Some(e) = &r.error {
+            notes.push(format!("{}: {e}", r.name));
+        }
+    }
+    if targets.is_empty() {
+        notes.push("every composition of the file was used for fitting: nothing to validate".into());
+    }
+    let rows = targets.iter().map(|t| compare(t, lookup(&res, &t.composition, t.property), None, reference_value(reference, &t.composition, t.property), "validation")).collect();
+    Validation { measured_file: measured.file.clone(), materials_file: String::new(), settings: ev.settings.clone(), excluded: exclude.to_vec(), rows, simulations: ev.simulations(), wall_seconds: t0.elapsed().as_secs_f64(), notes }
+}
+
+/// A prediction of a new composition.
+#[derive(Debug, Clone, Serialize)]
+pub struct Prediction {
+    pub composition: String,
+    pub cox_wt: f64,
+    pub wc_wt: f64,
+    pub ni_wt: f64,
+    pub materials_file: String,
+    pub settings: eval::EvalSettings,
+    pub properties: Vec<PredictedValue>,
+    pub simulations: usize,
+    pub wall_seconds: f64,
+    pub error: Option<String>,
+}
+
+/// One predicted property with its seed spread.
+#[derive(Debug, Clone, Serialize)]
+pub struct PredictedValue {
+    pub property: Property,
+    pub unit: String,
+    pub mean: f64,
+    pub seed_std: f64,
+    pub std_error: f64,
+    pub seed_values: Vec<f64>,
+}
+
+/// Predicts properties of a composition.
+pub fn predict(ev: &Evaluator, ps: &ParamSet, c: &Composition, props: &[Property]) -> Prediction {
+    let t0 = std::time::Instant::now();
+    let name = c.label();
+    let case = Case { name: name.clone(), composition: *c, properties: props.to_vec() };
+    let r = ev.evaluate(std::slice::from_ref(ps), std::slice::from_ref(&case)).remove(0).remove(0);
+    let properties = props
+        .iter()
+        .filter_map(|p| r.properties.get(p).map(|s| PredictedValue { property: *p, unit: p.unit().into(), mean: s.mean, seed_std: s.seed_std, std_error: s.std_error, seed_values: s.values.clone() }))
+        .collect();
+    Prediction { composition: name, cox_wt: c.cox_wt, wc_wt: c.wc_wt, ni_wt: c.ni_wt, materials_file: String::new(), settings: ev.settings.clone(), properties, simulations: ev.simulations(), wall_seconds: t0.elapsed().as_secs_f64(), error: r.error }
+}
+
+/// Materials of a calibration result.
+pub fn result_materials(c: &Calibration) -> &Materials {
+    &c.result.materials
+}

@@ -1,0 +1,330 @@
+//! Small derivative-free optimisers over log-parameters (no dependency):
+//!
+//! * [`levenberg_marquardt`]: Gauss-Newton with Levenberg-Marquardt damping on the weighted
+//!   residuals (z-scores), a forward-difference Jacobian evaluated as one parallel batch, Broyden
+//!   rank-one updates after each step (no new Jacobian unless two steps in a row fail). In log
+//!   space the DEM responses are close to power laws (E scales with the stiffnesses, strengths with
+//!   the bond strengths), so the local log-linear model is a good response surface and a few
+//!   iterations suffice.
+//! * [`nelder_mead`]: the classic simplex on the sum of squared residuals, for objectives without
+//!   a residual structure or as a check.
+//!
+//! Both take a batch evaluator `f(points) -> residual vectors` (None: the evaluation failed).
+
+use serde::Serialize;
+
+/// A batch of points to residual vectors.
+pub type BatchFn<'a> = dyn FnMut(&[Vec<f64>]) -> Vec<Option<Vec<f64>>> + 'a;
+
+/// Options of the optimisers.
+#[derive(Debug, Clone, Serialize)]
+pub struct OptOptions {
+    /// Stop when every |residual| is at most this (residuals are z-scores).
+    pub z_tol: f64,
+    /// Most iterations (LM steps or Nelder-Mead iterations).
+    pub max_iter: usize,
+    /// Most points evaluated.
+    pub max_evals: usize,
+    /// Forward-difference step in log space (0.1 = 10.5%).
+    pub fd_step: f64,
+    /// Largest step in log space per iteration (ln 2: at most a factor 2).
+    pub max_step: f64,
+}
+
+impl Default for OptOptions {
+    fn default() -> Self {
+        OptOptions { z_tol: 0.5, max_iter: 8, max_evals: 60, fd_step: 0.1, max_step: std::f64::consts::LN_2 }
+    }
+}
+
+/// One evaluated point.
+#[derive(Debug, Clone, Serialize)]
+pub struct TracePoint {
+    pub x: Vec<f64>,
+    pub residuals: Option<Vec<f64>>,
+    pub objective: f64,
+    /// What the point was: "start", "jacobian", "step", "simplex", ...
+    pub role: String,
+}
+
+/// Result of an optimisation.
+#[derive(Debug, Clone, Serialize)]
+pub struct OptResult {
+    pub x: Vec<f64>,
+    pub residuals: Vec<f64>,
+    pub objective: f64,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub stop_reason: String,
+    pub trace: Vec<TracePoint>,
+}
+
+/// Sum of squared residuals (infinite for a failed evaluation).
+pub fn objective(r: &Option<Vec<f64>>) -> f64 {
+    match r {
+        Some(v) if v.iter().all(|x| x.is_finite()) => v.iter().map(|x| x * x).sum(),
+        _ => f64::INFINITY,
+    }
+}
+
+fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |a, x| a.max(x.abs()))
+}
+
+/// Solves the symmetric positive definite system A x = b (Cholesky; None if not positive).
+fn solve_spd(a: &[Vec<f64>], b: &[f64]) -> Option<Vec<f64>> {
+    let n = b.len();
+    let mut l = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if s <= 0.0 {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut y = vec![0.0; n];
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    let mut x = vec![0.0; n];
+    for i in (0..n).rev() {
+        let mut s = y[i];
+        for k in i + 1..n {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    Some(x)
+}
+
+struct Recorder<'a, 'b> {
+    f: &'a mut BatchFn<'b>,
+    trace: Vec<TracePoint>,
+}
+
+impl Recorder<'_, '_> {
+    fn eval(&mut self, xs: Vec<Vec<f64>>, role: &str) -> Vec<Option<Vec<f64>>> {
+        let rs = (self.f)(&xs);
+        for (x, r) in xs.into_iter().zip(rs.iter()) {
+            self.trace.push(TracePoint { objective: objective(r), x, residuals: r.clone(), role: role.into() });
+        }
+        rs
+    }
+}
+
+/// Forward-difference Jacobian around `x` with residuals `r` (one batch of n points). A failed
+/// point gives a zero column (the parameter is then not moved by Gauss-Newton).
+fn jacobian(rec: &mut Recorder, x: &[f64], r: &[f64], h: f64) -> Vec<Vec<f64>> {
+    let n = x.len();
+    let pts: Vec<Vec<f64>> = (0..n)
+        .map(|j| {
+            let mut p = x.to_vec();
+            p[j] += h;
+            p
+        })
+        .collect();
+    let rs = rec.eval(pts, "jacobian");
+    let m = r.len();
+    let mut jac = vec![vec![0.0; n]; m];
+    for (j, rj) in rs.iter().enumerate() {
+        if let Some(rj) = rj {
+            for i in 0..m {
+                jac[i][j] = (rj[i] - r[i]) / h;
+            }
+        }
+    }
+    jac
+}
+
+/// Levenberg-Marquardt over `x` (log-parameters) from `x0`.
+pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptResult {
+    let n = x0.len();
+    let mut rec = Recorder { f, trace: Vec::new() };
+    let r0 = rec.eval(vec![x0.to_vec()], "start").pop().unwrap();
+    let Some(mut r) = r0.filter(|v| v.iter().all(|x| x.is_finite())) else {
+        return OptResult { x: x0.to_vec(), residuals: Vec::new(), objective: f64::INFINITY, iterations: 0, evaluations: 1, stop_reason: "the start point failed to evaluate".into(), trace: rec.trace };
+    };
+    let mut x = x0.to_vec();
+    let mut obj = objective(&Some(r.clone()));
+    if n == 0 || max_abs(&r) <= o.z_tol {
+        let reason = if n == 0 { "no free parameters" } else { "start within tolerance" };
+        return OptResult { x, residuals: r, objective: obj, iterations: 0, evaluations: 1, stop_reason: reason.into(), trace: rec.trace };
+    }
+    let m = r.len();
+    let mut jac = jacobian(&mut rec, &x, &r, o.fd_step);
+    let mut lambda = 1e-3;
+    let mut fails = 0usize;
+    let mut it = 0usize;
+    let stop_reason;
+    loop {
+        if max_abs(&r) <= o.z_tol {
+            stop_reason = format!("converged: every |z| <= {}", o.z_tol);
+            break;
+        }
+        if it >= o.max_iter {
+            stop_reason = format!("iteration limit ({})", o.max_iter);
+            break;
+        }
+        if rec.trace.len() >= o.max_evals {
+            stop_reason = format!("evaluation limit ({})", o.max_evals);
+            break;
+        }
+        it += 1;
+        // normal equations (J^T J + lambda diag) d = -J^T r
+        let mut a = vec![vec![0.0; n]; n];
+        let mut g = vec![0.0; n];
+        for i in 0..m {
+            for p in 0..n {
+                g[p] += jac[i][p] * r[i];
+                for q in 0..n {
+                    a[p][q] += jac[i][p] * jac[i][q];
+                }
+            }
+        }
+        let dmax = (0..n).map(|p| a[p][p]).fold(0.0, f64::max).max(1e-12);
+        for p in 0..n {
+            a[p][p] += lambda * a[p][p] + 1e-9 * dmax;
+        }
+        let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
+        let Some(mut d) = solve_spd(&a, &neg_g) else {
+            stop_reason = "singular normal equations".into();
+            break;
+        };
+        let dm = max_abs(&d);
+        if dm > o.max_step {
+            for v in d.iter_mut() {
+                *v *= o.max_step / dm;
+            }
+        }
+        if max_abs(&d) < 1e-4 {
+            stop_reason = "step below 1e-4 (log units)".into();
+            break;
+        }
+        let xn: Vec<f64> = x.iter().zip(&d).map(|(a, b)| a + b).collect();
+        let rn = rec.eval(vec![xn.clone()], "step").pop().unwrap();
+        let on = objective(&rn);
+        if let Some(rn) = rn.as_ref().filter(|_| on.is_finite()) {
+            // Broyden: J += ((rn - r - J d) d^T) / (d^T d)
+            let dd: f64 = d.iter().map(|v| v * v).sum();
+            for i in 0..m {
+                let jd: f64 = (0..n).map(|p| jac[i][p] * d[p]).sum();
+                let u = (rn[i] - r[i] - jd) / dd;
+                for p in 0..n {
+                    jac[i][p] += u * d[p];
+                }
+            }
+        }
+        if on < obj {
+            x = xn;
+            r = rn.unwrap();
+            obj = on;
+            lambda = (lambda / 3.0).max(1e-6);
+            fails = 0;
+        } else {
+            lambda = (lambda * 5.0).max(1e-2);
+            fails += 1;
+            if fails >= 2 && rec.trace.len() + n < o.max_evals {
+                jac = jacobian(&mut rec, &x, &r, o.fd_step);
+            }
+            if fails >= 4 {
+                stop_reason = "no improvement in 4 steps".into();
+                break;
+            }
+        }
+    }
+    let evaluations = rec.trace.len();
+    OptResult { x, residuals: r, objective: obj, iterations: it, evaluations, stop_reason, trace: rec.trace }
+}
+
+/// Nelder-Mead on the sum of squared residuals from `x0` with an initial simplex of edge `step`.
+pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> OptResult {
+    let n = x0.len();
+    let mut rec = Recorder { f, trace: Vec::new() };
+    let mut pts: Vec<Vec<f64>> = vec![x0.to_vec()];
+    for j in 0..n {
+        let mut p = x0.to_vec();
+        p[j] += step;
+        pts.push(p);
+    }
+    let rs = rec.eval(pts.clone(), "simplex");
+    let mut simplex: Vec<(Vec<f64>, Option<Vec<f64>>, f64)> = pts.into_iter().zip(rs).map(|(p, r)| {
+        let o = objective(&r);
+        (p, r, o)
+    }).collect();
+    let mut it = 0usize;
+    let stop_reason;
+    loop {
+        simplex.sort_by(|a, b| a.2.total_cmp(&b.2));
+        if let Some(r) = &simplex[0].1 {
+            if max_abs(r) <= o.z_tol {
+                stop_reason = format!("converged: every |z| <= {}", o.z_tol);
+                break;
+            }
+        }
+        if it >= o.max_iter {
+            stop_reason = format!("iteration limit ({})", o.max_iter);
+            break;
+        }
+        if rec.trace.len() >= o.max_evals {
+            stop_reason = format!("evaluation limit ({})", o.max_evals);
+            break;
+        }
+        let size = simplex.iter().skip(1).map(|s| s.0.iter().zip(&simplex[0].0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+        if size < 1e-3 || n == 0 {
+            stop_reason = "simplex collapsed".into();
+            break;
+        }
+        it += 1;
+        let worst = simplex[n].clone();
+        let mut c = vec![0.0; n];
+        for s in &simplex[..n] {
+            for k in 0..n {
+                c[k] += s.0[k] / n as f64;
+            }
+        }
+        let along = |t: f64| -> Vec<f64> { (0..n).map(|k| c[k] + t * (worst.0[k] - c[k])).collect() };
+        let mut ev = |p: Vec<f64>, role: &str| {
+            let r = rec.eval(vec![p.clone()], role).pop().unwrap();
+            let o = objective(&r);
+            (p, r, o)
+        };
+        let refl = ev(along(-1.0), "reflect");
+        if refl.2 < simplex[0].2 {
+            let exp = ev(along(-2.0), "expand");
+            simplex[n] = if exp.2 < refl.2 { exp } else { refl };
+        } else if refl.2 < simplex[n - 1].2 {
+            simplex[n] = refl;
+        } else {
+            let con = if refl.2 < worst.2 { ev(along(-0.5), "contract") } else { ev(along(0.5), "contract") };
+            if con.2 < worst.2.min(refl.2) {
+                simplex[n] = con;
+            } else {
+                // shrink towards the best, as one batch
+                let best = simplex[0].0.clone();
+                let pts: Vec<Vec<f64>> = simplex[1..].iter().map(|s| s.0.iter().zip(&best).map(|(a, b)| b + 0.5 * (a - b)).collect()).collect();
+                let rs = rec.eval(pts.clone(), "shrink");
+                for (k, (p, r)) in pts.into_iter().zip(rs).enumerate() {
+                    let o = objective(&r);
+                    simplex[k + 1] = (p, r, o);
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.2.total_cmp(&b.2));
+    let best = simplex.swap_remove(0);
+    let evaluations = rec.trace.len();
+    OptResult { x: best.0, residuals: best.1.unwrap_or_default(), objective: best.2, iterations: it, evaluations, stop_reason, trace: rec.trace }
+}

@@ -1,0 +1,214 @@
+//! Calibration parameters: named handles on the material table (and on scene values, for the
+//! diagnosis extensions) that the optimiser moves, and ties that make held parameters follow
+//! fitted ones.
+
+use crate::material::{Kind, Materials, PAIR_NAMES};
+use serde::Serialize;
+
+/// One calibratable quantity.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Param {
+    /// `particles.<kind>.modulus_pa` (the particle modulus E_c).
+    ParticleModulus(Kind),
+    /// Contact-bond strength of one pair (index into `PAIR_NAMES`): normal and shear move
+    /// together (Table 6 gives normal = shear; a file with other ratios keeps its ratio).
+    ContactBondStrength(usize),
+    /// Parallel-bond modulus of all six pairs (Table 6 shares one value by all pairs; a file with
+    /// per-pair values keeps their ratios: all are multiplied by one factor).
+    ParallelBondModulus,
+    /// Parallel-bond normal and shear strength of all six pairs (as above).
+    ParallelBondStrength,
+    /// A numeric scene value by its `--set` path, e.g. `extensions.interface_strength_factor.wc`.
+    Scene(String),
+}
+
+impl Param {
+    /// The name used on the command line and in reports.
+    pub fn name(&self) -> String {
+        match self {
+            Param::ParticleModulus(k) => format!("particles.{}.modulus_pa", k.name()),
+            Param::ContactBondStrength(i) => format!("pairs.{}.contact_bond_strength_pa", PAIR_NAMES[*i]),
+            Param::ParallelBondModulus => "pairs.*.parallel_bond_modulus_pa".into(),
+            Param::ParallelBondStrength => "pairs.*.parallel_bond_strength_pa".into(),
+            Param::Scene(p) => format!("scene.{p}"),
+        }
+    }
+
+    /// Parses [`Param::name`]; a name that is none of the material ones is taken as a scene path
+    /// (with or without the `scene.` prefix) and checked later against the scene.
+    pub fn parse(s: &str) -> Result<Param, String> {
+        let s = s.trim();
+        if let Some(rest) = s.strip_prefix("particles.") {
+            let (k, f) = rest.split_once('.').ok_or_else(|| format!("`{s}`: expected particles.<Co|WC|Ni>.modulus_pa"))?;
+            let kind = Kind::parse(k).ok_or_else(|| format!("`{s}`: unknown particle kind `{k}`"))?;
+            if f != "modulus_pa" {
+                return Err(format!("`{s}`: only the particle modulus (modulus_pa) is calibratable"));
+            }
+            return Ok(Param::ParticleModulus(kind));
+        }
+        if let Some(rest) = s.strip_prefix("pairs.") {
+            let (p, f) = rest.split_once('.').ok_or_else(|| format!("`{s}`: expected pairs.<pair>.<field>"))?;
+            if p == "*" {
+                return match f {
+                    "parallel_bond_modulus_pa" => Ok(Param::ParallelBondModulus),
+                    "parallel_bond_strength_pa" => Ok(Param::ParallelBondStrength),
+                    _ => Err(format!("`{s}`: expected pairs.*.parallel_bond_modulus_pa or pairs.*.parallel_bond_strength_pa")),
+                };
+            }
+            let idx = pair_by_name(p).ok_or_else(|| format!("`{s}`: unknown pair `{p}` (expected one of {})", PAIR_NAMES.join(", ")))?;
+            if f != "contact_bond_strength_pa" {
+                return Err(format!("`{s}`: per-pair calibratable field is contact_bond_strength_pa"));
+            }
+            return Ok(Param::ContactBondStrength(idx));
+        }
+        let p = s.strip_prefix("scene.").unwrap_or(s);
+        if p.is_empty() {
+            return Err("empty parameter name".into());
+        }
+        Ok(Param::Scene(p.to_string()))
+    }
+
+    /// Unit of the value.
+    pub fn unit(&self) -> &'static str {
+        match self {
+            Param::Scene(_) => "",
+            _ => "Pa",
+        }
+    }
+}
+
+/// Index of a pair name in either spelling ("Co-WC" or "WC-Co").
+pub fn pair_by_name(name: &str) -> Option<usize> {
+    let (a, b) = name.split_once('-')?;
+    let (a, b) = (Kind::parse(a)?, Kind::parse(b)?);
+    Some(crate::material::pair_index(a, b))
+}
+
+/// The key of pair `idx` in a materials file (either spelling).
+fn pair_key(m: &Materials, idx: usize) -> Option<String> {
+    let (a, b) = PAIR_NAMES[idx].split_once('-').unwrap();
+    let rev = format!("{b}-{a}");
+    if m.pairs.contains_key(PAIR_NAMES[idx]) {
+        Some(PAIR_NAMES[idx].to_string())
+    } else if m.pairs.contains_key(&rev) {
+        Some(rev)
+    } else {
+        None
+    }
+}
+
+/// A point of parameter space: a full material table plus numeric scene overrides.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParamSet {
+    pub materials: Materials,
+    /// `(path, value)` applied with `scene::apply_overrides` to every scene of the evaluation.
+    pub overrides: Vec<(String, f64)>,
+}
+
+impl ParamSet {
+    pub fn new(materials: Materials) -> ParamSet {
+        ParamSet { materials, overrides: Vec::new() }
+    }
+
+    /// The overrides as `path=value` strings.
+    pub fn override_strings(&self) -> Vec<String> {
+        self.overrides.iter().map(|(p, v)| format!("{p}={v:e}")).collect()
+    }
+
+    /// Current value of a parameter (NaN when it is not present).
+    pub fn get(&self, p: &Param) -> f64 {
+        let m = &self.materials;
+        let co_co = || pair_key(m, 0).and_then(|k| m.pairs.get(&k));
+        match p {
+            Param::ParticleModulus(k) => m.particles.get(k.name()).map(|x| x.modulus_pa).unwrap_or(f64::NAN),
+            Param::ContactBondStrength(i) => pair_key(m, *i).and_then(|k| m.pairs.get(&k)).map(|x| x.contact_bond_normal_strength_pa).unwrap_or(f64::NAN),
+            Param::ParallelBondModulus => co_co().map(|x| x.parallel_bond_modulus_pa).unwrap_or(f64::NAN),
+            Param::ParallelBondStrength => co_co().map(|x| x.parallel_bond_normal_strength_pa).unwrap_or(f64::NAN),
+            Param::Scene(path) => self.overrides.iter().find(|(q, _)| q == path).map(|(_, v)| *v).unwrap_or(f64::NAN),
+        }
+    }
+
+    /// Sets a parameter (see [`Param`] for how shared values move).
+    pub fn set(&mut self, p: &Param, v: f64) {
+        let old = self.get(p);
+        let m = &mut self.materials;
+        match p {
+            Param::ParticleModulus(k) => {
+                if let Some(x) = m.particles.get_mut(k.name()) {
+                    x.modulus_pa = v;
+                }
+            }
+            Param::ContactBondStrength(i) => {
+                if let Some(key) = pair_key(m, *i) {
+                    let x = m.pairs.get_mut(&key).unwrap();
+                    let ratio = if x.contact_bond_normal_strength_pa > 0.0 { x.contact_bond_shear_strength_pa / x.contact_bond_normal_strength_pa } else { 1.0 };
+                    x.contact_bond_normal_strength_pa = v;
+                    x.contact_bond_shear_strength_pa = v * ratio;
+                }
+            }
+            Param::ParallelBondModulus | Param::ParallelBondStrength => {
+                let f = if old > 0.0 && old.is_finite() { v / old } else { 1.0 };
+                for x in m.pairs.values_mut() {
+                    if matches!(p, Param::ParallelBondModulus) {
+                        x.parallel_bond_modulus_pa = if old > 0.0 { x.parallel_bond_modulus_pa * f } else { v };
+                    } else if old > 0.0 {
+                        x.parallel_bond_normal_strength_pa *= f;
+                        x.parallel_bond_shear_strength_pa *= f;
+                    } else {
+                        x.parallel_bond_normal_strength_pa = v;
+                        x.parallel_bond_shear_strength_pa = v;
+                    }
+                }
+            }
+            Param::Scene(path) => {
+                if let Some(e) = self.overrides.iter_mut().find(|(q, _)| q == path) {
+                    e.1 = v;
+                } else {
+                    self.overrides.push((path.clone(), v));
+                }
+            }
+        }
+    }
+}
+
+/// A held parameter that follows fitted ones: `target = start(target) x geometric mean over the
+/// sources of current(source) / start(source)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tie {
+    pub target: Param,
+    pub sources: Vec<Param>,
+    pub reason: String,
+}
+
+impl Tie {
+    pub fn new(target: Param, sources: &[Param], reason: &str) -> Tie {
+        Tie { target, sources: sources.to_vec(), reason: reason.into() }
+    }
+    /// Applies the tie to `cur` relative to `start`.
+    pub fn apply(&self, cur: &mut ParamSet, start: &ParamSet) {
+        let mut lr = 0.0;
+        for s in &self.sources {
+            lr += (cur.get(s) / start.get(s)).ln();
+        }
+        let r = (lr / self.sources.len().max(1) as f64).exp();
+        let v = start.get(&self.target) * r;
+        if v.is_finite() {
+            cur.set(&self.target, v);
+        }
+    }
+    pub fn describe(&self) -> String {
+        let src: Vec<String> = self.sources.iter().map(|s| s.name()).collect();
+        if src.len() == 1 {
+            format!("{} = start x ratio fitted for {}", self.target.name(), src[0])
+        } else {
+            format!("{} = start x geometric mean of the ratios fitted for {}", self.target.name(), src.join(" and "))
+        }
+    }
+}
+
+/// Applies ties in order.
+pub fn apply_ties(cur: &mut ParamSet, start: &ParamSet, ties: &[Tie]) {
+    for t in ties {
+        t.apply(cur, start);
+    }
+}

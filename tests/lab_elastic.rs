@@ -1,0 +1,96 @@
+//! The lab procedures against closed forms on a hexagonal lattice of normal springs
+//! (E = 2 kn / (sqrt(3) t), nu = 1/3):
+//! - compression between frictionless platens gives E;
+//! - three-point bending gives E after the Timoshenko shear-deflection correction for L/h = 25/6.
+
+mod common;
+use common::*;
+use gpu_dem::lab::{bending, compression, Probe};
+use gpu_dem::material::MaterialTable;
+use gpu_dem::solver::cpu::CpuSolver;
+use gpu_dem::solver::Solver;
+use gpu_dem::specimen::hexagonal::{fit_box, hexagonal_particles};
+use gpu_dem::state::System;
+
+/// Normal springs only: no parallel bond, no shear stiffness to speak of, unbreakable glue.
+fn springs_only() -> MaterialTable {
+    let mut t = table();
+    for pm in t.pair.iter_mut() {
+        pm.parallel_bond_modulus_pa = 0.0;
+        pm.contact_bond_normal_strength_pa = 1e20;
+        pm.contact_bond_shear_strength_pa = 1e20;
+    }
+    t.kappa = 1e9;
+    t
+}
+
+fn lattice(w: f64, h: f64, r: f64, t: &MaterialTable) -> System {
+    let (c, rows) = fit_box(w, h, r);
+    let mut sys = bonded_system(hexagonal_particles(c, rows, r, t), t, 0.01, 0.7);
+    sys.settings.kappa = t.kappa;
+    sys
+}
+
+#[test]
+fn hex_block_compression_modulus_equals_lattice_modulus() {
+    let t = springs_only();
+    let r = 144e-6;
+    let mut sys = lattice(6e-3, 6e-3, r, &t);
+    let cols = fit_box(6e-3, 6e-3, r).0;
+    let g = compression::add_platens(&mut sys, 0.0);
+    sys.set_time_step(0.8, false);
+    let e_lattice = 2.0 * sys.bond_params[0].kn / 3f64.sqrt();
+    let mut s = CpuSolver::new(sys);
+    // 0.1% strain at 0.02 m/s: about 15 longitudinal periods of the block
+    let run = compression::run(&mut s, &g, 0.02, 50, 0.7, 1e-3 * g.height_m, true, "hex").unwrap();
+    let m = compression::evaluate(&run, &g, 0.0);
+    // the lab divides the platen force by the bounding-box width, 2 r cols + r for a lattice whose
+    // odd rows are shifted by r; the lattice carries it on cols chains of width 2 r
+    let e = m.e_gpa * 1e9 * g.width_m / (2.0 * r * cols as f64);
+    eprintln!("compression E {e:.4e} vs lattice {e_lattice:.4e}");
+    // tolerance 4%: the zig-zag free edges make the load-carrying width uncertain by about one
+    // radius, 1/(2 cols) = 2.5% of it (measured: -2.9%; a static test away from the edges in
+    // tests/lattice.rs agrees to 0.5%)
+    assert!(rel(e, e_lattice) < 0.04, "E {e} vs 2 kn / sqrt(3) = {e_lattice}");
+}
+
+#[test]
+fn hex_beam_bending_modulus_matches_timoshenko() {
+    let t = springs_only();
+    let mut sys = lattice(30e-3, 6e-3, 144e-6, &t);
+    let g = bending::add_rollers(&mut sys, 25e-3, 1e-3, 0.0);
+    sys.set_time_step(0.8, false);
+    let e_lattice = 2.0 * sys.bond_params[0].kn / 3f64.sqrt();
+    let mut probe = bending::BendingProbe::new(&sys, &g);
+    let mut s = CpuSolver::new(sys);
+    // static loading: push the roller to two depths, hold until at rest, read force and deflection
+    let dt = s.sys.settings.dt_s;
+    let mut pts = Vec::new();
+    let mut depth = 0.0;
+    for target in [2e-6, 4e-6] {
+        let steps = 20_000u64;
+        let v = (target - depth) / (steps as f64 * dt);
+        s.set_wall_velocity(bending::LOAD_ROLLER, [0.0, -v]);
+        s.advance(steps).unwrap();
+        s.set_wall_velocity(bending::LOAD_ROLLER, [0.0, 0.0]);
+        s.advance(25_000).unwrap();
+        depth = target;
+        let f = probe.force(s.wall_forces()[bending::LOAD_ROLLER]);
+        let d = probe.displacement(&mut s, depth);
+        pts.push((d, f));
+    }
+    let slope = (pts[1].1 - pts[0].1) / (pts[1].0 - pts[0].0);
+    let e_formula = gpu_dem::lab::measure::bending_modulus_pa(slope, g.span_m, g.thickness_m, g.height_m);
+    // Timoshenko: delta = F L^3 / (48 E I) + F L / (4 k G A); with E/G = 2 (1 + nu) = 8/3 and the
+    // rectangular shear coefficient k = 10 (1 + nu) / (12 + 11 nu) (Cowper) the formula's E is
+    // E / (1 + (E / (k G)) (h / L)^2)
+    let nu = 1.0 / 3.0;
+    let k = 10.0 * (1.0 + nu) / (12.0 + 11.0 * nu);
+    let factor = 1.0 + 2.0 * (1.0 + nu) / k * (g.height_m / g.span_m).powi(2);
+    let e_expected = e_lattice / factor;
+    eprintln!("bending: formula E {e_formula:.4e}, Timoshenko-corrected lattice E {e_expected:.4e} (factor {factor:.4}), lattice {e_lattice:.4e}");
+    // tolerance 5%: the beam is 24 rows deep, so its effective height is uncertain by about a
+    // radius (1/48 of h enters cubed: ~3%), and the rollers load single particles
+    assert!(rel(e_formula, e_expected) < 0.05, "bending E {e_formula} vs {e_expected}");
+    assert!(rel(e_formula, e_lattice) > 0.08, "the shear correction matters at L/h = 25/6");
+}
