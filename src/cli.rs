@@ -111,7 +111,7 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
         ShapeArg::Bending => SpecimenShape::Bending,
         ShapeArg::Compression => SpecimenShape::Compression,
     };
-    let sp = specimen::build(&ls, shape, c.resolution, seed).context("building the specimen")?;
+    let sp = specimen::build_with_progress(&ls, shape, c.resolution, seed, c.quiet).context("building the specimen")?;
     let mut v = serde_json::to_value(&sp.stats)?;
     v["scene"] = ls.scene.name.clone().into();
     v["resolution"] = c.resolution.name().into();

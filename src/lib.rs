@@ -4,9 +4,11 @@
 //! Data flows one way: scene -> specimen -> solver (cpu | gpu) -> lab test -> measurements ->
 //! outputs. See ARCHITECTURE.md.
 
+pub mod calibrate;
 pub mod cli;
 pub mod lab;
 pub mod material;
+pub mod measured;
 pub mod physics;
 pub mod plot;
 pub mod render;

@@ -109,7 +109,17 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) 
     let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m).collect();
     let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n).collect();
     let pk = &run.curve[run.peak_index];
-    let fit = measure::fit_pre_peak(&xs, &ys, run.peak_index, 0.1, 0.5);
+    // the linear part ends where bonds start to break: fit between 10% and 60% of the force at
+    // the first break (before the peak); a curve without such a part falls back to 10-50% of
+    // the peak force
+    let first_break = run.curve.iter().position(|s| s.broken > 0).unwrap_or(run.peak_index).min(run.peak_index);
+    let (fit, e_definition) = match measure::fit_pre_peak(&xs, &ys, first_break, 0.1, 0.6) {
+        Some(f) => (Some(f), format!("E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the linear part before the first bond break: samples between 10% and 60% of the force at the first break ({:.4e} N)", ys[first_break])),
+        None => (
+            measure::fit_pre_peak(&xs, &ys, run.peak_index, 0.1, 0.5),
+            "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between 10% and 50% of the peak force (no linear part before the first break was resolved)".to_string(),
+        ),
+    };
     let e = fit.map(|f| measure::bending_modulus_pa(f.slope, g.span_m, g.thickness_m, g.height_m) / 1e9).unwrap_or(f64::NAN);
     BendingResult {
         trs_mpa: measure::trs_pa(pk.force_n, g.span_m, g.thickness_m, g.height_m) / 1e6,
@@ -118,7 +128,7 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) 
         deflection_at_peak_m: pk.displacement_m,
         travel_at_peak_m: pk.travel_m,
         slope_fit: fit,
-        e_definition: "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between 10% and 50% of the peak force".into(),
+        e_definition,
         deflection_definition: "mid-span bottom-fibre deflection relative to the bottom fibre above the supports (mean of particles within 2.5 mean radii)".into(),
     }
 }

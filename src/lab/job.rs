@@ -93,7 +93,7 @@ pub fn run_job(ls: &LoadedScene, test: Test, resolution: Resolution, seed: u64, 
         Test::Bending => SpecimenShape::Bending,
         Test::Compression => SpecimenShape::Compression,
     };
-    let sp = specimen::build(ls, shape, resolution, seed)?;
+    let sp = specimen::build_with_progress(ls, shape, resolution, seed, quiet)?;
     let genesis_seconds = t0.elapsed().as_secs_f64();
     run_on_specimen(ls, test, sp.system, sp.stats, factory, quiet, genesis_seconds)
 }

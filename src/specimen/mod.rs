@@ -194,3 +194,18 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     let _ = stats_extra;
     Ok(Specimen { system, stats })
 }
+
+/// [`build`] with a spinner on stderr unless `quiet` (genesis at full size takes a while).
+pub fn build_with_progress(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, seed: u64, quiet: bool) -> Result<Specimen, GenesisError> {
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new_spinner();
+        b.set_message(format!("specimen genesis ({} resolution, seed {seed})", resolution.name()));
+        b.enable_steady_tick(std::time::Duration::from_millis(200));
+        b
+    };
+    let r = build(ls, shape, resolution, seed);
+    bar.finish_and_clear();
+    r
+}
