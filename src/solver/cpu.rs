@@ -196,6 +196,8 @@ pub struct CpuSolver {
     /// Packed copy of the kinematic state (x, y, vx, vy, w, r) per particle, so the pair loops
     /// read one cache line per particle instead of six arrays; refreshed by every integration.
     packed: Vec<[f64; 6]>,
+    /// Wall forces and moments per particle of the current step (zero but for wall contacts).
+    wall_acc: Vec<[f64; 3]>,
 }
 
 fn pack(p: &crate::state::Particles) -> Vec<[f64; 6]> {
@@ -232,6 +234,7 @@ impl CpuSolver {
             max_disp2: 0.0,
             rebuilds: 0,
             packed: pack(&sys.particles),
+            wall_acc: vec![[0.0; 3]; sys.particles.len()],
             sys,
         };
         s.rebuild();
@@ -255,6 +258,7 @@ impl CpuSolver {
     pub fn rebuild(&mut self) {
         self.rebuilds += 1;
         self.packed = pack(&self.sys.particles);
+        self.wall_acc = vec![[0.0; 3]; self.sys.particles.len()];
         let p = &self.sys.particles;
         let n = p.len();
         let skin = self.sys.settings.skin_m;
@@ -349,6 +353,7 @@ impl CpuSolver {
     pub fn step(&mut self) -> Result<(), SolverError> {
         if self.packed.len() != self.sys.particles.len() {
             self.packed = pack(&self.sys.particles);
+            self.wall_acc = vec![[0.0; 3]; self.sys.particles.len()];
         }
         if self.needs_rebuild() {
             self.rebuild();
@@ -423,55 +428,24 @@ impl CpuSolver {
                 let mu = contact::pair_friction(p.friction[i], p.friction[j]);
                 *out = unbonded_contact_step(&mut c.fs, kn, kn / kappa, mu, &k, dt);
             });
-        // 3. gather per particle in fixed order
+        // 3. walls (few contacts): sequential, in candidate order, into per-particle accumulators
         let n = p.len();
-        let (fxp, fyp, mp) = (
-            Out(sys.particles.fx.as_mut_ptr()),
-            Out(sys.particles.fy.as_mut_ptr()),
-            Out(sys.particles.moment.as_mut_ptr()),
-        );
-        let p = &sys.particles;
-        let (bond_csr, bond_out, contact_csr, contact_out) = (&self.bond_csr, &self.bond_out, &self.contact_csr, &self.contact_out);
-        (0..n).into_par_iter().with_min_len(2048).for_each(|i| {
-            let (mut fx, mut fy, mut m) = (0.0, gravity * p.mass[i], 0.0);
-            for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
-                for &e in csr.of(i) {
-                    let r = &out[(e >> 1) as usize];
-                    if e & 1 == 0 {
-                        fx -= r.fx_on_j;
-                        fy -= r.fy_on_j;
-                        m += r.m_on_i;
-                    } else {
-                        fx += r.fx_on_j;
-                        fy += r.fy_on_j;
-                        m += r.m_on_j;
-                    }
-                }
-            }
-            // SAFETY: index i is written by this task only; the arrays have length n.
-            unsafe {
-                fxp.set(i, fx);
-                fyp.set(i, fy);
-                mp.set(i, m);
-            }
-        });
-        // 4. walls (few contacts): sequential, in candidate order
-        let p = &mut sys.particles;
         for (w, wall) in sys.walls.iter().enumerate() {
             let mut total = [0.0f64; 2];
             for wc in self.wall_contacts[w].iter_mut() {
                 let i = wc.p as usize;
                 let (ov, nx, ny) = wall.overlap(p.x[i], p.y[i], p.radius[i]);
                 let (fx, fy, m) = wall_contact_step(&mut wc.fs, ov, nx, ny, p.radius[i], p.vx[i] - wall.vx, p.vy[i] - wall.vy, p.w[i], p.kn_ball[i], kappa, wall.friction, dt);
-                p.fx[i] += fx;
-                p.fy[i] += fy;
-                p.moment[i] += m;
+                self.wall_acc[i][0] += fx;
+                self.wall_acc[i][1] += fy;
+                self.wall_acc[i][2] += m;
                 total[0] -= fx;
                 total[1] -= fy;
             }
             self.wall_force[w] = total;
         }
-        // 5. integrate (leapfrog with local damping)
+        // 4. per particle, in one pass: gather the slots in fixed order, add the wall forces,
+        //    integrate (leapfrog with local damping)
         let p = &mut sys.particles;
         let ptr = [
             Out(p.x.as_mut_ptr()),
@@ -480,15 +454,38 @@ impl CpuSolver {
             Out(p.vy.as_mut_ptr()),
             Out(p.w.as_mut_ptr()),
             Out(p.theta.as_mut_ptr()),
+            Out(p.fx.as_mut_ptr()),
+            Out(p.fy.as_mut_ptr()),
+            Out(p.moment.as_mut_ptr()),
         ];
         let p = &sys.particles;
         let (rx, ry) = (&self.ref_x, &self.ref_y);
         let pkp = PackedOut(self.packed.as_mut_ptr());
+        let (bond_csr, bond_out, contact_csr, contact_out) = (&self.bond_csr, &self.bond_out, &self.contact_csr, &self.contact_out);
+        let wall_acc = &self.wall_acc;
         let maxd2 = (0..n)
             .into_par_iter()
             .with_min_len(2048)
             .map(|i| {
-                let (fx, fy, m) = (p.fx[i], p.fy[i], p.moment[i]);
+                let (mut fx, mut fy, mut m) = (0.0, gravity * p.mass[i], 0.0);
+                for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
+                    for &e in csr.of(i) {
+                        let r = &out[(e >> 1) as usize];
+                        if e & 1 == 0 {
+                            fx -= r.fx_on_j;
+                            fy -= r.fy_on_j;
+                            m += r.m_on_i;
+                        } else {
+                            fx += r.fx_on_j;
+                            fy += r.fy_on_j;
+                            m += r.m_on_j;
+                        }
+                    }
+                }
+                let wa = &wall_acc[i];
+                fx += wa[0];
+                fy += wa[1];
+                m += wa[2];
                 let fx_d = fx + damping::local_damping(fx, p.vx[i], alpha);
                 let fy_d = fy + damping::local_damping(fy, p.vy[i], alpha);
                 let m_d = m + damping::local_damping(m, p.w[i], alpha);
@@ -505,6 +502,9 @@ impl CpuSolver {
                     ptr[3].set(i, vy);
                     ptr[4].set(i, w);
                     ptr[5].set(i, p.theta[i] + w * dt);
+                    ptr[6].set(i, fx);
+                    ptr[7].set(i, fy);
+                    ptr[8].set(i, m);
                     pkp.set(i, [x, y, vx, vy, w, p.radius[i]]);
                 }
                 let (ddx, ddy) = (x - rx[i], y - ry[i]);
@@ -519,6 +519,11 @@ impl CpuSolver {
             });
         }
         self.max_disp2 = maxd2;
+        for list in &self.wall_contacts {
+            for wc in list {
+                self.wall_acc[wc.p as usize] = [0.0; 3];
+            }
+        }
         for wall in sys.walls.iter_mut() {
             let (dx, dy) = (wall.vx * dt, wall.vy * dt);
             wall.translate(dx, dy);

@@ -1,0 +1,63 @@
+//! The model extensions are scene parameters the engine honours (the diagnosis library switches
+//! them on through `--set`).
+
+use gpu_dem::lab::measure::apparent_modulus_gpa;
+use gpu_dem::material::PAIR_NAMES;
+use gpu_dem::scene::{load_scene, Resolution};
+use gpu_dem::specimen::{self, SpecimenShape};
+
+fn spec(sets: &[&str]) -> specimen::Specimen {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let ls = load_scene("coX90wc10", &sets, None).unwrap();
+    specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 5).unwrap()
+}
+
+#[test]
+fn volume_fraction_convention_places_fewer_wc_particles() {
+    let a = spec(&[]);
+    let b = spec(&["count_convention=Volume"]);
+    let (na, nb) = (a.stats.particles_by_kind["WC"], b.stats.particles_by_kind["WC"]);
+    // paper: 10/70 = 14.3% of particles; volume: (10/15.63) / (63/8.9 + 10/15.63) = 8.3%
+    assert!((na as f64 / a.stats.particles as f64 - 0.1429).abs() < 0.002);
+    assert!((nb as f64 / b.stats.particles as f64 - 0.0829).abs() < 0.003, "{nb}");
+}
+
+#[test]
+fn additive_porosity_grows_with_additive_content() {
+    let a = spec(&[]);
+    let b = spec(&["extensions.additive_porosity_per_wt.wc=0.004"]);
+    // +0.04 porosity at 10 wt% WC: about 4% fewer particles
+    let drop = 1.0 - b.stats.particles as f64 / a.stats.particles as f64;
+    assert!(drop > 0.025 && drop < 0.06, "particle drop {drop}");
+    assert!(b.stats.porosity > a.stats.porosity + 0.02, "{} vs {}", b.stats.porosity, a.stats.porosity);
+}
+
+#[test]
+fn weak_interface_scales_strengths_of_bonds_touching_wc() {
+    let a = spec(&[]);
+    let b = spec(&["extensions.interface_strength_factor.wc=0.5"]);
+    assert_eq!(a.system.bonds.len(), b.system.bonds.len());
+    for (k, (pa, pb)) in a.system.bond_params.iter().zip(&b.system.bond_params).enumerate() {
+        let name = PAIR_NAMES[a.system.bonds[k].pair as usize];
+        let f = if name.contains("WC") { 0.5 } else { 1.0 };
+        assert!((pb.cb_normal_n - f * pa.cb_normal_n).abs() <= 1e-9 * pa.cb_normal_n, "{name}");
+        assert!((pb.pb_normal_strength_pa - f * pa.pb_normal_strength_pa).abs() <= 1e-6, "{name}");
+        assert_eq!(pb.kn, pa.kn, "stiffness untouched");
+    }
+}
+
+#[test]
+fn additive_clustering_raises_wc_wc_contacts() {
+    let a = spec(&[]);
+    let b = spec(&["extensions.additive_cluster_size=8"]);
+    assert_eq!(a.stats.particles_by_kind["WC"], b.stats.particles_by_kind["WC"]);
+    let (fa, fb) = (a.stats.bond_fraction_by_pair["WC-WC"], b.stats.bond_fraction_by_pair["WC-WC"]);
+    assert!(fb > 2.0 * fa, "WC-WC bond fraction {fb} with clusters vs {fa} random");
+}
+
+#[test]
+fn machine_compliance_lowers_apparent_modulus_only() {
+    assert_eq!(apparent_modulus_gpa(14.0, 0.0), 14.0);
+    let e = apparent_modulus_gpa(14.0, 0.01);
+    assert!((1.0 / e - (1.0 / 14.0 + 0.01)).abs() < 1e-12);
+}
