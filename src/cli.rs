@@ -85,6 +85,12 @@ pub enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// Fit the material table to measured TRS / UCS / E (writes a materials file and a report).
+    Calibrate(crate::calibrate::cli::CalibrateArgs),
+    /// Predict the compositions not used for fitting and report the errors.
+    Validate(crate::calibrate::cli::ValidateArgs),
+    /// TRS (and UCS, E) of a new composition with its seed spread.
+    Predict(crate::calibrate::cli::PredictArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -99,6 +105,9 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
         Command::Specimen { common, shape } => cmd_specimen(&common, shape),
         Command::Bending { common } => cmd_lab(&common, Test::Bending),
         Command::Compression { common } => cmd_lab(&common, Test::Compression),
+        Command::Calibrate(a) => crate::calibrate::cli::run_calibrate(&a),
+        Command::Validate(a) => crate::calibrate::cli::run_validate(&a),
+        Command::Predict(a) => crate::calibrate::cli::run_predict(&a),
     }
 }
 

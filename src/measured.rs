@@ -140,8 +140,16 @@ struct Table {
 }
 
 fn read_table(text: &str, file: &str, required: &[&str]) -> Result<Table, MeasuredError> {
-    let err = |line: usize, column: Option<&str>, message: String| MeasuredError { file: file.into(), line, column: column.map(|c| c.to_string()), message };
-    let mut rdr = csv::ReaderBuilder::new().has_headers(false).flexible(true).trim(csv::Trim::All).comment(Some(b'#')).from_reader(text.as_bytes());
+    let err = |line: usize, column: Option<&str>, message: String| MeasuredError {
+        file: file.into(),
+        line,
+        column: column.map(|c| c.to_string()),
+        message,
+    };
+    // comment lines (#) are blanked, keeping the line structure, so byte offsets give lines
+    let text: String = text.lines().map(|l| if l.trim_start().starts_with('#') { "" } else { l }).collect::<Vec<_>>().join("\n");
+    let text = text.as_str();
+    let mut rdr = csv::ReaderBuilder::new().has_headers(false).flexible(true).trim(csv::Trim::All).from_reader(text.as_bytes());
     let mut header: Option<(usize, Vec<String>)> = None;
     let mut records = Vec::new();
     for rec in rdr.records() {
@@ -149,7 +157,18 @@ fn read_table(text: &str, file: &str, required: &[&str]) -> Result<Table, Measur
             let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
             err(line, None, format!("not valid CSV: {e}"))
         })?;
-        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
+        let line = rec
+            .position()
+            .map(|p| {
+                let b = text.as_bytes();
+                let mut at = (p.byte() as usize).min(b.len());
+                // a record after blank lines starts at the first of them
+                while at < b.len() && (b[at] == b'\n' || b[at] == b'\r') {
+                    at += 1;
+                }
+                b[..at].iter().filter(|&&c| c == b'\n').count() + 1
+            })
+            .unwrap_or(0);
         let fields: Vec<String> = rec.iter().map(|s| s.to_string()).collect();
         if fields.iter().all(|f| f.is_empty()) {
             continue;
@@ -183,7 +202,12 @@ impl Table {
         self.header.iter().position(|h| h == name)
     }
     fn err(&self, line: usize, column: &str, message: String) -> MeasuredError {
-        MeasuredError { file: self.file.clone(), line, column: Some(column.into()), message }
+        MeasuredError {
+            file: self.file.clone(),
+            line,
+            column: Some(column.into()),
+            message,
+        }
     }
     fn get<'a>(&self, rec: &'a [String], name: &str) -> &'a str {
         self.col(name).map(|k| rec[k].as_str()).unwrap_or("")
@@ -205,7 +229,11 @@ impl Table {
         if name.is_empty() {
             return Err(self.err(line, "composition", "empty composition name".into()));
         }
-        let c = Composition { cox_wt: self.num(line, rec, "cox_wt")?, wc_wt: self.num(line, rec, "wc_wt")?, ni_wt: self.num(line, rec, "ni_wt")? };
+        let c = Composition {
+            cox_wt: self.num(line, rec, "cox_wt")?,
+            wc_wt: self.num(line, rec, "wc_wt")?,
+            ni_wt: self.num(line, rec, "ni_wt")?,
+        };
         for (f, v) in [("cox_wt", c.cox_wt), ("wc_wt", c.wc_wt), ("ni_wt", c.ni_wt)] {
             if !(0.0..=100.0).contains(&v) {
                 return Err(self.err(line, f, format!("{v} is not a wt% in [0, 100]")));
@@ -226,10 +254,20 @@ fn check_unique(file: &str, items: &[(usize, String, Composition, Property)]) ->
     for (k, a) in items.iter().enumerate() {
         for b in &items[..k] {
             if same_composition(&a.2, &b.2) && a.3 == b.3 {
-                return Err(MeasuredError { file: file.into(), line: a.0, column: Some("property".into()), message: format!("{} of {} is already given on line {}", a.3.key(), a.1, b.0) });
+                return Err(MeasuredError {
+                    file: file.into(),
+                    line: a.0,
+                    column: Some("property".into()),
+                    message: format!("{} of {} is already given on line {}", a.3.key(), a.1, b.0),
+                });
             }
             if a.1 == b.1 && !same_composition(&a.2, &b.2) {
-                return Err(MeasuredError { file: file.into(), line: a.0, column: Some("composition".into()), message: format!("name {} is used on line {} for another composition", a.1, b.0) });
+                return Err(MeasuredError {
+                    file: file.into(),
+                    line: a.0,
+                    column: Some("composition".into()),
+                    message: format!("name {} is used on line {} for another composition", a.1, b.0),
+                });
             }
         }
     }
@@ -260,10 +298,24 @@ pub fn parse_measured(text: &str, file: &str) -> Result<MeasuredSet, MeasuredErr
             "" => None,
             s => Some(s.parse::<u32>().map_err(|_| t.err(line, "specimens", format!("`{s}` is not a whole number")))?),
         };
-        rows.push(MeasuredRow { line, composition_name: name, composition: c, property: p, mean, std, specimens, source: t.get(rec, "source").to_string() });
+        rows.push(MeasuredRow {
+            line,
+            composition_name: name,
+            composition: c,
+            property: p,
+            mean,
+            std,
+            specimens,
+            source: t.get(rec, "source").to_string(),
+        });
     }
     if rows.is_empty() {
-        return Err(MeasuredError { file: file.into(), line: 1, column: None, message: "no data rows".into() });
+        return Err(MeasuredError {
+            file: file.into(),
+            line: 1,
+            column: None,
+            message: "no data rows".into(),
+        });
     }
     let items: Vec<_> = rows.iter().map(|r| (r.line, r.composition_name.clone(), r.composition, r.property)).collect();
     check_unique(file, &items)?;
@@ -273,7 +325,12 @@ pub fn parse_measured(text: &str, file: &str) -> Result<MeasuredSet, MeasuredErr
 /// Loads a measured CSV file.
 pub fn load_measured(path: &Path) -> Result<MeasuredSet, MeasuredError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| MeasuredError { file: file.clone(), line: 0, column: None, message: format!("cannot read: {e}") })?;
+    let text = std::fs::read_to_string(path).map_err(|e| MeasuredError {
+        file: file.clone(),
+        line: 0,
+        column: None,
+        message: format!("cannot read: {e}"),
+    })?;
     parse_measured(&text, &file)
 }
 
@@ -296,7 +353,14 @@ pub fn parse_simulated(text: &str, file: &str) -> Result<Vec<SimulatedRow>, Meas
         let line = *line;
         let (name, c, p) = t.head(line, rec)?;
         let v = t.num(line, rec, "simulated")?;
-        rows.push(SimulatedRow { line, composition_name: name, composition: c, property: p, simulated: v, source: t.get(rec, "source").to_string() });
+        rows.push(SimulatedRow {
+            line,
+            composition_name: name,
+            composition: c,
+            property: p,
+            simulated: v,
+            source: t.get(rec, "source").to_string(),
+        });
     }
     let items: Vec<_> = rows.iter().map(|r| (r.line, r.composition_name.clone(), r.composition, r.property)).collect();
     check_unique(file, &items)?;
@@ -306,7 +370,12 @@ pub fn parse_simulated(text: &str, file: &str) -> Result<Vec<SimulatedRow>, Meas
 /// Loads a simulated-values CSV file.
 pub fn load_simulated(path: &Path) -> Result<Vec<SimulatedRow>, MeasuredError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| MeasuredError { file: file.clone(), line: 0, column: None, message: format!("cannot read: {e}") })?;
+    let text = std::fs::read_to_string(path).map_err(|e| MeasuredError {
+        file: file.clone(),
+        line: 0,
+        column: None,
+        message: format!("cannot read: {e}"),
+    })?;
     parse_simulated(&text, &file)
 }
 

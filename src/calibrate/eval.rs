@@ -68,9 +68,18 @@ impl PropStats {
     pub fn from_values(values: Vec<f64>) -> PropStats {
         let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n.max(1.0);
-        let var = if values.len() > 1 { values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        let var = if values.len() > 1 {
+            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
         let sd = var.sqrt();
-        PropStats { mean, seed_std: sd, std_error: sd / n.max(1.0).sqrt(), values }
+        PropStats {
+            mean,
+            seed_std: sd,
+            std_error: sd / n.max(1.0).sqrt(),
+            values,
+        }
     }
 }
 
@@ -166,8 +175,6 @@ pub fn apply_materials(sys: &mut System, ls: &LoadedScene) {
     for (b, bp) in sys.bonds.iter().zip(sys.bond_params.iter_mut()) {
         *bp = bond_params(p, b.i as usize, b.j as usize, t, &scale);
     }
-    let mean_r = ls.scene.specimen.mean_radius_m;
-    let _ = mean_r;
     sys.settings.kappa = t.kappa;
     sys.settings.damping = ls.scene.solver.damping;
 }
@@ -177,7 +184,16 @@ impl Evaluator {
     pub fn new(base: LoadedScene, reference: Materials, settings: EvalSettings) -> anyhow::Result<Evaluator> {
         anyhow::ensure!(!settings.seeds.is_empty(), "at least one seed is needed");
         let pool = rayon::ThreadPoolBuilder::new().num_threads(settings.threads.max(1)).build()?;
-        Ok(Evaluator { base, reference, settings, pool, specimens: Mutex::new(HashMap::new()), results: Mutex::new(HashMap::new()), sims: AtomicUsize::new(0), sim_seconds: Mutex::new(0.0) })
+        Ok(Evaluator {
+            base,
+            reference,
+            settings,
+            pool,
+            specimens: Mutex::new(HashMap::new()),
+            results: Mutex::new(HashMap::new()),
+            sims: AtomicUsize::new(0),
+            sim_seconds: Mutex::new(0.0),
+        })
     }
 
     /// Simulations run so far (cache hits not counted).
@@ -197,7 +213,12 @@ impl Evaluator {
         let scene = apply_overrides(&scene, &ps.override_strings()).map_err(|e| e.to_string())?;
         scene.validate().map_err(|(f, m)| format!("scene of {case_name}: field `{f}`: {m}"))?;
         let table = ps.materials.table().map_err(|(f, m)| format!("materials: field `{f}`: {m}"))?;
-        Ok(LoadedScene { scene, path: self.base.path.clone(), materials: ps.materials.clone(), table })
+        Ok(LoadedScene {
+            scene,
+            path: self.base.path.clone(),
+            materials: ps.materials.clone(),
+            table,
+        })
     }
 
     fn geometry_key(ls: &LoadedScene, test: Test, res: Resolution, seed: u64) -> String {
@@ -243,7 +264,10 @@ impl Evaluator {
             self.sims.fetch_add(1, Ordering::Relaxed);
             *self.sim_seconds.lock().unwrap() += t0.elapsed().as_secs_f64();
             let out = out?;
-            let v = JobValues { strength_mpa: out.measured.strength_mpa(), e_gpa: out.measured.e_gpa() };
+            let v = JobValues {
+                strength_mpa: out.measured.strength_mpa(),
+                e_gpa: out.measured.e_gpa(),
+            };
             if !(v.strength_mpa.is_finite() && v.strength_mpa > 0.0) {
                 return Err(format!("{} of {} (seed {seed}): no finite strength", test_name(test), ls.scene.name));
             }
@@ -260,14 +284,7 @@ impl Evaluator {
         let mut jobs: Vec<(usize, usize, Test, u64)> = Vec::new();
         for (pi, _) in points.iter().enumerate() {
             for (ci, c) in cases.iter().enumerate() {
-                let mut tests: Vec<Test> = c.properties.iter().map(|p| test_of(*p)).collect();
-                tests.dedup();
-                if tests.len() == 2 && tests[0] == tests[1] {
-                    tests.pop();
-                }
-                // bending first: the long jobs start early
-                tests.sort_by_key(|t| if *t == Test::Bending { 0 } else { 1 });
-                tests.dedup();
+                let tests: Vec<Test> = [Test::Bending, Test::Compression].into_iter().filter(|t| c.properties.iter().any(|p| test_of(*p) == *t)).collect();
                 for t in tests {
                     for &s in &self.settings.seeds {
                         jobs.push((pi, ci, t, s));
@@ -275,6 +292,7 @@ impl Evaluator {
                 }
             }
         }
+        // bending (the long jobs) first, so that the short ones fill the cores at the end
         jobs.sort_by_key(|j| if j.2 == Test::Bending { 0 } else { 1 });
         let results: Vec<Result<JobValues, String>> = self.pool.install(|| {
             jobs.par_iter()
@@ -309,7 +327,12 @@ impl Evaluator {
                         props.insert(*p, PropStats::from_values(vals));
                     }
                 }
-                row.push(CaseResult { name: c.name.clone(), composition: c.composition, properties: props, error });
+                row.push(CaseResult {
+                    name: c.name.clone(),
+                    composition: c.composition,
+                    properties: props,
+                    error,
+                });
             }
             out.push(row);
         }

@@ -60,6 +60,8 @@ pub struct CalibrationConfig {
     pub std_fallback_rel: f64,
     /// Also simulate every calibration composition at the start parameters (the "before" column).
     pub baseline: bool,
+    /// One line per evaluated batch on stderr.
+    pub progress: bool,
 }
 
 impl Default for CalibrationConfig {
@@ -72,6 +74,7 @@ impl Default for CalibrationConfig {
             extra_free: Vec::new(),
             std_fallback_rel: 0.05,
             baseline: true,
+            progress: false,
         }
     }
 }
@@ -94,7 +97,14 @@ impl Target {
             Some(s) if s > 0.0 => s,
             _ => fallback * r.mean,
         };
-        Target { composition_name: r.composition_name.clone(), composition: r.composition, property: r.property, mean: r.mean, std: r.std, sigma }
+        Target {
+            composition_name: r.composition_name.clone(),
+            composition: r.composition,
+            property: r.property,
+            mean: r.mean,
+            std: r.std,
+            sigma,
+        }
     }
 }
 
@@ -159,11 +169,14 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
         let mut held = Vec::new();
         let mut ties = Vec::new();
         let mut init_ties = Vec::new();
-        let mut cand = |p: Param, by: &[Property], why_missing: &str, free: &mut Vec<Param>, held: &mut Vec<Held>| {
+        let cand = |p: Param, by: &[Property], why_missing: &str, free: &mut Vec<Param>, held: &mut Vec<Held>| {
             if has(by) {
                 free.push(p);
             } else {
-                held.push(Held { parameter: p.name(), reason: why_missing.into() });
+                held.push(Held {
+                    parameter: p.name(),
+                    reason: why_missing.into(),
+                });
             }
         };
         match k {
@@ -182,8 +195,15 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                 init_ties.push(Tie::new(cb(WC, WC), &[cb(Co, Co)], "start: paper value x the Co-Co strength ratio of R1"));
                 cand(cb(Co, WC), &strength, "no TRS or UCS of a CoX-WC composition in the calibration data", &mut free, &mut held);
                 cand(Param::ParticleModulus(WC), &[Property::E], "no E of a CoX-WC composition in the calibration data", &mut free, &mut held);
-                let t = Tie::new(cb(WC, WC), &[cb(Co, WC)], "WC-WC bonds are at most 1.9% of all bonds (Table 1: 10 wt% WC), too few for TRS/UCS/E to identify their strength; it keeps the paper's WC-WC/Co-WC ratio");
-                held.push(Held { parameter: t.target.name(), reason: t.reason.clone() });
+                let t = Tie::new(
+                    cb(WC, WC),
+                    &[cb(Co, WC)],
+                    "WC-WC bonds are at most 1.9% of all bonds (Table 1: 10 wt% WC), too few for TRS/UCS/E to identify their strength; it keeps the paper's WC-WC/Co-WC ratio",
+                );
+                held.push(Held {
+                    parameter: t.target.name(),
+                    reason: t.reason.clone(),
+                });
                 ties.push(t);
             }
             2 => {
@@ -192,24 +212,52 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                 init_ties.push(Tie::new(cb(Ni, Ni), &[cb(Co, Co)], "paper value x the Co-Co strength ratio of R1"));
                 cand(cb(Co, Ni), &strength, "no TRS or UCS of a CoX-Ni composition in the calibration data", &mut free, &mut held);
                 cand(Param::ParticleModulus(Ni), &[Property::E], "no E of a CoX-Ni composition in the calibration data", &mut free, &mut held);
-                let t = Tie::new(cb(Ni, Ni), &[cb(Co, Ni)], "Ni-Ni bonds are a few per cent of all bonds at most, too few to be identified; it keeps the paper's Ni-Ni/Co-Ni ratio");
-                held.push(Held { parameter: t.target.name(), reason: t.reason.clone() });
+                let t = Tie::new(
+                    cb(Ni, Ni),
+                    &[cb(Co, Ni)],
+                    "Ni-Ni bonds are a few per cent of all bonds at most, too few to be identified; it keeps the paper's Ni-Ni/Co-Ni ratio",
+                );
+                held.push(Held {
+                    parameter: t.target.name(),
+                    reason: t.reason.clone(),
+                });
                 ties.push(t);
             }
             _ => {
-                init_ties.push(Tie::new(cb(Ni, WC), &[cb(Co, WC), cb(Co, Ni)], "paper value x the geometric mean of the Co-WC and Co-Ni strength ratios"));
-                cand(cb(Ni, WC), &[Property::Trs, Property::Ucs, Property::E], "no data of a CoX-WC-Ni composition in the calibration data", &mut free, &mut held);
+                init_ties.push(Tie::new(
+                    cb(Ni, WC),
+                    &[cb(Co, WC), cb(Co, Ni)],
+                    "paper value x the geometric mean of the Co-WC and Co-Ni strength ratios",
+                ));
+                cand(
+                    cb(Ni, WC),
+                    &[Property::Trs, Property::Ucs, Property::E],
+                    "no data of a CoX-WC-Ni composition in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
             }
         }
         if targets.is_empty() {
             held.clear();
             for t in &init_ties {
-                held.push(Held { parameter: t.target.name(), reason: format!("no calibration data for this step: {}", t.reason) });
+                held.push(Held {
+                    parameter: t.target.name(),
+                    reason: format!("no calibration data for this step: {}", t.reason),
+                });
             }
             free.clear();
             ties.clear();
         }
-        steps.push(StepPlan { name: name.to_string(), description: desc.to_string(), targets, free, held, ties, init_ties });
+        steps.push(StepPlan {
+            name: name.to_string(),
+            description: desc.to_string(),
+            targets,
+            free,
+            held,
+            ties,
+            init_ties,
+        });
     }
     steps
 }
@@ -311,7 +359,11 @@ pub fn cases_for(targets: &[Target]) -> Vec<Case> {
                     c.properties.push(t.property)
                 }
             }
-            None => cases.push(Case { name: t.composition_name.clone(), composition: t.composition, properties: vec![t.property] }),
+            None => cases.push(Case {
+                name: t.composition_name.clone(),
+                composition: t.composition,
+                properties: vec![t.property],
+            }),
         }
     }
     cases
@@ -389,9 +441,25 @@ fn fit_step(ev: &Evaluator, cur: &ParamSet, start: &ParamSet, free: &[Param], ti
         apply_ties(&mut ps, start, ties);
         ps
     };
+    let t0 = std::time::Instant::now();
     let mut f = |xs: &[Vec<f64>]| -> Vec<Option<Vec<f64>>> {
         let pts: Vec<ParamSet> = xs.iter().map(|x| point(x)).collect();
-        ev.evaluate(&pts, &cases).iter().map(|rs| residuals(targets, rs)).collect()
+        let out: Vec<Option<Vec<f64>>> = ev.evaluate(&pts, &cases).iter().map(|rs| residuals(targets, rs)).collect();
+        if cfg.progress {
+            for (x, r) in xs.iter().zip(&out) {
+                let xs: Vec<String> = x.iter().map(|v| format!("{:.3}", v.exp())).collect();
+                let zs: Vec<String> = r.as_ref().map(|r| r.iter().map(|z| format!("{z:.2}")).collect()).unwrap_or_default();
+                eprintln!(
+                    "  [{:.0} s, {} sims] ratios [{}] z [{}] objective {:.3}",
+                    t0.elapsed().as_secs_f64(),
+                    ev.simulations(),
+                    xs.join(", "),
+                    zs.join(", "),
+                    optim::objective(r)
+                );
+            }
+        }
+        out
     };
     let x0 = vec![0.0; free.len()];
     let r = match cfg.optimizer {
@@ -413,7 +481,12 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         }
     }
     let rows: Vec<&MeasuredRow> = measured.rows.iter().filter(|r| !is_held_out(&cfg.hold_out, &r.composition_name, &r.composition)).collect();
-    anyhow::ensure!(!rows.is_empty(), "{}: every row is held out (hold-out: {}), nothing to calibrate on", measured.file, cfg.hold_out.join(", "));
+    anyhow::ensure!(
+        !rows.is_empty(),
+        "{}: every row is held out (hold-out: {}), nothing to calibrate on",
+        measured.file,
+        cfg.hold_out.join(", ")
+    );
     let mut start = start.clone();
     // extra scene parameters start at the base scene's value
     for (p, _) in &cfg.extra_free {
@@ -428,7 +501,15 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         Strategy::Stepwise => paper_steps(&rows, cfg.std_fallback_rel),
         Strategy::Joint => {
             let st = paper_steps(&rows, cfg.std_fallback_rel);
-            let mut j = StepPlan { name: "joint".into(), description: "all free parameters at once on all calibration data".into(), targets: Vec::new(), free: Vec::new(), held: Vec::new(), ties: Vec::new(), init_ties: Vec::new() };
+            let mut j = StepPlan {
+                name: "joint".into(),
+                description: "all free parameters at once on all calibration data".into(),
+                targets: Vec::new(),
+                free: Vec::new(),
+                held: Vec::new(),
+                ties: Vec::new(),
+                init_ties: Vec::new(),
+            };
             for s in st {
                 j.targets.extend(s.targets.iter().cloned());
                 j.free.extend(s.free.iter().cloned());
@@ -447,7 +528,13 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
     // extra free parameters
     for (p, at) in &cfg.extra_free {
         let idx = match at {
-            Some(name) => steps.iter().position(|s| &s.name == name).ok_or_else(|| anyhow::anyhow!("--free {}@{name}: no step {name} (steps: {})", p.name(), steps.iter().map(|s| s.name.clone()).collect::<Vec<_>>().join(", ")))?,
+            Some(name) => steps.iter().position(|s| &s.name == name).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--free {}@{name}: no step {name} (steps: {})",
+                    p.name(),
+                    steps.iter().map(|s| s.name.clone()).collect::<Vec<_>>().join(", ")
+                )
+            })?,
             None => steps.iter().rposition(|s| !s.targets.is_empty()).unwrap_or(0),
         };
         anyhow::ensure!(!steps[idx].targets.is_empty(), "--free {}: step {} has no calibration data", p.name(), steps[idx].name);
@@ -459,7 +546,11 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
     }
     let all_targets: Vec<Target> = rows.iter().map(|r| Target::from_row(r, cfg.std_fallback_rel)).collect();
     let all_cases = cases_for(&all_targets);
-    let baseline = if cfg.baseline { Some(ev.evaluate(std::slice::from_ref(&start), &all_cases).remove(0)) } else { None };
+    let baseline = if cfg.baseline {
+        Some(ev.evaluate(std::slice::from_ref(&start), &all_cases).remove(0))
+    } else {
+        None
+    };
     let mut cur = start.clone();
     let mut outcomes = Vec::new();
     let mut status: std::collections::BTreeMap<String, String> = Default::default();
@@ -489,8 +580,15 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             wall_seconds: 0.0,
             trace: Vec::new(),
         };
+        if cfg.progress {
+            eprintln!("step {}: {} targets, free: {}", s.name, s.targets.len(), s.free.iter().map(|p| p.name()).collect::<Vec<_>>().join(", "));
+        }
         if s.targets.is_empty() {
-            out.note = format!("no calibration data for {}: its parameters are the start values scaled by the ratios already fitted ({})", s.name, s.init_ties.iter().map(|t| t.describe()).collect::<Vec<_>>().join("; "));
+            out.note = format!(
+                "no calibration data for {}: its parameters are the start values scaled by the ratios already fitted ({})",
+                s.name,
+                s.init_ties.iter().map(|t| t.describe()).collect::<Vec<_>>().join("; ")
+            );
             notes.push(out.note.clone());
         } else if s.free.is_empty() {
             out.note = "no free parameter is identified by this step's data".into();
@@ -527,7 +625,13 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
                 Strategy::Joint => "joint".to_string(),
                 Strategy::Stepwise => steps[step_of(&t.composition)].name.clone(),
             };
-            compare(t, lookup(&fin, &t.composition, t.property), baseline.as_ref().and_then(|b| lookup(b, &t.composition, t.property)).map(|s| s.mean), reference_value(reference, &t.composition, t.property), &step)
+            compare(
+                t,
+                lookup(&fin, &t.composition, t.property),
+                baseline.as_ref().and_then(|b| lookup(b, &t.composition, t.property)).map(|s| s.mean),
+                reference_value(reference, &t.composition, t.property),
+                &step,
+            )
         })
         .collect();
     let mut plist = all_params();
@@ -538,7 +642,13 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         .iter()
         .map(|p| {
             let (b, a) = (start.get(p), cur.get(p));
-            ParamChange { parameter: p.name(), before: b, after: a, ratio: a / b, status: status.get(&p.name()).cloned().unwrap_or_else(|| "not calibrated".into()) }
+            ParamChange {
+                parameter: p.name(),
+                before: b,
+                after: a,
+                ratio: a / b,
+                status: status.get(&p.name()).cloned().unwrap_or_else(|| "not calibrated".into()),
+            }
         })
         .collect();
     let mut fit_compositions: Vec<String> = Vec::new();
@@ -605,8 +715,20 @@ pub fn validate(ev: &Evaluator, ps: &ParamSet, measured: &MeasuredSet, exclude: 
     if targets.is_empty() {
         notes.push("every composition of the file was used for fitting: nothing to validate".into());
     }
-    let rows = targets.iter().map(|t| compare(t, lookup(&res, &t.composition, t.property), None, reference_value(reference, &t.composition, t.property), "validation")).collect();
-    Validation { measured_file: measured.file.clone(), materials_file: String::new(), settings: ev.settings.clone(), excluded: exclude.to_vec(), rows, simulations: ev.simulations(), wall_seconds: t0.elapsed().as_secs_f64(), notes }
+    let rows = targets
+        .iter()
+        .map(|t| compare(t, lookup(&res, &t.composition, t.property), None, reference_value(reference, &t.composition, t.property), "validation"))
+        .collect();
+    Validation {
+        measured_file: measured.file.clone(),
+        materials_file: String::new(),
+        settings: ev.settings.clone(),
+        excluded: exclude.to_vec(),
+        rows,
+        simulations: ev.simulations(),
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        notes,
+    }
 }
 
 /// A prediction of a new composition.
@@ -639,13 +761,37 @@ pub struct PredictedValue {
 pub fn predict(ev: &Evaluator, ps: &ParamSet, c: &Composition, props: &[Property]) -> Prediction {
     let t0 = std::time::Instant::now();
     let name = c.label();
-    let case = Case { name: name.clone(), composition: *c, properties: props.to_vec() };
+    let case = Case {
+        name: name.clone(),
+        composition: *c,
+        properties: props.to_vec(),
+    };
     let r = ev.evaluate(std::slice::from_ref(ps), std::slice::from_ref(&case)).remove(0).remove(0);
     let properties = props
         .iter()
-        .filter_map(|p| r.properties.get(p).map(|s| PredictedValue { property: *p, unit: p.unit().into(), mean: s.mean, seed_std: s.seed_std, std_error: s.std_error, seed_values: s.values.clone() }))
+        .filter_map(|p| {
+            r.properties.get(p).map(|s| PredictedValue {
+                property: *p,
+                unit: p.unit().into(),
+                mean: s.mean,
+                seed_std: s.seed_std,
+                std_error: s.std_error,
+                seed_values: s.values.clone(),
+            })
+        })
         .collect();
-    Prediction { composition: name, cox_wt: c.cox_wt, wc_wt: c.wc_wt, ni_wt: c.ni_wt, materials_file: String::new(), settings: ev.settings.clone(), properties, simulations: ev.simulations(), wall_seconds: t0.elapsed().as_secs_f64(), error: r.error }
+    Prediction {
+        composition: name,
+        cox_wt: c.cox_wt,
+        wc_wt: c.wc_wt,
+        ni_wt: c.ni_wt,
+        materials_file: String::new(),
+        settings: ev.settings.clone(),
+        properties,
+        simulations: ev.simulations(),
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        error: r.error,
+    }
 }
 
 /// Materials of a calibration result.

@@ -33,7 +33,13 @@ pub struct OptOptions {
 
 impl Default for OptOptions {
     fn default() -> Self {
-        OptOptions { z_tol: 0.5, max_iter: 8, max_evals: 60, fd_step: 0.1, max_step: std::f64::consts::LN_2 }
+        OptOptions {
+            z_tol: 0.5,
+            max_iter: 8,
+            max_evals: 60,
+            fd_step: 0.1,
+            max_step: std::f64::consts::LN_2,
+        }
     }
 }
 
@@ -119,7 +125,12 @@ impl Recorder<'_, '_> {
     fn eval(&mut self, xs: Vec<Vec<f64>>, role: &str) -> Vec<Option<Vec<f64>>> {
         let rs = (self.f)(&xs);
         for (x, r) in xs.into_iter().zip(rs.iter()) {
-            self.trace.push(TracePoint { objective: objective(r), x, residuals: r.clone(), role: role.into() });
+            self.trace.push(TracePoint {
+                objective: objective(r),
+                x,
+                residuals: r.clone(),
+                role: role.into(),
+            });
         }
         rs
     }
@@ -155,13 +166,29 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
     let mut rec = Recorder { f, trace: Vec::new() };
     let r0 = rec.eval(vec![x0.to_vec()], "start").pop().unwrap();
     let Some(mut r) = r0.filter(|v| v.iter().all(|x| x.is_finite())) else {
-        return OptResult { x: x0.to_vec(), residuals: Vec::new(), objective: f64::INFINITY, iterations: 0, evaluations: 1, stop_reason: "the start point failed to evaluate".into(), trace: rec.trace };
+        return OptResult {
+            x: x0.to_vec(),
+            residuals: Vec::new(),
+            objective: f64::INFINITY,
+            iterations: 0,
+            evaluations: 1,
+            stop_reason: "the start point failed to evaluate".into(),
+            trace: rec.trace,
+        };
     };
     let mut x = x0.to_vec();
     let mut obj = objective(&Some(r.clone()));
     if n == 0 || max_abs(&r) <= o.z_tol {
         let reason = if n == 0 { "no free parameters" } else { "start within tolerance" };
-        return OptResult { x, residuals: r, objective: obj, iterations: 0, evaluations: 1, stop_reason: reason.into(), trace: rec.trace };
+        return OptResult {
+            x,
+            residuals: r,
+            objective: obj,
+            iterations: 0,
+            evaluations: 1,
+            stop_reason: reason.into(),
+            trace: rec.trace,
+        };
     }
     let m = r.len();
     let mut jac = jacobian(&mut rec, &x, &r, o.fd_step);
@@ -246,7 +273,15 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
         }
     }
     let evaluations = rec.trace.len();
-    OptResult { x, residuals: r, objective: obj, iterations: it, evaluations, stop_reason, trace: rec.trace }
+    OptResult {
+        x,
+        residuals: r,
+        objective: obj,
+        iterations: it,
+        evaluations,
+        stop_reason,
+        trace: rec.trace,
+    }
 }
 
 /// Nelder-Mead on the sum of squared residuals from `x0` with an initial simplex of edge `step`.
@@ -260,10 +295,14 @@ pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> Op
         pts.push(p);
     }
     let rs = rec.eval(pts.clone(), "simplex");
-    let mut simplex: Vec<(Vec<f64>, Option<Vec<f64>>, f64)> = pts.into_iter().zip(rs).map(|(p, r)| {
-        let o = objective(&r);
-        (p, r, o)
-    }).collect();
+    let mut simplex: Vec<(Vec<f64>, Option<Vec<f64>>, f64)> = pts
+        .into_iter()
+        .zip(rs)
+        .map(|(p, r)| {
+            let o = objective(&r);
+            (p, r, o)
+        })
+        .collect();
     let mut it = 0usize;
     let stop_reason;
     loop {
@@ -282,7 +321,11 @@ pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> Op
             stop_reason = format!("evaluation limit ({})", o.max_evals);
             break;
         }
-        let size = simplex.iter().skip(1).map(|s| s.0.iter().zip(&simplex[0].0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+        let size = simplex
+            .iter()
+            .skip(1)
+            .map(|s| s.0.iter().zip(&simplex[0].0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
         if size < 1e-3 || n == 0 {
             stop_reason = "simplex collapsed".into();
             break;
@@ -326,5 +369,13 @@ pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> Op
     simplex.sort_by(|a, b| a.2.total_cmp(&b.2));
     let best = simplex.swap_remove(0);
     let evaluations = rec.trace.len();
-    OptResult { x: best.0, residuals: best.1.unwrap_or_default(), objective: best.2, iterations: it, evaluations, stop_reason, trace: rec.trace }
+    OptResult {
+        x: best.0,
+        residuals: best.1.unwrap_or_default(),
+        objective: best.2,
+        iterations: it,
+        evaluations,
+        stop_reason,
+        trace: rec.trace,
+    }
 }

@@ -141,7 +141,11 @@ impl ParamSet {
             Param::ContactBondStrength(i) => {
                 if let Some(key) = pair_key(m, *i) {
                     let x = m.pairs.get_mut(&key).unwrap();
-                    let ratio = if x.contact_bond_normal_strength_pa > 0.0 { x.contact_bond_shear_strength_pa / x.contact_bond_normal_strength_pa } else { 1.0 };
+                    let ratio = if x.contact_bond_normal_strength_pa > 0.0 {
+                        x.contact_bond_shear_strength_pa / x.contact_bond_normal_strength_pa
+                    } else {
+                        1.0
+                    };
                     x.contact_bond_normal_strength_pa = v;
                     x.contact_bond_shear_strength_pa = v * ratio;
                 }
@@ -182,7 +186,11 @@ pub struct Tie {
 
 impl Tie {
     pub fn new(target: Param, sources: &[Param], reason: &str) -> Tie {
-        Tie { target, sources: sources.to_vec(), reason: reason.into() }
+        Tie {
+            target,
+            sources: sources.to_vec(),
+            reason: reason.into(),
+        }
     }
     /// Applies the tie to `cur` relative to `start`.
     pub fn apply(&self, cur: &mut ParamSet, start: &ParamSet) {

@@ -81,7 +81,11 @@ fn comparison_table(rows: &[Comparison], with_start: bool) -> String {
         if with_start {
             s += &format!(" {} |", r.start_simulated.map(|v| f(v, d)).unwrap_or_else(|| "-".into()));
         }
-        s += &format!(" {} | {} |\n", r.reference_simulated.map(|v| f(v, d)).unwrap_or_else(|| "-".into()), r.reference_error_pct.map(|v| f(v, 1)).unwrap_or_else(|| "-".into()));
+        s += &format!(
+            " {} | {} |\n",
+            r.reference_simulated.map(|v| f(v, d)).unwrap_or_else(|| "-".into()),
+            r.reference_error_pct.map(|v| f(v, 1)).unwrap_or_else(|| "-".into())
+        );
     }
     s
 }
@@ -92,14 +96,26 @@ fn scatter_pngs(rows: &[Comparison], base: &Path, title: &str) -> anyhow::Result
         let pts: Vec<ScatterPoint> = rows
             .iter()
             .filter(|r| props.contains(&r.property))
-            .map(|r| ScatterPoint { label: format!("{} {}", r.composition, r.property.title()), measured: r.measured, measured_err: r.measured_std.unwrap_or(0.0), simulated: r.simulated, simulated_err: if r.seed_std.is_finite() { r.seed_std } else { 0.0 } })
+            .map(|r| ScatterPoint {
+                label: format!("{} {}", r.composition, r.property.title()),
+                measured: r.measured,
+                measured_err: r.measured_std.unwrap_or(0.0),
+                simulated: r.simulated,
+                simulated_err: if r.seed_std.is_finite() { r.seed_std } else { 0.0 },
+            })
             .collect();
         if pts.is_empty() {
             continue;
         }
         let what = if unit == "MPa" { "strength (TRS, UCS)" } else { "modulus E" };
         let p = sidecar(base, suffix);
-        plot::scatter_errorbars_png(&p, &format!("{title}: {what}, simulated vs measured (bars: measured std, seed spread)"), &format!("measured ({unit})"), &format!("simulated ({unit})"), &pts)?;
+        plot::scatter_errorbars_png(
+            &p,
+            &format!("{title}: {what}, simulated vs measured (bars: measured std, seed spread)"),
+            &format!("measured ({unit})"),
+            &format!("simulated ({unit})"),
+            &pts,
+        )?;
         out.push(p);
     }
     Ok(out)
@@ -111,17 +127,36 @@ fn summary_lines(rows: &[Comparison]) -> Vec<String> {
     let with_std: Vec<&Comparison> = rows.iter().filter(|r| r.within_1std.is_some()).collect();
     let w1 = with_std.iter().filter(|r| r.within_1std == Some(true)).count();
     let maxe = rows.iter().map(|r| r.error_pct.abs()).fold(0.0, f64::max);
-    vec![format!("{w10} of {n} within 10% (largest |error| {maxe:.1}%); {w1} of {} with a published std within one std", with_std.len())]
+    vec![format!(
+        "{w10} of {n} within 10% (largest |error| {maxe:.1}%); {w1} of {} with a published std within one std",
+        with_std.len()
+    )]
 }
 
 /// Markdown of a calibration.
 pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
     let mut s = format!("# Calibration ({:?}, {:?})\n\n", c.strategy, c.optimizer);
-    s += &format!("- measured data: `{}`; held out (never fitted): {}\n", c.measured_file, if c.hold_out.is_empty() { "none".into() } else { c.hold_out.join(", ") });
+    s += &format!(
+        "- measured data: `{}`; held out (never fitted): {}\n",
+        c.measured_file,
+        if c.hold_out.is_empty() { "none".into() } else { c.hold_out.join(", ") }
+    );
     s += &format!("- fitted on: {}\n", c.fit_compositions.join(", "));
-    s += &format!("- resolution {}, seeds {:?} (common random numbers), {} worker threads\n", c.settings.resolution.name(), c.settings.seeds, c.settings.threads);
-    s += &format!("- base scene `{}`; scene overrides: {}\n", c.scene, if c.scene_sets.is_empty() { "none".into() } else { c.scene_sets.join(" ") });
-    s += &format!("- {} simulations, {:.0} s of simulation (sum over jobs), {:.0} s wall\n", c.simulations, c.simulated_seconds, c.wall_seconds);
+    s += &format!(
+        "- resolution {}, seeds {:?} (common random numbers), {} worker threads\n",
+        c.settings.resolution.name(),
+        c.settings.seeds,
+        c.settings.threads
+    );
+    s += &format!(
+        "- base scene `{}`; scene overrides: {}\n",
+        c.scene,
+        if c.scene_sets.is_empty() { "none".into() } else { c.scene_sets.join(" ") }
+    );
+    s += &format!(
+        "- {} simulations, {:.0} s of simulation (sum over jobs), {:.0} s wall\n",
+        c.simulations, c.simulated_seconds, c.wall_seconds
+    );
     s += &format!("- calibrated materials: `{}`\n", materials_path.display());
     for l in summary_lines(&c.targets) {
         s += &format!("- {l}\n");
@@ -135,13 +170,26 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
     s += "\n## Steps\n\n";
     for st in &c.steps {
         s += &format!("### {}: {}\n\n", st.name, st.description);
-        s += &format!("- compositions: {}; targets: {}\n", if st.compositions.is_empty() { "none".into() } else { st.compositions.join(", ") }, st.targets);
+        s += &format!(
+            "- compositions: {}; targets: {}\n",
+            if st.compositions.is_empty() { "none".into() } else { st.compositions.join(", ") },
+            st.targets
+        );
         s += &format!("- free: {}\n", if st.free.is_empty() { "none".into() } else { st.free.join(", ") });
         for h in &st.held {
             s += &format!("- held: {}: {}\n", h.parameter, h.reason);
         }
         if st.fitted {
-            s += &format!("- {} iterations, {} parameter points, {} simulations, {:.0} s; objective (sum of z^2) {} -> {}; stop: {}\n", st.iterations, st.evaluations, st.simulations, st.wall_seconds, f(st.objective_start, 3), f(st.objective_end, 3), st.stop_reason);
+            s += &format!(
+                "- {} iterations, {} parameter points, {} simulations, {:.0} s; objective (sum of z^2) {} -> {}; stop: {}\n",
+                st.iterations,
+                st.evaluations,
+                st.simulations,
+                st.wall_seconds,
+                f(st.objective_start, 3),
+                f(st.objective_end, 3),
+                st.stop_reason
+            );
         }
         if !st.note.is_empty() {
             s += &format!("- note: {}\n", st.note);
@@ -162,7 +210,12 @@ pub fn write_calibration(c: &Calibration, materials_path: &Path) -> anyhow::Resu
     let header = vec![
         format!("Calibrated by `gpu-dem calibrate` ({:?}) on {}", c.strategy, c.measured_file),
         format!("fitted on: {}; held out: {}", c.fit_compositions.join(", "), c.hold_out.join(", ")),
-        format!("resolution {}, seeds {:?}; report: {}", c.settings.resolution.name(), c.settings.seeds, sidecar(materials_path, ".report.md").display()),
+        format!(
+            "resolution {}, seeds {:?}; report: {}",
+            c.settings.resolution.name(),
+            c.settings.seeds,
+            sidecar(materials_path, ".report.md").display()
+        ),
     ];
     let ron_text = materials_ron(&c.result.materials, &header)?;
     let json = serde_json::to_string_pretty(c)? + "\n";
@@ -183,7 +236,13 @@ pub fn validation_markdown(v: &Validation) -> String {
     let mut s = "# Validation\n\n".to_string();
     s += &format!("- materials `{}`; measured data `{}`\n", v.materials_file, v.measured_file);
     s += &format!("- excluded (used for fitting): {}\n", if v.excluded.is_empty() { "none".into() } else { v.excluded.join(", ") });
-    s += &format!("- resolution {}, seeds {:?}; {} simulations, {:.0} s wall\n", v.settings.resolution.name(), v.settings.seeds, v.simulations, v.wall_seconds);
+    s += &format!(
+        "- resolution {}, seeds {:?}; {} simulations, {:.0} s wall\n",
+        v.settings.resolution.name(),
+        v.settings.seeds,
+        v.simulations,
+        v.wall_seconds
+    );
     for l in summary_lines(&v.rows) {
         s += &format!("- {l}\n");
     }
@@ -211,10 +270,25 @@ pub fn write_validation(v: &Validation, out: &Path) -> anyhow::Result<Vec<PathBu
 
 /// Text lines of a prediction.
 pub fn prediction_text(p: &Prediction) -> String {
-    let mut s = format!("{} (CoX {} / WC {} / Ni {} wt%), {} resolution, {} seeds:\n", p.composition, p.cox_wt, p.wc_wt, p.ni_wt, p.settings.resolution.name(), p.settings.seeds.len());
+    let mut s = format!(
+        "{} (CoX {} / WC {} / Ni {} wt%), {} resolution, {} seeds:\n",
+        p.composition,
+        p.cox_wt,
+        p.wc_wt,
+        p.ni_wt,
+        p.settings.resolution.name(),
+        p.settings.seeds.len()
+    );
     for v in &p.properties {
         let d = if v.property == Property::E { 2 } else { 0 };
-        s += &format!("  {:<4} {} {} +- {} (seed sd; standard error {})\n", v.property.title(), f(v.mean, d), v.unit, f(v.seed_std, d), f(v.std_error, d));
+        s += &format!(
+            "  {:<4} {} {} +- {} (seed sd; standard error {})\n",
+            v.property.title(),
+            f(v.mean, d),
+            v.unit,
+            f(v.seed_std, d),
+            f(v.std_error, d)
+        );
     }
     if let Some(e) = &p.error {
         s += &format!("  error: {e}\n");

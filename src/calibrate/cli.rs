@@ -1,0 +1,393 @@
+//! The `calibrate`, `validate` and `predict` commands (clap argument structs and runners; wired
+//! into `src/cli.rs` as subcommands).
+
+use super::eval::{EvalSettings, Evaluator};
+use super::optim::OptOptions;
+use super::params::{Param, ParamSet};
+use super::{report, CalibrationConfig, Optimizer, Strategy, PAPER_HOLD_OUT};
+use crate::measured::{self, Property, SimulatedRow};
+use crate::scene::{load_materials, load_scene, LoadedScene, Resolution};
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// Evaluation flags shared by the three commands.
+#[derive(Args, Debug, Clone, Default)]
+pub struct EvalArgs {
+    /// Base scene: its specimen, test and solver settings serve every composition (the
+    /// composition is replaced). Default: coX100.ron (validate: the calibration's).
+    #[arg(long)]
+    pub scene: Option<String>,
+    /// Resolution of the specimens (default: coarse; validate: the calibration's).
+    #[arg(long, value_enum)]
+    pub resolution: Option<Resolution>,
+    /// Specimen seeds per composition and test: seeds 1..=N (default 3; validate: the
+    /// calibration's). Every evaluation uses the same seeds (common random numbers).
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Explicit seeds, comma-separated (instead of --seeds).
+    #[arg(long, value_delimiter = ',')]
+    pub seed_list: Vec<u64>,
+    /// Override a scene value for every composition: --set path=value (repeatable), e.g.
+    /// --set bending.speed_m_s=0.4 (validate: the calibration's when none is given).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub sets: Vec<String>,
+    /// Worker threads, one simulation each (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `gpu-dem calibrate`.
+#[derive(Args, Debug, Clone)]
+pub struct CalibrateArgs {
+    /// Measured values (CSV: composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimens,source).
+    #[arg(long)]
+    pub measured: PathBuf,
+    #[arg(long, value_enum, default_value = "stepwise")]
+    pub strategy: Strategy,
+    #[arg(long, value_enum, default_value = "lm")]
+    pub optimizer: Optimizer,
+    /// Starting material table (default: the base scene's, i.e. the paper's Tables 5 and 6).
+    #[arg(long)]
+    pub materials: Option<PathBuf>,
+    /// Calibrated materials file to write (default: runs/calibrate-NNN/materials.ron); the
+    /// report goes beside it (X.report.json, X.report.md, X-strength.png, X-modulus.png).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Compositions never used for fitting (names of the file or labels like CoX90-WC5-Ni5),
+    /// comma-separated, or `none`. Default: the paper's Table 8 (CoX90-WC5-Ni5, CoX80-WC10-Ni10).
+    #[arg(long)]
+    pub hold_out: Option<String>,
+    /// Extra free parameter (repeatable): a material parameter (particles.WC.modulus_pa,
+    /// pairs.Co-WC.contact_bond_strength_pa, pairs.*.parallel_bond_modulus_pa, ...) or any numeric
+    /// scene value (extensions.interface_strength_factor.wc); `@R2` picks the stepwise step
+    /// (default: the last step with data).
+    #[arg(long = "free", value_name = "PARAM[@STEP]")]
+    pub free: Vec<String>,
+    /// Stop when every |z| is at most this.
+    #[arg(long, default_value_t = 0.5)]
+    pub z_tol: f64,
+    /// Most optimiser iterations per step.
+    #[arg(long, default_value_t = 8)]
+    pub max_iter: usize,
+    /// Most parameter points per step.
+    #[arg(long, default_value_t = 40)]
+    pub max_evals: usize,
+    /// Forward-difference step of the Jacobian in log space.
+    #[arg(long, default_value_t = 0.1)]
+    pub fd_step: f64,
+    /// Relative sigma for rows without a standard deviation.
+    #[arg(long, default_value_t = 0.05)]
+    pub std_fallback: f64,
+    /// Skip the simulations at the start parameters (the report's "at start" column).
+    #[arg(long)]
+    pub no_baseline: bool,
+    /// Published simulated values to show beside (default: X-simulated.csv beside an
+    /// X-measured.csv, when it exists).
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    #[command(flatten)]
+    pub eval: EvalArgs,
+}
+
+/// `gpu-dem validate`.
+#[derive(Args, Debug, Clone)]
+pub struct ValidateArgs {
+    /// Calibrated material table.
+    #[arg(long)]
+    pub materials: PathBuf,
+    /// Measured values (same CSV format as calibrate).
+    #[arg(long)]
+    pub measured: PathBuf,
+    /// Calibration report (default: X.report.json beside the materials file X.ron). Its list of
+    /// fitted compositions is excluded; without a report, only --hold-out is predicted.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Without a calibration report: the compositions to predict (default: the paper's Table 8).
+    #[arg(long)]
+    pub hold_out: Option<String>,
+    /// Output path without extension (default: X.validation beside the materials file).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long, default_value_t = 0.05)]
+    pub std_fallback: f64,
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    #[command(flatten)]
+    pub eval: EvalArgs,
+}
+
+/// `gpu-dem predict`.
+#[derive(Args, Debug, Clone)]
+pub struct PredictArgs {
+    /// Material table (a calibrated one).
+    #[arg(long)]
+    pub materials: PathBuf,
+    /// Composition in wt%: cox=85,wc=10,ni=5 (missing components are 0; must sum to 100).
+    #[arg(long)]
+    pub composition: String,
+    /// Properties: trs, ucs, e (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "trs")]
+    pub properties: Vec<String>,
+    /// Calibration report whose scene, resolution, seeds and overrides to use (default:
+    /// X.report.json beside the materials file, when it exists).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Also write the prediction as JSON.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub eval: EvalArgs,
+}
+
+/// Settings a calibration report records (for validate / predict).
+#[derive(Debug, Clone, Default)]
+struct ReportSettings {
+    scene: Option<String>,
+    resolution: Option<Resolution>,
+    seeds: Vec<u64>,
+    sets: Vec<String>,
+    fit_compositions: Vec<String>,
+    found: Option<PathBuf>,
+}
+
+fn read_report(explicit: Option<&Path>, materials: &Path) -> Result<ReportSettings> {
+    let path = match explicit {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let p = report::sidecar(materials, ".report.json");
+            if !p.is_file() {
+                return Ok(ReportSettings::default());
+            }
+            p
+        }
+    };
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading the calibration report {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let strs = |k: &str| -> Vec<String> {
+        v.get(k)
+            .and_then(|x| x.as_array())
+            .map(|a| a.iter().filter_map(|s| s.as_str().map(String::from)).collect())
+            .unwrap_or_default()
+    };
+    let resolution = v.pointer("/settings/resolution").and_then(|x| x.as_str()).and_then(|s| match s {
+        "full" => Some(Resolution::Full),
+        "quick" => Some(Resolution::Quick),
+        "coarse" => Some(Resolution::Coarse),
+        _ => None,
+    });
+    let seeds = v
+        .pointer("/settings/seeds")
+        .and_then(|x| x.as_array())
+        .map(|a| a.iter().filter_map(|s| s.as_u64()).collect())
+        .unwrap_or_default();
+    Ok(ReportSettings {
+        scene: v.get("scene").and_then(|x| x.as_str()).map(String::from),
+        resolution,
+        seeds,
+        sets: strs("scene_sets"),
+        fit_compositions: strs("fit_compositions"),
+        found: Some(path),
+    })
+}
+
+/// Resolved evaluation settings.
+struct Resolved {
+    base: LoadedScene,
+    settings: EvalSettings,
+    sets: Vec<String>,
+}
+
+fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Result<Resolved> {
+    let scene = a.scene.clone().or_else(|| rep.scene.clone()).unwrap_or_else(|| "coX100.ron".into());
+    let sets = if a.sets.is_empty() { rep.sets.clone() } else { a.sets.clone() };
+    let base = load_scene(&scene, &sets, materials)?;
+    let resolution = a.resolution.or(rep.resolution).unwrap_or(Resolution::Coarse);
+    let seeds: Vec<u64> = if !a.seed_list.is_empty() {
+        a.seed_list.clone()
+    } else if let Some(n) = a.seeds {
+        (1..=n as u64).collect()
+    } else if !rep.seeds.is_empty() {
+        rep.seeds.clone()
+    } else {
+        vec![1, 2, 3]
+    };
+    anyhow::ensure!(!seeds.is_empty(), "--seeds must be at least 1");
+    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+    Ok(Resolved {
+        base,
+        settings: EvalSettings { resolution, seeds, threads },
+        sets,
+    })
+}
+
+fn parse_list(s: &str) -> Vec<String> {
+    if s.trim().eq_ignore_ascii_case("none") {
+        return Vec::new();
+    }
+    s.split(',').map(|x| x.trim().to_string()).filter(|x| !x.is_empty()).collect()
+}
+
+fn reference_rows(explicit: Option<&Path>, measured: &Path) -> Result<Vec<SimulatedRow>> {
+    let path = match explicit {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let name = measured.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+            if !name.contains("measured") {
+                return Ok(Vec::new());
+            }
+            let p = measured.with_file_name(name.replace("measured", "simulated"));
+            if !p.is_file() {
+                return Ok(Vec::new());
+            }
+            p
+        }
+    };
+    Ok(measured::load_simulated(&path)?)
+}
+
+/// Parses `--free PARAM[@STEP]`.
+pub fn parse_free(s: &str) -> Result<(Param, Option<String>)> {
+    let (p, step) = match s.rsplit_once('@') {
+        Some((p, st)) => (p, Some(st.trim().to_string())),
+        None => (s, None),
+    };
+    Ok((Param::parse(p).map_err(|e| anyhow::anyhow!("--free {s}: {e}"))?, step))
+}
+
+/// Runs `gpu-dem calibrate`.
+pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
+    // everything is read and checked before anything runs or is written
+    let measured = measured::load_measured(&a.measured)?;
+    let reference = reference_rows(a.reference.as_deref(), &a.measured)?;
+    let r = resolve(&a.eval, &ReportSettings::default(), a.materials.as_deref())?;
+    let start = match &a.materials {
+        Some(p) => load_materials(p)?.0,
+        None => r.base.materials.clone(),
+    };
+    let extra_free = a.free.iter().map(|s| parse_free(s)).collect::<Result<Vec<_>>>()?;
+    let cfg = CalibrationConfig {
+        strategy: a.strategy,
+        optimizer: a.optimizer,
+        opt: OptOptions {
+            z_tol: a.z_tol,
+            max_iter: a.max_iter,
+            max_evals: a.max_evals,
+            fd_step: a.fd_step,
+            ..OptOptions::default()
+        },
+        hold_out: a.hold_out.as_deref().map(parse_list).unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect()),
+        extra_free,
+        std_fallback_rel: a.std_fallback,
+        baseline: !a.no_baseline,
+        progress: !a.eval.quiet,
+    };
+    let out = a.out.clone().unwrap_or_else(|| crate::report::new_run_dir("calibrate").join("materials.ron"));
+    let ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;
+    if !a.eval.quiet {
+        eprintln!(
+            "calibrate ({:?}, {:?}): {} rows of {}, resolution {}, seeds {:?}, {} threads",
+            cfg.strategy,
+            cfg.optimizer,
+            measured.rows.len(),
+            measured.file,
+            r.settings.resolution.name(),
+            r.settings.seeds,
+            r.settings.threads
+        );
+    }
+    let mut cal = super::calibrate(&ev, &ParamSet::new(start), &measured, &reference, &cfg)?;
+    cal.scene_sets = r.sets.clone();
+    let written = report::write_calibration(&cal, &out)?;
+    if !a.eval.quiet {
+        print!("{}", summary_text(&cal.targets));
+        println!("{} simulations, {:.0} s wall", cal.simulations, cal.wall_seconds);
+        for n in &cal.notes {
+            println!("note: {n}");
+        }
+        for w in written {
+            println!("wrote {}", w.display());
+        }
+    }
+    Ok(())
+}
+
+fn summary_text(rows: &[super::Comparison]) -> String {
+    let mut s = String::new();
+    for r in rows {
+        s += &format!(
+            "  {:<18} {:<8} measured {:>8.2}  simulated {:>8.2} +- {:<7.2} error {:>6.1}%  z {:>5.2}\n",
+            r.composition,
+            r.property.key(),
+            r.measured,
+            r.simulated,
+            r.seed_std,
+            r.error_pct,
+            r.z
+        );
+    }
+    s
+}
+
+/// Runs `gpu-dem validate`.
+pub fn run_validate(a: &ValidateArgs) -> Result<()> {
+    let measured = measured::load_measured(&a.measured)?;
+    let reference = reference_rows(a.reference.as_deref(), &a.measured)?;
+    let (materials, _) = load_materials(&a.materials)?;
+    let rep = read_report(a.report.as_deref(), &a.materials)?;
+    let r = resolve(&a.eval, &rep, Some(&a.materials))?;
+    // the compositions to exclude: those fitted (from the report), else all but the hold-out
+    let exclude: Vec<String> = if rep.found.is_some() && a.hold_out.is_none() {
+        rep.fit_compositions.clone()
+    } else {
+        let hold = a.hold_out.as_deref().map(parse_list).unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect());
+        measured.compositions().into_iter().filter(|(n, c)| !super::is_held_out(&hold, n, c)).map(|(n, _)| n).collect()
+    };
+    let ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
+    let mut v = super::validate(&ev, &ParamSet::new(materials), &measured, &exclude, &reference, a.std_fallback);
+    v.materials_file = a.materials.display().to_string();
+    let out = a.out.clone().unwrap_or_else(|| report::sidecar(&a.materials, ".validation"));
+    let written = report::write_validation(&v, &out)?;
+    if !a.eval.quiet {
+        if let Some(p) = &rep.found {
+            println!("settings and fitted compositions from {}", p.display());
+        }
+        print!("{}", summary_text(&v.rows));
+        for n in &v.notes {
+            println!("note: {n}");
+        }
+        for w in written {
+            println!("wrote {}", w.display());
+        }
+    }
+    Ok(())
+}
+
+/// Runs `gpu-dem predict`.
+pub fn run_predict(a: &PredictArgs) -> Result<()> {
+    let c = measured::parse_composition(&a.composition).map_err(|e| anyhow::anyhow!("--composition {}: {e}", a.composition))?;
+    let mut props = Vec::new();
+    for s in &a.properties {
+        let p = Property::parse_short(s).ok_or_else(|| anyhow::anyhow!("--properties: unknown property `{s}` (expected trs, ucs, e)"))?;
+        if !props.contains(&p) {
+            props.push(p);
+        }
+    }
+    let (materials, _) = load_materials(&a.materials)?;
+    let rep = read_report(a.report.as_deref(), &a.materials)?;
+    let r = resolve(&a.eval, &rep, Some(&a.materials))?;
+    let ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
+    let mut p = super::predict(&ev, &ParamSet::new(materials), &c, &props);
+    p.materials_file = a.materials.display().to_string();
+    if let Some(out) = &a.out {
+        crate::report::write_json(out, &p)?;
+    }
+    print!("{}", report::prediction_text(&p));
+    if let Some(e) = &p.error {
+        anyhow::bail!("prediction failed: {e}");
+    }
+    Ok(())
+}

@@ -1,0 +1,390 @@
+//! Calibration: CSV validation, parameters and ties, the optimisers, the evaluator's specimen
+//! reuse, and recovery of known parameters from synthetic data made by the engine itself (at a
+//! small, fast configuration: 12 x 3 mm beams and 3 x 3 mm blocks at coarse resolution).
+
+use gpu_dem::calibrate::eval::{apply_materials, Case, EvalSettings, Evaluator};
+use gpu_dem::calibrate::optim::{levenberg_marquardt, nelder_mead, OptOptions};
+use gpu_dem::calibrate::params::{Param, ParamSet, Tie};
+use gpu_dem::calibrate::{self, report, CalibrationConfig, Strategy};
+use gpu_dem::lab::job::{self, Test};
+use gpu_dem::material::{pair_index, Composition, Kind};
+use gpu_dem::measured::{self, parse_measured, MeasuredSet, Property};
+use gpu_dem::scene::{load_materials, load_scene, Resolution};
+use gpu_dem::specimen::{self, SpecimenShape};
+use std::path::Path;
+
+const HEADER: &str = "composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimens,source\n";
+
+fn err_of(text: &str) -> measured::MeasuredError {
+    parse_measured(text, "my.csv").unwrap_err()
+}
+
+#[test]
+fn bundled_data_parse() {
+    let m = measured::load_measured(Path::new("data/chen2018-measured.csv")).unwrap();
+    assert_eq!(m.rows.len(), 14);
+    assert_eq!(m.compositions().len(), 6);
+    let r = m
+        .find(
+            &Composition {
+                cox_wt: 100.0,
+                wc_wt: 0.0,
+                ni_wt: 0.0,
+            },
+            Property::Trs,
+        )
+        .unwrap();
+    assert_eq!((r.mean, r.std, r.line), (1120.0, Some(38.0), 2));
+    let t8 = m
+        .find(
+            &Composition {
+                cox_wt: 80.0,
+                wc_wt: 10.0,
+                ni_wt: 10.0,
+            },
+            Property::Trs,
+        )
+        .unwrap();
+    assert_eq!(t8.std, None);
+    let s = measured::load_simulated(Path::new("data/chen2018-simulated.csv")).unwrap();
+    assert_eq!(s.len(), 14);
+    // the shipped copy is the reference file
+    let shared = Path::new("/work/shared/reference/chen2018-measured.csv");
+    if shared.is_file() {
+        assert_eq!(std::fs::read_to_string(shared).unwrap(), std::fs::read_to_string("data/chen2018-measured.csv").unwrap());
+    }
+}
+
+#[test]
+fn csv_errors_name_file_line_and_column() {
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,x\nCoX100,100,0,0,hardness,5,1,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (3, Some("property")));
+    let s = e.to_string();
+    assert!(s.starts_with("my.csv:3: column `property`:") && s.contains("unknown property `hardness`"), "{s}");
+
+    let e = err_of("composition,cox_wt,wc_wt,property,mean,std\nCoX100,100,0,trs_mpa,1,1\n");
+    assert_eq!((e.line, e.column.as_deref()), (1, Some("ni_wt")));
+    assert!(e.to_string().contains("missing column"), "{e}");
+
+    let e = err_of(&format!("{HEADER}CoX95-WC5,95,6,0,trs_mpa,1015,79,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("cox_wt")));
+    assert!(e.to_string().contains("sums to 101"), "{e}");
+
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,11x0,38,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("mean")));
+    assert!(e.to_string().contains("`11x0` is not a number"), "{e}");
+
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,abc,10,x\n"));
+    assert_eq!(e.column.as_deref(), Some("std"));
+    let e = err_of(&format!("{HEADER}CoX100,1e2,0,zero,trs_mpa,1120,1,10,x\n"));
+    assert_eq!(e.column.as_deref(), Some("ni_wt"));
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,x\nCoX100,100,0,0,trs_mpa,1100,38,10,y\n"));
+    assert_eq!((e.line, e.column.as_deref()), (3, Some("property")));
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38\n"));
+    assert_eq!(e.line, 2);
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,-5,38,10,x\n"));
+    assert_eq!(e.column.as_deref(), Some("mean"));
+    let e = err_of("");
+    assert!(e.to_string().contains("header"), "{e}");
+    // empty std is allowed (not published), blank lines and # comments are skipped
+    let m = parse_measured(&format!("# my lab\n{HEADER}\nX,90,5,5,trs_mpa,1035,,10,Table 8\n"), "ok.csv").unwrap();
+    assert_eq!((m.rows[0].std, m.rows[0].line), (None, 4));
+}
+
+#[test]
+fn nothing_is_written_on_a_bad_file() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibrate-bad-csv");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, format!("{HEADER}CoX100,100,0,0,trs,1120,38,10,x\n")).unwrap();
+    let out = dir.join("out").join("m.ron");
+    let a = gpu_dem::calibrate::cli::CalibrateArgs {
+        measured: bad.clone(),
+        strategy: Strategy::Stepwise,
+        optimizer: calibrate::Optimizer::Lm,
+        materials: None,
+        out: Some(out.clone()),
+        hold_out: None,
+        free: vec![],
+        z_tol: 0.5,
+        max_iter: 1,
+        max_evals: 1,
+        fd_step: 0.1,
+        std_fallback: 0.05,
+        no_baseline: true,
+        reference: None,
+        eval: Default::default(),
+    };
+    let e = gpu_dem::calibrate::cli::run_calibrate(&a).unwrap_err().to_string();
+    assert!(e.contains("bad.csv:2: column `property`"), "{e}");
+    assert!(!dir.join("out").exists());
+    // validate too
+    let v = gpu_dem::calibrate::cli::ValidateArgs {
+        materials: "scenes/materials.ron".into(),
+        measured: bad,
+        report: None,
+        hold_out: None,
+        out: Some(dir.join("out").join("v")),
+        std_fallback: 0.05,
+        reference: None,
+        eval: Default::default(),
+    };
+    assert!(gpu_dem::calibrate::cli::run_validate(&v).is_err());
+    assert!(!dir.join("out").exists());
+}
+
+#[test]
+fn composition_argument() {
+    let c = measured::parse_composition("cox=85,wc=10,ni=5").unwrap();
+    assert_eq!((c.cox_wt, c.wc_wt, c.ni_wt), (85.0, 10.0, 5.0));
+    assert_eq!(measured::parse_composition("cox=100").unwrap().wc_wt, 0.0);
+    assert!(measured::parse_composition("cox=85,wc=10").unwrap_err().contains("sums to 95"));
+    assert!(measured::parse_composition("cox=85,w=15").unwrap_err().contains("unknown component"));
+    assert!(measured::parse_composition("cox=8a5,wc=15").is_err());
+}
+
+#[test]
+fn params_ties_and_materials_file() {
+    let (m, _) = load_materials(Path::new("scenes/materials.ron")).unwrap();
+    let start = ParamSet::new(m.clone());
+    let mut p = start.clone();
+    let cc = Param::ContactBondStrength(pair_index(Kind::Co, Kind::Co));
+    let cw = Param::ContactBondStrength(pair_index(Kind::WC, Kind::Co));
+    assert_eq!(Param::parse("pairs.WC-Co.contact_bond_strength_pa").unwrap(), cw);
+    assert_eq!(Param::parse(&Param::ParallelBondStrength.name()).unwrap(), Param::ParallelBondStrength);
+    assert_eq!(
+        Param::parse("extensions.interface_strength_factor.wc").unwrap(),
+        Param::Scene("extensions.interface_strength_factor.wc".into())
+    );
+    assert!(Param::parse("particles.Fe.modulus_pa").is_err());
+    p.set(&cc, 9e7);
+    assert_eq!(p.materials.pairs["Co-Co"].contact_bond_shear_strength_pa, 9e7);
+    p.set(&Param::ParallelBondStrength, 4.5e8);
+    assert!(p
+        .materials
+        .pairs
+        .values()
+        .all(|x| x.parallel_bond_normal_strength_pa == 4.5e8 && x.parallel_bond_shear_strength_pa == 4.5e8));
+    // a tie follows the fitted ratio (1.5 x)
+    Tie::new(cw.clone(), &[cc.clone()], "test").apply(&mut p, &start);
+    assert!((p.get(&cw) - 1.5e8).abs() < 1.0);
+    p.set(&Param::Scene("extensions.interface_strength_factor.wc".into()), 0.8);
+    assert_eq!(p.override_strings(), vec!["extensions.interface_strength_factor.wc=8e-1".to_string()]);
+    // the calibrated file loads back as a material table
+    let text = report::materials_ron(&p.materials, &["test".into()]).unwrap();
+    let back: gpu_dem::material::Materials = ron::from_str(&text).unwrap();
+    assert_eq!(back, p.materials);
+}
+
+#[test]
+fn optimisers_find_a_known_minimum() {
+    // residuals of a power law in log space: r_i = (a_i . exp(x) - y_i) / s, minimum at x*
+    let xs = [0.4f64, -0.3, 0.2];
+    let model = |x: &[f64]| -> Vec<f64> {
+        let e: Vec<f64> = x.iter().map(|v| v.exp()).collect();
+        let t: Vec<f64> = xs.iter().map(|v| v.exp()).collect();
+        let f = |e: &[f64]| vec![e[0] * e[2].powf(0.2), e[1] * e[0].powf(0.3), e[2], e[0] + e[1]];
+        f(&e).iter().zip(f(&t)).map(|(a, b)| (a - b) / (0.02 * b)).collect()
+    };
+    let mut batch = |pts: &[Vec<f64>]| pts.iter().map(|p| Some(model(p))).collect::<Vec<_>>();
+    let o = OptOptions {
+        z_tol: 0.05,
+        max_iter: 30,
+        max_evals: 200,
+        ..Default::default()
+    };
+    let r = levenberg_marquardt(&mut batch, &[0.0, 0.0, 0.0], &o);
+    assert!(r.residuals.iter().all(|z| z.abs() <= 0.05), "{r:?}");
+    for k in 0..3 {
+        assert!((r.x[k] - xs[k]).abs() < 0.01, "{:?}", r.x);
+    }
+    assert!(r.evaluations < 20, "{}", r.evaluations);
+    let o = OptOptions {
+        z_tol: 0.2,
+        max_iter: 400,
+        max_evals: 800,
+        ..Default::default()
+    };
+    let r = nelder_mead(&mut batch, &[0.0, 0.0, 0.0], 0.2, &o);
+    assert!(r.residuals.iter().all(|z| z.abs() <= 0.2), "{}", r.stop_reason);
+    // a failing evaluation is not accepted
+    let mut failing = |pts: &[Vec<f64>]| pts.iter().map(|p| if p[0] > 0.05 { None } else { Some(model(p)) }).collect::<Vec<_>>();
+    let r = levenberg_marquardt(&mut failing, &[0.0, 0.0, 0.0], &OptOptions { max_iter: 5, ..Default::default() });
+    assert!(r.x[0] <= 0.05);
+}
+
+/// The small configuration of these tests: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse
+/// resolution, loading at 0.4 m/s.
+fn small_sets() -> Vec<String> {
+    [
+        "bending.length_m=0.012",
+        "bending.height_m=0.003",
+        "bending.span_m=0.010",
+        "bending.roller_radius_m=0.0005",
+        "bending.speed_m_s=0.4",
+        "compression.width_m=0.003",
+        "compression.height_m=0.003",
+        "compression.speed_m_s=0.4",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+#[test]
+fn reused_specimen_matches_a_fresh_run() {
+    // same materials: a cached specimen with materials re-applied gives the same result as run_job
+    let ls = load_scene("coX95wc5.ron", &small_sets(), None).unwrap();
+    let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 3).unwrap();
+    let mut sys = sp.system.clone();
+    apply_materials(&mut sys, &ls);
+    assert_eq!(sys.bond_params, sp.system.bond_params);
+    let a = job::run_on_specimen(&ls, Test::Compression, sys, sp.stats.clone(), &job::cpu_factory, true, 0.0).unwrap();
+    let b = job::run_job(&ls, Test::Compression, Resolution::Coarse, 3, &job::cpu_factory, true).unwrap();
+    assert_eq!(a.measured.strength_mpa(), b.measured.strength_mpa());
+    // through the evaluator (cache, single-threaded solvers, parallel jobs)
+    let ev = Evaluator::new(
+        ls.clone(),
+        ls.materials.clone(),
+        EvalSettings {
+            resolution: Resolution::Coarse,
+            seeds: vec![3],
+            threads: 2,
+        },
+    )
+    .unwrap();
+    let case = Case {
+        name: "CoX95-WC5".into(),
+        composition: ls.scene.composition,
+        properties: vec![Property::Ucs, Property::E],
+    };
+    let r = ev.evaluate(&[ParamSet::new(ls.materials.clone())], &[case.clone()]);
+    assert_eq!(r[0][0].properties[&Property::Ucs].mean, b.measured.strength_mpa());
+    assert_eq!(r[0][0].properties[&Property::E].mean, b.measured.e_gpa());
+    assert_eq!(ev.simulations(), 1);
+    // a second evaluation of the same point is a cache hit; a changed WC modulus is not
+    ev.evaluate(&[ParamSet::new(ls.materials.clone())], &[case.clone()]);
+    assert_eq!(ev.simulations(), 1);
+    let mut p = ParamSet::new(ls.materials.clone());
+    p.set(&Param::ParticleModulus(Kind::Ni), 1e10); // no Ni in CoX95-WC5: still a hit
+    ev.evaluate(&[p.clone()], &[case.clone()]);
+    assert_eq!(ev.simulations(), 1);
+    p.set(&Param::ParticleModulus(Kind::WC), 4e11);
+    ev.evaluate(&[p], &[case]);
+    assert_eq!(ev.simulations(), 2);
+}
+
+fn synthetic_set(rows: &[(Composition, Property, f64)], rel_std: f64) -> MeasuredSet {
+    let mut text = HEADER.to_string();
+    for (c, p, v) in rows {
+        text += &format!("{},{},{},{},{},{},{},10,synthetic\n", c.label(), c.cox_wt, c.wc_wt, c.ni_wt, p.key(), v, rel_std * v);
+    }
+    parse_measured(&text, "synthetic.csv").unwrap()
+}
+
+#[test]
+fn recovers_known_parameters_from_synthetic_data() {
+    let t0 = std::time::Instant::now();
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let paper = ParamSet::new(ls.materials.clone());
+    let cc = Param::ContactBondStrength(pair_index(Kind::Co, Kind::Co));
+    let co = Param::ParticleModulus(Kind::Co);
+    let pb = Param::ParallelBondStrength;
+    // the truth: R1's three parameters moved from the paper's values
+    let mut truth = paper.clone();
+    truth.set(&cc, 1.4 * paper.get(&cc));
+    truth.set(&pb, 1.25 * paper.get(&pb));
+    truth.set(&co, 0.8 * paper.get(&co));
+    let settings = EvalSettings {
+        resolution: Resolution::Coarse,
+        seeds: vec![1, 2],
+        threads: 2,
+    };
+    let ev = Evaluator::new(ls.clone(), paper.materials.clone(), settings).unwrap();
+    let c100 = Composition {
+        cox_wt: 100.0,
+        wc_wt: 0.0,
+        ni_wt: 0.0,
+    };
+    let case = Case {
+        name: "CoX100".into(),
+        composition: c100,
+        properties: vec![Property::Trs, Property::Ucs, Property::E],
+    };
+    let r = ev.evaluate(&[truth.clone()], &[case]).remove(0).remove(0);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let rows: Vec<_> = Property::ALL.iter().map(|p| (c100, *p, r.properties[p].mean)).collect();
+    let data = synthetic_set(&rows, 0.03);
+    // calibrate from the paper's values (the truth perturbed by 1/1.4, 1/1.25, 1/0.8)
+    let cfg = CalibrationConfig {
+        baseline: false,
+        opt: OptOptions {
+            z_tol: 0.5,
+            max_iter: 8,
+            max_evals: 16,
+            fd_step: 0.1,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let cal = calibrate::calibrate(&ev, &paper, &data, &[], &cfg).unwrap();
+    eprintln!("{}", report::calibration_markdown(&cal, Path::new("synthetic.ron")));
+    let ratios: Vec<(String, f64)> = [&co, &cc, &pb].iter().map(|p| (p.name(), cal.result.get(p) / truth.get(p))).collect();
+    eprintln!("recovered / truth: {ratios:?}");
+    // every target within 2% (|z| <= 0.5 of a 3% sigma is asked for; the landscape of a small
+    // brittle specimen has steps, so the optimiser may stop just outside)
+    for t in &cal.targets {
+        assert!(t.error_pct.abs() <= 2.0, "{} {}: {:.2}%", t.composition, t.property.key(), t.error_pct);
+    }
+    // the identified parameters are recovered (the start was 20-25% off): the Co modulus (E) and
+    // the parallel-bond strength (TRS, UCS). The Co-Co contact-bond strength is not identified
+    // by these data in this engine: the contact bond, five times weaker than the parallel bond
+    // beside it, breaks early and hardly moves the peak loads (docs/CALIBRATION.md); it is only
+    // required not to run away.
+    for ((name, got), tol) in ratios.iter().zip([0.05, 2.0, 0.15]) {
+        assert!((got - 1.0).abs() <= tol, "{name}: {got:.3} of the truth");
+    }
+    assert!(ratios[1].1 > 0.5 && ratios[1].1 < 2.0, "{ratios:?}");
+    // R2-R4 had no data: their parameters follow the fitted ratios
+    let ni = cal.result.get(&Param::ParticleModulus(Kind::Ni)) / paper.get(&Param::ParticleModulus(Kind::Ni));
+    assert!((ni - cal.result.get(&co) / paper.get(&co)).abs() < 1e-9);
+    assert!(cal.notes.iter().any(|n| n.contains("no calibration data for R2")));
+    eprintln!("synthetic recovery: {} simulations, {:.1} s", cal.simulations, t0.elapsed().as_secs_f64());
+}
+
+#[test]
+fn validate_and_predict_run_on_held_out_rows() {
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let ev = Evaluator::new(
+        ls.clone(),
+        ls.materials.clone(),
+        EvalSettings {
+            resolution: Resolution::Coarse,
+            seeds: vec![1],
+            threads: 2,
+        },
+    )
+    .unwrap();
+    let m = measured::load_measured(Path::new("data/chen2018-measured.csv")).unwrap();
+    let refs = measured::load_simulated(Path::new("data/chen2018-simulated.csv")).unwrap();
+    // exclude everything but the Table 8 rows
+    let exclude: Vec<String> = m.compositions().into_iter().map(|(n, _)| n).filter(|n| !calibrate::PAPER_HOLD_OUT.contains(&n.as_str())).collect();
+    let v = calibrate::validate(&ev, &ParamSet::new(ls.materials.clone()), &m, &exclude, &refs, 0.05);
+    assert_eq!(v.rows.len(), 2);
+    assert!(v.rows.iter().all(|r| r.property == Property::Trs && r.simulated > 0.0 && r.within_1std.is_none()));
+    assert_eq!(v.rows[0].reference_simulated, Some(1110.0));
+    assert!((v.rows[0].reference_error_pct.unwrap() - 7.246).abs() < 0.01);
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibrate-validate");
+    let files = report::write_validation(&v, &dir.join("validation")).unwrap();
+    assert!(files.iter().all(|f| f.is_file()), "{files:?}");
+    let p = calibrate::predict(
+        &ev,
+        &ParamSet::new(ls.materials.clone()),
+        &measured::parse_composition("cox=85,wc=10,ni=5").unwrap(),
+        &[Property::Trs, Property::E],
+    );
+    assert!(p.error.is_none());
+    assert_eq!(p.properties.len(), 2);
+    assert!(report::prediction_text(&p).contains("CoX85-WC10-Ni5"));
+}
