@@ -39,6 +39,35 @@ fn main() {
             println!("  cpu {threads} thread(s): 5000 steps in {secs:.2} s = {r:.3e} particle-steps/s");
         }
     }
+    if want("scaling") {
+        // bonded hexagonal packings of 1e3 .. 1e6 disks under a slowly moving top platen
+        let ls = load_scene("bench-hex17k", &[], None).expect("scene");
+        println!("scaling (hexagonal packings, 2 threads):");
+        for n_target in [1_000usize, 10_000, 100_000, 1_000_000] {
+            let cols = ((n_target as f64) / 2.0).sqrt().round() as usize;
+            let rows = (n_target / cols).max(2);
+            let p = gpu_dem::specimen::hexagonal::hexagonal_particles(cols, rows, 24e-6, &ls.table);
+            let pairs = gpu_dem::specimen::bonds::near_pairs(&p, 0.01);
+            let (bonds, params) = gpu_dem::specimen::bonds::install_bonds(&p, &pairs, &ls.table, &gpu_dem::state::BondScale::default());
+            let mut sys = gpu_dem::state::System {
+                particles: p,
+                bonds,
+                bond_params: params,
+                walls: Vec::new(),
+                settings: specimen::settings_for(&ls, 24e-6),
+                step: 0,
+                time_s: 0.0,
+            };
+            compression::add_platens(&mut sys, 0.0);
+            sys.settings.dt_s = 5e-9;
+            sys.walls[compression::TOP_PLATEN].vy = -1.0;
+            let n = sys.particles.len();
+            let nb = sys.bonds.len();
+            let steps = (2e7 / n as f64).clamp(10.0, 2000.0) as u64;
+            let (r, secs) = rate(sys, steps, 2);
+            println!("  N {n:>8}  bonds {nb:>8}  {steps:>5} steps in {secs:.2} s = {r:.3e} particle-steps/s");
+        }
+    }
     if want("bending") {
         let ls = load_scene("coX100", &[], None).expect("scene");
         let t0 = Instant::now();
