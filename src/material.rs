@@ -262,7 +262,7 @@ impl Composition {
     /// Error text if the composition is not valid wt% summing to 100.
     pub fn validate(&self) -> Result<(), (String, String)> {
         for (f, v) in [("cox_wt", self.cox_wt), ("wc_wt", self.wc_wt), ("ni_wt", self.ni_wt)] {
-            if !(v >= 0.0 && v <= 100.0) {
+            if !(0.0..=100.0).contains(&v) {
                 return Err((f.into(), format!("{v} is not a wt% in [0, 100]")));
             }
         }

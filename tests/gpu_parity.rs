@@ -181,7 +181,7 @@ fn laws_match_cpu_within_a_few_ulp() {
         let r = |rng: &mut ChaCha8Rng, a: f64, b: f64| rng.random_range(a..b) as f32;
         // pair kinematics of a typical pair
         let (ri, rj) = (r(&mut rng, 1e-4, 2e-4), r(&mut rng, 1e-4, 2e-4));
-        let ang = r(&mut rng, 0.0, 6.283);
+        let ang = r(&mut rng, 0.0, std::f64::consts::TAU);
         let d = (f(ri) + f(rj)) * (1.0 + rng.random_range(-1e-3..1e-3));
         let (dx, dy) = ((d * (ang as f64).cos()) as f32, (d * (ang as f64).sin()) as f32);
         let (dvx, dvy, wi, wj) = (

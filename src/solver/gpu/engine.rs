@@ -16,6 +16,9 @@ use crate::solver::SolverError;
 use crate::state::{BondPart, BreakEvent, System, WallShape};
 use std::sync::Arc;
 
+/// (cell of each particle, cell starts, particles sorted by cell), read back for parity tests.
+pub type CellLists = (Vec<u32>, Vec<u32>, Vec<u32>);
+
 /// Options of the GPU path.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GpuOptions {
@@ -424,8 +427,8 @@ impl Engine {
             ("cell list", scan_len as u64 * 4),
         ];
         for (what, s) in sizes {
-            if s > lim.max_storage_buffer_binding_size as u64 {
-                let have = lim.max_storage_buffer_binding_size as u64;
+            if s > lim.max_storage_buffer_binding_size {
+                let have = lim.max_storage_buffer_binding_size;
                 return Err(lim_err("max_storage_buffer_binding_size", &format!("the {what} buffer (bytes)"), s, have));
             }
             if s > lim.max_buffer_size {
@@ -794,7 +797,7 @@ impl Engine {
 
     /// Cell of each particle, cell starts (n_cells + 1) and particles sorted by cell, as left by
     /// the last rebuild.
-    pub fn read_cells(&self) -> Result<(Vec<u32>, Vec<u32>, Vec<u32>), SolverError> {
+    pub fn read_cells(&self) -> Result<CellLists, SolverError> {
         let r = self.ctx.read_many(&[
             (&self.b_cell_of, 0, self.n as u64 * 4),
             (&self.b_cells, 0, (self.n_cells as u64 + 1) * 4),

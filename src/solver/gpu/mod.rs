@@ -151,7 +151,7 @@ impl GpuContext {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         let mut v;
         let min = std::mem::size_of::<T>().max(16);
-        let contents = if bytes.len() < min || bytes.len() % 4 != 0 {
+        let contents = if bytes.len() < min || !bytes.len().is_multiple_of(4) {
             v = bytes.to_vec();
             v.resize(v.len().max(min).next_multiple_of(4), 0);
             &v[..]
