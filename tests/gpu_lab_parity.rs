@@ -57,9 +57,34 @@ fn coarse_compression_gpu_matches_cpu() {
 /// quasi-static default speed. E (read before the first break) agrees within 1%; the peak comes
 /// after some 500 bond breaks whose order the rounding differences reshuffle, so single-specimen
 /// TRS agrees only within a few percent (measured +4.1% for seed 1; 1.5% and 7.5% on the full
-/// coarse beam at 0.8 m/s): the bound here is 6%, and the 1% TRS criterion stays open (docs/GPU.md).
+/// coarse beam at 0.8 m/s). The CPU path moves by +7.2% and +14.2% against itself when one particle
+/// is shifted by one ulp (the ignored test below), so the bound here is 6%, and the 1% TRS
+/// criterion stays open (docs/GPU.md).
 #[test]
 fn coarse_bending_gpu_matches_cpu() {
     let sets = ["bending.length_m=0.015", "bending.height_m=0.003", "bending.span_m=0.0125", "bending.roller_radius_m=0.0005"];
     check(Test::Bending, &sets.map(String::from), &[1], 0.06);
+}
+
+/// How far the CPU path drifts from itself when one particle's position is moved by one ulp: the
+/// yardstick for the bending-strength differences above. Run on demand:
+/// `cargo test --release --test gpu_lab_parity -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn cpu_bending_strength_under_a_one_ulp_perturbation() {
+    use gpu_dem::lab::bending;
+    use gpu_dem::specimen::{self, SpecimenShape};
+    let sets: Vec<String> = ["bending.length_m=0.015", "bending.height_m=0.003", "bending.span_m=0.0125", "bending.roller_radius_m=0.0005"].map(String::from).to_vec();
+    let ls = load_scene("coX100", &sets, None).unwrap();
+    for seed in [1u64, 2] {
+        let sp = specimen::build(&ls, SpecimenShape::Bending, Resolution::Coarse, seed).unwrap();
+        let base = job::run_on_specimen(&ls, Test::Bending, sp.system.clone(), sp.stats.clone(), &job::cpu_factory, true, 0.0).unwrap();
+        let mut sys = sp.system.clone();
+        let k = sys.particles.len() / 2;
+        sys.particles.x[k] = f64::from_bits(sys.particles.x[k].to_bits() + 1);
+        let pert = job::run_on_specimen(&ls, Test::Bending, sys, sp.stats.clone(), &job::cpu_factory, true, 0.0).unwrap();
+        let (a, b) = (base.measured.strength_mpa(), pert.measured.strength_mpa());
+        eprintln!("seed {seed}: TRS {a:.2} MPa, one ulp moved: {b:.2} MPa ({:+.2}%); E {:.3} vs {:.3} GPa", 100.0 * (b - a) / a, base.measured.e_gpa(), pert.measured.e_gpa());
+        let _ = bending::LOAD_ROLLER;
+    }
 }
