@@ -74,9 +74,15 @@ fn coarse_bending_gpu_matches_cpu() {
 fn cpu_bending_strength_under_a_one_ulp_perturbation() {
     use gpu_dem::lab::bending;
     use gpu_dem::specimen::{self, SpecimenShape};
-    let sets: Vec<String> = ["bending.length_m=0.015", "bending.height_m=0.003", "bending.span_m=0.0125", "bending.roller_radius_m=0.0005"].map(String::from).to_vec();
+    // GPU_DEM_CHAOS_FULL=1: the full coarse beam (30 x 6 mm) instead of the half-size one
+    let sets: Vec<String> = if std::env::var("GPU_DEM_CHAOS_FULL").is_ok() {
+        Vec::new()
+    } else {
+        ["bending.length_m=0.015", "bending.height_m=0.003", "bending.span_m=0.0125", "bending.roller_radius_m=0.0005"].map(String::from).to_vec()
+    };
     let ls = load_scene("coX100", &sets, None).unwrap();
-    for seed in [1u64, 2] {
+    let seeds: &[u64] = if sets.is_empty() { &[1] } else { &[1, 2] };
+    for &seed in seeds {
         let sp = specimen::build(&ls, SpecimenShape::Bending, Resolution::Coarse, seed).unwrap();
         let base = job::run_on_specimen(&ls, Test::Bending, sp.system.clone(), sp.stats.clone(), &job::cpu_factory, true, 0.0).unwrap();
         let mut sys = sp.system.clone();
