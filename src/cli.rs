@@ -91,6 +91,10 @@ pub enum Command {
     Validate(crate::calibrate::cli::ValidateArgs),
     /// TRS (and UCS, E) of a new composition with its seed spread.
     Predict(crate::calibrate::cli::PredictArgs),
+    /// Show what the simulation gets wrong against measured data, name the cause, measure the gain.
+    Diagnose(crate::diagnose::cli::DiagnoseArgs),
+    /// Write a measured-data CSV produced by the engine with a hidden effect and noise.
+    Synth(crate::diagnose::cli::SynthArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -108,6 +112,8 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
         Command::Calibrate(a) => crate::calibrate::cli::run_calibrate(&a),
         Command::Validate(a) => crate::calibrate::cli::run_validate(&a),
         Command::Predict(a) => crate::calibrate::cli::run_predict(&a),
+        Command::Diagnose(a) => crate::diagnose::cli::run_diagnose(&a),
+        Command::Synth(a) => crate::diagnose::cli::run_synth(&a),
     }
 }
 

@@ -10,6 +10,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::too_many_arguments, clippy::needless_range_loop)]
 
 pub mod calibrate;
+pub mod diagnose;
 pub mod cli;
 pub mod lab;
 pub mod material;

@@ -294,6 +294,14 @@ impl Evaluator {
         }
         // bending (the long jobs) first, so that the short ones fill the cores at the end
         jobs.sort_by_key(|j| if j.2 == Test::Bending { 0 } else { 1 });
+        // Build the specimens before the parallel section. Genesis runs parallel work itself; done
+        // inside a job's OnceLock, a waiting worker could steal another job of this batch that needs
+        // the same, still unbuilt specimen, and wait on itself forever.
+        for &(pi, ci, t, s) in &jobs {
+            if let Ok(ls) = &scenes[pi][ci] {
+                let _ = self.specimen(ls, t, s);
+            }
+        }
         let results: Vec<Result<JobValues, String>> = self.pool.install(|| {
             jobs.par_iter()
                 .with_max_len(1)

@@ -1,0 +1,152 @@
+//! The `diagnose` and `synth` commands (clap argument structs and runners, wired into
+//! `src/cli.rs` as subcommands).
+
+use super::{parse_hidden, parse_label, report, synth, DiagnoseConfig, Diagnoser};
+use crate::calibrate::cli::EvalArgs;
+use crate::calibrate::eval::EvalSettings;
+use crate::measured;
+use crate::scene::{load_scene, Resolution};
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
+
+/// `gpu-dem diagnose`.
+#[derive(Args, Debug, Clone)]
+pub struct DiagnoseArgs {
+    /// Measured values (CSV: composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimens,source).
+    #[arg(long)]
+    pub measured: PathBuf,
+    /// Start material table (default: the base scene's, i.e. the paper's Tables 5 and 6).
+    #[arg(long)]
+    pub materials: Option<PathBuf>,
+    /// Output folder (report.json, report.md, residuals.png). Default: runs/diagnose.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Only these candidates (comma-separated; default: the whole library).
+    #[arg(long, value_delimiter = ',')]
+    pub candidates: Vec<String>,
+    /// Minimum delta AICc to name a cause.
+    #[arg(long, default_value_t = 4.0)]
+    pub min_delta_aicc: f64,
+    /// Minimum relative reduction of the held-out error to name a cause.
+    #[arg(long, default_value_t = 0.15)]
+    pub min_gain: f64,
+    /// Bootstrap replicates of the null (thresholds).
+    #[arg(long, default_value_t = 400)]
+    pub bootstrap: usize,
+    /// Chord refinements with direct runs at the fitted points.
+    #[arg(long, default_value_t = 1)]
+    pub refine: usize,
+    /// Forward-difference step of the base parameters (log units).
+    #[arg(long, default_value_t = 0.15)]
+    pub fd_step: f64,
+    /// Specimens per row where the file gives none (standard error = std / sqrt(specimens)).
+    #[arg(long, default_value_t = 10)]
+    pub specimens_fallback: u32,
+    #[command(flatten)]
+    pub eval: EvalArgs,
+}
+
+/// `gpu-dem synth`.
+#[derive(Args, Debug, Clone)]
+pub struct SynthArgs {
+    /// Hidden effect: NAME=VALUE[,NAME=VALUE], NAME a candidate (weak-interface=0.7 is the WC
+    /// factor; volume-fraction=1 switches the count convention) or a numeric scene path.
+    #[arg(long, default_value = "")]
+    pub hide: String,
+    /// Compositions (labels, comma-separated). Default: CoX100,CoX95-WC5,CoX90-WC10.
+    #[arg(long, value_delimiter = ',')]
+    pub compositions: Vec<String>,
+    /// Specimen-to-specimen scatter, % of the mean (the file's std).
+    #[arg(long, default_value_t = 5.0)]
+    pub noise_pct: f64,
+    /// Specimens per row (the mean carries noise of std / sqrt(specimens)).
+    #[arg(long, default_value_t = 10)]
+    pub specimens: u32,
+    /// Seed of the measurement noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Materials of the truth (default: the base scene's).
+    #[arg(long)]
+    pub materials: Option<PathBuf>,
+    /// Output CSV.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub eval: EvalArgs,
+}
+
+/// A diagnoser from the evaluation flags.
+pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Diagnoser> {
+    let scene = e.scene.clone().unwrap_or_else(|| "coX100.ron".into());
+    let ls = load_scene(&scene, &e.sets, materials).map_err(|x| anyhow::anyhow!("{x}"))?;
+    let seeds: Vec<u64> = if !e.seed_list.is_empty() {
+        e.seed_list.clone()
+    } else {
+        (1..=e.seeds.unwrap_or(3) as u64).collect()
+    };
+    let threads = e.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let settings = EvalSettings {
+        resolution: e.resolution.unwrap_or(Resolution::Coarse),
+        seeds,
+        threads,
+    };
+    let reference = ls.materials.clone();
+    Diagnoser::new(ls, reference, settings)
+}
+
+/// Runs `gpu-dem diagnose`.
+pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
+    let data = measured::load_measured(&a.measured).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let d = diagnoser(&a.eval, a.materials.as_deref())?;
+    let cfg = DiagnoseConfig {
+        fd_step: a.fd_step,
+        specimens_fallback: a.specimens_fallback,
+        min_delta_aicc: a.min_delta_aicc,
+        min_gain: a.min_gain,
+        bootstrap: a.bootstrap,
+        refine: a.refine,
+        only: a.candidates.clone(),
+        progress: !a.eval.quiet,
+        ..Default::default()
+    };
+    let r = d.diagnose(&data, &cfg)?;
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs/diagnose"));
+    let files = report::write_report(&r, &out).with_context(|| format!("writing {}", out.display()))?;
+    println!("cause: {} (confidence {:.2}, held-out gain {:.0}%)", r.cause, r.confidence, 100.0 * r.gain);
+    for p in &r.parameters {
+        println!("  {} = {} +- {} {}", p.name, p.value, p.sd, p.unit);
+    }
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+/// Runs `gpu-dem synth`.
+pub fn run_synth(a: &SynthArgs) -> Result<()> {
+    let hidden = parse_hidden(&a.hide).map_err(|e| anyhow::anyhow!(e))?;
+    let labels: Vec<String> = if a.compositions.is_empty() {
+        vec!["CoX100".into(), "CoX95-WC5".into(), "CoX90-WC10".into()]
+    } else {
+        a.compositions.clone()
+    };
+    let comps = labels
+        .iter()
+        .map(|l| parse_label(l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| anyhow::anyhow!(e))?;
+    anyhow::ensure!(a.noise_pct >= 0.0, "--noise-pct must be >= 0");
+    let d = diagnoser(&a.eval, a.materials.as_deref())?;
+    let text = synth(&d, &comps, &hidden, a.noise_pct, a.specimens, a.seed)?;
+    if let Some(p) = a.out.parent() {
+        if !p.as_os_str().is_empty() {
+            std::fs::create_dir_all(p)?;
+        }
+    }
+    std::fs::write(&a.out, &text).with_context(|| format!("writing {}", a.out.display()))?;
+    // the file must read back as measured data
+    measured::parse_measured(&text, &a.out.display().to_string()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    println!("wrote {} ({} rows)", a.out.display(), text.lines().count() - 1);
+    Ok(())
+}

@@ -1,0 +1,1224 @@
+//! Discrepancy diagnosis: which model extension (if any) explains why the calibrated base model
+//! misses measured TRS / UCS / E. See docs/DIAGNOSIS.md.
+//!
+//! * [`library`]: the candidate extensions (named, 0-2 parameters each, physical basis and
+//!   signature);
+//! * [`Diagnoser`]: the evaluators (the calibration's [`Evaluator`], common random numbers, reused
+//!   specimens) and [`Diagnoser::diagnose`], the method: a local linear surrogate (one
+//!   forward-difference Jacobian over the base and all candidate parameters), joint fits of base +
+//!   candidate parameters, leave-one-composition-out error, AICc, a parametric-bootstrap null for
+//!   the selection thresholds, then direct runs at the fitted points (with chord refinement);
+//! * [`synth`]: synthetic measured data with a hidden effect; [`report`], [`cli`]: outputs and
+//!   the `diagnose` / `synth` commands.
+
+pub mod cli;
+pub mod report;
+pub mod stats;
+
+use crate::calibrate::eval::{Case, EvalSettings, Evaluator};
+use crate::calibrate::params::{apply_ties, Param, ParamSet, Tie};
+use crate::material::{pair_index, Composition, CountConvention, Kind, Materials};
+use crate::measured::{same_composition, MeasuredSet, Property};
+use crate::scene::LoadedScene;
+use serde::Serialize;
+
+/// One parameter of a candidate: a numeric scene path, moved in `x` coordinates (value = start x
+/// exp(x) for `log`, start + x otherwise), clamped to [lo, hi].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CandParam {
+    pub path: String,
+    pub start: f64,
+    /// Forward-difference step in x (also the size the linear surrogate is a secant over).
+    pub step: f64,
+    pub log: bool,
+    pub lo: f64,
+    pub hi: f64,
+    /// Prior standard deviation in x (keeps the fits of small data sets regular).
+    pub prior: f64,
+    pub unit: String,
+}
+
+impl CandParam {
+    pub fn value(&self, x: f64) -> f64 {
+        let v = if self.log { self.start * x.exp() } else { self.start + x };
+        v.clamp(self.lo, self.hi)
+    }
+    pub fn x_of(&self, v: f64) -> f64 {
+        if self.log {
+            (v / self.start).ln()
+        } else {
+            v - self.start
+        }
+    }
+    fn x_bounds(&self) -> (f64, f64) {
+        (self.x_of(self.lo), self.x_of(self.hi))
+    }
+}
+
+/// A candidate extension of the base model.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Candidate {
+    pub name: String,
+    /// Continuous parameters (free together with the base parameters).
+    pub params: Vec<CandParam>,
+    /// A switch without a parameter (volume-fraction: `count_convention = Volume`).
+    pub switch: bool,
+    /// Changes compositions without additive (only machine-compliance): the others reuse the base
+    /// model's values there.
+    pub affects_pure: bool,
+    pub basis: String,
+    pub signature: String,
+}
+
+/// The candidate names, in the order of the library.
+pub const CANDIDATES: [&str; 5] = [
+    "volume-fraction",
+    "additive-porosity",
+    "weak-interface",
+    "additive-clustering",
+    "machine-compliance",
+];
+
+fn per_additive(path: &str, has_wc: bool, has_ni: bool, mk: impl Fn(String) -> CandParam) -> Vec<CandParam> {
+    let mut v = Vec::new();
+    if has_wc {
+        v.push(mk(format!("{path}.wc")));
+    }
+    if has_ni {
+        v.push(mk(format!("{path}.ni")));
+    }
+    v
+}
+
+/// The candidate library for data with / without WC and Ni (a per-additive parameter exists only
+/// for an additive present in the data).
+pub fn library(has_wc: bool, has_ni: bool) -> Vec<Candidate> {
+    let any = has_wc || has_ni;
+    let mut out = vec![
+        Candidate {
+            name: "volume-fraction".into(),
+            params: vec![],
+            switch: true,
+            affects_pure: false,
+            basis: "the paper converts wt% to particle counts as if every particle weighed the same (additive share of the 70% Co); the density-correct (volume) count places fewer of the dense WC particles".into(),
+            signature: "moves every property of additive compositions in proportion to the additive content: the additive effect (slope vs wt%) shrinks (WC: 8.3% instead of 14.3% of the particles at 10 wt%); no effect on CoX100".into(),
+        },
+        Candidate {
+            name: "additive-porosity".into(),
+            params: per_additive("extensions.additive_porosity_per_wt", has_wc, has_ni, |p| CandParam {
+                path: p,
+                start: 0.0,
+                step: 0.004,
+                log: false,
+                lo: 0.0,
+                hi: 0.03,
+                prior: 0.02,
+                unit: "porosity per wt%".into(),
+            }),
+            switch: false,
+            affects_pure: false,
+            basis: "additive particles hinder densification in sintering: porosity rises with additive content".into(),
+            signature: "lowers E, TRS and UCS together, linearly in additive wt%; nothing at CoX100".into(),
+        },
+        Candidate {
+            name: "weak-interface".into(),
+            params: per_additive("extensions.interface_strength_factor", has_wc, has_ni, |p| CandParam {
+                path: p,
+                start: 1.0,
+                step: (0.7f64).ln(),
+                log: true,
+                lo: 0.05,
+                hi: 2.0,
+                prior: 1.0,
+                unit: "strength factor".into(),
+            }),
+            switch: false,
+            affects_pure: false,
+            basis: "poor wetting / oxide films: bonds (contact and parallel) touching additive particles are weaker than the binder's".into(),
+            signature: "lowers TRS (and UCS less) in proportion to the additive's bond fraction, i.e. growing with wt%; E untouched; nothing at CoX100".into(),
+        },
+        Candidate {
+            name: "additive-clustering".into(),
+            params: vec![CandParam {
+                path: "extensions.additive_cluster_size".into(),
+                start: 1.0,
+                step: (4.0f64).ln(),
+                log: true,
+                lo: 1.0,
+                hi: 50.0,
+                prior: 2.0,
+                unit: "particles per cluster".into(),
+            }],
+            switch: false,
+            affects_pure: false,
+            basis: "agglomerated additive powder: additive particles sit in clusters, raising additive-additive contacts".into(),
+            signature: "changes strengths through more additive-additive bonds, growing with wt% (sign set by the additive-additive strength); E nearly untouched".into(),
+        },
+        Candidate {
+            name: "machine-compliance".into(),
+            params: vec![CandParam {
+                path: "extensions.machine_compliance_per_gpa".into(),
+                start: 0.0,
+                step: 0.01,
+                log: false,
+                lo: 0.0,
+                hi: 1.0,
+                prior: 0.1,
+                unit: "1/GPa".into(),
+            }],
+            switch: false,
+            affects_pure: true,
+            basis: "the load train deflects with the specimen: the measured modulus is apparent, 1/E_app = 1/E + c".into(),
+            signature: "lowers E only, by the relative amount c E: independent of composition except through E itself; strengths untouched".into(),
+        },
+    ];
+    if !any {
+        out.retain(|c| c.name == "machine-compliance");
+    }
+    out
+}
+
+/// Settings of a diagnosis.
+#[derive(Debug, Clone, Serialize)]
+pub struct DiagnoseConfig {
+    /// Forward-difference step of the base parameters (log units).
+    pub fd_step: f64,
+    /// Prior standard deviation of the base parameters (log units).
+    pub base_prior: f64,
+    /// Relative std where a row has none.
+    pub std_fallback_rel: f64,
+    /// Specimens per measured row where the file gives none.
+    pub specimens_fallback: u32,
+    /// Minimum delta AICc (baseline - candidate) to name a cause (the bootstrap null's 95% quantile
+    /// is used when larger).
+    pub min_delta_aicc: f64,
+    /// Minimum relative reduction of the held-out error (the null's 95% quantile when larger).
+    pub min_gain: f64,
+    /// Candidates within this AICc of the best one are reported as not told apart.
+    pub tie_aicc: f64,
+    /// Bootstrap replicates of the null (0: thresholds are the minima alone).
+    pub bootstrap: usize,
+    /// Chord (fixed-Jacobian Gauss-Newton) refinements with direct runs at the fitted points.
+    pub refine: usize,
+    /// Direct runs at the baseline and best-candidate fits (false: the surrogate alone).
+    pub direct: bool,
+    /// Only these candidates (empty: the whole library).
+    pub only: Vec<String>,
+    pub progress: bool,
+}
+
+impl Default for DiagnoseConfig {
+    fn default() -> Self {
+        DiagnoseConfig {
+            fd_step: 0.15,
+            base_prior: 1.0,
+            std_fallback_rel: 0.05,
+            specimens_fallback: 10,
+            min_delta_aicc: 4.0,
+            min_gain: 0.15,
+            tie_aicc: 2.0,
+            bootstrap: 400,
+            refine: 1,
+            direct: true,
+            only: Vec::new(),
+            progress: false,
+        }
+    }
+}
+
+/// A measured row as the diagnosis uses it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub composition: String,
+    pub comp: Composition,
+    pub property: Property,
+    pub measured: f64,
+    /// Standard error of the measured mean: std / sqrt(specimens).
+    pub meas_se: f64,
+}
+
+/// The evaluators of a diagnosis (the base one and one with the volume count convention).
+pub struct Diagnoser {
+    pub ev: Evaluator,
+    pub ev_volume: Evaluator,
+    /// Start point of the base parameters (the materials the specimens are built with).
+    pub start: ParamSet,
+}
+
+/// A parameter point: base x (log ratios), candidate and its x.
+#[derive(Debug, Clone)]
+pub struct Point {
+    pub base: Vec<f64>,
+    pub cand: Option<usize>,
+    pub cx: Vec<f64>,
+}
+
+/// Simulated mean and seed standard deviation per row.
+pub type Sims = Vec<(f64, f64)>;
+
+/// The base parameters freed for data with / without WC and Ni: the Co modulus (E scale), the
+/// parallel-bond strength (strength scale), the Co-WC and Co-Ni contact-bond strengths (additive
+/// strength); WC-WC, Ni-Ni, Ni-WC follow by ties. Held: the additive moduli (literature
+/// constants), the Co-Co contact bond (not identified, docs/CALIBRATION.md), friction, density.
+pub fn base_params(has_wc: bool, has_ni: bool) -> (Vec<Param>, Vec<Tie>) {
+    let cb = |a, b| Param::ContactBondStrength(pair_index(a, b));
+    let mut p = vec![Param::ParticleModulus(Kind::Co), Param::ParallelBondStrength];
+    let mut t = Vec::new();
+    if has_wc {
+        p.push(cb(Kind::Co, Kind::WC));
+        t.push(Tie::new(cb(Kind::WC, Kind::WC), &[cb(Kind::Co, Kind::WC)], "WC-WC follows Co-WC"));
+    }
+    if has_ni {
+        p.push(cb(Kind::Co, Kind::Ni));
+        t.push(Tie::new(cb(Kind::Ni, Kind::Ni), &[cb(Kind::Co, Kind::Ni)], "Ni-Ni follows Co-Ni"));
+    }
+    if has_wc && has_ni {
+        t.push(Tie::new(
+            cb(Kind::Ni, Kind::WC),
+            &[cb(Kind::Co, Kind::WC), cb(Kind::Co, Kind::Ni)],
+            "Ni-WC follows Co-WC and Co-Ni",
+        ));
+    }
+    (p, t)
+}
+
+/// Fitted parameter with its uncertainty.
+#[derive(Debug, Clone, Serialize)]
+pub struct FittedParam {
+    pub name: String,
+    pub value: f64,
+    pub sd: f64,
+    /// value / start (base parameters) or NaN.
+    pub ratio: f64,
+    pub unit: String,
+}
+
+/// Fit quality of one model.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelSummary {
+    pub model: String,
+    /// Parameters counted by AICc (a switch counts as one).
+    pub k: usize,
+    pub n: usize,
+    pub chi2: f64,
+    pub dof: usize,
+    /// P(chi^2 >= observed) for noise alone.
+    pub p_value: f64,
+    pub aicc: f64,
+    /// Leave-one-composition-out RMS of the z-scores of the held-out rows.
+    pub heldout_rms_z: f64,
+    /// Chi-square of direct runs at the fitted point (NaN where not run).
+    pub direct_chi2: f64,
+}
+
+/// One candidate's row.
+#[derive(Debug, Clone, Serialize)]
+pub struct CandidateRow {
+    pub name: String,
+    pub parameters: Vec<FittedParam>,
+    pub fit: ModelSummary,
+    /// AICc(baseline) - AICc(candidate): positive is better.
+    pub delta_aicc: f64,
+    /// 1 - heldout(candidate) / heldout(baseline).
+    pub gain: f64,
+    pub akaike_weight: f64,
+    /// Passes both thresholds.
+    pub passes: bool,
+    pub basis: String,
+    pub signature: String,
+}
+
+/// Residual of one measured row before (baseline) and after (extended model).
+#[derive(Debug, Clone, Serialize)]
+pub struct ResidualRow {
+    pub composition: String,
+    pub wc_wt: f64,
+    pub ni_wt: f64,
+    pub property: Property,
+    pub measured: f64,
+    pub meas_se: f64,
+    pub seed_se: f64,
+    /// sqrt(meas_se^2 + seed_se^2).
+    pub uncertainty: f64,
+    pub baseline: f64,
+    pub z_baseline: f64,
+    pub extended: f64,
+    pub z_extended: f64,
+}
+
+/// Slope of the baseline residual (in % of the measured value) against an additive's wt%.
+#[derive(Debug, Clone, Serialize)]
+pub struct ContentSlope {
+    pub property: Property,
+    pub additive: String,
+    pub slope_pct_per_wt: f64,
+    pub se: f64,
+    pub z: f64,
+}
+
+/// Selection thresholds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Thresholds {
+    pub delta_aicc: f64,
+    pub gain: f64,
+    /// 95% quantile under the null (baseline true, Gaussian noise of the stated uncertainties) of
+    /// the largest delta AICc over the candidates.
+    pub null_q95_delta_aicc: f64,
+    /// 95% quantile under the null of the best candidate's held-out gain.
+    pub null_q95_gain: f64,
+    /// Fraction of null replicates in which some candidate would have been named.
+    pub null_false_positive_rate: f64,
+    pub bootstrap: usize,
+}
+
+/// Check of the linear surrogate against direct runs at the extended fit.
+#[derive(Debug, Clone, Serialize)]
+pub struct SurrogateCheck {
+    pub model: String,
+    pub surrogate_chi2: f64,
+    pub direct_chi2_before_refinement: f64,
+    pub direct_chi2: f64,
+    /// Largest |direct - surrogate| over the rows, in units of the row uncertainty.
+    pub max_abs_dz: f64,
+    pub refinements: usize,
+}
+
+/// The outcome of a diagnosis.
+#[derive(Debug, Clone, Serialize)]
+pub struct Diagnosis {
+    /// A candidate name or `none`.
+    pub cause: String,
+    /// Akaike weight of the named cause among baseline + candidates (of the baseline for `none`).
+    pub confidence: f64,
+    /// Candidates that also pass and are within `tie_aicc` of the best.
+    pub indistinguishable: Vec<String>,
+    /// The cause's fitted parameters (empty for `none` or a switch).
+    pub parameters: Vec<FittedParam>,
+    pub baseline: ModelSummary,
+    /// The best candidate (the cause when one is named).
+    pub extended: Option<ModelSummary>,
+    /// Relative reduction of the held-out error by the cause (0 for none); `best_gain` is the best
+    /// candidate's even when it was not named.
+    pub gain: f64,
+    pub best_candidate: String,
+    pub best_gain: f64,
+    pub candidates: Vec<CandidateRow>,
+    pub base_parameters: Vec<FittedParam>,
+    pub base_parameters_extended: Vec<FittedParam>,
+    pub thresholds: Thresholds,
+    pub residuals: Vec<ResidualRow>,
+    pub content_dependence: Vec<ContentSlope>,
+    pub surrogate_check: Option<SurrogateCheck>,
+    pub method: String,
+    pub measured_file: String,
+    pub settings: EvalSettings,
+    pub simulations: usize,
+    pub simulated_seconds: f64,
+    pub wall_seconds: f64,
+    pub notes: Vec<String>,
+}
+
+fn kinds_present(rows: &[Row]) -> (bool, bool) {
+    (rows.iter().any(|r| r.comp.wc_wt > 0.0), rows.iter().any(|r| r.comp.ni_wt > 0.0))
+}
+
+/// Measured rows of a file with their standard errors.
+pub fn rows_of(m: &MeasuredSet, cfg: &DiagnoseConfig) -> Vec<Row> {
+    m.rows
+        .iter()
+        .map(|r| {
+            let std = match r.std {
+                Some(s) if s > 0.0 => s,
+                _ => cfg.std_fallback_rel * r.mean,
+            };
+            let n = r.specimens.unwrap_or(cfg.specimens_fallback).max(1) as f64;
+            Row {
+                composition: r.composition_name.clone(),
+                comp: r.composition,
+                property: r.property,
+                measured: r.mean,
+                meas_se: std / n.sqrt(),
+            }
+        })
+        .collect()
+}
+
+/// Cases (one per composition) for the rows.
+pub fn cases_of(rows: &[Row]) -> Vec<Case> {
+    let mut out: Vec<Case> = Vec::new();
+    for r in rows {
+        match out.iter_mut().find(|c| same_composition(&c.composition, &r.comp)) {
+            Some(c) => {
+                if !c.properties.contains(&r.property) {
+                    c.properties.push(r.property)
+                }
+            }
+            None => out.push(Case {
+                name: r.composition.clone(),
+                composition: r.comp,
+                properties: vec![r.property],
+            }),
+        }
+    }
+    out
+}
+
+/// A linear model: design columns (indices into the Jacobian), an offset column, priors, bounds.
+struct Model {
+    name: String,
+    cols: Vec<usize>,
+    offset: Option<usize>,
+    prior: Vec<f64>,
+    bounds: Vec<(f64, f64)>,
+    k: usize,
+}
+
+struct Fit {
+    x: Vec<f64>,
+    cov: Vec<Vec<f64>>,
+    pred: Vec<f64>,
+}
+
+impl Diagnoser {
+    /// Evaluators on the base scene (composition replaced per case) and on its volume-count twin.
+    pub fn new(base: LoadedScene, reference: Materials, settings: EvalSettings) -> anyhow::Result<Diagnoser> {
+        let mut vol = base.clone();
+        vol.scene.count_convention = CountConvention::Volume;
+        let start = ParamSet::new(reference.clone());
+        Ok(Diagnoser {
+            ev: Evaluator::new(base, reference.clone(), settings.clone())?,
+            ev_volume: Evaluator::new(vol, reference, settings)?,
+            start,
+        })
+    }
+
+    pub fn simulations(&self) -> usize {
+        self.ev.simulations() + self.ev_volume.simulations()
+    }
+    pub fn simulated_seconds(&self) -> f64 {
+        self.ev.simulated_seconds() + self.ev_volume.simulated_seconds()
+    }
+
+    /// The parameter set of a point.
+    pub fn param_set(&self, base: &[Param], ties: &[Tie], cands: &[Candidate], p: &Point) -> ParamSet {
+        let mut ps = self.start.clone();
+        for (q, x) in base.iter().zip(&p.base) {
+            ps.set(q, self.start.get(q) * x.exp());
+        }
+        apply_ties(&mut ps, &self.start, ties);
+        if let Some(c) = p.cand {
+            for (cp, x) in cands[c].params.iter().zip(&p.cx) {
+                ps.set(&Param::Scene(cp.path.clone()), cp.value(*x));
+            }
+        }
+        ps
+    }
+
+    /// Simulates parameter sets for the rows: `(set, volume, pure)`; `volume` runs it on the
+    /// volume-count evaluator; `pure` (for candidates that leave the pure binder untouched) is the
+    /// set used for the compositions without additive instead (usually a cache hit).
+    pub fn simulate_sets(&self, sets: &[(ParamSet, bool, Option<ParamSet>)], rows: &[Row]) -> Vec<Result<Sims, String>> {
+        let cases = cases_of(rows);
+        let is_pure = |c: &Composition| c.wc_wt == 0.0 && c.ni_wt == 0.0;
+        let add_cases: Vec<Case> = cases.iter().filter(|c| !is_pure(&c.composition)).cloned().collect();
+        let pure_cases: Vec<Case> = cases.iter().filter(|c| is_pure(&c.composition)).cloned().collect();
+        // results per set: composition results gathered from several evaluate calls
+        let mut got: Vec<Vec<crate::calibrate::eval::CaseResult>> = vec![Vec::new(); sets.len()];
+        // (evaluator, split) groups
+        for vol in [false, true] {
+            for split in [false, true] {
+                let idx: Vec<usize> = (0..sets.len()).filter(|&i| sets[i].1 == vol && sets[i].2.is_some() == split).collect();
+                if idx.is_empty() {
+                    continue;
+                }
+                let cs = if split { &add_cases } else { &cases };
+                if cs.is_empty() {
+                    continue;
+                }
+                let ev = if vol { &self.ev_volume } else { &self.ev };
+                for (k, r) in evaluate_unique(ev, idx.iter().map(|&i| sets[i].0.clone()).collect(), cs)
+                    .into_iter()
+                    .enumerate()
+                {
+                    got[idx[k]].extend(r);
+                }
+            }
+        }
+        let idx: Vec<usize> = (0..sets.len()).filter(|&i| sets[i].2.is_some()).collect();
+        if !idx.is_empty() && !pure_cases.is_empty() {
+            let pts: Vec<ParamSet> = idx.iter().map(|&i| sets[i].2.clone().unwrap()).collect();
+            for (k, r) in evaluate_unique(&self.ev, pts, &pure_cases).into_iter().enumerate() {
+                got[idx[k]].extend(r);
+            }
+        }
+        got.into_iter()
+            .map(|r| {
+                let mut sims = Vec::new();
+                for row in rows {
+                    let c = r
+                        .iter()
+                        .find(|c| same_composition(&c.composition, &row.comp))
+                        .ok_or_else(|| format!("{}: not simulated", row.composition))?;
+                    if let Some(e) = &c.error {
+                        return Err(e.clone());
+                    }
+                    match c.properties.get(&row.property) {
+                        Some(s) => sims.push((s.mean, s.seed_std)),
+                        None => return Err(format!("{}: no {}", row.composition, row.property.key())),
+                    }
+                }
+                Ok(sims)
+            })
+            .collect()
+    }
+
+    /// The simulation request of a point (see [`Diagnoser::simulate_sets`]).
+    fn request(&self, base: &[Param], ties: &[Tie], cands: &[Candidate], p: &Point) -> (ParamSet, bool, Option<ParamSet>) {
+        let ps = self.param_set(base, ties, cands, p);
+        match p.cand {
+            Some(c) if !cands[c].affects_pure => {
+                let q = Point {
+                    base: p.base.clone(),
+                    cand: None,
+                    cx: vec![],
+                };
+                (ps, cands[c].switch, Some(self.param_set(base, ties, cands, &q)))
+            }
+            _ => (ps, false, None),
+        }
+    }
+
+    /// Runs the diagnosis of a measured file.
+    pub fn diagnose(&self, data: &MeasuredSet, cfg: &DiagnoseConfig) -> anyhow::Result<Diagnosis> {
+        let t0 = std::time::Instant::now();
+        let sims0 = self.simulations();
+        let rows = rows_of(data, cfg);
+        anyhow::ensure!(!rows.is_empty(), "{}: no measured rows", data.file);
+        let n = rows.len();
+        let (has_wc, has_ni) = kinds_present(&rows);
+        let (base, ties) = base_params(has_wc, has_ni);
+        let mut cands = library(has_wc, has_ni);
+        if !cfg.only.is_empty() {
+            for o in &cfg.only {
+                anyhow::ensure!(
+                    CANDIDATES.contains(&o.as_str()),
+                    "unknown candidate `{o}` (candidates: {})",
+                    CANDIDATES.join(", ")
+                );
+            }
+            cands.retain(|c| cfg.only.contains(&c.name));
+        }
+        let mut notes = Vec::new();
+        let comps = cases_of(&rows);
+        // --- the Jacobian: start, base steps, candidate steps (one batch)
+        let nb = base.len();
+        let mut pts: Vec<Point> = vec![Point {
+            base: vec![0.0; nb],
+            cand: None,
+            cx: vec![],
+        }];
+        let mut steps: Vec<f64> = Vec::new();
+        for j in 0..nb {
+            let mut b = vec![0.0; nb];
+            b[j] = cfg.fd_step;
+            pts.push(Point {
+                base: b,
+                cand: None,
+                cx: vec![],
+            });
+            steps.push(cfg.fd_step);
+        }
+        // column index of every candidate parameter (or switch)
+        let mut cand_cols: Vec<Vec<usize>> = Vec::new();
+        for (ci, c) in cands.iter().enumerate() {
+            let mut cols = Vec::new();
+            if c.switch {
+                cols.push(pts.len() - 1);
+                pts.push(Point {
+                    base: vec![0.0; nb],
+                    cand: Some(ci),
+                    cx: vec![],
+                });
+                steps.push(1.0);
+            }
+            for k in 0..c.params.len() {
+                let mut cx = vec![0.0; c.params.len()];
+                cx[k] = c.params[k].step;
+                cols.push(pts.len() - 1);
+                pts.push(Point {
+                    base: vec![0.0; nb],
+                    cand: Some(ci),
+                    cx,
+                });
+                steps.push(c.params[k].step);
+            }
+            cand_cols.push(cols);
+        }
+        if cfg.progress {
+            eprintln!("diagnose: {} rows, {} compositions, Jacobian of {} points", n, comps.len(), pts.len());
+        }
+        let sets: Vec<_> = pts.iter().map(|p| self.request(&base, &ties, &cands, p)).collect();
+        // the start point alone first: it builds the shared specimens. (In one parallel batch, two
+        // jobs needing the same unbuilt specimen can deadlock: genesis runs rayon inside the
+        // evaluator's OnceLock, a waiting worker may steal the other job and wait on itself.)
+        let _ = self.simulate_sets(&sets[..1], &rows);
+        let res = self.simulate_sets(&sets, &rows);
+        let s0 = match &res[0] {
+            Ok(s) => s.clone(),
+            Err(e) => anyhow::bail!("simulation at the start point failed: {e}"),
+        };
+        let ncol = pts.len() - 1;
+        // jac[i][col]
+        let mut jac = vec![vec![0.0; ncol]; n];
+        for col in 0..ncol {
+            match &res[col + 1] {
+                Ok(s) => {
+                    for i in 0..n {
+                        jac[i][col] = (s[i].0 - s0[i].0) / steps[col];
+                    }
+                }
+                Err(e) => notes.push(format!("a Jacobian point failed ({e}); its column is zero")),
+            }
+        }
+        // --- uncertainties: measurement SE + seed SE (pooled relative seed spread per property)
+        let nseeds = self.ev.settings.seeds.len();
+        let mut seed_se = vec![0.0; n];
+        if nseeds > 1 {
+            for p in Property::ALL {
+                let idx: Vec<usize> = (0..n).filter(|&i| rows[i].property == p).collect();
+                if idx.is_empty() {
+                    continue;
+                }
+                let v = idx.iter().map(|&i| (s0[i].1 / s0[i].0).powi(2)).sum::<f64>() / idx.len() as f64;
+                for &i in &idx {
+                    seed_se[i] = v.sqrt() * s0[i].0.abs() / (nseeds as f64).sqrt();
+                }
+            }
+        } else {
+            notes.push("one seed: the seed spread is unknown and not part of the uncertainties".into());
+        }
+        let u: Vec<f64> = (0..n).map(|i| (rows[i].meas_se.powi(2) + seed_se[i].powi(2)).sqrt().max(1e-12)).collect();
+        let m: Vec<f64> = rows.iter().map(|r| r.measured).collect();
+        let sv: Vec<f64> = s0.iter().map(|s| s.0).collect();
+        // --- models
+        let mut models = vec![Model {
+            name: "baseline".into(),
+            cols: (0..nb).collect(),
+            offset: None,
+            prior: vec![cfg.base_prior; nb],
+            bounds: vec![(f64::NEG_INFINITY, f64::INFINITY); nb],
+            k: nb,
+        }];
+        for (ci, c) in cands.iter().enumerate() {
+            let mut md = Model {
+                name: c.name.clone(),
+                cols: (0..nb).collect(),
+                offset: None,
+                prior: vec![cfg.base_prior; nb],
+                bounds: vec![(f64::NEG_INFINITY, f64::INFINITY); nb],
+                k: nb + c.params.len(),
+            };
+            let mut cc = cand_cols[ci].iter();
+            if c.switch {
+                md.offset = cc.next().copied();
+                md.k += 1;
+            }
+            for (p, &col) in c.params.iter().zip(cc) {
+                md.cols.push(col);
+                md.prior.push(p.prior);
+                md.bounds.push(p.x_bounds());
+            }
+            models.push(md);
+        }
+        let all: Vec<usize> = (0..n).collect();
+        let folds: Vec<Vec<usize>> = comps
+            .iter()
+            .map(|c| (0..n).filter(|&i| same_composition(&rows[i].comp, &c.composition)).collect())
+            .collect();
+        let fit = |md: &Model, y: &[f64], on: &[usize]| -> Fit { fit_model(md, &jac, &sv, y, &u, on) };
+        let chi2_of = |pred: &[f64], y: &[f64]| -> f64 { (0..n).map(|i| ((pred[i] - y[i]) / u[i]).powi(2)).sum() };
+        let heldout = |md: &Model, y: &[f64]| -> f64 {
+            if folds.len() < 2 {
+                return f64::NAN;
+            }
+            let mut s = 0.0;
+            for f in &folds {
+                let on: Vec<usize> = all.iter().copied().filter(|i| !f.contains(i)).collect();
+                let ft = fit(md, y, &on);
+                for &i in f {
+                    s += ((ft.pred[i] - y[i]) / u[i]).powi(2);
+                }
+            }
+            (s / n as f64).sqrt()
+        };
+        let summarise = |md: &Model, y: &[f64]| -> (Fit, ModelSummary) {
+            let ft = fit(md, y, &all);
+            let chi2 = chi2_of(&ft.pred, y);
+            let dof = n.saturating_sub(md.k);
+            let s = ModelSummary {
+                model: md.name.clone(),
+                k: md.k,
+                n,
+                chi2,
+                dof,
+                p_value: stats::chi2_p_value(chi2, dof),
+                aicc: stats::aicc(chi2, n, md.k),
+                heldout_rms_z: heldout(md, y),
+                direct_chi2: f64::NAN,
+            };
+            (ft, s)
+        };
+        let fits: Vec<(Fit, ModelSummary)> = models.iter().map(|md| summarise(md, &m)).collect();
+        // --- the null: baseline true, Gaussian noise of the stated uncertainties
+        let mut null_daicc = Vec::new();
+        let mut null_gain = Vec::new();
+        let mut rng = stats::Normal::new(20180);
+        for _ in 0..cfg.bootstrap {
+            let y: Vec<f64> = (0..n).map(|i| fits[0].0.pred[i] + u[i] * rng.sample()).collect();
+            let b = summarise(&models[0], &y).1;
+            let mut best = (f64::NEG_INFINITY, 0.0);
+            for md in &models[1..] {
+                let s = summarise(md, &y).1;
+                let d = b.aicc - s.aicc;
+                if d > best.0 {
+                    best = (d, 1.0 - s.heldout_rms_z / b.heldout_rms_z);
+                }
+            }
+            null_daicc.push(best.0);
+            null_gain.push(best.1);
+        }
+        let q95 = |v: &mut Vec<f64>| -> f64 {
+            if v.is_empty() {
+                return f64::NAN;
+            }
+            v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            v[((v.len() as f64 * 0.95) as usize).min(v.len() - 1)]
+        };
+        let nq_a = q95(&mut null_daicc.clone());
+        let nq_g = q95(&mut null_gain.clone());
+        let th_a = if nq_a.is_finite() { cfg.min_delta_aicc.max(nq_a) } else { cfg.min_delta_aicc };
+        let th_g = if nq_g.is_finite() { cfg.min_gain.max(nq_g) } else { cfg.min_gain };
+        let fpr = if null_daicc.is_empty() {
+            f64::NAN
+        } else {
+            null_daicc.iter().zip(&null_gain).filter(|(a, g)| **a > th_a && **g > th_g).count() as f64 / null_daicc.len() as f64
+        };
+        let thresholds = Thresholds {
+            delta_aicc: th_a,
+            gain: th_g,
+            null_q95_delta_aicc: nq_a,
+            null_q95_gain: nq_g,
+            null_false_positive_rate: fpr,
+            bootstrap: cfg.bootstrap,
+        };
+        // --- candidate rows and the decision
+        let base_s = fits[0].1.clone();
+        let amin = fits.iter().map(|f| f.1.aicc).fold(f64::INFINITY, f64::min);
+        let wsum: f64 = fits.iter().map(|f| (-(f.1.aicc - amin) / 2.0).exp()).sum();
+        let weight = |a: f64| (-(a - amin) / 2.0).exp() / wsum;
+        let scale_of = |s: &ModelSummary| if s.dof > 0 { (s.chi2 / s.dof as f64).max(1.0).sqrt() } else { 1.0 };
+        let mut rows_out = Vec::new();
+        for (ci, c) in cands.iter().enumerate() {
+            let (ft, s) = &fits[ci + 1];
+            let sc = scale_of(s);
+            let parameters = c
+                .params
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    let j = nb + k;
+                    let x = ft.x[j];
+                    let v = p.value(x);
+                    let sx = ft.cov[j][j].max(0.0).sqrt() * sc;
+                    FittedParam {
+                        name: p.path.clone(),
+                        value: v,
+                        sd: if p.log { v * sx } else { sx },
+                        ratio: f64::NAN,
+                        unit: p.unit.clone(),
+                    }
+                })
+                .collect();
+            let d = base_s.aicc - s.aicc;
+            let g = 1.0 - s.heldout_rms_z / base_s.heldout_rms_z;
+            rows_out.push(CandidateRow {
+                name: c.name.clone(),
+                parameters,
+                fit: s.clone(),
+                delta_aicc: d,
+                gain: g,
+                akaike_weight: weight(s.aicc),
+                passes: d > th_a && g > th_g,
+                basis: c.basis.clone(),
+                signature: c.signature.clone(),
+            });
+        }
+        let best = (0..cands.len()).max_by(|&a, &b| rows_out[a].delta_aicc.partial_cmp(&rows_out[b].delta_aicc).unwrap_or(std::cmp::Ordering::Equal));
+        let named = best.filter(|&b| rows_out[b].passes);
+        let indistinguishable: Vec<String> = match named {
+            Some(b) => rows_out
+                .iter()
+                .enumerate()
+                .filter(|(k, r)| *k != b && r.passes && rows_out[b].delta_aicc - r.delta_aicc <= cfg.tie_aicc)
+                .map(|(_, r)| r.name.clone())
+                .collect(),
+            None => Vec::new(),
+        };
+        // --- direct runs at the baseline fit and the best candidate's fit, chord refinement
+        let mut direct_pts: Vec<(usize, Vec<f64>)> = vec![(0, fits[0].0.x.clone())];
+        if let Some(b) = best {
+            direct_pts.push((b + 1, fits[b + 1].0.x.clone()));
+        }
+        let point_of = |mi: usize, x: &[f64]| {
+            let p = Point {
+                base: x[..nb].to_vec(),
+                cand: if mi == 0 { None } else { Some(mi - 1) },
+                cx: x[nb..].to_vec(),
+            };
+            self.request(&base, &ties, &cands, &p)
+        };
+        let run = |pts: &[(usize, Vec<f64>)]| -> Vec<Option<Vec<f64>>> {
+            let sets: Vec<_> = pts.iter().map(|(mi, x)| point_of(*mi, x)).collect();
+            self.simulate_sets(&sets, &rows)
+                .into_iter()
+                .map(|r| r.ok().map(|s| s.into_iter().map(|v| v.0).collect()))
+                .collect()
+        };
+        let chi2_direct = |s: &[f64]| -> f64 { (0..n).map(|i| ((s[i] - m[i]) / u[i]).powi(2)).sum() };
+        let mut cur: Vec<Option<Vec<f64>>> = if cfg.direct { run(&direct_pts) } else { vec![None; direct_pts.len()] };
+        let first_chi2: Vec<f64> = cur.iter().map(|s| s.as_ref().map(|s| chi2_direct(s)).unwrap_or(f64::NAN)).collect();
+        let first = cur.clone();
+        for _ in 0..if cfg.direct { cfg.refine } else { 0 } {
+            // chord step: solve the linear model for the remaining direct residual
+            let mut trial = Vec::new();
+            for (k, (mi, x)) in direct_pts.iter().enumerate() {
+                let Some(s) = &cur[k] else {
+                    trial.push((*mi, x.clone()));
+                    continue;
+                };
+                let md = &models[*mi];
+                // y' = m - s_direct + (pred at x): the linear model re-anchored at the direct values
+                let y: Vec<f64> = (0..n).map(|i| m[i] - s[i] + fits[*mi].0.pred[i]).collect();
+                let ft = fit(md, &y, &all);
+                // x_new = x + (fit(y') - fit(m))
+                let mut xn = x.clone();
+                for j in 0..xn.len() {
+                    xn[j] = x[j] + ft.x[j] - fits[*mi].0.x[j];
+                    if let Some(&(lo, hi)) = md.bounds.get(j) {
+                        xn[j] = xn[j].clamp(lo, hi);
+                    }
+                }
+                trial.push((*mi, xn));
+            }
+            let tr = run(&trial);
+            for k in 0..direct_pts.len() {
+                let better = match (&tr[k], &cur[k]) {
+                    (Some(a), Some(b)) => chi2_direct(a) < chi2_direct(b),
+                    (Some(_), None) => true,
+                    _ => false,
+                };
+                if better {
+                    direct_pts[k] = trial[k].clone();
+                    cur[k] = tr[k].clone();
+                }
+            }
+        }
+        let base_direct = cur[0].clone().unwrap_or_else(|| fits[0].0.pred.clone());
+        let mut baseline = base_s.clone();
+        baseline.direct_chi2 = cur[0].as_ref().map(|s| chi2_direct(s)).unwrap_or(f64::NAN);
+        let base_param_rows = |x: &[f64], cov: &[Vec<f64>], sc: f64| -> Vec<FittedParam> {
+            base.iter()
+                .enumerate()
+                .map(|(j, p)| {
+                    let v0 = self.start.get(p);
+                    let v = v0 * x[j].exp();
+                    FittedParam {
+                        name: p.name(),
+                        value: v,
+                        sd: v * cov[j][j].max(0.0).sqrt() * sc,
+                        ratio: x[j].exp(),
+                        unit: p.unit().into(),
+                    }
+                })
+                .collect()
+        };
+        let base_parameters = base_param_rows(&direct_pts[0].1, &fits[0].0.cov, scale_of(&base_s));
+        let mut extended = None;
+        let mut surrogate_check = None;
+        let mut ext_direct = best.map(|b| fits[b + 1].0.pred.clone()).unwrap_or_else(|| base_direct.clone());
+        let mut base_parameters_extended = Vec::new();
+        let mut parameters = Vec::new();
+        if let Some(b) = best {
+            let k = 1;
+            let xs = &direct_pts[k].1;
+            let mut s = rows_out[b].fit.clone();
+            s.direct_chi2 = cur[k].as_ref().map(|v| chi2_direct(v)).unwrap_or(f64::NAN);
+            rows_out[b].fit.direct_chi2 = s.direct_chi2;
+            let sc = scale_of(&s);
+            base_parameters_extended = base_param_rows(xs, &fits[b + 1].0.cov, sc);
+            // the refined values, the surrogate's uncertainties
+            for (kk, p) in cands[b].params.iter().enumerate() {
+                let v = p.value(xs[nb + kk]);
+                rows_out[b].parameters[kk].sd *= if p.log { v / rows_out[b].parameters[kk].value.max(1e-300) } else { 1.0 };
+                rows_out[b].parameters[kk].value = v;
+            }
+            if let Some(d) = &cur[k] {
+                let sp = &fits[b + 1].0.pred;
+                surrogate_check = Some(SurrogateCheck {
+                    model: cands[b].name.clone(),
+                    surrogate_chi2: s.chi2,
+                    direct_chi2_before_refinement: first_chi2[k],
+                    direct_chi2: s.direct_chi2,
+                    max_abs_dz: first[k]
+                        .as_ref()
+                        .map(|d0| (0..n).map(|i| ((d0[i] - sp[i]) / u[i]).abs()).fold(0.0, f64::max))
+                        .unwrap_or(f64::NAN),
+                    refinements: cfg.refine,
+                });
+                ext_direct = d.clone();
+            }
+            if named.is_some() {
+                parameters = rows_out[b].parameters.clone();
+            }
+            extended = Some(s);
+        }
+        // --- residual table and content dependence
+        let residuals: Vec<ResidualRow> = (0..n)
+            .map(|i| ResidualRow {
+                composition: rows[i].composition.clone(),
+                wc_wt: rows[i].comp.wc_wt,
+                ni_wt: rows[i].comp.ni_wt,
+                property: rows[i].property,
+                measured: m[i],
+                meas_se: rows[i].meas_se,
+                seed_se: seed_se[i],
+                uncertainty: u[i],
+                baseline: base_direct[i],
+                z_baseline: (base_direct[i] - m[i]) / u[i],
+                extended: ext_direct[i],
+                z_extended: (ext_direct[i] - m[i]) / u[i],
+            })
+            .collect();
+        let mut content_dependence = Vec::new();
+        for p in Property::ALL {
+            for (add, f) in [("WC", 0usize), ("Ni", 1usize)] {
+                let idx: Vec<usize> = (0..n).filter(|&i| rows[i].property == p).collect();
+                let x: Vec<f64> = idx.iter().map(|&i| if f == 0 { rows[i].comp.wc_wt } else { rows[i].comp.ni_wt }).collect();
+                if x.iter().all(|v| *v == x[0]) {
+                    continue;
+                }
+                let y: Vec<f64> = idx.iter().map(|&i| 100.0 * (base_direct[i] - m[i]) / m[i]).collect();
+                let uu: Vec<f64> = idx.iter().map(|&i| 100.0 * u[i] / m[i]).collect();
+                let (b, se) = stats::weighted_slope(&x, &y, &uu);
+                if b.is_finite() {
+                    content_dependence.push(ContentSlope {
+                        property: p,
+                        additive: add.into(),
+                        slope_pct_per_wt: b,
+                        se,
+                        z: b / se,
+                    });
+                }
+            }
+        }
+        let (cause, confidence, gain) = match named {
+            Some(b) => (rows_out[b].name.clone(), rows_out[b].akaike_weight, rows_out[b].gain),
+            None => ("none".to_string(), weight(base_s.aicc), 0.0),
+        };
+        Ok(Diagnosis {
+            cause,
+            confidence,
+            indistinguishable,
+            parameters,
+            baseline,
+            extended,
+            gain,
+            best_candidate: best.map(|b| rows_out[b].name.clone()).unwrap_or_default(),
+            best_gain: best.map(|b| rows_out[b].gain).unwrap_or(f64::NAN),
+            candidates: rows_out,
+            base_parameters,
+            base_parameters_extended,
+            thresholds,
+            residuals,
+            content_dependence,
+            surrogate_check,
+            method: format!(
+                "local linear surrogate from one forward-difference Jacobian at the start point ({} simulated points); every candidate's parameters are fitted jointly with the base parameters ({}); held-out error: leave-one-composition-out RMS z; AICc with known uncertainties; thresholds: max(min, 95% quantile of a {}-replicate parametric bootstrap of the null); direct runs at the baseline and best-candidate fits with {} chord refinement(s)",
+                pts.len(),
+                base.iter().map(|p| p.name()).collect::<Vec<_>>().join(", "),
+                cfg.bootstrap,
+                cfg.refine
+            ),
+            measured_file: data.file.clone(),
+            settings: self.ev.settings.clone(),
+            simulations: self.simulations() - sims0,
+            simulated_seconds: self.simulated_seconds(),
+            wall_seconds: t0.elapsed().as_secs_f64(),
+            notes,
+        })
+    }
+}
+
+/// Evaluates points with duplicates removed (the same job twice in one parallel batch could wait
+/// on its own result cell).
+fn evaluate_unique(ev: &Evaluator, pts: Vec<ParamSet>, cases: &[Case]) -> Vec<Vec<crate::calibrate::eval::CaseResult>> {
+    let mut uniq: Vec<ParamSet> = Vec::new();
+    let map: Vec<usize> = pts
+        .iter()
+        .map(|p| match uniq.iter().position(|q| q == p) {
+            Some(k) => k,
+            None => {
+                uniq.push(p.clone());
+                uniq.len() - 1
+            }
+        })
+        .collect();
+    let res = ev.evaluate(&uniq, cases);
+    map.into_iter().map(|k| res[k].clone()).collect()
+}
+
+/// Fits a linear model on the rows `on`: y - s0 - offset = A x (+ prior), with bounds on x
+/// enforced by fixing a violating parameter at its bound and refitting the rest.
+fn fit_model(md: &Model, jac: &[Vec<f64>], s0: &[f64], y: &[f64], u: &[f64], on: &[usize]) -> Fit {
+    let n = s0.len();
+    let k = md.cols.len();
+    let mut fixed: Vec<Option<f64>> = vec![None; k];
+    loop {
+        let free: Vec<usize> = (0..k).filter(|&j| fixed[j].is_none()).collect();
+        let a: Vec<Vec<f64>> = (0..n).map(|i| free.iter().map(|&j| jac[i][md.cols[j]]).collect()).collect();
+        let rhs: Vec<f64> = (0..n)
+            .map(|i| {
+                let mut r = y[i] - s0[i] - md.offset.map(|c| jac[i][c]).unwrap_or(0.0);
+                for j in 0..k {
+                    if let Some(v) = fixed[j] {
+                        r -= jac[i][md.cols[j]] * v;
+                    }
+                }
+                r
+            })
+            .collect();
+        let pr: Vec<f64> = free.iter().map(|&j| md.prior[j]).collect();
+        let (xf, covf) = stats::lstsq(&a, &rhs, u, &pr, on);
+        let mut x = vec![0.0; k];
+        let mut cov = vec![vec![0.0; k]; k];
+        for (a_, &j) in free.iter().enumerate() {
+            x[j] = xf[a_];
+            for (b_, &l) in free.iter().enumerate() {
+                cov[j][l] = covf[a_][b_];
+            }
+        }
+        for j in 0..k {
+            if let Some(v) = fixed[j] {
+                x[j] = v;
+            }
+        }
+        let viol = free.iter().copied().find(|&j| x[j] < md.bounds[j].0 || x[j] > md.bounds[j].1);
+        if let Some(j) = viol {
+            fixed[j] = Some(x[j].clamp(md.bounds[j].0, md.bounds[j].1));
+            continue;
+        }
+        let pred = (0..n)
+            .map(|i| s0[i] + md.offset.map(|c| jac[i][c]).unwrap_or(0.0) + (0..k).map(|j| jac[i][md.cols[j]] * x[j]).sum::<f64>())
+            .collect();
+        return Fit { x, cov, pred };
+    }
+}
+
+/// A hidden effect for synthetic data: scene overrides and / or the volume switch.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Hidden {
+    pub overrides: Vec<(String, f64)>,
+    pub volume: bool,
+}
+
+/// Parses `--hide NAME=VALUE[,NAME=VALUE]`: NAME is a candidate (its first parameter: the WC one
+/// for per-additive candidates; `volume-fraction=1` switches the count convention) or a raw
+/// numeric scene path (`extensions.interface_strength_factor.ni=0.8`).
+pub fn parse_hidden(s: &str) -> Result<Hidden, String> {
+    let mut h = Hidden::default();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let (name, v) = part.split_once('=').ok_or_else(|| format!("--hide `{part}`: expected NAME=VALUE"))?;
+        let v: f64 = v.trim().parse().map_err(|_| format!("--hide `{part}`: `{v}` is not a number"))?;
+        let name = name.trim();
+        if name == "volume-fraction" {
+            h.volume = v != 0.0;
+            continue;
+        }
+        let path = match library(true, true).into_iter().find(|c| c.name == name) {
+            Some(c) => c.params[0].path.clone(),
+            None if name.contains('.') => name.strip_prefix("scene.").unwrap_or(name).to_string(),
+            None => return Err(format!("--hide `{name}`: not a candidate ({}) nor a scene path", CANDIDATES.join(", "))),
+        };
+        h.overrides.push((path, v));
+    }
+    Ok(h)
+}
+
+/// Parses a composition label such as `CoX90-WC5-Ni5` or `cox=90,wc=5,ni=5`-free labels list.
+pub fn parse_label(s: &str) -> Result<Composition, String> {
+    let mut c = Composition {
+        cox_wt: 0.0,
+        wc_wt: 0.0,
+        ni_wt: 0.0,
+    };
+    for part in s.trim().split('-') {
+        let (field, num) = if let Some(r) = part.strip_prefix("CoX") {
+            (&mut c.cox_wt, r)
+        } else if let Some(r) = part.strip_prefix("WC") {
+            (&mut c.wc_wt, r)
+        } else if let Some(r) = part.strip_prefix("Ni") {
+            (&mut c.ni_wt, r)
+        } else {
+            return Err(format!("composition `{s}`: expected labels like CoX90-WC5-Ni5"));
+        };
+        *field = num.parse().map_err(|_| format!("composition `{s}`: `{num}` is not a number"))?;
+    }
+    c.validate().map_err(|(_, m)| format!("composition `{s}`: {m}"))?;
+    Ok(c)
+}
+
+/// Synthetic measured data: the engine at the start materials with the hidden effect, every
+/// property of every composition, plus Gaussian measurement noise. The reported std is
+/// `noise_pct` % of the mean (the specimen-to-specimen scatter); the mean carries noise of
+/// std / sqrt(specimens) (seeded). Returns the CSV text.
+pub fn synth(d: &Diagnoser, comps: &[Composition], hidden: &Hidden, noise_pct: f64, specimens: u32, seed: u64) -> anyhow::Result<String> {
+    let rows: Vec<Row> = comps
+        .iter()
+        .flat_map(|c| {
+            Property::ALL.iter().map(move |p| Row {
+                composition: c.label(),
+                comp: *c,
+                property: *p,
+                measured: 0.0,
+                meas_se: 0.0,
+            })
+        })
+        .collect();
+    let mut ps = d.start.clone();
+    for (p, v) in &hidden.overrides {
+        ps.set(&Param::Scene(p.clone()), *v);
+    }
+    let r = d
+        .simulate_sets(&[(ps, hidden.volume, None)], &rows)
+        .remove(0)
+        .map_err(|e| anyhow::anyhow!("synthetic data: {e}"))?;
+    let mut rng = stats::Normal::new(seed);
+    let mut text = String::from("composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimens,source\n");
+    for (row, (mean, _)) in rows.iter().zip(r) {
+        let std = noise_pct / 100.0 * mean;
+        let obs = mean + std / (specimens.max(1) as f64).sqrt() * rng.sample();
+        let c = &row.comp;
+        text += &format!(
+            "{},{},{},{},{},{},{},{},synthetic\n",
+            row.composition,
+            c.cox_wt,
+            c.wc_wt,
+            c.ni_wt,
+            row.property.key(),
+            format!("{obs:.6}"),
+            format!("{std:.6}"),
+            specimens
+        );
+    }
+    Ok(text)
+}

@@ -1,0 +1,192 @@
+//! Outputs of a diagnosis: report.json, report.md and residuals PNGs in an output folder.
+
+use super::Diagnosis;
+use crate::measured::Property;
+use crate::plot::{residuals_png, ResidualSeries};
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+fn f(v: f64) -> String {
+    if v.is_finite() {
+        crate::plot::fmt_sig(v)
+    } else {
+        "-".into()
+    }
+}
+
+/// The report in words.
+pub fn markdown(d: &Diagnosis) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Discrepancy diagnosis of {}\n", d.measured_file);
+    if d.cause == "none" {
+        let _ = writeln!(
+            s,
+            "**Cause: none.** No candidate improves on the base model by more than noise could produce (best: `{}`, delta AICc {}, held-out gain {:.0}%; thresholds {} and {:.0}%). Akaike weight of the base model: {:.2}.\n",
+            d.best_candidate,
+            f(d.candidates.iter().find(|c| c.name == d.best_candidate).map(|c| c.delta_aicc).unwrap_or(f64::NAN)),
+            100.0 * d.best_gain,
+            f(d.thresholds.delta_aicc),
+            100.0 * d.thresholds.gain,
+            d.confidence
+        );
+    } else {
+        let ps: Vec<String> = d
+            .parameters
+            .iter()
+            .map(|p| format!("{} = {} +- {} {}", p.name, f(p.value), f(p.sd), p.unit))
+            .collect();
+        let _ = writeln!(
+            s,
+            "**Cause: {}** ({}). Held-out error falls by {:.0}% (RMS z {} -> {}), AICc by {}; Akaike weight {:.2}.{}\n",
+            d.cause,
+            if ps.is_empty() { "switch".to_string() } else { ps.join(", ") },
+            100.0 * d.gain,
+            f(d.baseline.heldout_rms_z),
+            f(d.extended.as_ref().map(|e| e.heldout_rms_z).unwrap_or(f64::NAN)),
+            f(d.candidates.iter().find(|c| c.name == d.cause).map(|c| c.delta_aicc).unwrap_or(f64::NAN)),
+            d.confidence,
+            if d.indistinguishable.is_empty() {
+                String::new()
+            } else {
+                format!(" Not told apart from: {}.", d.indistinguishable.join(", "))
+            }
+        );
+    }
+    let b = &d.baseline;
+    let _ = writeln!(
+        s,
+        "Base model: chi-square {} on {} degrees of freedom (p = {}): the residuals {} the noise.\n",
+        f(b.chi2),
+        b.dof,
+        f(b.p_value),
+        if b.p_value < 0.05 { "exceed" } else { "do not exceed" }
+    );
+    let _ = writeln!(s, "Method: {}.\n", d.method);
+    let _ = writeln!(s, "## Candidates\n\n| candidate | parameters | chi2 | AICc | delta AICc | held-out RMS z | gain | weight | passes |\n|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| baseline | | {} | {} | 0 | {} | 0 | | |", f(b.chi2), f(b.aicc), f(b.heldout_rms_z));
+    for c in &d.candidates {
+        let ps: Vec<String> = c
+            .parameters
+            .iter()
+            .map(|p| format!("{}={}+-{}", p.name.rsplit('.').next().unwrap_or(""), f(p.value), f(p.sd)))
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {:.0}% | {:.2} | {} |",
+            c.name,
+            ps.join(" "),
+            f(c.fit.chi2),
+            f(c.fit.aicc),
+            f(c.delta_aicc),
+            f(c.fit.heldout_rms_z),
+            100.0 * c.gain,
+            c.akaike_weight,
+            if c.passes { "yes" } else { "no" }
+        );
+    }
+    let t = &d.thresholds;
+    let _ = writeln!(
+        s,
+        "\nThresholds: delta AICc > {} (null 95%: {}), gain > {:.0}% (null 95%: {:.0}%); null false-positive rate {} over {} replicates.\n",
+        f(t.delta_aicc),
+        f(t.null_q95_delta_aicc),
+        100.0 * t.gain,
+        100.0 * t.null_q95_gain,
+        f(t.null_false_positive_rate),
+        t.bootstrap
+    );
+    if let Some(c) = &d.surrogate_check {
+        let _ = writeln!(
+            s,
+            "Surrogate check ({}): surrogate chi2 {}, direct {} before and {} after {} refinement(s); largest |direct - surrogate| {} sigma.\n",
+            c.model,
+            f(c.surrogate_chi2),
+            f(c.direct_chi2_before_refinement),
+            f(c.direct_chi2),
+            c.refinements,
+            f(c.max_abs_dz)
+        );
+    }
+    let _ = writeln!(s, "## Residuals (simulated - measured)\n\n| composition | property | measured | +- SE | seed SE | baseline | z | extended | z |\n|---|---|---|---|---|---|---|---|---|");
+    for r in &d.residuals {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {:.2} | {} | {:.2} |",
+            r.composition,
+            r.property.key(),
+            f(r.measured),
+            f(r.meas_se),
+            f(r.seed_se),
+            f(r.baseline),
+            r.z_baseline,
+            f(r.extended),
+            r.z_extended
+        );
+    }
+    if !d.content_dependence.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## Dependence on additive content (baseline residual, % per wt%)\n\n| property | additive | slope | SE | z |\n|---|---|---|---|---|"
+        );
+        for c in &d.content_dependence {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.1} |",
+                c.property.key(),
+                c.additive,
+                f(c.slope_pct_per_wt),
+                f(c.se),
+                c.z
+            );
+        }
+    }
+    let _ = writeln!(s, "\n## Library\n");
+    for c in &d.candidates {
+        let _ = writeln!(s, "- **{}**: {}. Signature: {}.", c.name, c.basis, c.signature);
+    }
+    let _ = writeln!(
+        s,
+        "\nCost: {} simulations ({} s of simulation), {} s wall.",
+        d.simulations,
+        f(d.simulated_seconds),
+        f(d.wall_seconds)
+    );
+    for n in &d.notes {
+        let _ = writeln!(s, "\nNote: {n}");
+    }
+    s
+}
+
+/// Writes report.json, report.md and residuals.png (relative residual in % against additive
+/// content, before = base model, after = the cause or the best candidate) into `dir`.
+pub fn write_report(d: &Diagnosis, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)?;
+    let json = dir.join("report.json");
+    std::fs::write(&json, serde_json::to_string_pretty(d)?)?;
+    let md = dir.join("report.md");
+    std::fs::write(&md, markdown(d))?;
+    let png = dir.join("residuals.png");
+    let mut series = Vec::new();
+    for p in Property::ALL {
+        let mut rs: Vec<_> = d.residuals.iter().filter(|r| r.property == p).collect();
+        if rs.is_empty() {
+            continue;
+        }
+        rs.sort_by(|a, b| (a.wc_wt + a.ni_wt).partial_cmp(&(b.wc_wt + b.ni_wt)).unwrap());
+        let pct = |v: f64, m: f64| 100.0 * (v - m) / m;
+        series.push(ResidualSeries {
+            property: p.title().into(),
+            before: rs.iter().map(|r| (r.wc_wt + r.ni_wt, pct(r.baseline, r.measured))).collect(),
+            after: rs.iter().map(|r| (r.wc_wt + r.ni_wt, pct(r.extended, r.measured))).collect(),
+        });
+    }
+    let after = if d.cause == "none" { d.best_candidate.clone() } else { d.cause.clone() };
+    residuals_png(
+        &png,
+        &format!("residuals: base model (before) and {after} (after)"),
+        "additive content, wt% (WC + Ni)",
+        "simulated - measured, %",
+        &series,
+    )?;
+    Ok(vec![json, md, png])
+}

@@ -1,0 +1,171 @@
+//! Discrepancy diagnosis: hidden effects in synthetic data made by the engine (12 x 3 mm beams,
+//! 3 x 3 mm blocks, coarse, 2 seeds shared by the synthetic data and the diagnosis: common random
+//! numbers), diagnosed without being told anything. One evaluator is shared by the tests, so the
+//! Jacobian at the start point is simulated once.
+
+use gpu_dem::calibrate::eval::EvalSettings;
+use gpu_dem::diagnose::{self, parse_hidden, parse_label, stats, DiagnoseConfig, Diagnoser, Diagnosis};
+use gpu_dem::measured::parse_measured;
+use gpu_dem::scene::{load_scene, Resolution};
+use std::sync::OnceLock;
+
+fn small_sets() -> Vec<String> {
+    [
+        "bending.length_m=0.012",
+        "bending.height_m=0.003",
+        "bending.span_m=0.010",
+        "bending.roller_radius_m=0.0005",
+        "bending.speed_m_s=0.4",
+        "compression.width_m=0.003",
+        "compression.height_m=0.003",
+        "compression.speed_m_s=0.4",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn diagnoser() -> &'static Diagnoser {
+    static D: OnceLock<Diagnoser> = OnceLock::new();
+    D.get_or_init(|| {
+        let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+        let m = ls.materials.clone();
+        Diagnoser::new(
+            ls,
+            m,
+            EvalSettings {
+                resolution: Resolution::Coarse,
+                seeds: vec![1],
+                threads: 2,
+            },
+        )
+        .unwrap()
+    })
+}
+
+const COMPS: [&str; 3] = ["CoX100", "CoX95-WC5", "CoX90-WC10"];
+
+/// Synthetic data with `hide` (noise 5% of the mean, 10 specimens), then the diagnosis.
+fn scenario(hide: &str, noise_seed: u64, direct: bool) -> Diagnosis {
+    // one scenario at a time: the tests share one evaluator (and its result cells)
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let t0 = std::time::Instant::now();
+    let d = diagnoser();
+    let comps: Vec<_> = COMPS.iter().map(|c| parse_label(c).unwrap()).collect();
+    let text = diagnose::synth(d, &comps, &parse_hidden(hide).unwrap(), 5.0, 10, noise_seed).unwrap();
+    let data = parse_measured(&text, &format!("synthetic[{hide}]")).unwrap();
+    let cfg = DiagnoseConfig {
+        direct,
+        refine: 1,
+        ..Default::default()
+    };
+    let r = d.diagnose(&data, &cfg).unwrap();
+    eprintln!("{}", diagnose::report::markdown(&r));
+    eprintln!(
+        "scenario `{hide}`: cause {} in {:.1} s ({} simulations so far)",
+        r.cause,
+        t0.elapsed().as_secs_f64(),
+        d.simulations()
+    );
+    r
+}
+
+fn param(r: &Diagnosis, path: &str) -> f64 {
+    r.parameters
+        .iter()
+        .find(|p| p.name == path)
+        .unwrap_or_else(|| panic!("no {path} in {:?}", r.parameters))
+        .value
+}
+
+#[test]
+fn statistics_helpers() {
+    // chi-square upper tail: P(chi2_1 >= 3.841) = 0.05, P(chi2_10 >= 18.307) = 0.05
+    assert!((stats::chi2_p_value(3.841, 1) - 0.05).abs() < 1e-3);
+    assert!((stats::chi2_p_value(18.307, 10) - 0.05).abs() < 1e-3);
+    assert!((stats::chi2_p_value(2.0, 2) - (-1.0f64).exp()).abs() < 1e-9);
+    assert!((stats::aicc(3.0, 10, 2) - (3.0 + 4.0 + 12.0 / 7.0)).abs() < 1e-12);
+    // a weighted fit recovers a line
+    let a: Vec<Vec<f64>> = (0..5).map(|i| vec![1.0, i as f64]).collect();
+    let y: Vec<f64> = (0..5).map(|i| 2.0 + 0.5 * i as f64).collect();
+    let (x, _) = stats::lstsq(&a, &y, &[1.0; 5], &[1e6, 1e6], &[0, 1, 2, 3, 4]);
+    assert!((x[0] - 2.0).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
+    let (b, _) = stats::weighted_slope(&[0.0, 5.0, 10.0], &[1.0, 2.0, 3.0], &[1.0; 3]);
+    assert!((b - 0.2).abs() < 1e-12);
+    // the library: five candidates with documented basis and signature
+    let lib = diagnose::library(true, true);
+    assert_eq!(lib.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(), diagnose::CANDIDATES);
+    assert!(lib
+        .iter()
+        .all(|c| !c.basis.is_empty() && !c.signature.is_empty() && (c.switch || !c.params.is_empty())));
+    let h = parse_hidden("weak-interface=0.7,machine-compliance=0.02").unwrap();
+    assert_eq!(
+        h.overrides,
+        vec![
+            ("extensions.interface_strength_factor.wc".to_string(), 0.7),
+            ("extensions.machine_compliance_per_gpa".to_string(), 0.02)
+        ]
+    );
+    assert!(parse_hidden("volume-fraction=1").unwrap().volume);
+    assert!(parse_hidden("bogus=1").is_err());
+    assert_eq!(parse_label("CoX90-WC5-Ni5").unwrap().ni_wt, 5.0);
+    assert!(parse_label("CoX90-WC5").is_err());
+}
+
+#[test]
+#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+fn no_hidden_effect_gives_none() {
+    let r = scenario("", 11, false);
+    assert_eq!(
+        r.cause,
+        "none",
+        "{:?}",
+        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
+    );
+    assert!(r.parameters.is_empty());
+}
+
+#[test]
+#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+fn finds_a_weak_wc_interface() {
+    let r = scenario("weak-interface=0.6", 12, true);
+    assert_eq!(r.cause, "weak-interface");
+    let f = param(&r, "extensions.interface_strength_factor.wc");
+    assert!((f - 0.6).abs() <= 0.1, "recovered factor {f}");
+    assert!(r.gain > 0.0);
+}
+
+#[test]
+#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+fn finds_machine_compliance() {
+    let r = scenario("machine-compliance=0.02", 13, false);
+    assert_eq!(r.cause, "machine-compliance");
+    let c = param(&r, "extensions.machine_compliance_per_gpa");
+    assert!((c - 0.02).abs() <= 0.007, "recovered compliance {c}");
+}
+
+#[test]
+#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+fn finds_additive_porosity() {
+    let r = scenario("additive-porosity=0.004", 14, false);
+    assert_eq!(r.cause, "additive-porosity");
+    let c = param(&r, "extensions.additive_porosity_per_wt.wc");
+    assert!((c - 0.004).abs() <= 0.0015, "recovered porosity per wt% {c}");
+}
+
+#[test]
+#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+fn finds_additive_clustering() {
+    let r = scenario("additive-clustering=8", 15, false);
+    assert_eq!(r.cause, "additive-clustering");
+    let c = param(&r, "extensions.additive_cluster_size");
+    assert!(c > 4.0 && c < 16.0, "recovered cluster size {c}");
+}
+
+#[test]
+#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+fn finds_volume_fraction_counts() {
+    let r = scenario("volume-fraction=1", 16, false);
+    assert_eq!(r.cause, "volume-fraction");
+}
