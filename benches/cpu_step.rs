@@ -33,7 +33,12 @@ fn main() {
         compression::add_platens(&mut sys, 0.0);
         job::prepare_time_step(&ls, &mut sys);
         sys.walls[compression::TOP_PLATEN].vy = -ls.scene.compression.speed_m_s;
-        println!("bench-hex17k: {} particles, {} bonds, dt {:.1e} s", sys.particles.len(), sys.bonds.len(), sys.settings.dt_s);
+        println!(
+            "bench-hex17k: {} particles, {} bonds, dt {:.1e} s",
+            sys.particles.len(),
+            sys.bonds.len(),
+            sys.settings.dt_s
+        );
         for threads in [1, 2] {
             let (r, secs) = rate(sys.clone(), 5000, threads);
             println!("  cpu {threads} thread(s): 5000 steps in {secs:.2} s = {r:.3e} particle-steps/s");
@@ -72,7 +77,12 @@ fn main() {
         let ls = load_scene("coX100", &[], None).expect("scene");
         let t0 = Instant::now();
         let sp = specimen::build(&ls, SpecimenShape::Bending, Resolution::Full, 1).unwrap();
-        println!("full bending specimen coX100: {} particles, {} bonds, genesis {:.1} s", sp.stats.particles, sp.stats.bonds, t0.elapsed().as_secs_f64());
+        println!(
+            "full bending specimen coX100: {} particles, {} bonds, genesis {:.1} s",
+            sp.stats.particles,
+            sp.stats.bonds,
+            t0.elapsed().as_secs_f64()
+        );
         let mut sys = sp.system;
         bending::add_rollers(&mut sys, ls.scene.bending.span_m, ls.scene.bending.roller_radius_m, 0.0);
         job::prepare_time_step(&ls, &mut sys);

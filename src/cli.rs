@@ -1,9 +1,9 @@
 //! Command line (clap): specimen, bending, compression, and the calibration commands.
 
+use crate::lab::job::{self, Measured, Test};
 use crate::report;
 use crate::scene::{load_scene, LoadedScene, Resolution};
 use crate::specimen::{self, SpecimenShape};
-use crate::lab::job::{self, Measured, Test};
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -133,7 +133,17 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
     v["composition"] = ls.scene.composition.label().into();
     v["wall_seconds"] = t0.elapsed().as_secs_f64().into();
     report::write_json(&out.join("specimen.json"), &v)?;
-    crate::render::specimen_png(&sp.system, &out.join("specimen.png"), &format!("{} specimen ({} resolution, seed {seed}): {} particles, {} bonds", ls.scene.composition.label(), c.resolution.name(), sp.stats.particles, sp.stats.bonds))?;
+    crate::render::specimen_png(
+        &sp.system,
+        &out.join("specimen.png"),
+        &format!(
+            "{} specimen ({} resolution, seed {seed}): {} particles, {} bonds",
+            ls.scene.composition.label(),
+            c.resolution.name(),
+            sp.stats.particles,
+            sp.stats.bonds
+        ),
+    )?;
     if !c.quiet {
         println!("{}", serde_json::to_string_pretty(&v)?);
         println!("wrote {}", out.join("specimen.json").display());
@@ -170,7 +180,10 @@ pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>,
 fn curve_csv(run: &crate::lab::LoadingRun) -> String {
     let mut s = String::from("step,time_s,travel_m,displacement_m,force_n,broken_bonds\n");
     for c in &run.curve {
-        s += &format!("{},{:e},{:e},{:e},{:e},{}\n", c.step, c.time_s, c.travel_m, c.displacement_m, c.force_n, c.broken);
+        s += &format!(
+            "{},{:e},{:e},{:e},{:e},{}\n",
+            c.step, c.time_s, c.travel_m, c.displacement_m, c.force_n, c.broken
+        );
     }
     s
 }
@@ -214,7 +227,11 @@ pub fn broken_summary(run: &crate::lab::LoadingRun) -> (serde_json::Value, serde
         let ss = run.events.iter().filter(|e| e.part == part && e.mode == BreakMode::Shear).count();
         by_part.insert(name.into(), serde_json::json!({"tensile": tt, "shear": ss}));
     }
-    (serde_json::json!({"tensile": t, "shear": sh}), serde_json::to_value(by_pair).unwrap(), serde_json::Value::Object(by_part))
+    (
+        serde_json::json!({"tensile": t, "shear": sh}),
+        serde_json::to_value(by_pair).unwrap(),
+        serde_json::Value::Object(by_part),
+    )
 }
 
 fn cmd_lab(c: &Common, test: Test) -> Result<()> {
@@ -291,15 +308,50 @@ fn cmd_lab(c: &Common, test: Test) -> Result<()> {
 
 fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
     let f = |k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
-    println!("{} of {} ({}), {} resolution, seed {}, backend {}", v["test"].as_str().unwrap_or(""), v["scene"].as_str().unwrap_or(""), v["composition"].as_str().unwrap_or(""), v["resolution"].as_str().unwrap_or(""), v["seed"], v["backend"].as_str().unwrap_or(""));
-    println!("  particles {}  bonds {}  porosity {:.4}  coordination {:.2}", v["particles"], v["bonds"], v["specimen"]["porosity"].as_f64().unwrap_or(0.0), v["specimen"]["coordination"].as_f64().unwrap_or(0.0));
+    println!(
+        "{} of {} ({}), {} resolution, seed {}, backend {}",
+        v["test"].as_str().unwrap_or(""),
+        v["scene"].as_str().unwrap_or(""),
+        v["composition"].as_str().unwrap_or(""),
+        v["resolution"].as_str().unwrap_or(""),
+        v["seed"],
+        v["backend"].as_str().unwrap_or("")
+    );
+    println!(
+        "  particles {}  bonds {}  porosity {:.4}  coordination {:.2}",
+        v["particles"],
+        v["bonds"],
+        v["specimen"]["porosity"].as_f64().unwrap_or(0.0),
+        v["specimen"]["coordination"].as_f64().unwrap_or(0.0)
+    );
     if v.get("trs_mpa").is_some() {
-        println!("  TRS {:.1} MPa   E {:.2} GPa   peak force {:.4e} N   deflection at peak {:.4} mm", f("trs_mpa"), f("e_gpa"), f("peak_force_n"), f("deflection_at_peak_m") * 1e3);
+        println!(
+            "  TRS {:.1} MPa   E {:.2} GPa   peak force {:.4e} N   deflection at peak {:.4} mm",
+            f("trs_mpa"),
+            f("e_gpa"),
+            f("peak_force_n"),
+            f("deflection_at_peak_m") * 1e3
+        );
     } else {
-        println!("  UCS {:.1} MPa   E {:.2} GPa   peak force {:.4e} N   strain at peak {:.4}", f("ucs_mpa"), f("e_gpa"), f("peak_force_n"), f("strain_at_peak"));
+        println!(
+            "  UCS {:.1} MPa   E {:.2} GPa   peak force {:.4e} N   strain at peak {:.4}",
+            f("ucs_mpa"),
+            f("e_gpa"),
+            f("peak_force_n"),
+            f("strain_at_peak")
+        );
     }
-    println!("  broken bonds: tensile {}  shear {}   ({:?})", v["broken_bonds"]["tensile"], v["broken_bonds"]["shear"], v["stop_reason"]);
-    println!("  steps {}  dt {:.3e} s  wall {:.1} s  {:.3e} particle-steps/s", v["steps"], f("time_step_s"), f("wall_seconds"), f("particle_steps_per_s"));
+    println!(
+        "  broken bonds: tensile {}  shear {}   ({:?})",
+        v["broken_bonds"]["tensile"], v["broken_bonds"]["shear"], v["stop_reason"]
+    );
+    println!(
+        "  steps {}  dt {:.3e} s  wall {:.1} s  {:.3e} particle-steps/s",
+        v["steps"],
+        f("time_step_s"),
+        f("wall_seconds"),
+        f("particle_steps_per_s")
+    );
     println!("  output: {}", out.display());
 }
 
@@ -318,14 +370,31 @@ fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job:
         Test::Bending => "three-point bending",
         Test::Compression => "compression",
     };
-    render::crack_png_in_view(&run.peak_system, &at_peak, &view, &out.join("crack_peak.png"), &format!("{name} {tname}: broken bonds at the peak (step {peak_step})"))?;
-    render::crack_png_in_view(&run.end_system, &run.events, &view, &out.join("crack_end.png"), &format!("{name} {tname}: broken bonds at the end (step {})", run.end_system.step))?;
+    render::crack_png_in_view(
+        &run.peak_system,
+        &at_peak,
+        &view,
+        &out.join("crack_peak.png"),
+        &format!("{name} {tname}: broken bonds at the peak (step {peak_step})"),
+    )?;
+    render::crack_png_in_view(
+        &run.end_system,
+        &run.events,
+        &view,
+        &out.join("crack_end.png"),
+        &format!("{name} {tname}: broken bonds at the end (step {})", run.end_system.step),
+    )?;
     let pk = &run.curve[run.peak_index];
     match &jo.measured {
         Measured::Bending(b) => {
             let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m * 1e3).collect();
             let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n / 1e3).collect();
-            let fit = b.slope_fit.map(|f| ((f.x_from * 1e3, (f.slope * f.x_from + f.intercept) / 1e3), (f.x_to * 1e3, (f.slope * f.x_to + f.intercept) / 1e3)));
+            let fit = b.slope_fit.map(|f| {
+                (
+                    (f.x_from * 1e3, (f.slope * f.x_from + f.intercept) / 1e3),
+                    (f.x_to * 1e3, (f.slope * f.x_to + f.intercept) / 1e3),
+                )
+            });
             plot::curve_png(
                 &out.join("curve.png"),
                 &format!("{name} three-point bending: TRS {:.0} MPa, E {:.2} GPa", b.trs_mpa, b.e_gpa),

@@ -10,8 +10,8 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::too_many_arguments, clippy::needless_range_loop)]
 
 pub mod calibrate;
-pub mod diagnose;
 pub mod cli;
+pub mod diagnose;
 pub mod lab;
 pub mod material;
 pub mod measured;

@@ -135,12 +135,10 @@ impl Materials {
     pub fn table(&self) -> Result<MaterialTable, (String, String)> {
         let mut particles = Vec::new();
         for k in Kind::ALL {
-            let p = self.particles.get(k.name()).ok_or_else(|| {
-                (
-                    format!("particles.{}", k.name()),
-                    format!("missing particle kind {}", k.name()),
-                )
-            })?;
+            let p = self
+                .particles
+                .get(k.name())
+                .ok_or_else(|| (format!("particles.{}", k.name()), format!("missing particle kind {}", k.name())))?;
             let path = |f: &str| format!("particles.{}.{}", k.name(), f);
             if !(p.density_kg_m3 > 0.0 && p.density_kg_m3.is_finite()) {
                 return Err((path("density_kg_m3"), "must be a positive number".into()));
@@ -159,10 +157,7 @@ impl Materials {
                 .map(|(a, b)| Kind::parse(a).is_some() && Kind::parse(b).is_some())
                 .unwrap_or(false);
             if !ok {
-                return Err((
-                    format!("pairs.{key}"),
-                    "unknown pair name (expected two of Co, WC, Ni joined by '-')".into(),
-                ));
+                return Err((format!("pairs.{key}"), "unknown pair name (expected two of Co, WC, Ni joined by '-')".into()));
             }
         }
         let mut pairs: Vec<Option<PairMaterial>> = vec![None; 6];
@@ -173,12 +168,9 @@ impl Materials {
                     continue;
                 }
                 let name = PAIR_NAMES[idx];
-                let p = self.find_pair(a, b).ok_or_else(|| {
-                    (
-                        format!("pairs.{name}"),
-                        format!("missing pair {name} in the material table"),
-                    )
-                })?;
+                let p = self
+                    .find_pair(a, b)
+                    .ok_or_else(|| (format!("pairs.{name}"), format!("missing pair {name} in the material table")))?;
                 let path = |f: &str| format!("pairs.{name}.{f}");
                 for (f, v) in [
                     ("contact_bond_normal_strength_pa", p.contact_bond_normal_strength_pa),
@@ -207,12 +199,7 @@ impl Materials {
         }
         Ok(MaterialTable {
             particle: [particles[0].clone(), particles[1].clone(), particles[2].clone()],
-            pair: pairs
-                .into_iter()
-                .map(|p| p.unwrap())
-                .collect::<Vec<_>>()
-                .try_into()
-                .unwrap(),
+            pair: pairs.into_iter().map(|p| p.unwrap()).collect::<Vec<_>>().try_into().unwrap(),
             kappa: self.contact_stiffness_ratio,
             kappa_bar: self.parallel_bond_stiffness_ratio,
             lambda: self.parallel_bond_radius_multiplier,
@@ -268,10 +255,7 @@ impl Composition {
         }
         let sum = self.cox_wt + self.wc_wt + self.ni_wt;
         if (sum - 100.0).abs() > 1e-6 {
-            return Err((
-                "cox_wt".into(),
-                format!("composition sums to {sum} wt%, not 100"),
-            ));
+            return Err(("cox_wt".into(), format!("composition sums to {sum} wt%, not 100")));
         }
         Ok(())
     }

@@ -147,9 +147,17 @@ fn read_table(text: &str, file: &str, required: &[&str]) -> Result<Table, Measur
         message,
     };
     // comment lines (#) are blanked, keeping the line structure, so byte offsets give lines
-    let text: String = text.lines().map(|l| if l.trim_start().starts_with('#') { "" } else { l }).collect::<Vec<_>>().join("\n");
+    let text: String = text
+        .lines()
+        .map(|l| if l.trim_start().starts_with('#') { "" } else { l })
+        .collect::<Vec<_>>()
+        .join("\n");
     let text = text.as_str();
-    let mut rdr = csv::ReaderBuilder::new().has_headers(false).flexible(true).trim(csv::Trim::All).from_reader(text.as_bytes());
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
     let mut header: Option<(usize, Vec<String>)> = None;
     let mut records = Vec::new();
     for rec in rdr.records() {
@@ -194,7 +202,11 @@ fn read_table(text: &str, file: &str, required: &[&str]) -> Result<Table, Measur
             return Err(err(hline, Some(h), "column given twice".into()));
         }
     }
-    Ok(Table { file: file.into(), header, records })
+    Ok(Table {
+        file: file.into(),
+        header,
+        records,
+    })
 }
 
 impl Table {
@@ -241,7 +253,11 @@ impl Table {
         }
         let sum = c.cox_wt + c.wc_wt + c.ni_wt;
         if (sum - 100.0).abs() > 1e-6 {
-            return Err(self.err(line, "cox_wt", format!("composition {name} sums to {sum} wt% (cox_wt + wc_wt + ni_wt), not 100")));
+            return Err(self.err(
+                line,
+                "cox_wt",
+                format!("composition {name} sums to {sum} wt% (cox_wt + wc_wt + ni_wt), not 100"),
+            ));
         }
         let ps = self.get(rec, "property");
         let p = Property::parse(ps).ok_or_else(|| self.err(line, "property", format!("unknown property `{ps}` (expected trs_mpa, ucs_mpa or e_gpa)")))?;
@@ -381,10 +397,16 @@ pub fn load_simulated(path: &Path) -> Result<Vec<SimulatedRow>, MeasuredError> {
 
 /// Parses `cox=85,wc=10,ni=5` (keys cox, wc, ni; missing ones are 0; must sum to 100).
 pub fn parse_composition(s: &str) -> Result<Composition, String> {
-    let mut c = Composition { cox_wt: 0.0, wc_wt: 0.0, ni_wt: 0.0 };
+    let mut c = Composition {
+        cox_wt: 0.0,
+        wc_wt: 0.0,
+        ni_wt: 0.0,
+    };
     let mut seen = Vec::new();
     for part in s.split(',').map(|p| p.trim()).filter(|p| !p.is_empty()) {
-        let (k, v) = part.split_once('=').ok_or_else(|| format!("`{part}`: expected key=value (cox=85,wc=10,ni=5)"))?;
+        let (k, v) = part
+            .split_once('=')
+            .ok_or_else(|| format!("`{part}`: expected key=value (cox=85,wc=10,ni=5)"))?;
         let k = k.trim().to_ascii_lowercase();
         let v: f64 = v.trim().parse().map_err(|_| format!("`{part}`: `{}` is not a number", v.trim()))?;
         if !(0.0..=100.0).contains(&v) {

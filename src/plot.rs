@@ -64,11 +64,7 @@ pub fn fmt_sig(v: f64) -> String {
     if a != 0.0 && !(1e-3..1e5).contains(&a) {
         return format!("{v:.3e}");
     }
-    let digits = if a == 0.0 {
-        0
-    } else {
-        (3 - a.log10().floor() as i32).max(0) as usize
-    };
+    let digits = if a == 0.0 { 0 } else { (3 - a.log10().floor() as i32).max(0) as usize };
     let s = format!("{v:.digits$}");
     if s.contains('.') {
         s.trim_end_matches('0').trim_end_matches('.').to_string()
@@ -95,11 +91,7 @@ fn axis_range(vals: impl Iterator<Item = f64>, from_zero: bool) -> Range<f64> {
         return (lo - d)..(hi + d);
     }
     let pad = 0.05 * (hi - lo);
-    let lo2 = if from_zero && lo == 0.0 {
-        0.0
-    } else {
-        lo - pad
-    };
+    let lo2 = if from_zero && lo == 0.0 { 0.0 } else { lo - pad };
     lo2..(hi + pad)
 }
 
@@ -109,10 +101,7 @@ fn densify(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
     for w in pts.windows(2) {
         for k in 1..10 {
             let t = k as f64 / 10.0;
-            out.push((
-                w[0].0 + t * (w[1].0 - w[0].0),
-                w[0].1 + t * (w[1].1 - w[0].1),
-            ));
+            out.push((w[0].0 + t * (w[1].0 - w[0].0), w[0].1 + t * (w[1].1 - w[0].1)));
         }
     }
     out
@@ -147,10 +136,7 @@ fn legend_corner(pts: &[(f64, f64)], xr: &Range<f64>, yr: &Range<f64>) -> Series
 }
 
 /// Renders into an in-memory bitmap with `draw`, encodes PNG, writes it atomically.
-fn render_chart(
-    path: &Path,
-    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> std::io::Result<()>,
-) -> std::io::Result<()> {
+fn render_chart(path: &Path, draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> std::io::Result<()>) -> std::io::Result<()> {
     ensure_font();
     let (w, h) = (CHART_WIDTH_PX, CHART_HEIGHT_PX);
     let mut buf = vec![255u8; (w * h * 3) as usize];
@@ -226,50 +212,23 @@ pub fn curve_png(
             .draw()
             .map_err(io_err)?;
         chart
-            .draw_series(LineSeries::new(
-                pts.iter().cloned(),
-                CURVE_COLOUR.stroke_width(CURVE_WIDTH_PX),
-            ))
+            .draw_series(LineSeries::new(pts.iter().cloned(), CURVE_COLOUR.stroke_width(CURVE_WIDTH_PX)))
             .map_err(io_err)?
             .label(y_label)
-            .legend(|(x, y)| {
-                Rectangle::new(
-                    [(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)],
-                    CURVE_COLOUR.filled(),
-                )
-            });
+            .legend(|(x, y)| Rectangle::new([(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)], CURVE_COLOUR.filled()));
         if let Some((a, b)) = fit {
             chart
-                .draw_series(DashedLineSeries::new(
-                    [a, b],
-                    18,
-                    10,
-                    FIT_COLOUR.stroke_width(FIT_WIDTH_PX),
-                ))
+                .draw_series(DashedLineSeries::new([a, b], 18, 10, FIT_COLOUR.stroke_width(FIT_WIDTH_PX)))
                 .map_err(io_err)?
-                .label(format!(
-                    "linear fit, slope {}",
-                    fmt_sig((b.1 - a.1) / (b.0 - a.0))
-                ))
-                .legend(|(x, y)| {
-                    Rectangle::new(
-                        [(x, y - 3), (x + LEGEND_SWATCH_PX, y + 3)],
-                        FIT_COLOUR.filled(),
-                    )
-                });
+                .label(format!("linear fit, slope {}", fmt_sig((b.1 - a.1) / (b.0 - a.0))))
+                .legend(|(x, y)| Rectangle::new([(x, y - 3), (x + LEGEND_SWATCH_PX, y + 3)], FIT_COLOUR.filled()));
         }
         if let Some((px, py)) = peak {
             chart
-                .draw_series(std::iter::once(Circle::new(
-                    (px, py),
-                    PEAK_MARKER_PX,
-                    PEAK_COLOUR.filled(),
-                )))
+                .draw_series(std::iter::once(Circle::new((px, py), PEAK_MARKER_PX, PEAK_COLOUR.filled())))
                 .map_err(io_err)?
                 .label(format!("peak {} at {}", fmt_sig(py), fmt_sig(px)))
-                .legend(|(x, y)| {
-                    Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, PEAK_COLOUR.filled())
-                });
+                .legend(|(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, PEAK_COLOUR.filled()));
             // label above the marker, left or right of it so it stays inside the plot
             let right_half = px > 0.5 * (xr.start + xr.end);
             let anchor = if right_half { HPos::Right } else { HPos::Left };
@@ -278,12 +237,8 @@ pub fn curve_png(
                 .pos(Pos::new(anchor, VPos::Bottom));
             let (mx, my) = chart.backend_coord(&(px, py));
             let dx = if right_half { -14 } else { 14 };
-            root.draw(&Text::new(
-                format!("peak {}", fmt_sig(py)),
-                (mx + dx, my - 12),
-                style,
-            ))
-            .map_err(io_err)?;
+            root.draw(&Text::new(format!("peak {}", fmt_sig(py)), (mx + dx, my - 12), style))
+                .map_err(io_err)?;
         }
         chart
             .configure_series_labels()
@@ -315,17 +270,8 @@ pub struct ScatterPoint {
 /// Simulated (y) vs measured (x): points with horizontal (measured) and vertical (simulated)
 /// error bars, each labelled with its `label`, and the dashed identity line y = x. Both axes
 /// share one range (the values with their bars, padded) so the identity is the diagonal. Points with non-finite values are skipped.
-pub fn scatter_errorbars_png(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    points: &[ScatterPoint],
-) -> std::io::Result<()> {
-    let pts: Vec<&ScatterPoint> = points
-        .iter()
-        .filter(|p| p.measured.is_finite() && p.simulated.is_finite())
-        .collect();
+pub fn scatter_errorbars_png(path: &Path, title: &str, x_label: &str, y_label: &str, points: &[ScatterPoint]) -> std::io::Result<()> {
+    let pts: Vec<&ScatterPoint> = points.iter().filter(|p| p.measured.is_finite() && p.simulated.is_finite()).collect();
     let e = |v: f64| if v.is_finite() { v.abs() } else { 0.0 };
     let vals = pts.iter().flat_map(|p| {
         [
@@ -336,13 +282,7 @@ pub fn scatter_errorbars_png(
         ]
     });
     let r = axis_range(vals, false);
-    let corner = legend_corner(
-        &pts.iter()
-            .map(|p| (p.measured, p.simulated))
-            .collect::<Vec<_>>(),
-        &r,
-        &r,
-    );
+    let corner = legend_corner(&pts.iter().map(|p| (p.measured, p.simulated)).collect::<Vec<_>>(), &r, &r);
     render_chart(path, |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", CAPTION_FONT_PX))
@@ -371,12 +311,7 @@ pub fn scatter_errorbars_png(
             ))
             .map_err(io_err)?
             .label("simulated = measured")
-            .legend(|(x, y)| {
-                Rectangle::new(
-                    [(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)],
-                    REFERENCE_LINE_COLOUR.filled(),
-                )
-            });
+            .legend(|(x, y)| Rectangle::new([(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)], REFERENCE_LINE_COLOUR.filled()));
         let cap = 0.008 * (r.end - r.start);
         for p in &pts {
             let (x, y) = (p.measured, p.simulated);
@@ -402,31 +337,18 @@ pub fn scatter_errorbars_png(
             }
         }
         chart
-            .draw_series(
-                pts.iter()
-                    .map(|p| Circle::new((p.measured, p.simulated), 9, SCATTER_COLOUR.filled())),
-            )
+            .draw_series(pts.iter().map(|p| Circle::new((p.measured, p.simulated), 9, SCATTER_COLOUR.filled())))
             .map_err(io_err)?
             .label("simulated vs measured")
-            .legend(|(x, y)| {
-                Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, SCATTER_COLOUR.filled())
-            });
+            .legend(|(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, SCATTER_COLOUR.filled()));
         let style = TextStyle::from(("sans-serif", LEGEND_FONT_PX).into_font()).color(&BLACK);
         for p in &pts {
             let (mx, my) = chart.backend_coord(&(p.measured, p.simulated));
             // labels of points in the right quarter go to the left of the point
             let right = p.measured > r.start + 0.75 * (r.end - r.start);
-            let (h, dx) = if right {
-                (HPos::Right, -12)
-            } else {
-                (HPos::Left, 12)
-            };
-            root.draw(&Text::new(
-                p.label.clone(),
-                (mx + dx, my - 10),
-                style.pos(Pos::new(h, VPos::Bottom)),
-            ))
-            .map_err(io_err)?;
+            let (h, dx) = if right { (HPos::Right, -12) } else { (HPos::Left, 12) };
+            root.draw(&Text::new(p.label.clone(), (mx + dx, my - 10), style.pos(Pos::new(h, VPos::Bottom))))
+                .map_err(io_err)?;
         }
         chart
             .configure_series_labels()
@@ -455,19 +377,8 @@ pub struct ResidualSeries {
 /// Residual vs additive content: one colour per property ([`SERIES_PALETTE`]); "before" as hollow
 /// markers on a dashed line, "after" as filled markers on a solid line; a zero line. Points are
 /// joined in the order given (sort them by additive content).
-pub fn residuals_png(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[ResidualSeries],
-) -> std::io::Result<()> {
-    let fin = |v: &[(f64, f64)]| -> Vec<(f64, f64)> {
-        v.iter()
-            .cloned()
-            .filter(|(a, b)| a.is_finite() && b.is_finite())
-            .collect()
-    };
+pub fn residuals_png(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[ResidualSeries]) -> std::io::Result<()> {
+    let fin = |v: &[(f64, f64)]| -> Vec<(f64, f64)> { v.iter().cloned().filter(|(a, b)| a.is_finite() && b.is_finite()).collect() };
     let data: Vec<ResidualSeries> = series
         .iter()
         .map(|s| ResidualSeries {
@@ -476,21 +387,9 @@ pub fn residuals_png(
             after: fin(&s.after),
         })
         .collect();
-    let xr = axis_range(
-        data.iter()
-            .flat_map(|d| d.before.iter().chain(&d.after).map(|p| p.0)),
-        false,
-    );
-    let yr = axis_range(
-        data.iter()
-            .flat_map(|d| d.before.iter().chain(&d.after).map(|p| p.1))
-            .chain([0.0]),
-        false,
-    );
-    let occupied: Vec<(f64, f64)> = data
-        .iter()
-        .flat_map(|d| densify(&d.before).into_iter().chain(densify(&d.after)))
-        .collect();
+    let xr = axis_range(data.iter().flat_map(|d| d.before.iter().chain(&d.after).map(|p| p.0)), false);
+    let yr = axis_range(data.iter().flat_map(|d| d.before.iter().chain(&d.after).map(|p| p.1)).chain([0.0]), false);
+    let occupied: Vec<(f64, f64)> = data.iter().flat_map(|d| densify(&d.before).into_iter().chain(densify(&d.after))).collect();
     let corner = legend_corner(&occupied, &xr, &yr);
     render_chart(path, |root| {
         let mut chart = ChartBuilder::on(root)
@@ -512,49 +411,27 @@ pub fn residuals_png(
             .draw()
             .map_err(io_err)?;
         chart
-            .draw_series(LineSeries::new(
-                [(xr.start, 0.0), (xr.end, 0.0)],
-                REFERENCE_LINE_COLOUR.stroke_width(2),
-            ))
+            .draw_series(LineSeries::new([(xr.start, 0.0), (xr.end, 0.0)], REFERENCE_LINE_COLOUR.stroke_width(2)))
             .map_err(io_err)?;
-        for (
-            k,
-            ResidualSeries {
-                property: name,
-                before,
-                after,
-            },
-        ) in data.iter().enumerate()
-        {
+        for (k, ResidualSeries { property: name, before, after }) in data.iter().enumerate() {
             let c = SERIES_PALETTE[k % SERIES_PALETTE.len()];
             if !before.is_empty() {
                 chart
-                    .draw_series(DashedLineSeries::new(
-                        before.iter().cloned(),
-                        12,
-                        8,
-                        c.stroke_width(2),
-                    ))
+                    .draw_series(DashedLineSeries::new(before.iter().cloned(), 12, 8, c.stroke_width(2)))
                     .map_err(io_err)?;
                 chart
                     .draw_series(before.iter().map(|p| Circle::new(*p, 9, c.stroke_width(3))))
                     .map_err(io_err)?
                     .label(format!("{name}, before"))
-                    .legend(move |(x, y)| {
-                        Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, c.stroke_width(3))
-                    });
+                    .legend(move |(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, c.stroke_width(3)));
             }
             if !after.is_empty() {
-                chart
-                    .draw_series(LineSeries::new(after.iter().cloned(), c.stroke_width(3)))
-                    .map_err(io_err)?;
+                chart.draw_series(LineSeries::new(after.iter().cloned(), c.stroke_width(3))).map_err(io_err)?;
                 chart
                     .draw_series(after.iter().map(|p| Circle::new(*p, 9, c.filled())))
                     .map_err(io_err)?
                     .label(format!("{name}, after"))
-                    .legend(move |(x, y)| {
-                        Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, c.filled())
-                    });
+                    .legend(move |(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, c.filled()));
             }
         }
         chart

@@ -86,11 +86,7 @@ pub const BREAK_DOT_RADIUS_PX: f64 = 3.5;
 pub fn ensure_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            include_bytes!("../assets/DejaVuSans.ttf"),
-        );
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../assets/DejaVuSans.ttf"));
     });
 }
 
@@ -203,12 +199,7 @@ fn row_height(font_px: u32) -> u32 {
 /// point when it lies near the particles (lines are infinite and get clipped to the view).
 pub fn scene_bounds(sys: &System) -> [f64; 4] {
     let mut b = if sys.particles.is_empty() {
-        [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ]
+        [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY]
     } else {
         sys.bounds()
     };
@@ -216,22 +207,12 @@ pub fn scene_bounds(sys: &System) -> [f64; 4] {
         let r = 0.5 * (b[2] - b[0]).max(b[3] - b[1]);
         [b[0] - r, b[1] - r, b[2] + r, b[3] + r]
     } else {
-        [
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::INFINITY,
-        ]
+        [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY]
     };
     for w in &sys.walls {
         match w.shape {
             WallShape::Circle { cx, cy, radius } => {
-                b = [
-                    b[0].min(cx - radius),
-                    b[1].min(cy - radius),
-                    b[2].max(cx + radius),
-                    b[3].max(cy + radius),
-                ];
+                b = [b[0].min(cx - radius), b[1].min(cy - radius), b[2].max(cx + radius), b[3].max(cy + radius)];
             }
             WallShape::Line { px, py, .. } => {
                 if px >= near[0] && px <= near[2] && py >= near[1] && py <= near[3] {
@@ -350,11 +331,7 @@ impl Canvas {
         for y in ya..=yb {
             for x in xa..=xb {
                 let (px, py) = (x as f64 + 0.5 - x0, y as f64 + 0.5 - y0);
-                let t = if l2 > 0.0 {
-                    ((px * dx + py * dy) / l2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
+                let t = if l2 > 0.0 { ((px * dx + py * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
                 let (ex, ey) = (px - t * dx, py - t * dy);
                 if ex * ex + ey * ey <= hw2 {
                     self.put(x, y, c);
@@ -365,11 +342,7 @@ impl Canvas {
 }
 
 fn darken(c: [u8; 3], f: f64) -> [u8; 3] {
-    [
-        (c[0] as f64 * f) as u8,
-        (c[1] as f64 * f) as u8,
-        (c[2] as f64 * f) as u8,
-    ]
+    [(c[0] as f64 * f) as u8, (c[1] as f64 * f) as u8, (c[2] as f64 * f) as u8]
 }
 
 fn rgb(c: [u8; 3]) -> RGBColor {
@@ -389,13 +362,7 @@ fn mean_radius_px(sys: &System, view: &View) -> f64 {
 fn draw_scene(sys: &System, view: &View, colours: &[[u8; 3]; 3]) -> Canvas {
     let mut cv = Canvas::new(view.width_px, view.height_px, BACKGROUND);
     let r = view.plot_rect();
-    cv.fill_rect(
-        r[0] as i64,
-        r[1] as i64,
-        r[2] as i64,
-        r[3] as i64,
-        PLOT_BACKGROUND,
-    );
+    cv.fill_rect(r[0] as i64, r[1] as i64, r[2] as i64, r[3] as i64, PLOT_BACKGROUND);
     cv.clip = [r[0] as i64, r[1] as i64, r[2] as i64, r[3] as i64];
     let p = &sys.particles;
     for i in 0..p.len() {
@@ -404,11 +371,7 @@ fn draw_scene(sys: &System, view: &View, colours: &[[u8; 3]; 3]) -> Canvas {
         if !(cx.is_finite() && cy.is_finite() && rp.is_finite()) {
             continue;
         }
-        if cx + rp < r[0] as f64
-            || cx - rp > r[2] as f64
-            || cy + rp < r[1] as f64
-            || cy - rp > r[3] as f64
-        {
+        if cx + rp < r[0] as f64 || cx - rp > r[2] as f64 || cy + rp < r[1] as f64 || cy - rp > r[3] as f64 {
             continue;
         }
         let c = colours[(p.kind[i] as usize).min(2)];
@@ -442,10 +405,7 @@ fn draw_scene(sys: &System, view: &View, colours: &[[u8; 3]; 3]) -> Canvas {
 /// The part of the infinite line through (px, py) along (dx, dy) inside the view, m.
 fn clip_line(view: &View, px: f64, py: f64, dx: f64, dy: f64) -> Option<((f64, f64), (f64, f64))> {
     let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
-    for (p, d, lo, hi) in [
-        (px, dx, view.xmin_m, view.xmax_m),
-        (py, dy, view.ymin_m, view.ymax_m),
-    ] {
+    for (p, d, lo, hi) in [(px, dx, view.xmin_m, view.xmax_m), (py, dy, view.ymin_m, view.ymax_m)] {
         if d.abs() < 1e-300 {
             if p < lo || p > hi {
                 return None;
@@ -491,13 +451,7 @@ enum Swatch {
 }
 
 /// Draws title, legend rows and the scale bar onto the canvas, then encodes it as PNG.
-fn annotate_and_encode(
-    mut cv: Canvas,
-    view: &View,
-    title: &str,
-    info: &str,
-    rows: &[Vec<(Swatch, String)>],
-) -> std::io::Result<Vec<u8>> {
+fn annotate_and_encode(mut cv: Canvas, view: &View, title: &str, info: &str, rows: &[Vec<(Swatch, String)>]) -> std::io::Result<Vec<u8>> {
     ensure_font();
     let (w, h) = (cv.w, cv.h);
     let font = view.font_px as f64;
@@ -508,28 +462,17 @@ fn annotate_and_encode(
         let err = |e: DrawingAreaErrorKind<_>| std::io::Error::other(format!("drawing: {e:?}"));
         let title_style = TextStyle::from(("sans-serif", font * 1.25).into_font()).color(&fg);
         let text_style = TextStyle::from(("sans-serif", font).into_font()).color(&fg);
-        root.draw(&Text::new(
-            title.to_string(),
-            (MARGIN_PX as i32, (font * 0.6) as i32),
-            title_style,
-        ))
-        .map_err(err)?;
+        root.draw(&Text::new(title.to_string(), (MARGIN_PX as i32, (font * 0.6) as i32), title_style))
+            .map_err(err)?;
         if !info.is_empty() {
             let s = text_style.pos(Pos::new(HPos::Right, VPos::Top));
-            root.draw(&Text::new(
-                info.to_string(),
-                ((w - MARGIN_PX) as i32, (font * 0.8) as i32),
-                s,
-            ))
-            .map_err(err)?;
+            root.draw(&Text::new(info.to_string(), ((w - MARGIN_PX) as i32, (font * 0.8) as i32), s))
+                .map_err(err)?;
         }
         // frame around the plot area
         let r = view.plot_rect();
         root.draw(&Rectangle::new(
-            [
-                (r[0] as i32 - 1, r[1] as i32 - 1),
-                (r[2] as i32, r[3] as i32),
-            ],
+            [(r[0] as i32 - 1, r[1] as i32 - 1), (r[2] as i32, r[3] as i32)],
             fg.stroke_width(1),
         ))
         .map_err(err)?;
@@ -545,21 +488,13 @@ fn annotate_and_encode(
         let x0 = x1 - bar;
         let yb = top + rh / 2;
         let th = (font / 4.0).max(3.0) as i32;
-        root.draw(&Rectangle::new(
-            [(x0, yb - th / 2), (x1, yb + th / 2 + 1)],
-            fg.filled(),
-        ))
-        .map_err(err)?;
-        for x in [x0, x1 - 2] {
-            root.draw(&Rectangle::new(
-                [(x, yb - th * 2), (x + 2, yb + th * 2)],
-                fg.filled(),
-            ))
+        root.draw(&Rectangle::new([(x0, yb - th / 2), (x1, yb + th / 2 + 1)], fg.filled()))
             .map_err(err)?;
+        for x in [x0, x1 - 2] {
+            root.draw(&Rectangle::new([(x, yb - th * 2), (x + 2, yb + th * 2)], fg.filled())).map_err(err)?;
         }
         let ts = text_style.pos(Pos::new(HPos::Right, VPos::Center));
-        root.draw(&Text::new(label, (x0 - (font * 0.6) as i32, yb), ts))
-            .map_err(err)?;
+        root.draw(&Text::new(label, (x0 - (font * 0.6) as i32, yb), ts)).map_err(err)?;
         let row_limit = [x0 - lw as i32 - (font * 1.5) as i32, x1, x1];
 
         // legend rows, flowing into the next row when an entry does not fit
@@ -585,21 +520,16 @@ fn annotate_and_encode(
                 match swatch {
                     Swatch::Disk(c) => {
                         let rad = (font * 0.45) as i32;
-                        root.draw(&Circle::new((x + sw / 2, yc), rad, rgb(*c).filled()))
-                            .map_err(err)?;
+                        root.draw(&Circle::new((x + sw / 2, yc), rad, rgb(*c).filled())).map_err(err)?;
                     }
                     Swatch::Line(c) => {
                         let hh = ((font * 0.12) as i32).max(2);
-                        root.draw(&Rectangle::new(
-                            [(x, yc - hh), (x + sw, yc + hh + 1)],
-                            rgb(*c).filled(),
-                        ))
-                        .map_err(err)?;
+                        root.draw(&Rectangle::new([(x, yc - hh), (x + sw, yc + hh + 1)], rgb(*c).filled()))
+                            .map_err(err)?;
                     }
                     Swatch::Dot(c) => {
                         let rad = ((font * 0.3) as i32).max(4);
-                        root.draw(&Circle::new((x + sw / 2, yc), rad, rgb(*c).filled()))
-                            .map_err(err)?;
+                        root.draw(&Circle::new((x + sw / 2, yc), rad, rgb(*c).filled())).map_err(err)?;
                     }
                     Swatch::None => {}
                 }
@@ -607,12 +537,8 @@ fn annotate_and_encode(
                     Swatch::None => x,
                     _ => x + sw + (font * 0.4) as i32,
                 };
-                root.draw(&Text::new(
-                    text.clone(),
-                    (tx, yc),
-                    text_style.pos(Pos::new(HPos::Left, VPos::Center)),
-                ))
-                .map_err(err)?;
+                root.draw(&Text::new(text.clone(), (tx, yc), text_style.pos(Pos::new(HPos::Left, VPos::Center))))
+                    .map_err(err)?;
                 x += need + gap;
             }
             row += 1;
@@ -658,12 +584,7 @@ fn material_row(sys: &System, colours: &[[u8; 3]; 3]) -> Vec<(Swatch, String)> {
     let n = kind_counts(sys);
     Kind::ALL
         .iter()
-        .map(|k| {
-            (
-                Swatch::Disk(colours[*k as usize]),
-                format!("{}: {} particles", k.name(), n[*k as usize]),
-            )
-        })
+        .map(|k| (Swatch::Disk(colours[*k as usize]), format!("{}: {} particles", k.name(), n[*k as usize])))
         .collect()
 }
 
@@ -674,22 +595,14 @@ pub fn specimen_png(sys: &System, path: &Path, title: &str) -> std::io::Result<(
 
 /// The specimen picture in a given view: particles coloured by material ([`KIND_COLOURS`]),
 /// walls, legend with particle counts per kind and intact bond counts, title, scale bar.
-pub fn specimen_png_in_view(
-    sys: &System,
-    view: &View,
-    path: &Path,
-    title: &str,
-) -> std::io::Result<()> {
+pub fn specimen_png_in_view(sys: &System, view: &View, path: &Path, title: &str) -> std::io::Result<()> {
     let cv = draw_scene(sys, view, &KIND_COLOURS);
     let (cb, pb) = sys.intact_counts();
     let rows = vec![
         material_row(sys, &KIND_COLOURS),
         vec![(
             Swatch::None,
-            format!(
-                "bonded pairs: {}   intact contact bonds: {cb}   intact parallel bonds: {pb}",
-                sys.bonds.len()
-            ),
+            format!("bonded pairs: {}   intact contact bonds: {cb}   intact parallel bonds: {pb}", sys.bonds.len()),
         )],
     ];
     let png = annotate_and_encode(cv, view, title, &info_line(sys), &rows)?;
@@ -751,12 +664,7 @@ pub fn break_colour(mode: BreakMode, part: BondPart) -> [u8; 3] {
 }
 
 /// The crack-pattern picture in the default [`View`] of `sys`.
-pub fn crack_png(
-    sys: &System,
-    events: &[BreakEvent],
-    path: &Path,
-    title: &str,
-) -> std::io::Result<()> {
+pub fn crack_png(sys: &System, events: &[BreakEvent], path: &Path, title: &str) -> std::io::Result<()> {
     crack_png_in_view(sys, events, &View::fit(sys), path, title)
 }
 
@@ -765,13 +673,7 @@ pub fn crack_png(
 /// ([`BREAK_PB_TENSILE`], [`BREAK_PB_SHEAR`]), contact-bond breaks dots at the segment midpoint
 /// ([`BREAK_CB_TENSILE`], [`BREAK_CB_SHEAR`]) drawn under the segments; bonds broken in `sys` without an event are drawn in
 /// [`BREAK_UNKNOWN`]. Events whose particle indices are out of range are counted, not drawn.
-pub fn crack_png_in_view(
-    sys: &System,
-    events: &[BreakEvent],
-    view: &View,
-    path: &Path,
-    title: &str,
-) -> std::io::Result<()> {
+pub fn crack_png_in_view(sys: &System, events: &[BreakEvent], view: &View, path: &Path, title: &str) -> std::io::Result<()> {
     let mut cv = draw_scene(sys, view, &KIND_COLOURS_MUTED);
     let p = &sys.particles;
     let rpx = mean_radius_px(sys, view);
@@ -790,11 +692,7 @@ pub fn crack_png_in_view(
             return None;
         }
         if len < BREAK_MIN_SEGMENT_PX {
-            let (ux, uy) = if len > 1e-9 {
-                ((x1 - x0) / len, (y1 - y0) / len)
-            } else {
-                (1.0, 0.0)
-            };
+            let (ux, uy) = if len > 1e-9 { ((x1 - x0) / len, (y1 - y0) / len) } else { (1.0, 0.0) };
             let h = 0.5 * BREAK_MIN_SEGMENT_PX;
             return Some((mx - h * ux, my - h * uy, mx + h * ux, my + h * uy));
         }
@@ -819,12 +717,7 @@ pub fn crack_png_in_view(
     }
     for e in events.iter().filter(|e| e.part == BondPart::Contact) {
         if let Some((x0, y0, x1, y1)) = seg(e.i, e.j) {
-            cv.fill_disk(
-                0.5 * (x0 + x1),
-                0.5 * (y0 + y1),
-                dot_r,
-                break_colour(e.mode, e.part),
-            );
+            cv.fill_disk(0.5 * (x0 + x1), 0.5 * (y0 + y1), dot_r, break_colour(e.mode, e.part));
         }
     }
     for e in events.iter().filter(|e| e.part == BondPart::Parallel) {
@@ -834,29 +727,14 @@ pub fn crack_png_in_view(
     }
     let bm = counts.by_mode_part;
     let mut breaks = vec![
-        (
-            Swatch::Line(BREAK_PB_TENSILE),
-            format!("parallel bond, tensile: {}", bm[0][0]),
-        ),
-        (
-            Swatch::Dot(BREAK_CB_TENSILE),
-            format!("contact bond, tensile: {}", bm[0][1]),
-        ),
-        (
-            Swatch::Line(BREAK_PB_SHEAR),
-            format!("parallel bond, shear: {}", bm[1][0]),
-        ),
-        (
-            Swatch::Dot(BREAK_CB_SHEAR),
-            format!("contact bond, shear: {}", bm[1][1]),
-        ),
+        (Swatch::Line(BREAK_PB_TENSILE), format!("parallel bond, tensile: {}", bm[0][0])),
+        (Swatch::Dot(BREAK_CB_TENSILE), format!("contact bond, tensile: {}", bm[0][1])),
+        (Swatch::Line(BREAK_PB_SHEAR), format!("parallel bond, shear: {}", bm[1][0])),
+        (Swatch::Dot(BREAK_CB_SHEAR), format!("contact bond, shear: {}", bm[1][1])),
     ];
     let nw = counts.without_event;
     if nw[0] + nw[1] > 0 {
-        breaks.push((
-            Swatch::Line(BREAK_UNKNOWN),
-            format!("broken, no event: {} parallel, {} contact", nw[0], nw[1]),
-        ));
+        breaks.push((Swatch::Line(BREAK_UNKNOWN), format!("broken, no event: {} parallel, {} contact", nw[0], nw[1])));
     }
     let rows = vec![material_row(sys, &KIND_COLOURS_MUTED), breaks];
     let png = annotate_and_encode(cv, view, title, &info_line(sys), &rows)?;

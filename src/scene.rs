@@ -157,7 +157,13 @@ pub struct SolverSpec {
 
 impl Default for SolverSpec {
     fn default() -> Self {
-        SolverSpec { damping: 0.7, dt_safety: 0.8, dt_s: 0.0, density_scaling: true, skin_ratio: 0.3 }
+        SolverSpec {
+            damping: 0.7,
+            dt_safety: 0.8,
+            dt_s: 0.0,
+            density_scaling: true,
+            skin_ratio: 0.3,
+        }
     }
 }
 
@@ -302,7 +308,10 @@ pub fn resolve_scene_path(name: &str) -> Result<PathBuf, SceneError> {
         file: name.into(),
         line: None,
         field: None,
-        message: format!("no such scene (looked for {})", candidates.iter().map(|c| c.display().to_string()).collect::<Vec<_>>().join(", ")),
+        message: format!(
+            "no such scene (looked for {})",
+            candidates.iter().map(|c| c.display().to_string()).collect::<Vec<_>>().join(", ")
+        ),
     })
 }
 
@@ -353,7 +362,12 @@ pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneErr
     }
     let mut v = serde_json::to_value(scene).expect("scene serialises");
     for s in sets {
-        let err = |m: String| SceneError { file: format!("--set {s}"), line: None, field: s.split('=').next().map(|x| x.to_string()), message: m };
+        let err = |m: String| SceneError {
+            file: format!("--set {s}"),
+            line: None,
+            field: s.split('=').next().map(|x| x.to_string()),
+            message: m,
+        };
         let (path, value) = s.split_once('=').ok_or_else(|| err("expected path=value".into()))?;
         let mut cur = &mut v;
         let segs: Vec<&str> = path.split('.').collect();
@@ -370,7 +384,12 @@ pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneErr
             cur = obj.get_mut(*seg).unwrap();
         }
     }
-    serde_json::from_value::<Scene>(v).map_err(|e| SceneError { file: "--set".into(), line: None, field: None, message: e.to_string() })
+    serde_json::from_value::<Scene>(v).map_err(|e| SceneError {
+        file: "--set".into(),
+        line: None,
+        field: None,
+        message: e.to_string(),
+    })
 }
 
 impl Scene {
@@ -404,7 +423,10 @@ impl Scene {
         pos("bending.height_m", b.height_m)?;
         pos("bending.span_m", b.span_m)?;
         if b.span_m >= b.length_m {
-            return Err(("bending.span_m".into(), format!("span {} m must be shorter than the specimen length {} m", b.span_m, b.length_m)));
+            return Err((
+                "bending.span_m".into(),
+                format!("span {} m must be shorter than the specimen length {} m", b.span_m, b.length_m),
+            ));
         }
         pos("bending.roller_radius_m", b.roller_radius_m)?;
         pos("bending.speed_m_s", b.speed_m_s)?;
@@ -438,7 +460,10 @@ impl Scene {
         }
         pos("solver.skin_ratio", v.skin_ratio)?;
         let e = &self.extensions;
-        for (f, x) in [("extensions.interface_strength_factor.wc", e.interface_strength_factor.wc), ("extensions.interface_strength_factor.ni", e.interface_strength_factor.ni)] {
+        for (f, x) in [
+            ("extensions.interface_strength_factor.wc", e.interface_strength_factor.wc),
+            ("extensions.interface_strength_factor.ni", e.interface_strength_factor.ni),
+        ] {
             pos(f, x)?;
         }
         if !(e.additive_cluster_size >= 1.0) {
@@ -464,9 +489,24 @@ pub fn parse_scene(text: &str, file: &str) -> Result<Scene, SceneError> {
 /// Loads a material table file.
 pub fn load_materials(path: &Path) -> Result<(Materials, MaterialTable), SceneError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| SceneError { file: file.clone(), line: None, field: None, message: format!("cannot read: {e}") })?;
-    let m: Materials = ron::from_str(&text).map_err(|e| SceneError { file: file.clone(), line: Some(e.span.start.line), field: None, message: e.code.to_string() })?;
-    let t = m.table().map_err(|(f, msg)| SceneError { file: file.clone(), line: find_field_line(&text, &f), field: Some(f), message: msg })?;
+    let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+        file: file.clone(),
+        line: None,
+        field: None,
+        message: format!("cannot read: {e}"),
+    })?;
+    let m: Materials = ron::from_str(&text).map_err(|e| SceneError {
+        file: file.clone(),
+        line: Some(e.span.start.line),
+        field: None,
+        message: e.code.to_string(),
+    })?;
+    let t = m.table().map_err(|(f, msg)| SceneError {
+        file: file.clone(),
+        line: find_field_line(&text, &f),
+        field: Some(f),
+        message: msg,
+    })?;
     Ok((m, t))
 }
 
@@ -474,14 +514,29 @@ pub fn load_materials(path: &Path) -> Result<(Materials, MaterialTable), SceneEr
 pub fn load_scene(name: &str, sets: &[String], materials_override: Option<&Path>) -> Result<LoadedScene, SceneError> {
     let path = resolve_scene_path(name)?;
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(&path).map_err(|e| SceneError { file: file.clone(), line: None, field: None, message: format!("cannot read: {e}") })?;
+    let text = std::fs::read_to_string(&path).map_err(|e| SceneError {
+        file: file.clone(),
+        line: None,
+        field: None,
+        message: format!("cannot read: {e}"),
+    })?;
     let scene = parse_scene(&text, &file)?;
     if let Err((f, m)) = scene.validate() {
-        return Err(SceneError { file, line: find_field_line(&text, &f), field: Some(f), message: m });
+        return Err(SceneError {
+            file,
+            line: find_field_line(&text, &f),
+            field: Some(f),
+            message: m,
+        });
     }
     let scene = apply_overrides(&scene, sets)?;
     if let Err((f, m)) = scene.validate() {
-        return Err(SceneError { file: format!("{file} (after --set)"), line: None, field: Some(f), message: m });
+        return Err(SceneError {
+            file: format!("{file} (after --set)"),
+            line: None,
+            field: Some(f),
+            message: m,
+        });
     }
     let mpath = match materials_override {
         Some(p) => p.to_path_buf(),

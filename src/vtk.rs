@@ -122,11 +122,7 @@ pub fn write_particles_vtk(sys: &System, path: &Path) -> std::io::Result<()> {
 pub fn write_bonds_vtk(sys: &System, events: &[BreakEvent], path: &Path) -> std::io::Result<()> {
     let n = sys.particles.len();
     let nb = sys.bonds.len();
-    if let Some(b) = sys
-        .bonds
-        .iter()
-        .find(|b| b.i as usize >= n || b.j as usize >= n)
-    {
+    if let Some(b) = sys.bonds.iter().find(|b| b.i as usize >= n || b.j as usize >= n) {
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,
             format!("bond ({}, {}) refers to a particle beyond {n}", b.i, b.j),
@@ -148,20 +144,11 @@ pub fn write_bonds_vtk(sys: &System, events: &[BreakEvent], path: &Path) -> std:
         let _ = writeln!(o.s, "2 {} {}", b.i, b.j);
     }
     let _ = writeln!(o.s, "CELL_DATA {nb}");
-    o.scalars_i(
-        "contact_bond_intact",
-        sys.bonds.iter().map(|b| b.cb_intact as i64),
-    );
-    o.scalars_i(
-        "parallel_bond_intact",
-        sys.bonds.iter().map(|b| b.pb_intact as i64),
-    );
+    o.scalars_i("contact_bond_intact", sys.bonds.iter().map(|b| b.cb_intact as i64));
+    o.scalars_i("parallel_bond_intact", sys.bonds.iter().map(|b| b.pb_intact as i64));
     o.scalars_i("state", sys.bonds.iter().map(|b| bond_state(b) as i64));
     o.scalars_i("pair", sys.bonds.iter().map(|b| b.pair as i64));
-    o.scalars_i(
-        "break_mode",
-        last_mode.iter().map(|m| break_mode_code(*m) as i64),
-    );
+    o.scalars_i("break_mode", last_mode.iter().map(|m| break_mode_code(*m) as i64));
     let text = o.finish("bonds", sys);
     crate::report::write_atomic(path, text.as_bytes())
 }

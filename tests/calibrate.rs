@@ -51,7 +51,10 @@ fn bundled_data_parse() {
     // the shipped copy is the reference file
     let shared = Path::new("/work/shared/reference/chen2018-measured.csv");
     if shared.is_file() {
-        assert_eq!(std::fs::read_to_string(shared).unwrap(), std::fs::read_to_string("data/chen2018-measured.csv").unwrap());
+        assert_eq!(
+            std::fs::read_to_string(shared).unwrap(),
+            std::fs::read_to_string("data/chen2018-measured.csv").unwrap()
+        );
     }
 }
 
@@ -60,7 +63,10 @@ fn csv_errors_name_file_line_and_column() {
     let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,x\nCoX100,100,0,0,hardness,5,1,10,x\n"));
     assert_eq!((e.line, e.column.as_deref()), (3, Some("property")));
     let s = e.to_string();
-    assert!(s.starts_with("my.csv:3: column `property`:") && s.contains("unknown property `hardness`"), "{s}");
+    assert!(
+        s.starts_with("my.csv:3: column `property`:") && s.contains("unknown property `hardness`"),
+        "{s}"
+    );
 
     let e = err_of("composition,cox_wt,wc_wt,property,mean,std\nCoX100,100,0,trs_mpa,1,1\n");
     assert_eq!((e.line, e.column.as_deref()), (1, Some("ni_wt")));
@@ -210,7 +216,14 @@ fn optimisers_find_a_known_minimum() {
     assert!(r.residuals.iter().all(|z| z.abs() <= 0.2), "{}", r.stop_reason);
     // a failing evaluation is not accepted
     let mut failing = |pts: &[Vec<f64>]| pts.iter().map(|p| if p[0] > 0.05 { None } else { Some(model(p)) }).collect::<Vec<_>>();
-    let r = levenberg_marquardt(&mut failing, &[0.0, 0.0, 0.0], &OptOptions { max_iter: 5, ..Default::default() });
+    let r = levenberg_marquardt(
+        &mut failing,
+        &[0.0, 0.0, 0.0],
+        &OptOptions {
+            max_iter: 5,
+            ..Default::default()
+        },
+    );
     assert!(r.x[0] <= 0.05);
 }
 
@@ -278,7 +291,16 @@ fn reused_specimen_matches_a_fresh_run() {
 fn synthetic_set(rows: &[(Composition, Property, f64)], rel_std: f64) -> MeasuredSet {
     let mut text = HEADER.to_string();
     for (c, p, v) in rows {
-        text += &format!("{},{},{},{},{},{},{},10,synthetic\n", c.label(), c.cox_wt, c.wc_wt, c.ni_wt, p.key(), v, rel_std * v);
+        text += &format!(
+            "{},{},{},{},{},{},{},10,synthetic\n",
+            c.label(),
+            c.cox_wt,
+            c.wc_wt,
+            c.ni_wt,
+            p.key(),
+            v,
+            rel_std * v
+        );
     }
     parse_measured(&text, "synthetic.csv").unwrap()
 }
@@ -369,10 +391,18 @@ fn validate_and_predict_run_on_held_out_rows() {
     let m = measured::load_measured(Path::new("data/chen2018-measured.csv")).unwrap();
     let refs = measured::load_simulated(Path::new("data/chen2018-simulated.csv")).unwrap();
     // exclude everything but the Table 8 rows
-    let exclude: Vec<String> = m.compositions().into_iter().map(|(n, _)| n).filter(|n| !calibrate::PAPER_HOLD_OUT.contains(&n.as_str())).collect();
+    let exclude: Vec<String> = m
+        .compositions()
+        .into_iter()
+        .map(|(n, _)| n)
+        .filter(|n| !calibrate::PAPER_HOLD_OUT.contains(&n.as_str()))
+        .collect();
     let v = calibrate::validate(&ev, &ParamSet::new(ls.materials.clone()), &m, &exclude, &refs, 0.05);
     assert_eq!(v.rows.len(), 2);
-    assert!(v.rows.iter().all(|r| r.property == Property::Trs && r.simulated > 0.0 && r.within_1std.is_none()));
+    assert!(v
+        .rows
+        .iter()
+        .all(|r| r.property == Property::Trs && r.simulated > 0.0 && r.within_1std.is_none()));
     assert_eq!(v.rows[0].reference_simulated, Some(1110.0));
     assert!((v.rows[0].reference_error_pct.unwrap() - 7.246).abs() < 0.01);
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibrate-validate");

@@ -57,7 +57,17 @@ fn subcommands_parse() {
         Cmd::Validate(a) => assert!(a.report.is_none()),
         _ => panic!(),
     }
-    match parse(&["predict", "--materials", "x.ron", "--composition", "cox=85,wc=10,ni=5", "--properties", "trs,ucs,e"]).command {
+    match parse(&[
+        "predict",
+        "--materials",
+        "x.ron",
+        "--composition",
+        "cox=85,wc=10,ni=5",
+        "--properties",
+        "trs,ucs,e",
+    ])
+    .command
+    {
         Cmd::Predict(a) => assert_eq!(a.properties, vec!["trs", "ucs", "e"]),
         _ => panic!(),
     }

@@ -11,13 +11,21 @@ use gpu_dem::specimen::{self, SpecimenShape};
 fn paper_convention_reproduces_table_1_counts() {
     let t = table();
     for (wc, expected) in [(10.0, 12_550), (5.0, 6_275), (3.0, 3_765)] {
-        let c = Composition { cox_wt: 100.0 - wc, wc_wt: wc, ni_wt: 0.0 };
+        let c = Composition {
+            cox_wt: 100.0 - wc,
+            wc_wt: wc,
+            ni_wt: 0.0,
+        };
         let n = c.counts(87_852, CountConvention::Paper, &t);
         assert_eq!(n[1], expected, "{wc} wt% WC");
         assert_eq!(n[0] + n[1] + n[2], 87_852);
     }
     // the volume convention corrects for density: WC (15.63 g/cm3) takes fewer particles
-    let c = Composition { cox_wt: 90.0, wc_wt: 10.0, ni_wt: 0.0 };
+    let c = Composition {
+        cox_wt: 90.0,
+        wc_wt: 10.0,
+        ni_wt: 0.0,
+    };
     let v = c.counts(87_852, CountConvention::Volume, &t);
     let expected = (10.0 / 15630.0) / (0.7 * 90.0 / 8900.0 + 10.0 / 15630.0);
     assert!((v[1] as f64 / 87_852.0 - expected).abs() < 1e-4);
@@ -57,7 +65,11 @@ fn coarse_specimen_porosity_floaters_and_bond_fractions() {
     let cw = st.bond_fraction_by_pair["Co-WC"];
     let nb = st.bonds as f64;
     // binomial standard deviations at this bond count, 4 sigma
-    assert!((ww - q * q).abs() < 4.0 * (q * q * (1.0 - q * q) / nb).sqrt() + 0.002, "WC-WC {ww} vs {}", q * q);
+    assert!(
+        (ww - q * q).abs() < 4.0 * (q * q * (1.0 - q * q) / nb).sqrt() + 0.002,
+        "WC-WC {ww} vs {}",
+        q * q
+    );
     let e = 2.0 * q * (1.0 - q);
     assert!((cw - e).abs() < 4.0 * (e * (1.0 - e) / nb).sqrt() + 0.005, "Co-WC {cw} vs {e}");
     // the paper's coordination is 5.6; the jittered-lattice genesis gets close
@@ -70,7 +82,16 @@ fn genesis_is_deterministic() {
     let a = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 3).unwrap();
     let b = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 3).unwrap();
     let c = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 4).unwrap();
-    let bits = |s: &specimen::Specimen| -> Vec<u64> { s.system.particles.x.iter().chain(&s.system.particles.y).chain(&s.system.particles.radius).map(|v| v.to_bits()).collect() };
+    let bits = |s: &specimen::Specimen| -> Vec<u64> {
+        s.system
+            .particles
+            .x
+            .iter()
+            .chain(&s.system.particles.y)
+            .chain(&s.system.particles.radius)
+            .map(|v| v.to_bits())
+            .collect()
+    };
     assert_eq!(bits(&a), bits(&b));
     assert_eq!(a.system.particles.kind, b.system.particles.kind);
     assert_eq!(a.stats, b.stats);

@@ -44,7 +44,12 @@ fn check(test: Test, sets: &[String], seeds: &[u64], strength_tol: f64) {
         sc += c.measured.strength_mpa();
         sg += g.measured.strength_mpa();
     }
-    assert!((sg - sc).abs() / sc < strength_tol, "{test:?}: mean strength gpu {} vs cpu {} MPa", sg / seeds.len() as f64, sc / seeds.len() as f64);
+    assert!(
+        (sg - sc).abs() / sc < strength_tol,
+        "{test:?}: mean strength gpu {} vs cpu {} MPa",
+        sg / seeds.len() as f64,
+        sc / seeds.len() as f64
+    );
 }
 
 /// Compression at coarse resolution, two seeds: UCS within 1% (measured: -0.23% and +0.06%).
@@ -62,7 +67,12 @@ fn coarse_compression_gpu_matches_cpu() {
 /// criterion stays open (docs/GPU.md).
 #[test]
 fn coarse_bending_gpu_matches_cpu() {
-    let sets = ["bending.length_m=0.015", "bending.height_m=0.003", "bending.span_m=0.0125", "bending.roller_radius_m=0.0005"];
+    let sets = [
+        "bending.length_m=0.015",
+        "bending.height_m=0.003",
+        "bending.span_m=0.0125",
+        "bending.roller_radius_m=0.0005",
+    ];
     check(Test::Bending, &sets.map(String::from), &[1], 0.06);
 }
 
@@ -78,7 +88,14 @@ fn cpu_bending_strength_under_a_one_ulp_perturbation() {
     let sets: Vec<String> = if std::env::var("GPU_DEM_CHAOS_FULL").is_ok() {
         Vec::new()
     } else {
-        ["bending.length_m=0.015", "bending.height_m=0.003", "bending.span_m=0.0125", "bending.roller_radius_m=0.0005"].map(String::from).to_vec()
+        [
+            "bending.length_m=0.015",
+            "bending.height_m=0.003",
+            "bending.span_m=0.0125",
+            "bending.roller_radius_m=0.0005",
+        ]
+        .map(String::from)
+        .to_vec()
     };
     let ls = load_scene("coX100", &sets, None).unwrap();
     let seeds: &[u64] = if sets.is_empty() { &[1] } else { &[1, 2] };
@@ -90,7 +107,12 @@ fn cpu_bending_strength_under_a_one_ulp_perturbation() {
         sys.particles.x[k] = f64::from_bits(sys.particles.x[k].to_bits() + 1);
         let pert = job::run_on_specimen(&ls, Test::Bending, sys, sp.stats.clone(), &job::cpu_factory, true, 0.0).unwrap();
         let (a, b) = (base.measured.strength_mpa(), pert.measured.strength_mpa());
-        eprintln!("seed {seed}: TRS {a:.2} MPa, one ulp moved: {b:.2} MPa ({:+.2}%); E {:.3} vs {:.3} GPa", 100.0 * (b - a) / a, base.measured.e_gpa(), pert.measured.e_gpa());
+        eprintln!(
+            "seed {seed}: TRS {a:.2} MPa, one ulp moved: {b:.2} MPa ({:+.2}%); E {:.3} vs {:.3} GPa",
+            100.0 * (b - a) / a,
+            base.measured.e_gpa(),
+            pert.measured.e_gpa()
+        );
         let _ = bending::LOAD_ROLLER;
     }
 }

@@ -33,9 +33,21 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
     });
     let (t1, t2) = (b1.measured.strength_mpa(), b2.measured.strength_mpa());
     let (u1, u2) = (c1.measured.strength_mpa(), c2.measured.strength_mpa());
-    eprintln!("TRS {t1:.1} MPa at {vb} m/s, {t2:.1} MPa at {} m/s; UCS {u1:.1} at {vc}, {u2:.1} at {}", vb / 2.0, vc / 2.0);
-    assert!((t1 - t2).abs() / t2 < 0.02, "TRS changes {:.2}% when the roller speed halves", 100.0 * (t1 - t2) / t2);
-    assert!((u1 - u2).abs() / u2 < 0.02, "UCS changes {:.2}% when the platen speed halves", 100.0 * (u1 - u2) / u2);
+    eprintln!(
+        "TRS {t1:.1} MPa at {vb} m/s, {t2:.1} MPa at {} m/s; UCS {u1:.1} at {vc}, {u2:.1} at {}",
+        vb / 2.0,
+        vc / 2.0
+    );
+    assert!(
+        (t1 - t2).abs() / t2 < 0.02,
+        "TRS changes {:.2}% when the roller speed halves",
+        100.0 * (t1 - t2) / t2
+    );
+    assert!(
+        (u1 - u2).abs() / u2 < 0.02,
+        "UCS changes {:.2}% when the platen speed halves",
+        100.0 * (u1 - u2) / u2
+    );
 
     // the beam at the default speed
     let r = &b1.run;
@@ -51,10 +63,17 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
     let mut xs: Vec<f64> = pb.iter().map(|e| e.x_m).collect();
     xs.sort_by(|a, b| a.total_cmp(b));
     let median = xs[xs.len() / 2];
-    assert!((median - mid).abs() < 0.1 * ls.scene.bending.span_m, "crack at x = {median} m, mid-span {mid} m");
+    assert!(
+        (median - mid).abs() < 0.1 * ls.scene.bending.span_m,
+        "crack at x = {median} m, mid-span {mid} m"
+    );
     let h = ls.scene.bending.height_m;
     let first: Vec<f64> = pb.iter().take(3).map(|e| e.y_m).collect();
-    assert!(first.iter().all(|&y| y < 0.5 * h), "first parallel-bond breaks at heights {first:?} (tensile side is y < {})", 0.5 * h);
+    assert!(
+        first.iter().all(|&y| y < 0.5 * h),
+        "first parallel-bond breaks at heights {first:?} (tensile side is y < {})",
+        0.5 * h
+    );
     // the crack-pattern image shows the breaks
     let dir = std::env::temp_dir().join(format!("gpu-dem-crack-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

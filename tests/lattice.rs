@@ -39,7 +39,8 @@ fn hexagonal_lattice_modulus_and_poisson_ratio() {
     let mid_rows = |i: usize| p0.y[i] > r + dy * 5.0 && p0.y[i] < r + dy * (rows - 6) as f64;
     let left: Vec<usize> = (0..p0.len()).filter(|&i| mid_rows(i) && p0.x[i] < x_lo + 2.5 * r).collect();
     let right: Vec<usize> = (0..p0.len()).filter(|&i| mid_rows(i) && p0.x[i] > x_hi - 2.5 * r).collect();
-    let mean = |s: &CpuSolver, v: &[usize], y: bool| v.iter().map(|&i| if y { s.sys.particles.y[i] } else { s.sys.particles.x[i] }).sum::<f64>() / v.len() as f64;
+    let mean =
+        |s: &CpuSolver, v: &[usize], y: bool| v.iter().map(|&i| if y { s.sys.particles.y[i] } else { s.sys.particles.x[i] }).sum::<f64>() / v.len() as f64;
     let mut s = CpuSolver::new(sys);
     let h0 = mean(&s, &top, true) - mean(&s, &bottom, true);
     let w0 = mean(&s, &right, false) - mean(&s, &left, false);

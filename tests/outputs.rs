@@ -14,9 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 fn out_dir(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join("outputs-test")
-        .join(name);
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("outputs-test").join(name);
     std::fs::create_dir_all(&d).unwrap();
     d
 }
@@ -106,13 +104,7 @@ fn system(cols: usize, rows: usize, r: f64) -> System {
 /// Breaks every bond that crosses the curve x = `xc(y)` (both bonds of the pair), logs a parallel
 /// tensile event and a contact event (tensile below `y_split`, shear above) for each, and moves
 /// the particles right of the curve by `open` (the crack opens). Returns the events.
-fn crack(
-    sys: &mut System,
-    xc: impl Fn(f64) -> f64,
-    y_top: f64,
-    y_split: f64,
-    open: f64,
-) -> Vec<BreakEvent> {
+fn crack(sys: &mut System, xc: impl Fn(f64) -> f64, y_top: f64, y_split: f64, open: f64) -> Vec<BreakEvent> {
     let p = &sys.particles;
     let mut events = Vec::new();
     for (k, b) in sys.bonds.iter_mut().enumerate() {
@@ -141,14 +133,7 @@ fn crack(
             y_m: ym,
         };
         events.push(ev(BondPart::Parallel, BreakMode::Tensile));
-        events.push(ev(
-            BondPart::Contact,
-            if ym < y_split {
-                BreakMode::Tensile
-            } else {
-                BreakMode::Shear
-            },
-        ));
+        events.push(ev(BondPart::Contact, if ym < y_split { BreakMode::Tensile } else { BreakMode::Shear }));
     }
     let p = &mut sys.particles;
     for i in 0..p.len() {
@@ -160,9 +145,7 @@ fn crack(
 }
 
 fn load(path: &Path) -> image::RgbImage {
-    image::open(path)
-        .unwrap_or_else(|e| panic!("decode {}: {e}", path.display()))
-        .to_rgb8()
+    image::open(path).unwrap_or_else(|e| panic!("decode {}: {e}", path.display())).to_rgb8()
 }
 
 fn count(img: &image::RgbImage, c: [u8; 3]) -> usize {
@@ -198,25 +181,12 @@ fn specimen_png_shows_materials_walls_and_legend() {
     assert!((x1 - x0 - (b[2] - b[0]) * view.px_per_m).abs() < 1e-6);
     assert!(x0 >= pr[0] as f64 && x1 <= pr[2] as f64);
     // every material colour appears, in proportion to the counts
-    let n_kind: Vec<usize> = (0..3u8)
-        .map(|k| sys.particles.kind.iter().filter(|&&x| x == k).count())
-        .collect();
-    let px_kind: Vec<usize> = render::KIND_COLOURS
-        .iter()
-        .map(|c| count(&img, *c))
-        .collect();
+    let n_kind: Vec<usize> = (0..3u8).map(|k| sys.particles.kind.iter().filter(|&&x| x == k).count()).collect();
+    let px_kind: Vec<usize> = render::KIND_COLOURS.iter().map(|c| count(&img, *c)).collect();
     for k in 0..3 {
-        assert!(
-            px_kind[k] > 20 * n_kind[k],
-            "kind {k}: {} px for {} particles",
-            px_kind[k],
-            n_kind[k]
-        );
+        assert!(px_kind[k] > 20 * n_kind[k], "kind {k}: {} px for {} particles", px_kind[k], n_kind[k]);
     }
-    assert!(
-        px_kind[0] > px_kind[1] && px_kind[1] > px_kind[2],
-        "{px_kind:?}"
-    );
+    assert!(px_kind[0] > px_kind[1] && px_kind[1] > px_kind[2], "{px_kind:?}");
     // walls and rollers are drawn
     assert!(count(&img, render::WALL_COLOUR) > 500);
     assert!(count(&img, render::ROLLER_FILL) > 500);
@@ -235,10 +205,7 @@ fn specimen_png_shows_materials_walls_and_legend() {
             }
         }
     }
-    assert!(
-        non_bg > 2000 && dark > 300,
-        "legend: {non_bg} non-background, {dark} dark pixels"
-    );
+    assert!(non_bg > 2000 && dark > 300, "legend: {non_bg} non-background, {dark} dark pixels");
     for c in render::KIND_COLOURS {
         let in_legend = (top..img.height())
             .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
@@ -276,11 +243,7 @@ fn crack_png_draws_broken_bonds_along_the_crack_only() {
     let nbins = 10;
     let mut bins = vec![0usize; nbins];
     let mut hits = [0usize; 3];
-    let colours = [
-        render::BREAK_PB_TENSILE,
-        render::BREAK_CB_TENSILE,
-        render::BREAK_CB_SHEAR,
-    ];
+    let colours = [render::BREAK_PB_TENSILE, render::BREAK_CB_TENSILE, render::BREAK_CB_SHEAR];
     for y in 0..img.height() {
         for x in 0..img.width() {
             let p = img.get_pixel(x, y).0;
@@ -308,33 +271,21 @@ fn crack_png_draws_broken_bonds_along_the_crack_only() {
             // dark-blue (shear contact) dots only in the upper half, dark red in the lower half
             let (_, ys) = view.to_px(0.0, y_split);
             if k == 2 {
-                assert!(
-                    (y as f64) < ys + 12.0,
-                    "shear dot below the split at y = {y}"
-                );
+                assert!((y as f64) < ys + 12.0, "shear dot below the split at y = {y}");
             }
             if k == 1 {
-                assert!(
-                    (y as f64) > ys - 12.0,
-                    "tensile dot above the split at y = {y}"
-                );
+                assert!((y as f64) > ys - 12.0, "tensile dot above the split at y = {y}");
             }
         }
     }
-    assert!(
-        bins.iter().all(|&n| n > 0),
-        "crack not continuous over the height: {bins:?}"
-    );
+    assert!(bins.iter().all(|&n| n > 0), "crack not continuous over the height: {bins:?}");
     assert!(hits.iter().all(|&n| n > 30), "{hits:?}");
     let top = view.legend_top_px();
     let pb_shear_plot = (0..top)
         .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
         .filter(|&(x, y)| img.get_pixel(x, y).0 == render::BREAK_PB_SHEAR)
         .count();
-    assert_eq!(
-        pb_shear_plot, 0,
-        "no shear parallel-bond breaks were logged"
-    );
+    assert_eq!(pb_shear_plot, 0, "no shear parallel-bond breaks were logged");
     // muted material colours, not the specimen ones
     for c in render::KIND_COLOURS_MUTED {
         assert!(count(&img, c) > 500, "{c:?}");
@@ -349,10 +300,7 @@ fn crack_png_draws_broken_bonds_along_the_crack_only() {
         assert!(n > 10, "legend swatch {c:?}: {n} px");
     }
     let counts = render::break_counts(&sys, &events);
-    assert_eq!(
-        counts.by_mode_part[0][0] + counts.by_mode_part[1][0],
-        events.len() / 2
-    );
+    assert_eq!(counts.by_mode_part[0][0] + counts.by_mode_part[1][0], events.len() / 2);
     assert_eq!(counts.without_event, [0, 0]);
 
     // the default view: 3000 px wide, aspect preserved
@@ -360,10 +308,7 @@ fn crack_png_draws_broken_bonds_along_the_crack_only() {
     render::crack_png(&sys, &events, &path2, "default view").unwrap();
     let img2 = load(&path2);
     let v2 = View::fit(&sys);
-    assert_eq!(
-        (img2.width(), img2.height()),
-        (render::DEFAULT_WIDTH_PX, v2.height_px)
-    );
+    assert_eq!((img2.width(), img2.height()), (render::DEFAULT_WIDTH_PX, v2.height_px));
     assert!(count(&img2, render::BREAK_PB_TENSILE) > 100);
 }
 
@@ -385,18 +330,9 @@ fn curve_png_has_curve_peak_and_fit() {
     let xs: Vec<f64> = (0..200).map(|i| i as f64 * 0.005).collect();
     let ys: Vec<f64> = xs
         .iter()
-        .map(|x| {
-            if *x < 0.6 {
-                3.0 * x - 2.0 * x * x
-            } else {
-                (1.08 - 4.0 * (x - 0.6)).max(0.0)
-            }
-        })
+        .map(|x| if *x < 0.6 { 3.0 * x - 2.0 * x * x } else { (1.08 - 4.0 * (x - 0.6)).max(0.0) })
         .collect();
-    let (ip, _) = ys.iter().enumerate().fold(
-        (0, f64::MIN),
-        |a, (i, y)| if *y > a.1 { (i, *y) } else { a },
-    );
+    let (ip, _) = ys.iter().enumerate().fold((0, f64::MIN), |a, (i, y)| if *y > a.1 { (i, *y) } else { a });
     let path = out_dir("plot").join("curve.png");
     plot::curve_png(
         &path,
@@ -410,10 +346,7 @@ fn curve_png_has_curve_peak_and_fit() {
     )
     .unwrap();
     let img = load(&path);
-    assert_eq!(
-        (img.width(), img.height()),
-        (plot::CHART_WIDTH_PX, plot::CHART_HEIGHT_PX)
-    );
+    assert_eq!((img.width(), img.height()), (plot::CHART_WIDTH_PX, plot::CHART_HEIGHT_PX));
     assert!(distinct_colours(&img) > 10);
     let c = |c: plotters::style::RGBColor| [c.0, c.1, c.2];
     assert!(count(&img, c(plot::CURVE_COLOUR)) > 500);
@@ -423,17 +356,7 @@ fn curve_png_has_curve_peak_and_fit() {
     let mut ys2 = ys.clone();
     ys2[10] = f64::NAN;
     let path2 = out_dir("plot").join("curve_plain.png");
-    plot::curve_png(
-        &path2,
-        "plain",
-        "strain (-)",
-        "stress (MPa)",
-        &xs,
-        &ys2,
-        None,
-        None,
-    )
-    .unwrap();
+    plot::curve_png(&path2, "plain", "strain (-)", "stress (MPa)", &xs, &ys2, None, None).unwrap();
     let img2 = load(&path2);
     assert!(count(&img2, c(plot::CURVE_COLOUR)) > 500);
     assert_eq!(count(&img2, c(plot::PEAK_COLOUR)), 0);
@@ -458,19 +381,9 @@ fn scatter_and_residual_plots() {
     })
     .collect();
     let path = out_dir("plot").join("scatter.png");
-    plot::scatter_errorbars_png(
-        &path,
-        "flexural strength",
-        "measured (MPa)",
-        "simulated (MPa)",
-        &pts,
-    )
-    .unwrap();
+    plot::scatter_errorbars_png(&path, "flexural strength", "measured (MPa)", "simulated (MPa)", &pts).unwrap();
     let img = load(&path);
-    assert_eq!(
-        (img.width(), img.height()),
-        (plot::CHART_WIDTH_PX, plot::CHART_HEIGHT_PX)
-    );
+    assert_eq!((img.width(), img.height()), (plot::CHART_WIDTH_PX, plot::CHART_HEIGHT_PX));
     assert!(distinct_colours(&img) > 10);
     assert!(count(&img, c(plot::SCATTER_COLOUR)) > 4 * 150);
     assert!(count(&img, c(plot::ERRORBAR_COLOUR)) > 100);
@@ -488,14 +401,7 @@ fn scatter_and_residual_plots() {
         },
     ];
     let path = out_dir("plot").join("residuals.png");
-    plot::residuals_png(
-        &path,
-        "residuals",
-        "additive content (wt%)",
-        "residual (%)",
-        &series,
-    )
-    .unwrap();
+    plot::residuals_png(&path, "residuals", "additive content (wt%)", "residual (%)", &series).unwrap();
     let img = load(&path);
     assert!(distinct_colours(&img) > 10);
     assert!(count(&img, c(plot::SERIES_PALETTE[0])) > 200);
@@ -504,15 +410,8 @@ fn scatter_and_residual_plots() {
 
 /// The lines of the block following `header` (skipping a LOOKUP_TABLE line), `n` of them.
 fn block<'a>(lines: &[&'a str], header: &str, n: usize) -> Vec<&'a str> {
-    let k = lines
-        .iter()
-        .position(|l| *l == header)
-        .unwrap_or_else(|| panic!("no '{header}'"));
-    let start = if lines[k + 1].starts_with("LOOKUP_TABLE") {
-        k + 2
-    } else {
-        k + 1
-    };
+    let k = lines.iter().position(|l| *l == header).unwrap_or_else(|| panic!("no '{header}'"));
+    let start = if lines[k + 1].starts_with("LOOKUP_TABLE") { k + 2 } else { k + 1 };
     lines[start..start + n].to_vec()
 }
 
@@ -563,15 +462,9 @@ fn vtk_files_parse_back() {
     assert_eq!(lines[4], format!("POINTS {n} double"));
     let p0: Vec<f64> = lines[5].split(' ').map(|s| s.parse().unwrap()).collect();
     assert_eq!(p0, vec![sys.particles.x[0], sys.particles.y[0], 0.0]);
-    assert_eq!(
-        block(&lines, &format!("VERTICES {n} {}", 2 * n), n).len(),
-        n
-    );
+    assert_eq!(block(&lines, &format!("VERTICES {n} {}", 2 * n), n).len(), n);
     assert!(lines.contains(&format!("POINT_DATA {n}").as_str()));
-    let kinds: Vec<u8> = block(&lines, "SCALARS kind int 1", n)
-        .iter()
-        .map(|s| s.parse().unwrap())
-        .collect();
+    let kinds: Vec<u8> = block(&lines, "SCALARS kind int 1", n).iter().map(|s| s.parse().unwrap()).collect();
     assert_eq!(kinds, sys.particles.kind);
     let vel = block(&lines, "VECTORS velocity double", n);
     assert_eq!(vel[5], "0e0 2.5e0 0e0");
@@ -597,31 +490,19 @@ fn vtk_files_parse_back() {
     let cells = block(&lines, &format!("LINES {nb} {}", 3 * nb), nb);
     assert_eq!(cells[7], format!("2 {} {}", sys.bonds[7].i, sys.bonds[7].j));
     assert!(lines.contains(&format!("CELL_DATA {nb}").as_str()));
-    let ints = |name: &str| -> Vec<u8> {
-        block(&lines, &format!("SCALARS {name} int 1"), nb)
-            .iter()
-            .map(|s| s.parse().unwrap())
-            .collect()
-    };
+    let ints = |name: &str| -> Vec<u8> { block(&lines, &format!("SCALARS {name} int 1"), nb).iter().map(|s| s.parse().unwrap()).collect() };
     let state = ints("state");
     assert_eq!(&state[..4], &[1, 2, 3, 0]);
     assert_eq!(state.iter().filter(|&&s| s != 0).count(), 3);
     assert_eq!(&ints("contact_bond_intact")[..4], &[0, 1, 0, 1]);
     assert_eq!(&ints("parallel_bond_intact")[..4], &[1, 0, 0, 1]);
     let modes = ints("break_mode");
-    assert_eq!(
-        &modes[..4],
-        &[1, 0, 2, 0],
-        "last event of bond 2 was a shear break"
-    );
+    assert_eq!(&modes[..4], &[1, 0, 2, 0], "last event of bond 2 was a shear break");
     let pair = ints("pair");
     assert!(pair.iter().zip(&sys.bonds).all(|(p, b)| *p == b.pair));
     assert!(pair.iter().any(|&p| p != 0), "mixed pairs expected");
     // nothing beyond the last block
-    assert_eq!(
-        lines.len(),
-        lines.iter().rposition(|l| !l.is_empty()).unwrap() + 1
-    );
+    assert_eq!(lines.len(), lines.iter().rposition(|l| !l.is_empty()).unwrap() + 1);
 }
 
 /// ~88k particles, the size of the paper's 30 x 6 mm beam: timing of both pictures.
@@ -637,56 +518,31 @@ fn render_88k_particles_is_fast() {
     let view = View::fit(&sys);
     let dir = out_dir("88k");
     let t = Instant::now();
-    render::specimen_png_in_view(
-        &sys,
-        &view,
-        &dir.join("specimen.png"),
-        &format!("specimen, {n} particles"),
-    )
-    .unwrap();
+    render::specimen_png_in_view(&sys, &view, &dir.join("specimen.png"), &format!("specimen, {n} particles")).unwrap();
     let t_spec = t.elapsed().as_secs_f64();
     // a wavy crack from the bottom to 70 % of the height, slightly left of the loading roller
     let (x0, h) = (b[0] + 0.47 * (b[2] - b[0]), b[3] - b[1]);
-    let events = crack(
-        &mut sys,
-        |y| x0 + 0.04 * h * (y / (0.1 * h)).sin(),
-        b[1] + 0.7 * h,
-        b[1] + 0.4 * h,
-        0.5 * r,
-    );
+    let events = crack(&mut sys, |y| x0 + 0.04 * h * (y / (0.1 * h)).sin(), b[1] + 0.7 * h, b[1] + 0.4 * h, 0.5 * r);
     let t = Instant::now();
-    render::crack_png_in_view(
-        &sys,
-        &events,
-        &view,
-        &dir.join("crack.png"),
-        &format!("crack pattern, {} breaks", events.len()),
-    )
-    .unwrap();
+    render::crack_png_in_view(&sys, &events, &view, &dir.join("crack.png"), &format!("crack pattern, {} breaks", events.len())).unwrap();
     let t_crack = t.elapsed().as_secs_f64();
     let t = Instant::now();
     vtk::write_particles_vtk(&sys, &dir.join("particles.vtk")).unwrap();
     vtk::write_bonds_vtk(&sys, &events, &dir.join("bonds.vtk")).unwrap();
     let t_vtk = t.elapsed().as_secs_f64();
-    println!("88k render: {n} particles, {} bonds, {} events: specimen {t_spec:.3} s, crack {t_crack:.3} s, vtk (both) {t_vtk:.3} s", sys.bonds.len(), events.len());
+    println!(
+        "88k render: {n} particles, {} bonds, {} events: specimen {t_spec:.3} s, crack {t_crack:.3} s, vtk (both) {t_vtk:.3} s",
+        sys.bonds.len(),
+        events.len()
+    );
     let img = load(&dir.join("crack.png"));
     assert_eq!(img.width(), render::DEFAULT_WIDTH_PX);
     // a 4x enlarged crop around the crack, to look at
     let (cx, cy) = view.to_px(x0, b[1] + 0.35 * h);
-    let crop = image::imageops::crop_imm(
-        &img,
-        (cx as u32).saturating_sub(120),
-        (cy as u32).saturating_sub(220),
-        240,
-        440,
-    )
-    .to_image();
+    let crop = image::imageops::crop_imm(&img, (cx as u32).saturating_sub(120), (cy as u32).saturating_sub(220), 240, 440).to_image();
     image::imageops::resize(&crop, 960, 1760, image::imageops::FilterType::Nearest)
         .save(dir.join("crack_crop_x4.png"))
         .unwrap();
     assert!(count(&img, render::BREAK_PB_TENSILE) > 1000);
-    assert!(
-        t_spec < 3.0 && t_crack < 3.0,
-        "specimen {t_spec:.2} s, crack {t_crack:.2} s"
-    );
+    assert!(t_spec < 3.0 && t_crack < 3.0, "specimen {t_spec:.2} s, crack {t_crack:.2} s");
 }

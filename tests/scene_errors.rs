@@ -19,7 +19,10 @@ fn err_of(name: &str, text: &str) -> gpu_dem::scene::SceneError {
 
 #[test]
 fn unknown_key_names_line() {
-    let e = err_of("unknown.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (mean_radius_m: 24e-6, radious_ratio: 1.1),\n)\n");
+    let e = err_of(
+        "unknown.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (mean_radius_m: 24e-6, radious_ratio: 1.1),\n)\n",
+    );
     let s = e.to_string();
     assert!(s.contains("unknown.ron:4"), "{s}");
     assert!(s.contains("radious_ratio"), "{s}");
@@ -27,7 +30,10 @@ fn unknown_key_names_line() {
 
 #[test]
 fn negative_radius_names_file_line_and_field() {
-    let e = err_of("neg.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (\n        mean_radius_m: -24e-6,\n    ),\n)\n");
+    let e = err_of(
+        "neg.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (\n        mean_radius_m: -24e-6,\n    ),\n)\n",
+    );
     assert_eq!(e.line, Some(5), "{e}");
     assert_eq!(e.field.as_deref(), Some("specimen.mean_radius_m"));
     assert!(e.to_string().contains("neg.ron:5: field `specimen.mean_radius_m`"), "{e}");
@@ -35,10 +41,16 @@ fn negative_radius_names_file_line_and_field() {
 
 #[test]
 fn porosity_ratio_and_composition_ranges() {
-    let e = err_of("por.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (porosity: 1.2),\n)\n");
+    let e = err_of(
+        "por.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (porosity: 1.2),\n)\n",
+    );
     assert_eq!(e.field.as_deref(), Some("specimen.porosity"));
     assert_eq!(e.line, Some(4));
-    let e = err_of("ratio.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (radius_ratio: 0.9),\n)\n");
+    let e = err_of(
+        "ratio.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (radius_ratio: 0.9),\n)\n",
+    );
     assert_eq!(e.field.as_deref(), Some("specimen.radius_ratio"));
     assert!(e.message.contains(">= 1"), "{e}");
     let e = err_of("comp.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 90.0, wc_wt: 5.0),\n)\n");
@@ -55,7 +67,12 @@ fn missing_pair_in_material_table() {
     // drop the two lines of the Ni-WC entry
     let lines: Vec<&str> = m.lines().collect();
     let k = lines.iter().position(|l| l.contains("\"Ni-WC\"")).unwrap();
-    let m2: String = lines.iter().enumerate().filter(|(i, _)| *i != k && *i != k + 1).map(|(_, l)| format!("{l}\n")).collect();
+    let m2: String = lines
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != k && *i != k + 1)
+        .map(|(_, l)| format!("{l}\n"))
+        .collect();
     std::fs::write(dir.join("materials.ron"), &m2).unwrap();
     std::fs::write(dir.join("s.ron"), "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))").unwrap();
     let e = load_scene(dir.join("s.ron").to_str().unwrap(), &[], None).unwrap_err();
@@ -108,11 +125,23 @@ fn field_line_lookup() {
 
 #[test]
 fn bad_scene_writes_nothing() {
-    let p = tmp_scene("bad.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (porosity: -1.0),\n)\n");
+    let p = tmp_scene(
+        "bad.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (porosity: -1.0),\n)\n",
+    );
     let out = std::env::temp_dir().join(format!("gpu-dem-bad-out-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
-        .args(["specimen", "--scene", p.to_str().unwrap(), "--resolution", "coarse", "--quiet", "--out", out.to_str().unwrap()])
+        .args([
+            "specimen",
+            "--scene",
+            p.to_str().unwrap(),
+            "--resolution",
+            "coarse",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(!st.status.success());
@@ -120,7 +149,10 @@ fn bad_scene_writes_nothing() {
     assert!(err.contains("bad.ron:4") && err.contains("specimen.porosity"), "{err}");
     assert!(!out.exists(), "output written despite the error");
     // a bad flag too
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem")).args(["bending", "--resolution", "tiny"]).output().unwrap();
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .args(["bending", "--resolution", "tiny"])
+        .output()
+        .unwrap();
     assert!(!st.status.success());
     assert!(String::from_utf8_lossy(&st.stderr).contains("tiny"));
 }

@@ -216,7 +216,10 @@ fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Resu
         vec![1, 2, 3]
     };
     anyhow::ensure!(!seeds.is_empty(), "--seeds must be at least 1");
-    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+        .max(1);
     Ok(Resolved {
         base,
         settings: EvalSettings { resolution, seeds, threads },
@@ -279,7 +282,11 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
             fd_step: a.fd_step,
             ..OptOptions::default()
         },
-        hold_out: a.hold_out.as_deref().map(parse_list).unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect()),
+        hold_out: a
+            .hold_out
+            .as_deref()
+            .map(parse_list)
+            .unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect()),
         extra_free,
         std_fallback_rel: a.std_fallback,
         baseline: !a.no_baseline,
@@ -343,8 +350,17 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     let exclude: Vec<String> = if rep.found.is_some() && a.hold_out.is_none() {
         rep.fit_compositions.clone()
     } else {
-        let hold = a.hold_out.as_deref().map(parse_list).unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect());
-        measured.compositions().into_iter().filter(|(n, c)| !super::is_held_out(&hold, n, c)).map(|(n, _)| n).collect()
+        let hold = a
+            .hold_out
+            .as_deref()
+            .map(parse_list)
+            .unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect());
+        measured
+            .compositions()
+            .into_iter()
+            .filter(|(n, c)| !super::is_held_out(&hold, n, c))
+            .map(|(n, _)| n)
+            .collect()
     };
     let ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
     let mut v = super::validate(&ev, &ParamSet::new(materials), &measured, &exclude, &reference, a.std_fallback);

@@ -242,7 +242,9 @@ impl Evaluator {
             let mut gls = ls.clone();
             gls.materials = self.reference.clone();
             gls.table = self.reference.table().map_err(|(f, m)| format!("reference materials: `{f}`: {m}"))?;
-            specimen::build(&gls, shape_of(test), self.settings.resolution, seed).map(Arc::new).map_err(|e| e.to_string())
+            specimen::build(&gls, shape_of(test), self.settings.resolution, seed)
+                .map(Arc::new)
+                .map_err(|e| e.to_string())
         })
         .clone()
     }
@@ -259,8 +261,10 @@ impl Evaluator {
             let sp = self.specimen(ls, test, seed)?;
             let mut sys = sp.system.clone();
             apply_materials(&mut sys, ls);
-            let factory = |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> { Ok(Box::new(CpuSolver::with_threads(sys, Some(1)))) };
-            let out = job::run_on_specimen(ls, test, sys, sp.stats.clone(), &factory, true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name));
+            let factory =
+                |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> { Ok(Box::new(CpuSolver::with_threads(sys, Some(1)))) };
+            let out = job::run_on_specimen(ls, test, sys, sp.stats.clone(), &factory, true, 0.0)
+                .map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name));
             self.sims.fetch_add(1, Ordering::Relaxed);
             *self.sim_seconds.lock().unwrap() += t0.elapsed().as_secs_f64();
             let out = out?;
@@ -280,11 +284,17 @@ impl Evaluator {
     pub fn evaluate(&self, points: &[ParamSet], cases: &[Case]) -> Vec<Vec<CaseResult>> {
         use rayon::prelude::*;
         // scenes per (point, case)
-        let scenes: Vec<Vec<Result<LoadedScene, String>>> = points.iter().map(|ps| cases.iter().map(|c| self.scene_for(ps, &c.name, &c.composition)).collect()).collect();
+        let scenes: Vec<Vec<Result<LoadedScene, String>>> = points
+            .iter()
+            .map(|ps| cases.iter().map(|c| self.scene_for(ps, &c.name, &c.composition)).collect())
+            .collect();
         let mut jobs: Vec<(usize, usize, Test, u64)> = Vec::new();
         for (pi, _) in points.iter().enumerate() {
             for (ci, c) in cases.iter().enumerate() {
-                let tests: Vec<Test> = [Test::Bending, Test::Compression].into_iter().filter(|t| c.properties.iter().any(|p| test_of(*p) == *t)).collect();
+                let tests: Vec<Test> = [Test::Bending, Test::Compression]
+                    .into_iter()
+                    .filter(|t| c.properties.iter().any(|p| test_of(*p) == *t))
+                    .collect();
                 for t in tests {
                     for &s in &self.settings.seeds {
                         jobs.push((pi, ci, t, s));

@@ -162,7 +162,11 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
     // (parameter, properties that identify it)
     let strength = [Property::Trs, Property::Ucs];
     for (k, (name, desc)) in defs.iter().enumerate() {
-        let targets: Vec<Target> = rows.iter().filter(|r| step_of(&r.composition) == k).map(|r| Target::from_row(r, fallback)).collect();
+        let targets: Vec<Target> = rows
+            .iter()
+            .filter(|r| step_of(&r.composition) == k)
+            .map(|r| Target::from_row(r, fallback))
+            .collect();
         let props: Vec<Property> = targets.iter().map(|t| t.property).collect();
         let has = |ps: &[Property]| ps.iter().any(|p| props.contains(p));
         let mut free = Vec::new();
@@ -182,19 +186,47 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
         match k {
             0 => {
                 cand(cb(Co, Co), &[Property::Trs], "no TRS of CoX100 in the calibration data", &mut free, &mut held);
-                cand(Param::ParallelBondStrength, &[Property::Ucs], "no UCS of CoX100 in the calibration data", &mut free, &mut held);
-                cand(Param::ParticleModulus(Co), &[Property::E], "no E of CoX100 in the calibration data", &mut free, &mut held);
+                cand(
+                    Param::ParallelBondStrength,
+                    &[Property::Ucs],
+                    "no UCS of CoX100 in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
+                cand(
+                    Param::ParticleModulus(Co),
+                    &[Property::E],
+                    "no E of CoX100 in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
                 held.push(Held {
                     parameter: Param::ParallelBondModulus.name(),
                     reason: "not identified by R1's data: E, TRS and UCS of CoX100 fix a stiffness scale, a strength scale and the tensile/compressive strength ratio; how the stiffness splits between the particle contacts (E_c) and the parallel bonds (E_bar, about 9% of a bond's normal stiffness at Table 6 values) would need a fourth measurement (e.g. Poisson's ratio), so E_bar keeps its start value and the Co modulus carries E".into(),
                 });
             }
             1 => {
-                init_ties.push(Tie::new(Param::ParticleModulus(WC), &[Param::ParticleModulus(Co)], "start: paper value x the Co modulus ratio of R1"));
+                init_ties.push(Tie::new(
+                    Param::ParticleModulus(WC),
+                    &[Param::ParticleModulus(Co)],
+                    "start: paper value x the Co modulus ratio of R1",
+                ));
                 init_ties.push(Tie::new(cb(Co, WC), &[cb(Co, Co)], "start: paper value x the Co-Co strength ratio of R1"));
                 init_ties.push(Tie::new(cb(WC, WC), &[cb(Co, Co)], "start: paper value x the Co-Co strength ratio of R1"));
-                cand(cb(Co, WC), &strength, "no TRS or UCS of a CoX-WC composition in the calibration data", &mut free, &mut held);
-                cand(Param::ParticleModulus(WC), &[Property::E], "no E of a CoX-WC composition in the calibration data", &mut free, &mut held);
+                cand(
+                    cb(Co, WC),
+                    &strength,
+                    "no TRS or UCS of a CoX-WC composition in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
+                cand(
+                    Param::ParticleModulus(WC),
+                    &[Property::E],
+                    "no E of a CoX-WC composition in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
                 let t = Tie::new(
                     cb(WC, WC),
                     &[cb(Co, WC)],
@@ -207,11 +239,27 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                 ties.push(t);
             }
             2 => {
-                init_ties.push(Tie::new(Param::ParticleModulus(Ni), &[Param::ParticleModulus(Co)], "paper value x the Co modulus ratio of R1"));
+                init_ties.push(Tie::new(
+                    Param::ParticleModulus(Ni),
+                    &[Param::ParticleModulus(Co)],
+                    "paper value x the Co modulus ratio of R1",
+                ));
                 init_ties.push(Tie::new(cb(Co, Ni), &[cb(Co, Co)], "paper value x the Co-Co strength ratio of R1"));
                 init_ties.push(Tie::new(cb(Ni, Ni), &[cb(Co, Co)], "paper value x the Co-Co strength ratio of R1"));
-                cand(cb(Co, Ni), &strength, "no TRS or UCS of a CoX-Ni composition in the calibration data", &mut free, &mut held);
-                cand(Param::ParticleModulus(Ni), &[Property::E], "no E of a CoX-Ni composition in the calibration data", &mut free, &mut held);
+                cand(
+                    cb(Co, Ni),
+                    &strength,
+                    "no TRS or UCS of a CoX-Ni composition in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
+                cand(
+                    Param::ParticleModulus(Ni),
+                    &[Property::E],
+                    "no E of a CoX-Ni composition in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
                 let t = Tie::new(
                     cb(Ni, Ni),
                     &[cb(Co, Ni)],
@@ -379,12 +427,19 @@ fn residuals(targets: &[Target], results: &[CaseResult]) -> Option<Vec<f64>> {
     if results.iter().any(|r| r.error.is_some()) {
         return None;
     }
-    targets.iter().map(|t| lookup(results, &t.composition, t.property).map(|s| (s.mean - t.mean) / t.sigma)).collect()
+    targets
+        .iter()
+        .map(|t| lookup(results, &t.composition, t.property).map(|s| (s.mean - t.mean) / t.sigma))
+        .collect()
 }
 
 /// The parameters a plan touches, in a stable order (for the before/after table).
 fn all_params() -> Vec<Param> {
-    let mut v = vec![Param::ParticleModulus(Kind::Co), Param::ParticleModulus(Kind::WC), Param::ParticleModulus(Kind::Ni)];
+    let mut v = vec![
+        Param::ParticleModulus(Kind::Co),
+        Param::ParticleModulus(Kind::WC),
+        Param::ParticleModulus(Kind::Ni),
+    ];
     for i in 0..6 {
         v.push(Param::ContactBondStrength(i));
     }
@@ -426,11 +481,21 @@ pub fn compare(t: &Target, sim: Option<&eval::PropStats>, start: Option<f64>, re
 
 /// The reference (published) simulated value of a composition and property.
 pub fn reference_value(refs: &[SimulatedRow], c: &Composition, p: Property) -> Option<f64> {
-    refs.iter().find(|r| r.property == p && same_composition(&r.composition, c)).map(|r| r.simulated)
+    refs.iter()
+        .find(|r| r.property == p && same_composition(&r.composition, c))
+        .map(|r| r.simulated)
 }
 
 /// Fits the free parameters of one step; returns the best point and the optimiser's result.
-fn fit_step(ev: &Evaluator, cur: &ParamSet, start: &ParamSet, free: &[Param], ties: &[Tie], targets: &[Target], cfg: &CalibrationConfig) -> (ParamSet, OptResult) {
+fn fit_step(
+    ev: &Evaluator,
+    cur: &ParamSet,
+    start: &ParamSet,
+    free: &[Param],
+    ties: &[Tie],
+    targets: &[Target],
+    cfg: &CalibrationConfig,
+) -> (ParamSet, OptResult) {
     let cases = cases_for(targets);
     let v0: Vec<f64> = free.iter().map(|p| cur.get(p)).collect();
     let point = |x: &[f64]| -> ParamSet {
@@ -476,11 +541,19 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
     let t0 = std::time::Instant::now();
     let mut notes = Vec::new();
     for h in &cfg.hold_out {
-        if !measured.rows.iter().any(|r| is_held_out(std::slice::from_ref(h), &r.composition_name, &r.composition)) {
+        if !measured
+            .rows
+            .iter()
+            .any(|r| is_held_out(std::slice::from_ref(h), &r.composition_name, &r.composition))
+        {
             notes.push(format!("hold-out `{h}` matches no composition of {}", measured.file));
         }
     }
-    let rows: Vec<&MeasuredRow> = measured.rows.iter().filter(|r| !is_held_out(&cfg.hold_out, &r.composition_name, &r.composition)).collect();
+    let rows: Vec<&MeasuredRow> = measured
+        .rows
+        .iter()
+        .filter(|r| !is_held_out(&cfg.hold_out, &r.composition_name, &r.composition))
+        .collect();
     anyhow::ensure!(
         !rows.is_empty(),
         "{}: every row is held out (hold-out: {}), nothing to calibrate on",
@@ -537,7 +610,12 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             })?,
             None => steps.iter().rposition(|s| !s.targets.is_empty()).unwrap_or(0),
         };
-        anyhow::ensure!(!steps[idx].targets.is_empty(), "--free {}: step {} has no calibration data", p.name(), steps[idx].name);
+        anyhow::ensure!(
+            !steps[idx].targets.is_empty(),
+            "--free {}: step {} has no calibration data",
+            p.name(),
+            steps[idx].name
+        );
         steps[idx].free.push(p.clone());
     }
     // validate the scene parameters once
@@ -581,7 +659,12 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             trace: Vec::new(),
         };
         if cfg.progress {
-            eprintln!("step {}: {} targets, free: {}", s.name, s.targets.len(), s.free.iter().map(|p| p.name()).collect::<Vec<_>>().join(", "));
+            eprintln!(
+                "step {}: {} targets, free: {}",
+                s.name,
+                s.targets.len(),
+                s.free.iter().map(|p| p.name()).collect::<Vec<_>>().join(", ")
+            );
         }
         if s.targets.is_empty() {
             out.note = format!(
@@ -683,7 +766,8 @@ pub fn scene_value(scene: &crate::scene::Scene, path: &str) -> anyhow::Result<f6
     for seg in path.split('.') {
         cur = cur.get(seg).ok_or_else(|| anyhow::anyhow!("free parameter `{path}`: no scene field `{seg}`"))?;
     }
-    cur.as_f64().ok_or_else(|| anyhow::anyhow!("free parameter `{path}` is not a number in the scene"))
+    cur.as_f64()
+        .ok_or_else(|| anyhow::anyhow!("free parameter `{path}` is not a number in the scene"))
 }
 
 /// A validation (or any prediction of measured rows).
@@ -702,10 +786,18 @@ pub struct Validation {
 /// Predicts every row of `measured` whose composition is not in `exclude` (the fitted ones).
 pub fn validate(ev: &Evaluator, ps: &ParamSet, measured: &MeasuredSet, exclude: &[String], reference: &[SimulatedRow], fallback: f64) -> Validation {
     let t0 = std::time::Instant::now();
-    let rows: Vec<&MeasuredRow> = measured.rows.iter().filter(|r| !is_held_out(exclude, &r.composition_name, &r.composition)).collect();
+    let rows: Vec<&MeasuredRow> = measured
+        .rows
+        .iter()
+        .filter(|r| !is_held_out(exclude, &r.composition_name, &r.composition))
+        .collect();
     let targets: Vec<Target> = rows.iter().map(|r| Target::from_row(r, fallback)).collect();
     let cases = cases_for(&targets);
-    let res = if cases.is_empty() { Vec::new() } else { ev.evaluate(std::slice::from_ref(ps), &cases).remove(0) };
+    let res = if cases.is_empty() {
+        Vec::new()
+    } else {
+        ev.evaluate(std::slice::from_ref(ps), &cases).remove(0)
+    };
     let mut notes = Vec::new();
     for r in &res {
         if let Some(e) = &r.error {
@@ -717,7 +809,15 @@ pub fn validate(ev: &Evaluator, ps: &ParamSet, measured: &MeasuredSet, exclude: 
     }
     let rows = targets
         .iter()
-        .map(|t| compare(t, lookup(&res, &t.composition, t.property), None, reference_value(reference, &t.composition, t.property), "validation"))
+        .map(|t| {
+            compare(
+                t,
+                lookup(&res, &t.composition, t.property),
+                None,
+                reference_value(reference, &t.composition, t.property),
+                "validation",
+            )
+        })
         .collect();
     Validation {
         measured_file: measured.file.clone(),

@@ -351,13 +351,20 @@ pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> Op
         } else if refl.2 < simplex[n - 1].2 {
             simplex[n] = refl;
         } else {
-            let con = if refl.2 < worst.2 { ev(along(-0.5), "contract") } else { ev(along(0.5), "contract") };
+            let con = if refl.2 < worst.2 {
+                ev(along(-0.5), "contract")
+            } else {
+                ev(along(0.5), "contract")
+            };
             if con.2 < worst.2.min(refl.2) {
                 simplex[n] = con;
             } else {
                 // shrink towards the best, as one batch
                 let best = simplex[0].0.clone();
-                let pts: Vec<Vec<f64>> = simplex[1..].iter().map(|s| s.0.iter().zip(&best).map(|(a, b)| b + 0.5 * (a - b)).collect()).collect();
+                let pts: Vec<Vec<f64>> = simplex[1..]
+                    .iter()
+                    .map(|s| s.0.iter().zip(&best).map(|(a, b)| b + 0.5 * (a - b)).collect())
+                    .collect();
                 let rs = rec.eval(pts.clone(), "shrink");
                 for (k, (p, r)) in pts.into_iter().zip(rs).enumerate() {
                     let o = objective(&r);

@@ -107,7 +107,10 @@ pub struct ParamSet {
 
 impl ParamSet {
     pub fn new(materials: Materials) -> ParamSet {
-        ParamSet { materials, overrides: Vec::new() }
+        ParamSet {
+            materials,
+            overrides: Vec::new(),
+        }
     }
 
     /// The overrides as `path=value` strings.
@@ -121,7 +124,10 @@ impl ParamSet {
         let co_co = || pair_key(m, 0).and_then(|k| m.pairs.get(&k));
         match p {
             Param::ParticleModulus(k) => m.particles.get(k.name()).map(|x| x.modulus_pa).unwrap_or(f64::NAN),
-            Param::ContactBondStrength(i) => pair_key(m, *i).and_then(|k| m.pairs.get(&k)).map(|x| x.contact_bond_normal_strength_pa).unwrap_or(f64::NAN),
+            Param::ContactBondStrength(i) => pair_key(m, *i)
+                .and_then(|k| m.pairs.get(&k))
+                .map(|x| x.contact_bond_normal_strength_pa)
+                .unwrap_or(f64::NAN),
             Param::ParallelBondModulus => co_co().map(|x| x.parallel_bond_modulus_pa).unwrap_or(f64::NAN),
             Param::ParallelBondStrength => co_co().map(|x| x.parallel_bond_normal_strength_pa).unwrap_or(f64::NAN),
             Param::Scene(path) => self.overrides.iter().find(|(q, _)| q == path).map(|(_, v)| *v).unwrap_or(f64::NAN),

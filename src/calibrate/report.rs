@@ -28,7 +28,10 @@ pub fn materials_ron(m: &Materials, header: &[String]) -> anyhow::Result<String>
 /// Paths of the files beside a materials file `X.ron`: `X.report.json`, `X.report.md`,
 /// `X-strength.png`, `X-modulus.png`.
 pub fn sidecar(materials: &Path, suffix: &str) -> PathBuf {
-    let stem = materials.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "materials".into());
+    let stem = materials
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "materials".into());
     materials.with_file_name(format!("{stem}{suffix}"))
 }
 
@@ -92,7 +95,10 @@ fn comparison_table(rows: &[Comparison], with_start: bool) -> String {
 
 fn scatter_pngs(rows: &[Comparison], base: &Path, title: &str) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
-    for (suffix, props, unit) in [("-strength.png", vec![Property::Trs, Property::Ucs], "MPa"), ("-modulus.png", vec![Property::E], "GPa")] {
+    for (suffix, props, unit) in [
+        ("-strength.png", vec![Property::Trs, Property::Ucs], "MPa"),
+        ("-modulus.png", vec![Property::E], "GPa"),
+    ] {
         let pts: Vec<ScatterPoint> = rows
             .iter()
             .filter(|r| props.contains(&r.property))
@@ -165,14 +171,25 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
     s += &comparison_table(&c.targets, true);
     s += "\n## Parameters\n\n| parameter | before | after | after/before | status |\n|---|---|---|---|---|\n";
     for p in &c.parameters {
-        s += &format!("| {} | {} | {} | {} | {} |\n", p.parameter, sci(p.before), sci(p.after), f(p.ratio, 3), p.status);
+        s += &format!(
+            "| {} | {} | {} | {} | {} |\n",
+            p.parameter,
+            sci(p.before),
+            sci(p.after),
+            f(p.ratio, 3),
+            p.status
+        );
     }
     s += "\n## Steps\n\n";
     for st in &c.steps {
         s += &format!("### {}: {}\n\n", st.name, st.description);
         s += &format!(
             "- compositions: {}; targets: {}\n",
-            if st.compositions.is_empty() { "none".into() } else { st.compositions.join(", ") },
+            if st.compositions.is_empty() {
+                "none".into()
+            } else {
+                st.compositions.join(", ")
+            },
             st.targets
         );
         s += &format!("- free: {}\n", if st.free.is_empty() { "none".into() } else { st.free.join(", ") });
@@ -235,7 +252,10 @@ pub fn write_calibration(c: &Calibration, materials_path: &Path) -> anyhow::Resu
 pub fn validation_markdown(v: &Validation) -> String {
     let mut s = "# Validation\n\n".to_string();
     s += &format!("- materials `{}`; measured data `{}`\n", v.materials_file, v.measured_file);
-    s += &format!("- excluded (used for fitting): {}\n", if v.excluded.is_empty() { "none".into() } else { v.excluded.join(", ") });
+    s += &format!(
+        "- excluded (used for fitting): {}\n",
+        if v.excluded.is_empty() { "none".into() } else { v.excluded.join(", ") }
+    );
     s += &format!(
         "- resolution {}, seeds {:?}; {} simulations, {:.0} s wall\n",
         v.settings.resolution.name(),

@@ -48,12 +48,28 @@ pub fn add_rollers(sys: &mut System, span: f64, roller_r: f64, friction: f64) ->
         }
         best
     };
-    let mk = |name: &str, cx: f64, cy: f64| Wall { name: name.into(), shape: WallShape::Circle { cx, cy, radius: roller_r }, vx: 0.0, vy: 0.0, friction };
+    let mk = |name: &str, cx: f64, cy: f64| Wall {
+        name: name.into(),
+        shape: WallShape::Circle { cx, cy, radius: roller_r },
+        vx: 0.0,
+        vy: 0.0,
+        friction,
+    };
     let top = touch(mid, false);
     let left = touch(mid - 0.5 * span, true);
     let right = touch(mid + 0.5 * span, true);
-    sys.walls = vec![mk("loading roller", mid, top), mk("left support", mid - 0.5 * span, left), mk("right support", mid + 0.5 * span, right)];
-    BendingGeometry { span_m: span, height_m: b[3] - b[1], thickness_m: crate::physics::THICKNESS_M, roller_radius_m: roller_r, mid_x_m: mid }
+    sys.walls = vec![
+        mk("loading roller", mid, top),
+        mk("left support", mid - 0.5 * span, left),
+        mk("right support", mid + 0.5 * span, right),
+    ];
+    BendingGeometry {
+        span_m: span,
+        height_m: b[3] - b[1],
+        thickness_m: crate::physics::THICKNESS_M,
+        roller_radius_m: roller_r,
+        mid_x_m: mid,
+    }
 }
 
 /// Deflection probe: bottom-fibre particles at mid-span and above the supports.
@@ -70,12 +86,21 @@ impl BendingProbe {
         let b = sys.bounds();
         let rmean = p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
         let band = 2.5 * rmean;
-        let pick = |xc: f64| -> Vec<usize> { (0..p.len()).filter(|&i| (p.x[i] - xc).abs() < band && p.y[i] - p.radius[i] < b[1] + 1.5 * rmean).collect() };
+        let pick = |xc: f64| -> Vec<usize> {
+            (0..p.len())
+                .filter(|&i| (p.x[i] - xc).abs() < band && p.y[i] - p.radius[i] < b[1] + 1.5 * rmean)
+                .collect()
+        };
         let mid = pick(g.mid_x_m);
         let mut supports = pick(g.mid_x_m - 0.5 * g.span_m);
         supports.extend(pick(g.mid_x_m + 0.5 * g.span_m));
         let mean = |v: &[usize]| v.iter().map(|&i| p.y[i]).sum::<f64>() / v.len().max(1) as f64;
-        BendingProbe { y0_mid: mean(&mid), y0_sup: mean(&supports), mid, supports }
+        BendingProbe {
+            y0_mid: mean(&mid),
+            y0_sup: mean(&supports),
+            mid,
+            supports,
+        }
     }
 }
 
@@ -120,7 +145,9 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) 
             "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between 10% and 50% of the peak force (no linear part before the first break was resolved)".to_string(),
         ),
     };
-    let e = fit.map(|f| measure::bending_modulus_pa(f.slope, g.span_m, g.thickness_m, g.height_m) / 1e9).unwrap_or(f64::NAN);
+    let e = fit
+        .map(|f| measure::bending_modulus_pa(f.slope, g.span_m, g.thickness_m, g.height_m) / 1e9)
+        .unwrap_or(f64::NAN);
     BendingResult {
         trs_mpa: measure::trs_pa(pk.force_n, g.span_m, g.thickness_m, g.height_m) / 1e6,
         e_gpa: measure::apparent_modulus_gpa(e, compliance_per_gpa),
@@ -129,12 +156,22 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) 
         travel_at_peak_m: pk.travel_m,
         slope_fit: fit,
         e_definition,
-        deflection_definition: "mid-span bottom-fibre deflection relative to the bottom fibre above the supports (mean of particles within 2.5 mean radii)".into(),
+        deflection_definition: "mid-span bottom-fibre deflection relative to the bottom fibre above the supports (mean of particles within 2.5 mean radii)"
+            .into(),
     }
 }
 
 /// Runs the bending test on a solver whose system already has the rollers.
-pub fn run(solver: &mut dyn Solver, g: &BendingGeometry, speed_m_s: f64, sample_every: u64, stop_fraction: f64, max_travel_m: f64, quiet: bool, label: &str) -> Result<LoadingRun, SolverError> {
+pub fn run(
+    solver: &mut dyn Solver,
+    g: &BendingGeometry,
+    speed_m_s: f64,
+    sample_every: u64,
+    stop_fraction: f64,
+    max_travel_m: f64,
+    quiet: bool,
+    label: &str,
+) -> Result<LoadingRun, SolverError> {
     let mut probe = BendingProbe::new(solver.system(), g);
     let lp = LoadingParams {
         driven_wall: LOAD_ROLLER,

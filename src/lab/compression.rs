@@ -22,9 +22,24 @@ pub struct CompressionGeometry {
 /// Adds the two platens touching the specimen's top and bottom.
 pub fn add_platens(sys: &mut System, friction: f64) -> CompressionGeometry {
     let b = sys.bounds();
-    let mk = |name: &str, py: f64, ny: f64| Wall { name: name.into(), shape: WallShape::Line { px: 0.5 * (b[0] + b[2]), py, nx: 0.0, ny }, vx: 0.0, vy: 0.0, friction };
+    let mk = |name: &str, py: f64, ny: f64| Wall {
+        name: name.into(),
+        shape: WallShape::Line {
+            px: 0.5 * (b[0] + b[2]),
+            py,
+            nx: 0.0,
+            ny,
+        },
+        vx: 0.0,
+        vy: 0.0,
+        friction,
+    };
     sys.walls = vec![mk("top platen", b[3], -1.0), mk("bottom platen", b[1], 1.0)];
-    CompressionGeometry { width_m: b[2] - b[0], height_m: b[3] - b[1], thickness_m: crate::physics::THICKNESS_M }
+    CompressionGeometry {
+        width_m: b[2] - b[0],
+        height_m: b[3] - b[1],
+        thickness_m: crate::physics::THICKNESS_M,
+    }
 }
 
 /// Strain-gauge probe: the distance between the mean heights of the particles in a top band and
@@ -46,7 +61,12 @@ impl GaugeProbe {
         let rmean = p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
         let top: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] > b[3] - 7.0 * rmean && p.y[i] < b[3] - 3.0 * rmean).collect();
         let bottom: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] < b[1] + 7.0 * rmean && p.y[i] > b[1] + 3.0 * rmean).collect();
-        let mut gp = GaugeProbe { top, bottom, gauge0: 0.0, height: g.height_m };
+        let mut gp = GaugeProbe {
+            top,
+            bottom,
+            gauge0: 0.0,
+            height: g.height_m,
+        };
         gp.gauge0 = gp.gauge(sys);
         gp
     }
@@ -91,7 +111,16 @@ pub fn evaluate(run: &LoadingRun, g: &CompressionGeometry, compliance_per_gpa: f
     }
 }
 
-pub fn run(solver: &mut dyn Solver, g: &CompressionGeometry, speed_m_s: f64, sample_every: u64, stop_fraction: f64, max_travel_m: f64, quiet: bool, label: &str) -> Result<LoadingRun, SolverError> {
+pub fn run(
+    solver: &mut dyn Solver,
+    g: &CompressionGeometry,
+    speed_m_s: f64,
+    sample_every: u64,
+    stop_fraction: f64,
+    max_travel_m: f64,
+    quiet: bool,
+    label: &str,
+) -> Result<LoadingRun, SolverError> {
     let lp = LoadingParams {
         driven_wall: TOP_PLATEN,
         velocity: [0.0, -speed_m_s],

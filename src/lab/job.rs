@@ -99,7 +99,15 @@ pub fn run_job(ls: &LoadedScene, test: Test, resolution: Resolution, seed: u64, 
 }
 
 /// Runs a test on an already built specimen (calibration reuses specimens).
-pub fn run_on_specimen(ls: &LoadedScene, test: Test, mut sys: crate::state::System, stats: SpecimenStats, factory: &SolverFactory, quiet: bool, genesis_seconds: f64) -> Result<JobOutput, JobError> {
+pub fn run_on_specimen(
+    ls: &LoadedScene,
+    test: Test,
+    mut sys: crate::state::System,
+    stats: SpecimenStats,
+    factory: &SolverFactory,
+    quiet: bool,
+    genesis_seconds: f64,
+) -> Result<JobOutput, JobError> {
     let s = &ls.scene;
     let compliance = s.extensions.machine_compliance_per_gpa;
     match test {
@@ -108,18 +116,52 @@ pub fn run_on_specimen(ls: &LoadedScene, test: Test, mut sys: crate::state::Syst
             prepare_time_step(ls, &mut sys);
             let dt = sys.settings.dt_s;
             let mut solver = factory(sys)?;
-            let run = bending::run(solver.as_mut(), &g, s.bending.speed_m_s, s.bending.sample_every, s.bending.stop_force_fraction, s.bending.max_deflection_m, quiet, &format!("bending {}", s.name))?;
+            let run = bending::run(
+                solver.as_mut(),
+                &g,
+                s.bending.speed_m_s,
+                s.bending.sample_every,
+                s.bending.stop_force_fraction,
+                s.bending.max_deflection_m,
+                quiet,
+                &format!("bending {}", s.name),
+            )?;
             let m = bending::evaluate(&run, &g, compliance);
-            Ok(JobOutput { test, measured: Measured::Bending(m), run, specimen: stats, backend_name: solver.backend_name(), dt_s: dt, genesis_seconds })
+            Ok(JobOutput {
+                test,
+                measured: Measured::Bending(m),
+                run,
+                specimen: stats,
+                backend_name: solver.backend_name(),
+                dt_s: dt,
+                genesis_seconds,
+            })
         }
         Test::Compression => {
             let g = compression::add_platens(&mut sys, s.compression.platen_friction);
             prepare_time_step(ls, &mut sys);
             let dt = sys.settings.dt_s;
             let mut solver = factory(sys)?;
-            let run = compression::run(solver.as_mut(), &g, s.compression.speed_m_s, s.compression.sample_every, s.compression.stop_force_fraction, s.compression.max_strain * g.height_m, quiet, &format!("compression {}", s.name))?;
+            let run = compression::run(
+                solver.as_mut(),
+                &g,
+                s.compression.speed_m_s,
+                s.compression.sample_every,
+                s.compression.stop_force_fraction,
+                s.compression.max_strain * g.height_m,
+                quiet,
+                &format!("compression {}", s.name),
+            )?;
             let m = compression::evaluate(&run, &g, compliance);
-            Ok(JobOutput { test, measured: Measured::Compression(m), run, specimen: stats, backend_name: solver.backend_name(), dt_s: dt, genesis_seconds })
+            Ok(JobOutput {
+                test,
+                measured: Measured::Compression(m),
+                run,
+                specimen: stats,
+                backend_name: solver.backend_name(),
+                dt_s: dt,
+                genesis_seconds,
+            })
         }
     }
 }

@@ -29,7 +29,10 @@ pub struct LineFit {
 /// Fits y = a x + b over the pre-peak samples whose y lies between `lo` and `hi` times the peak.
 pub fn fit_pre_peak(xs: &[f64], ys: &[f64], peak_index: usize, lo: f64, hi: f64) -> Option<LineFit> {
     let peak = ys[peak_index];
-    let pts: Vec<(f64, f64)> = (0..=peak_index).filter(|&k| ys[k] >= lo * peak && ys[k] <= hi * peak).map(|k| (xs[k], ys[k])).collect();
+    let pts: Vec<(f64, f64)> = (0..=peak_index)
+        .filter(|&k| ys[k] >= lo * peak && ys[k] <= hi * peak)
+        .map(|k| (xs[k], ys[k]))
+        .collect();
     if pts.len() < 3 {
         return None;
     }
@@ -41,7 +44,15 @@ pub fn fit_pre_peak(xs: &[f64], ys: &[f64], peak_index: usize, lo: f64, hi: f64)
         return None;
     }
     let slope = sxy / sxx;
-    Some(LineFit { slope, intercept: my - slope * mx, from_fraction: lo, to_fraction: hi, points: pts.len(), x_from: pts[0].0, x_to: pts[pts.len() - 1].0 })
+    Some(LineFit {
+        slope,
+        intercept: my - slope * mx,
+        from_fraction: lo,
+        to_fraction: hi,
+        points: pts.len(),
+        x_from: pts[0].0,
+        x_to: pts[pts.len() - 1].0,
+    })
 }
 
 /// Secant modulus at a fraction of the peak on the rising branch: y/x at the first sample where

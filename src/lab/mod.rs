@@ -91,11 +91,24 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
     // linear ramp: v(t) = v t / T, travel during the ramp = v T / 2 = ramp_travel
     let t_start = solver.system_time();
     let ramp_time = if speed > 0.0 { 2.0 * lp.ramp_travel_m / speed } else { 0.0 };
-    let ramp = |t: f64| -> f64 { if ramp_time > 0.0 { ((t - t_start) / ramp_time).clamp(0.0, 1.0) } else { 1.0 } };
+    let ramp = |t: f64| -> f64 {
+        if ramp_time > 0.0 {
+            ((t - t_start) / ramp_time).clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    };
     let dt_guess = solver.system().settings.dt_s;
     let f0 = ramp(t_start + 0.5 * dt_guess * lp.sample_every as f64);
     solver.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * f0, lp.velocity[1] * f0]);
-    let mut curve = vec![Sample { step: solver.steps(), time_s: 0.0, travel_m: 0.0, displacement_m: 0.0, force_n: 0.0, broken: 0 }];
+    let mut curve = vec![Sample {
+        step: solver.steps(),
+        time_s: 0.0,
+        travel_m: 0.0,
+        displacement_m: 0.0,
+        force_n: 0.0,
+        broken: 0,
+    }];
     let mut events: Vec<BreakEvent> = Vec::new();
     let mut peak_index = 0usize;
     let mut peak_system = solver.system().clone();
@@ -125,10 +138,21 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
         if fr < 1.0 || k_prev_ramp(&curve) {
             solver.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * fr, lp.velocity[1] * fr]);
         }
-        curve.push(Sample { step: solver.steps(), time_s: sys_time, travel_m: travel, displacement_m: disp, force_n: f, broken: events.len() });
+        curve.push(Sample {
+            step: solver.steps(),
+            time_s: sys_time,
+            travel_m: travel,
+            displacement_m: disp,
+            force_n: f,
+            broken: events.len(),
+        });
         let k = curve.len() - 1;
         if !f.is_finite() {
-            return Err(SolverError::BlowUp { step: solver.steps(), what: "the wall force is not finite".into(), cause: "time step too large or overlap too large".into() });
+            return Err(SolverError::BlowUp {
+                step: solver.steps(),
+                what: "the wall force is not finite".into(),
+                cause: "time step too large or overlap too large".into(),
+            });
         }
         if f > curve[peak_index].force_n {
             peak_index = k;
@@ -147,8 +171,12 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
             if vmax > lp.max_particle_speed_m_s {
                 return Err(SolverError::BlowUp {
                     step: sys.step,
-                    what: format!("a particle moves at {vmax:.3e} m/s (limit {:.3e}), particles are flying off", lp.max_particle_speed_m_s),
-                    cause: "time step too large for the stiffest contact (check solver.dt_safety, solver.density_scaling) or an initial overlap too large".into(),
+                    what: format!(
+                        "a particle moves at {vmax:.3e} m/s (limit {:.3e}), particles are flying off",
+                        lp.max_particle_speed_m_s
+                    ),
+                    cause: "time step too large for the stiffest contact (check solver.dt_safety, solver.density_scaling) or an initial overlap too large"
+                        .into(),
                 });
             }
         }
@@ -170,5 +198,15 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
     if peak_system.step < curve[peak_index].step && pending_snapshot {
         peak_system = end_system.clone();
     }
-    Ok(LoadingRun { curve, events, peak_index, peak_system, end_system, stop, initial_bounds, steps: solver.steps() - step0, wall_seconds: t0.elapsed().as_secs_f64() })
+    Ok(LoadingRun {
+        curve,
+        events,
+        peak_index,
+        peak_system,
+        end_system,
+        stop,
+        initial_bounds,
+        steps: solver.steps() - step0,
+        wall_seconds: t0.elapsed().as_secs_f64(),
+    })
 }

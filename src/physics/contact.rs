@@ -34,14 +34,7 @@ pub fn linear_normal_force(kn: f64, overlap_m: f64, bonded: bool) -> f64 {
 /// it slipped. The shear force is stored as a scalar along the current tangent, so it turns
 /// with the contact normal.
 #[inline]
-pub fn shear_force_coulomb(
-    fs_old_n: f64,
-    ks: f64,
-    dus_m: f64,
-    mu: f64,
-    fn_n: f64,
-    bonded: bool,
-) -> (f64, bool) {
+pub fn shear_force_coulomb(fs_old_n: f64, ks: f64, dus_m: f64, mu: f64, fn_n: f64, bonded: bool) -> (f64, bool) {
     let fs = fs_old_n - ks * dus_m;
     if bonded {
         return (fs, false);

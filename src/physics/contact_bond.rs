@@ -20,12 +20,7 @@ pub fn strength_force(strength_pa: f64, r_a_m: f64, r_b_m: f64) -> f64 {
 /// Checks an intact contact bond with current forces (Fn positive in compression). Tension is
 /// checked first: a bond loaded past both strengths breaks in tension.
 #[inline]
-pub fn contact_bond_check(
-    fn_n: f64,
-    fs_n: f64,
-    normal_strength_n: f64,
-    shear_strength_n: f64,
-) -> Option<BreakMode> {
+pub fn contact_bond_check(fn_n: f64, fs_n: f64, normal_strength_n: f64, shear_strength_n: f64) -> Option<BreakMode> {
     if -fn_n >= normal_strength_n {
         Some(BreakMode::Tensile)
     } else if fs_n.abs() >= shear_strength_n {

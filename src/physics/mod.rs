@@ -49,16 +49,7 @@ pub struct PairKinematics {
 /// a material point at offset r from a disk centre is `v + w x r`, with `w x r = w (-r_y, r_x)`.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-pub fn pair_kinematics(
-    dx: f64,
-    dy: f64,
-    r_i: f64,
-    r_j: f64,
-    dvx: f64,
-    dvy: f64,
-    w_i: f64,
-    w_j: f64,
-) -> PairKinematics {
+pub fn pair_kinematics(dx: f64, dy: f64, r_i: f64, r_j: f64, dvx: f64, dvy: f64, w_i: f64, w_j: f64) -> PairKinematics {
     let dist = (dx * dx + dy * dy).sqrt();
     let inv = 1.0 / dist;
     let nx = dx * inv;

@@ -27,13 +27,7 @@ pub struct ParallelBondGeometry {
 
 /// Parallel-bond geometry from the two radii, `lambda`, `E_bar` and `kappa_bar`.
 #[inline]
-pub fn parallel_bond_geometry(
-    r_a_m: f64,
-    r_b_m: f64,
-    lambda: f64,
-    modulus_pa: f64,
-    kappa_bar: f64,
-) -> ParallelBondGeometry {
+pub fn parallel_bond_geometry(r_a_m: f64, r_b_m: f64, lambda: f64, modulus_pa: f64, kappa_bar: f64) -> ParallelBondGeometry {
     let r = lambda * r_a_m.min(r_b_m);
     let area = 2.0 * r * THICKNESS_M;
     let inertia = 2.0 / 3.0 * r * r * r * THICKNESS_M;
@@ -75,20 +69,12 @@ pub fn parallel_bond_increment(
 /// `tau_max = |Fs| / A`.
 #[inline]
 pub fn parallel_bond_stresses(g: &ParallelBondGeometry, fn_n: f64, fs_n: f64, m_nm: f64) -> (f64, f64) {
-    (
-        -fn_n / g.area_m2 + m_nm.abs() * g.radius_m / g.inertia_m4,
-        fs_n.abs() / g.area_m2,
-    )
+    (-fn_n / g.area_m2 + m_nm.abs() * g.radius_m / g.inertia_m4, fs_n.abs() / g.area_m2)
 }
 
 /// Break check: tension first, then shear.
 #[inline]
-pub fn parallel_bond_check(
-    sigma_max_pa: f64,
-    tau_max_pa: f64,
-    normal_strength_pa: f64,
-    shear_strength_pa: f64,
-) -> Option<BreakMode> {
+pub fn parallel_bond_check(sigma_max_pa: f64, tau_max_pa: f64, normal_strength_pa: f64, shear_strength_pa: f64) -> Option<BreakMode> {
     if sigma_max_pa >= normal_strength_pa {
         Some(BreakMode::Tensile)
     } else if tau_max_pa >= shear_strength_pa {

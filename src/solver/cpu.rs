@@ -303,7 +303,11 @@ impl CpuSolver {
             while oi < old.len() && (old[oi].i, old[oi].j) < (i, j) {
                 oi += 1;
             }
-            let fs = if oi < old.len() && old[oi].i == i && old[oi].j == j { old[oi].fs } else { 0.0 };
+            let fs = if oi < old.len() && old[oi].i == i && old[oi].j == j {
+                old[oi].fs
+            } else {
+                0.0
+            };
             new.push(Contact { i, j, fs });
         }
         debug_assert!(new.windows(2).all(|w| (w[0].i, w[0].j) < (w[1].i, w[1].j)));
@@ -435,7 +439,20 @@ impl CpuSolver {
             for wc in self.wall_contacts[w].iter_mut() {
                 let i = wc.p as usize;
                 let (ov, nx, ny) = wall.overlap(p.x[i], p.y[i], p.radius[i]);
-                let (fx, fy, m) = wall_contact_step(&mut wc.fs, ov, nx, ny, p.radius[i], p.vx[i] - wall.vx, p.vy[i] - wall.vy, p.w[i], p.kn_ball[i], kappa, wall.friction, dt);
+                let (fx, fy, m) = wall_contact_step(
+                    &mut wc.fs,
+                    ov,
+                    nx,
+                    ny,
+                    p.radius[i],
+                    p.vx[i] - wall.vx,
+                    p.vy[i] - wall.vy,
+                    p.w[i],
+                    p.kn_ball[i],
+                    kappa,
+                    wall.friction,
+                    dt,
+                );
                 self.wall_acc[i][0] += fx;
                 self.wall_acc[i][1] += fy;
                 self.wall_acc[i][2] += m;

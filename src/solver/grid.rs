@@ -44,7 +44,13 @@ impl CellGrid {
     pub fn build(x: &[f64], y: &[f64], cell_m: f64) -> CellGrid {
         let n = x.len();
         if n == 0 {
-            return CellGrid { cell_m, nx: 1, ny: 1, start: vec![0, 0], ..Default::default() };
+            return CellGrid {
+                cell_m,
+                nx: 1,
+                ny: 1,
+                start: vec![0, 0],
+                ..Default::default()
+            };
         }
         let (mut xmin, mut ymin, mut xmax, mut ymax) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
         for i in 0..n {
@@ -68,7 +74,16 @@ impl CellGrid {
             sorted[fill[c as usize] as usize] = i as u32;
             fill[c as usize] += 1;
         }
-        CellGrid { x0: xmin, y0: ymin, cell_m, nx, ny, start, sorted, cell_of }
+        CellGrid {
+            x0: xmin,
+            y0: ymin,
+            cell_m,
+            nx,
+            ny,
+            start,
+            sorted,
+            cell_of,
+        }
     }
 
     /// Calls `f(j)` for every particle in the 3x3 cells around cell `c`, cells in row-major order.

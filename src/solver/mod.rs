@@ -10,11 +10,7 @@ use crate::state::{BreakEvent, System};
 #[derive(Debug, thiserror::Error)]
 pub enum SolverError {
     #[error("numerical blow-up at step {step}: {what}. Likely cause: {cause}")]
-    BlowUp {
-        step: u64,
-        what: String,
-        cause: String,
-    },
+    BlowUp { step: u64, what: String, cause: String },
     #[error("GPU backend: {0}")]
     Gpu(String),
 }

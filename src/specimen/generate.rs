@@ -45,8 +45,19 @@ pub fn disk_count(w: f64, h: f64, rmin: f64, rmax: f64, porosity: f64) -> usize 
 }
 
 fn box_walls(w: f64, h: f64) -> Vec<Wall> {
-    let mk = |name: &str, px, py, nx, ny| Wall { name: name.into(), shape: WallShape::Line { px, py, nx, ny }, vx: 0.0, vy: 0.0, friction: 0.0 };
-    vec![mk("bottom", 0.0, 0.0, 0.0, 1.0), mk("top", 0.0, h, 0.0, -1.0), mk("left", 0.0, 0.0, 1.0, 0.0), mk("right", w, 0.0, -1.0, 0.0)]
+    let mk = |name: &str, px, py, nx, ny| Wall {
+        name: name.into(),
+        shape: WallShape::Line { px, py, nx, ny },
+        vx: 0.0,
+        vy: 0.0,
+        friction: 0.0,
+    };
+    vec![
+        mk("bottom", 0.0, 0.0, 0.0, 1.0),
+        mk("top", 0.0, h, 0.0, -1.0),
+        mk("left", 0.0, 0.0, 1.0, 0.0),
+        mk("right", w, 0.0, -1.0, 0.0),
+    ]
 }
 
 /// Mean isotropic stress of the packing from its contacts, Pa: p = (1 / 2A) sum Fn d.
@@ -149,7 +160,13 @@ pub fn pack_random<R: Rng>(g: &GenesisParams, rng: &mut R, table: &MaterialTable
         bonds: Vec::new(),
         bond_params: Vec::new(),
         walls: box_walls(g.width_m, g.height_m),
-        settings: Settings { damping: 0.7, dt_s: 1e-9, skin_m: 0.3 * rmin, kappa: g.kappa, gravity_y: 0.0 },
+        settings: Settings {
+            damping: 0.7,
+            dt_s: 1e-9,
+            skin_m: 0.3 * rmin,
+            kappa: g.kappa,
+            gravity_y: 0.0,
+        },
         step: 0,
         time_s: 0.0,
     };
@@ -158,14 +175,21 @@ pub fn pack_random<R: Rng>(g: &GenesisParams, rng: &mut R, table: &MaterialTable
     // step 2: radius growth in stages
     // from random positions the disks must first come together; from lattice sites they are
     // nearly in place
-    let stages: &[f64] = if g.lattice_jitter > 0.0 { &[0.97, 1.0] } else { &[0.55, 0.7, 0.8, 0.87, 0.9, 0.92, 0.935, 0.95, 0.96, 0.97, 0.98, 0.99, 1.0] };
+    let stages: &[f64] = if g.lattice_jitter > 0.0 {
+        &[0.97, 1.0]
+    } else {
+        &[0.55, 0.7, 0.8, 0.87, 0.9, 0.92, 0.935, 0.95, 0.96, 0.97, 0.98, 0.99, 1.0]
+    };
     for &scale in stages {
         set_radii(&mut s, &radii, scale, table);
         let (k, r) = balance(&mut s, 2e-2, 1500)?;
         steps += k;
         if std::env::var("GPU_DEM_DEBUG").is_ok() {
             let (st, ov) = mean_stress(&s, g.width_m * g.height_m);
-            eprintln!("growth scale {scale}: steps {k} ufr {r:.3e} stress {st:.3e} Pa mean overlap {ov:.3e} contacts {}", s.contact_overlaps().len());
+            eprintln!(
+                "growth scale {scale}: steps {k} ufr {r:.3e} stress {st:.3e} Pa mean overlap {ov:.3e} contacts {}",
+                s.contact_overlaps().len()
+            );
         }
     }
     let (k, ufr) = balance(&mut s, g.balance_force_ratio, 6000)?;
@@ -209,7 +233,13 @@ pub fn pack_random<R: Rng>(g: &GenesisParams, rng: &mut R, table: &MaterialTable
         p.w[i] = 0.0;
         p.theta[i] = 0.0;
     }
-    Ok(Packed { particles: p, steps, unbalanced_force_ratio: ufr, locked_in_stress_pa: locked, floaters_deleted: deleted })
+    Ok(Packed {
+        particles: p,
+        steps,
+        unbalanced_force_ratio: ufr,
+        locked_in_stress_pa: locked,
+        floaters_deleted: deleted,
+    })
 }
 
 /// Sorts particles row-major by cells of about two diameters (memory locality for the solvers).

@@ -149,7 +149,9 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
         Packing::Random => {
             let porosity = effective_porosity(ls);
             if !(porosity > 0.0 && porosity < 1.0) {
-                return Err(GenesisError::Invalid(format!("effective porosity {porosity} (with additive-porosity) is outside (0, 1)")));
+                return Err(GenesisError::Invalid(format!(
+                    "effective porosity {porosity} (with additive-porosity) is outside (0, 1)"
+                )));
             }
             let g = generate::GenesisParams {
                 width_m: w,
@@ -164,14 +166,20 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
                 lattice_jitter: s.specimen.lattice_jitter,
             };
             let packed = generate::pack_random(&g, &mut rng, &ls.table)?;
-            (packed.particles, (packed.steps, packed.unbalanced_force_ratio, packed.locked_in_stress_pa, packed.floaters_deleted))
+            (
+                packed.particles,
+                (packed.steps, packed.unbalanced_force_ratio, packed.locked_in_stress_pa, packed.floaters_deleted),
+            )
         }
     };
     generate::spatial_sort(&mut particles);
     let pairs = bonds::near_pairs(&particles, gap);
     let counts = s.composition.counts(particles.len(), s.count_convention, &ls.table);
     bonds::assign_kinds(&mut particles, counts, s.extensions.additive_cluster_size, &pairs, &mut rng, &ls.table);
-    let scale = BondScale { wc: s.extensions.interface_strength_factor.wc, ni: s.extensions.interface_strength_factor.ni };
+    let scale = BondScale {
+        wc: s.extensions.interface_strength_factor.wc,
+        ni: s.extensions.interface_strength_factor.ni,
+    };
     let (bond_list, params) = bonds::install_bonds(&particles, &pairs, &ls.table, &scale);
     let mut system = System {
         particles,

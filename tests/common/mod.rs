@@ -8,7 +8,9 @@ use std::path::Path;
 
 /// The paper's material table (scenes/materials.ron).
 pub fn table() -> MaterialTable {
-    load_materials(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron"))).unwrap().1
+    load_materials(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron")))
+        .unwrap()
+        .1
 }
 
 /// A system from particles, with bonds on all near pairs (gap < gap_ratio R) and no walls.
@@ -21,7 +23,13 @@ pub fn bonded_system(p: Particles, table: &MaterialTable, gap_ratio: f64, dampin
         bonds,
         bond_params: params,
         walls: Vec::new(),
-        settings: Settings { damping, dt_s: 1e-9, skin_m: 0.2 * rmin, kappa: table.kappa, gravity_y: 0.0 },
+        settings: Settings {
+            damping,
+            dt_s: 1e-9,
+            skin_m: 0.2 * rmin,
+            kappa: table.kappa,
+            gravity_y: 0.0,
+        },
         step: 0,
         time_s: 0.0,
     }
