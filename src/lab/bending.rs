@@ -173,17 +173,6 @@ pub fn run(
     label: &str,
 ) -> Result<LoadingRun, SolverError> {
     let mut probe = BendingProbe::new(solver.system(), g);
-    let lp = LoadingParams {
-        driven_wall: LOAD_ROLLER,
-        velocity: [0.0, -speed_m_s],
-        sample_every,
-        stop_force_fraction: stop_fraction,
-        max_travel_m,
-        ramp_travel_m: 0.01 * max_travel_m,
-        min_broken: 10,
-        max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
-        quiet,
-        label: label.into(),
-    };
+    let lp = LoadingParams::downward(LOAD_ROLLER, speed_m_s, sample_every, stop_fraction, max_travel_m, quiet, label);
     run_loading(solver, &lp, &mut probe)
 }

@@ -121,18 +121,7 @@ pub fn run(
     quiet: bool,
     label: &str,
 ) -> Result<LoadingRun, SolverError> {
-    let lp = LoadingParams {
-        driven_wall: TOP_PLATEN,
-        velocity: [0.0, -speed_m_s],
-        sample_every,
-        stop_force_fraction: stop_fraction,
-        max_travel_m,
-        ramp_travel_m: 0.01 * max_travel_m,
-        min_broken: 10,
-        max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
-        quiet,
-        label: label.into(),
-    };
+    let lp = LoadingParams::downward(TOP_PLATEN, speed_m_s, sample_every, stop_fraction, max_travel_m, quiet, label);
     let mut probe = GaugeProbe::new(solver.system(), g);
     run_loading(solver, &lp, &mut probe)
 }

@@ -72,15 +72,39 @@ pub struct LoadingParams {
     pub label: String,
 }
 
+impl LoadingParams {
+    /// A wall driven straight down at `speed_m_s` with the lab defaults: the speed ramps up over
+    /// the first 1% of the travel cap, a failure needs 10 broken bonds, and particles faster than
+    /// 1000 x the loading speed + 50 m/s count as flying off.
+    pub fn downward(
+        driven_wall: usize,
+        speed_m_s: f64,
+        sample_every: u64,
+        stop_force_fraction: f64,
+        max_travel_m: f64,
+        quiet: bool,
+        label: &str,
+    ) -> LoadingParams {
+        LoadingParams {
+            driven_wall,
+            velocity: [0.0, -speed_m_s],
+            sample_every,
+            stop_force_fraction,
+            max_travel_m,
+            ramp_travel_m: 0.01 * max_travel_m,
+            min_broken: 10,
+            max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
+            quiet,
+            label: label.into(),
+        }
+    }
+}
+
 /// Reads the test's displacement measure from a system (called at each sample).
 pub trait Probe {
     fn displacement(&mut self, solver: &mut dyn Solver, travel_m: f64) -> f64;
     /// Force along the loading direction from the driven wall's force vector.
     fn force(&self, wall_force: [f64; 2]) -> f64;
-}
-
-fn k_prev_ramp(curve: &[Sample]) -> bool {
-    curve.len() <= 2
 }
 
 /// Runs a displacement-controlled loading to failure.
@@ -99,8 +123,8 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
         }
     };
     let dt_guess = solver.system().settings.dt_s;
-    let f0 = ramp(t_start + 0.5 * dt_guess * lp.sample_every as f64);
-    solver.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * f0, lp.velocity[1] * f0]);
+    let mut last_fr = ramp(t_start + 0.5 * dt_guess * lp.sample_every as f64);
+    solver.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * last_fr, lp.velocity[1] * last_fr]);
     let mut curve = vec![Sample {
         step: solver.steps(),
         time_s: 0.0,
@@ -135,8 +159,9 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
         let steps = solver.steps() - step0;
         let sys_time = solver.system_time();
         let fr = ramp(sys_time + 0.5 * dt_guess * lp.sample_every as f64);
-        if fr < 1.0 || k_prev_ramp(&curve) {
+        if fr != last_fr {
             solver.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * fr, lp.velocity[1] * fr]);
+            last_fr = fr;
         }
         curve.push(Sample {
             step: solver.steps(),
