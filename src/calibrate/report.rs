@@ -275,11 +275,14 @@ pub fn validation_markdown(v: &Validation) -> String {
     s
 }
 
-/// Writes `<out>.json`, `<out>.md` and the PNGs of a validation (out: a path without extension).
+/// Writes `<out>.json`, `<out>.md` and the PNGs (`<out>.validation-strength.png`, ...) of a validation
+/// (out: a path without extension).
 pub fn write_validation(v: &Validation, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let json = serde_json::to_string_pretty(v)? + "\n";
     let md = validation_markdown(v);
-    let mut written = scatter_pngs(&v.rows, &out.with_extension("ron"), "Validation")?;
+    // `<out>.validation-strength.png`: not the calibration's `<out>-strength.png` beside it
+    let stem = out.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "validation".into());
+    let mut written = scatter_pngs(&v.rows, &out.with_file_name(format!("{stem}.validation.ron")), "Validation")?;
     let jp = out.with_extension("json");
     let mp = out.with_extension("md");
     write_atomic(&jp, json.as_bytes())?;
