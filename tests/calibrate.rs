@@ -227,22 +227,8 @@ fn optimisers_find_a_known_minimum() {
     assert!(r.x[0] <= 0.05);
 }
 
-/// The small configuration of these tests: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse
-/// resolution, loading at 0.4 m/s.
 fn small_sets() -> Vec<String> {
-    [
-        "bending.length_m=0.012",
-        "bending.height_m=0.003",
-        "bending.span_m=0.010",
-        "bending.roller_radius_m=0.0005",
-        "bending.speed_m_s=0.4",
-        "compression.width_m=0.003",
-        "compression.height_m=0.003",
-        "compression.speed_m_s=0.4",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect()
+    gpu_dem::calibrate::eval::small_specimen_sets()
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! Discrepancy diagnosis: hidden effects in synthetic data made by the engine (12 x 3 mm beams,
-//! 3 x 3 mm blocks, coarse, 2 seeds shared by the synthetic data and the diagnosis: common random
-//! numbers), diagnosed without being told anything. One evaluator is shared by the tests, so the
+//! 3 x 3 mm blocks, coarse, one specimen seed shared by the synthetic data and the diagnosis:
+//! common random numbers), diagnosed without being told anything. One evaluator is shared by the tests, so the
 //! Jacobian at the start point is simulated once.
 
 use gpu_dem::calibrate::eval::EvalSettings;
@@ -10,19 +10,7 @@ use gpu_dem::scene::{load_scene, Resolution};
 use std::sync::OnceLock;
 
 fn small_sets() -> Vec<String> {
-    [
-        "bending.length_m=0.012",
-        "bending.height_m=0.003",
-        "bending.span_m=0.010",
-        "bending.roller_radius_m=0.0005",
-        "bending.speed_m_s=0.4",
-        "compression.width_m=0.003",
-        "compression.height_m=0.003",
-        "compression.speed_m_s=0.4",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect()
+    gpu_dem::calibrate::eval::small_specimen_sets()
 }
 
 fn diagnoser() -> &'static Diagnoser {
@@ -114,9 +102,8 @@ fn statistics_helpers() {
 }
 
 #[test]
-#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
 fn no_hidden_effect_gives_none() {
-    let r = scenario("", 11, false);
+    let r = scenario("", 11, true);
     assert_eq!(
         r.cause,
         "none",
@@ -127,7 +114,6 @@ fn no_hidden_effect_gives_none() {
 }
 
 #[test]
-#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
 fn finds_a_weak_wc_interface() {
     let r = scenario("weak-interface=0.6", 12, true);
     assert_eq!(r.cause, "weak-interface");
@@ -137,35 +123,55 @@ fn finds_a_weak_wc_interface() {
 }
 
 #[test]
-#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+#[ignore = "not found with three compositions: compliance is nearly degenerate with the Co modulus and its held-out gain (2%) stays below the null threshold (docs/DIAGNOSIS.md)"]
 fn finds_machine_compliance() {
-    let r = scenario("machine-compliance=0.02", 13, false);
+    let r = scenario("machine-compliance=0.02", 13, true);
     assert_eq!(r.cause, "machine-compliance");
     let c = param(&r, "extensions.machine_compliance_per_gpa");
     assert!((c - 0.02).abs() <= 0.007, "recovered compliance {c}");
 }
 
 #[test]
-#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+#[ignore = "named by AICc (delta 904) but its held-out gain with three compositions (25%) stays below the null threshold (49%) (docs/DIAGNOSIS.md)"]
 fn finds_additive_porosity() {
-    let r = scenario("additive-porosity=0.004", 14, false);
+    // 0.005 is not a node of the surrogate (its step is 0.004): the data's specimens are not the
+    // model's Jacobian specimens
+    let r = scenario("additive-porosity=0.005", 14, true);
     assert_eq!(r.cause, "additive-porosity");
     let c = param(&r, "extensions.additive_porosity_per_wt.wc");
-    assert!((c - 0.004).abs() <= 0.0015, "recovered porosity per wt% {c}");
+    assert!((c - 0.005).abs() <= 0.0015, "recovered porosity per wt% {c}");
 }
 
 #[test]
-#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
+#[ignore = "additive clustering has no systematic signature with the Table 6 strengths (WC-WC within 20% of Co-WC); named with the size wrong (3.6 for 8): docs/DIAGNOSIS.md"]
 fn finds_additive_clustering() {
-    let r = scenario("additive-clustering=8", 15, false);
+    let r = scenario("additive-clustering=8", 15, true);
     assert_eq!(r.cause, "additive-clustering");
     let c = param(&r, "extensions.additive_cluster_size");
     assert!(c > 4.0 && c < 16.0, "recovered cluster size {c}");
 }
 
 #[test]
-#[ignore = "scenario test: minutes of CPU on 2 cores and not all passing yet (docs/DIAGNOSIS.md); run with --ignored --test-threads=1"]
 fn finds_volume_fraction_counts() {
-    let r = scenario("volume-fraction=1", 16, false);
+    let r = scenario("volume-fraction=1", 16, true);
     assert_eq!(r.cause, "volume-fraction");
+    // the report folder holds the fitted models, loadable by every command
+    let dir = std::env::temp_dir().join(format!("gpu-dem-diagnose-{}", std::process::id()));
+    let files = diagnose::report::write_report(&r, &dir).unwrap();
+    for name in [
+        "report.json",
+        "report.md",
+        "residuals.png",
+        "baseline.materials.ron",
+        "extended.materials.ron",
+        "extended.sets",
+    ] {
+        assert!(files.iter().any(|f| f.ends_with(name)), "{name} not written: {files:?}");
+    }
+    for name in ["baseline.materials.ron", "extended.materials.ron"] {
+        gpu_dem::scene::load_materials(&dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+    let sets = std::fs::read_to_string(dir.join("extended.sets")).unwrap();
+    assert_eq!(sets.trim(), "count_convention=Volume");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -30,6 +30,16 @@ fn additive_porosity_grows_with_additive_content() {
     let drop = 1.0 - b.stats.particles as f64 / a.stats.particles as f64;
     assert!(drop > 0.025 && drop < 0.06, "particle drop {drop}");
     assert!(b.stats.porosity > a.stats.porosity + 0.02, "{} vs {}", b.stats.porosity, a.stats.porosity);
+    // vacancies are cut into the same packing: every particle kept sits where it sat without them,
+    // and the vacancies of a smaller porosity are a subset of those of a larger one
+    let c = spec(&["extensions.additive_porosity_per_wt.wc=0.002"]);
+    let key = |sp: &specimen::Specimen| -> std::collections::BTreeSet<(u64, u64)> {
+        let p = &sp.system.particles;
+        (0..p.len()).map(|i| (p.x[i].to_bits(), p.y[i].to_bits())).collect()
+    };
+    let (ka, kb, kc) = (key(&a), key(&b), key(&c));
+    assert!(kb.is_subset(&kc) && kc.is_subset(&ka), "nested vacancies");
+    assert!(kb.len() < kc.len() && kc.len() < ka.len());
 }
 
 #[test]
@@ -53,6 +63,42 @@ fn additive_clustering_raises_wc_wc_contacts() {
     assert_eq!(a.stats.particles_by_kind["WC"], b.stats.particles_by_kind["WC"]);
     let (fa, fb) = (a.stats.bond_fraction_by_pair["WC-WC"], b.stats.bond_fraction_by_pair["WC-WC"]);
     assert!(fb > 2.0 * fa, "WC-WC bond fraction {fb} with clusters vs {fa} random");
+    // mean size of the WC clusters (connected WC-WC components): about 1 at random, grows with s
+    let mean_cluster = |sp: &specimen::Specimen| {
+        let sys = &sp.system;
+        let n = sys.particles.len();
+        let mut root: Vec<usize> = (0..n).collect();
+        fn find(r: &mut [usize], i: usize) -> usize {
+            let mut i = i;
+            while r[i] != i {
+                r[i] = r[r[i]];
+                i = r[i];
+            }
+            i
+        }
+        for b in sys.bonds.iter().filter(|b| PAIR_NAMES[b.pair as usize] == "WC-WC") {
+            let (x, y) = (find(&mut root, b.i as usize), find(&mut root, b.j as usize));
+            root[x.max(y)] = x.min(y);
+        }
+        let wc: Vec<usize> = (0..n).filter(|&i| PAIR_NAMES[b_kind_pair(sys, i)] == "WC-WC").collect();
+        let roots: std::collections::BTreeSet<usize> = wc.iter().map(|&i| find(&mut root, i)).collect();
+        wc.len() as f64 / roots.len() as f64
+    };
+    fn b_kind_pair(sys: &gpu_dem::state::System, i: usize) -> usize {
+        // pair index of a particle with itself: WC-WC for WC particles
+        let k = gpu_dem::material::Kind::from_index(sys.particles.kind[i]);
+        gpu_dem::material::pair_index(k, k)
+    }
+    let (ma, mb) = (mean_cluster(&a), mean_cluster(&b));
+    assert!(ma < 2.0 && mb > 3.0 * ma, "mean WC cluster size {ma} random, {mb} with s = 8");
+}
+
+#[test]
+fn clustering_is_continuous_at_size_one() {
+    // clusters of target size 1 (s < 1.25) are the random replacement, particle for particle
+    let a = spec(&[]);
+    let b = spec(&["extensions.additive_cluster_size=1.2"]);
+    assert_eq!(a.system.particles.kind, b.system.particles.kind);
 }
 
 #[test]

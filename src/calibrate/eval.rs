@@ -35,6 +35,25 @@ pub fn test_of(p: Property) -> Test {
     }
 }
 
+/// `--set` overrides of the small test configuration (tests, the identifiability study): 12 x 3 mm
+/// beams (span 10 mm, rollers 0.5 mm), 3 x 3 mm blocks, loading at 0.4 m/s. Run at the coarse
+/// resolution they hold about 500 and 130 particles.
+pub const SMALL_SPECIMEN_SETS: [&str; 8] = [
+    "bending.length_m=0.012",
+    "bending.height_m=0.003",
+    "bending.span_m=0.010",
+    "bending.roller_radius_m=0.0005",
+    "bending.speed_m_s=0.4",
+    "compression.width_m=0.003",
+    "compression.height_m=0.003",
+    "compression.speed_m_s=0.4",
+];
+
+/// [`SMALL_SPECIMEN_SETS`] as owned strings.
+pub fn small_specimen_sets() -> Vec<String> {
+    SMALL_SPECIMEN_SETS.iter().map(|s| s.to_string()).collect()
+}
+
 /// Settings of an evaluator.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalSettings {

@@ -37,6 +37,11 @@ pub struct DiagnoseArgs {
     /// Chord refinements with direct runs at the fitted points.
     #[arg(long, default_value_t = 1)]
     pub refine: usize,
+    /// Rounds of re-linearisation of the baseline and of the candidates passing the AICc screen
+    /// before the decision (direct runs at their fits; docs/DIAGNOSIS.md). 0: the start surrogate
+    /// decides.
+    #[arg(long, default_value_t = 2)]
+    pub relinearise: usize,
     /// Forward-difference step of the base parameters (log units).
     #[arg(long, default_value_t = 0.15)]
     pub fd_step: f64,
@@ -106,6 +111,7 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         min_gain: a.min_gain,
         bootstrap: a.bootstrap,
         refine: a.refine,
+        relinearise: a.relinearise,
         only: a.candidates.clone(),
         progress: !a.eval.quiet,
         ..Default::default()

@@ -200,6 +200,9 @@ pub struct DiagnoseConfig {
     pub bootstrap: usize,
     /// Chord (fixed-Jacobian Gauss-Newton) refinements with direct runs at the fitted points.
     pub refine: usize,
+    /// Rounds of re-linearisation of the baseline and of the candidates that pass the AICc screen
+    /// (direct runs at their fits; 0: the start surrogate decides).
+    pub relinearise: usize,
     /// Direct runs at the baseline and best-candidate fits (false: the surrogate alone).
     pub direct: bool,
     /// Only these candidates (empty: the whole library).
@@ -219,6 +222,7 @@ impl Default for DiagnoseConfig {
             tie_aicc: 2.0,
             bootstrap: 400,
             refine: 1,
+            relinearise: 2,
             direct: true,
             only: Vec::new(),
             progress: false,
@@ -416,6 +420,12 @@ pub struct Diagnosis {
     pub simulated_seconds: f64,
     pub wall_seconds: f64,
     pub notes: Vec<String>,
+    /// The fitted base model (materials and scene overrides) at its refined point.
+    #[serde(skip)]
+    pub baseline_set: Option<ParamSet>,
+    /// The best candidate's fitted model, and whether it switches to the volume count convention.
+    #[serde(skip)]
+    pub extended_set: Option<(ParamSet, bool)>,
 }
 
 fn kinds_present(rows: &[Row]) -> (bool, bool) {
@@ -473,6 +483,14 @@ struct Model {
     k: usize,
 }
 
+/// A local linear model: the Jacobian and the constant term (`pred = s0 + J x`).
+#[derive(Clone)]
+struct Local {
+    jac: Vec<Vec<f64>>,
+    s0: Vec<f64>,
+}
+
+#[derive(Clone)]
 struct Fit {
     x: Vec<f64>,
     cov: Vec<Vec<f64>>,
@@ -592,6 +610,7 @@ impl Diagnoser {
     pub fn diagnose(&self, data: &MeasuredSet, cfg: &DiagnoseConfig) -> anyhow::Result<Diagnosis> {
         let t0 = std::time::Instant::now();
         let sims0 = self.simulations();
+        let secs0 = self.simulated_seconds();
         let rows = rows_of(data, cfg);
         anyhow::ensure!(!rows.is_empty(), "{}: no measured rows", data.file);
         let n = rows.len();
@@ -735,24 +754,31 @@ impl Diagnoser {
             .iter()
             .map(|c| (0..n).filter(|&i| same_composition(&rows[i].comp, &c.composition)).collect())
             .collect();
-        let fit = |md: &Model, y: &[f64], on: &[usize]| -> Fit { fit_model(md, &jac, &sv, y, &u, on) };
+        // local linear models: the start one (screening, null) and, after re-linearisation, one
+        // per model anchored at direct runs near its fit
+        let start_local = Local {
+            jac: jac.clone(),
+            s0: sv.clone(),
+        };
+        let mut locals: Vec<Local> = vec![start_local.clone(); models.len()];
+        let fit_l = |md: &Model, lc: &Local, y: &[f64], on: &[usize]| -> Fit { fit_model(md, &lc.jac, &lc.s0, y, &u, on) };
         let chi2_of = |pred: &[f64], y: &[f64]| -> f64 { (0..n).map(|i| ((pred[i] - y[i]) / u[i]).powi(2)).sum() };
-        let heldout = |md: &Model, y: &[f64]| -> f64 {
+        let heldout = |md: &Model, lc: &Local, y: &[f64]| -> f64 {
             if folds.len() < 2 {
                 return f64::NAN;
             }
             let mut s = 0.0;
             for f in &folds {
                 let on: Vec<usize> = all.iter().copied().filter(|i| !f.contains(i)).collect();
-                let ft = fit(md, y, &on);
+                let ft = fit_l(md, lc, y, &on);
                 for &i in f {
                     s += ((ft.pred[i] - y[i]) / u[i]).powi(2);
                 }
             }
             (s / n as f64).sqrt()
         };
-        let summarise = |md: &Model, y: &[f64]| -> (Fit, ModelSummary) {
-            let ft = fit(md, y, &all);
+        let summarise = |md: &Model, lc: &Local, y: &[f64]| -> (Fit, ModelSummary) {
+            let ft = fit_l(md, lc, y, &all);
             let chi2 = chi2_of(&ft.pred, y);
             let dof = n.saturating_sub(md.k);
             let s = ModelSummary {
@@ -763,22 +789,22 @@ impl Diagnoser {
                 dof,
                 p_value: stats::chi2_p_value(chi2, dof),
                 aicc: stats::aicc(chi2, n, md.k),
-                heldout_rms_z: heldout(md, y),
+                heldout_rms_z: heldout(md, lc, y),
                 direct_chi2: f64::NAN,
             };
             (ft, s)
         };
-        let fits: Vec<(Fit, ModelSummary)> = models.iter().map(|md| summarise(md, &m)).collect();
+        let screen: Vec<(Fit, ModelSummary)> = models.iter().map(|md| summarise(md, &start_local, &m)).collect();
         // --- the null: baseline true, Gaussian noise of the stated uncertainties
         let mut null_daicc = Vec::new();
         let mut null_gain = Vec::new();
         let mut rng = stats::Normal::new(20180);
         for _ in 0..cfg.bootstrap {
-            let y: Vec<f64> = (0..n).map(|i| fits[0].0.pred[i] + u[i] * rng.sample()).collect();
-            let b = summarise(&models[0], &y).1;
+            let y: Vec<f64> = (0..n).map(|i| screen[0].0.pred[i] + u[i] * rng.sample()).collect();
+            let b = summarise(&models[0], &start_local, &y).1;
             let mut best = (f64::NEG_INFINITY, 0.0);
             for md in &models[1..] {
-                let s = summarise(md, &y).1;
+                let s = summarise(md, &start_local, &y).1;
                 let d = b.aicc - s.aicc;
                 if d > best.0 {
                     best = (d, 1.0 - s.heldout_rms_z / b.heldout_rms_z);
@@ -810,6 +836,88 @@ impl Diagnoser {
             null_q95_gain: nq_g,
             null_false_positive_rate: fpr,
             bootstrap: cfg.bootstrap,
+        };
+        // --- re-linearisation: the baseline and every candidate that passes the AICc screen get a
+        // local model anchored at a direct run at their fit, with secant columns for the candidate's
+        // parameters (and its switch) taken between the fit and the fit without the candidate;
+        // refit, repeat. The decision uses these local models.
+        let point_of = |mi: usize, x: &[f64]| self.request(&base, &ties, &cands, &model_point(nb, mi, x));
+        let run = |pts: &[(usize, Vec<f64>)]| -> Vec<Option<Vec<f64>>> {
+            let sets: Vec<_> = pts.iter().map(|(mi, x)| point_of(*mi, x)).collect();
+            self.simulate_sets(&sets, &rows)
+                .into_iter()
+                .map(|r| r.ok().map(|s| s.into_iter().map(|v| v.0).collect()))
+                .collect()
+        };
+        let mut fits: Vec<(Fit, ModelSummary)> = screen.clone();
+        let mut relin: Vec<usize> = Vec::new();
+        if cfg.direct && cfg.relinearise > 0 {
+            relin.push(0);
+            for mi in 1..models.len() {
+                if screen[0].1.aicc - screen[mi].1.aicc > th_a {
+                    relin.push(mi);
+                }
+            }
+            for _ in 0..cfg.relinearise {
+                // (model, k): k = None the anchor, Some(j) the anchor without candidate coordinate j
+                let mut jobs: Vec<(usize, Option<usize>, (usize, Vec<f64>))> = Vec::new();
+                for &mi in &relin {
+                    let x = fits[mi].0.x.clone();
+                    jobs.push((mi, None, (mi, x.clone())));
+                    if mi > 0 {
+                        let c = &cands[mi - 1];
+                        for k in 0..c.params.len() {
+                            if x[nb + k].abs() > 1e-12 {
+                                let mut x0 = x.clone();
+                                x0[nb + k] = 0.0;
+                                jobs.push((mi, Some(nb + k), (mi, x0)));
+                            }
+                        }
+                    }
+                }
+                let res = run(&jobs.iter().map(|j| j.2.clone()).collect::<Vec<_>>());
+                for &mi in &relin {
+                    let k_anchor = jobs.iter().position(|j| j.0 == mi && j.1.is_none()).unwrap();
+                    let Some(sa) = res[k_anchor].clone() else {
+                        notes.push(format!("{}: a direct run at its fit failed; kept its previous local model", models[mi].name));
+                        continue;
+                    };
+                    let x = jobs[k_anchor].2 .1.clone();
+                    let mut lc = locals[mi].clone();
+                    for (k, job) in jobs.iter().enumerate() {
+                        if job.0 != mi {
+                            continue;
+                        }
+                        match (job.1, &res[k]) {
+                            (Some(j), Some(s0)) => {
+                                let col = models[mi].cols[j];
+                                for i in 0..n {
+                                    lc.jac[i][col] = (sa[i] - s0[i]) / x[j];
+                                }
+                            }
+                            _ => {}
+                        }
+                    }
+                    // the anchor carries a switch: no offset column any more
+                    models[mi].offset = None;
+                    // anchor: pred(x) = sa, i.e. s0' = sa - J x over the model's columns
+                    for i in 0..n {
+                        let jx: f64 = models[mi].cols.iter().zip(&x).map(|(&c, xj)| lc.jac[i][c] * xj).sum();
+                        lc.s0[i] = sa[i] - jx;
+                    }
+                    locals[mi] = lc;
+                    fits[mi] = summarise(&models[mi], &locals[mi], &m);
+                }
+            }
+            notes.push(format!(
+                "re-linearised ({} round(s) of direct runs) at their fits: {}",
+                cfg.relinearise,
+                relin.iter().map(|&mi| models[mi].name.clone()).collect::<Vec<_>>().join(", ")
+            ));
+        }
+        let fit = |md: &Model, y: &[f64], on: &[usize]| -> Fit {
+            let mi = models.iter().position(|q| q.name == md.name).unwrap_or(0);
+            fit_l(md, &locals[mi], y, on)
         };
         // --- candidate rows and the decision
         let base_s = fits[0].1.clone();
@@ -869,21 +977,6 @@ impl Diagnoser {
         if let Some(b) = best {
             direct_pts.push((b + 1, fits[b + 1].0.x.clone()));
         }
-        let point_of = |mi: usize, x: &[f64]| {
-            let p = Point {
-                base: x[..nb].to_vec(),
-                cand: if mi == 0 { None } else { Some(mi - 1) },
-                cx: x[nb..].to_vec(),
-            };
-            self.request(&base, &ties, &cands, &p)
-        };
-        let run = |pts: &[(usize, Vec<f64>)]| -> Vec<Option<Vec<f64>>> {
-            let sets: Vec<_> = pts.iter().map(|(mi, x)| point_of(*mi, x)).collect();
-            self.simulate_sets(&sets, &rows)
-                .into_iter()
-                .map(|r| r.ok().map(|s| s.into_iter().map(|v| v.0).collect()))
-                .collect()
-        };
         let chi2_direct = |s: &[f64]| -> f64 { (0..n).map(|i| ((s[i] - m[i]) / u[i]).powi(2)).sum() };
         let mut cur: Vec<Option<Vec<f64>>> = if cfg.direct { run(&direct_pts) } else { vec![None; direct_pts.len()] };
         let first_chi2: Vec<f64> = cur.iter().map(|s| s.as_ref().map(|s| chi2_direct(s)).unwrap_or(f64::NAN)).collect();
@@ -1021,6 +1114,9 @@ impl Diagnoser {
                 }
             }
         }
+        let set_of = |mi: usize, x: &[f64]| self.param_set(&base, &ties, &cands, &model_point(nb, mi, x));
+        let baseline_set = Some(set_of(0, &direct_pts[0].1));
+        let extended_set = best.map(|b| (set_of(direct_pts[1].0, &direct_pts[1].1), cands[b].switch));
         let (cause, confidence, gain) = match named {
             Some(b) => (rows_out[b].name.clone(), rows_out[b].akaike_weight, rows_out[b].gain),
             None => ("none".to_string(), weight(base_s.aicc), 0.0),
@@ -1052,10 +1148,22 @@ impl Diagnoser {
             measured_file: data.file.clone(),
             settings: self.ev.settings.clone(),
             simulations: self.simulations() - sims0,
-            simulated_seconds: self.simulated_seconds(),
+            simulated_seconds: self.simulated_seconds() - secs0,
             wall_seconds: t0.elapsed().as_secs_f64(),
             notes,
+            baseline_set,
+            extended_set,
         })
+    }
+}
+
+/// The point of model `mi` (0 the baseline, else candidate `mi - 1`) at model coordinates `x`
+/// (`nb` base parameters, then the candidate's).
+fn model_point(nb: usize, mi: usize, x: &[f64]) -> Point {
+    Point {
+        base: x[..nb].to_vec(),
+        cand: if mi == 0 { None } else { Some(mi - 1) },
+        cx: x[nb..].to_vec(),
     }
 }
 

@@ -151,6 +151,16 @@ pub fn markdown(d: &Diagnosis) -> String {
         f(d.simulated_seconds),
         f(d.wall_seconds)
     );
+    if let Some((ps, volume)) = &d.extended_set {
+        let sets = model_sets(ps, *volume);
+        let _ = writeln!(
+            s,
+            "\nFitted models (in the output folder): `baseline.materials.ron`; `extended.materials.ron` ({}) with {}, also listed in `extended.sets`. For example `gpu-dem validate --materials extended.materials.ron --measured FILE {}`.",
+            d.best_candidate,
+            if sets.is_empty() { "no scene overrides".to_string() } else { format!("`--set {}`", sets.join(" --set ")) },
+            sets.iter().map(|x| format!("--set {x}")).collect::<Vec<_>>().join(" ")
+        );
+    }
     for n in &d.notes {
         let _ = writeln!(s, "\nNote: {n}");
     }
@@ -159,12 +169,47 @@ pub fn markdown(d: &Diagnosis) -> String {
 
 /// Writes report.json, report.md and residuals.png (relative residual in % against additive
 /// content, before = base model, after = the cause or the best candidate) into `dir`.
+/// The `--set` lines of a fitted model (scene overrides, and the volume count convention).
+pub fn model_sets(ps: &crate::calibrate::params::ParamSet, volume: bool) -> Vec<String> {
+    let mut v: Vec<String> = ps.overrides.iter().map(|(p, x)| format!("{p}={x}")).collect();
+    if volume {
+        v.push("count_convention=Volume".into());
+    }
+    v
+}
+
+/// Writes report.json, report.md, residuals.png and the fitted models: baseline.materials.ron,
+/// extended.materials.ron and extended.sets (one `--set` value per line), so that `validate`,
+/// `predict` and every lab command can run them. Everything is rendered before the first file is
+/// written, and each file is written atomically.
 pub fn write_report(d: &Diagnosis, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir)?;
-    let json = dir.join("report.json");
-    std::fs::write(&json, serde_json::to_string_pretty(d)?)?;
-    let md = dir.join("report.md");
-    std::fs::write(&md, markdown(d))?;
+    let mut files: Vec<(PathBuf, Vec<u8>)> = vec![
+        (dir.join("report.json"), serde_json::to_string_pretty(d)?.into_bytes()),
+        (dir.join("report.md"), markdown(d).into_bytes()),
+    ];
+    let head = |what: &str| vec![format!("{what} fitted by `gpu-dem diagnose` on {}", d.measured_file)];
+    if let Some(ps) = &d.baseline_set {
+        files.push((
+            dir.join("baseline.materials.ron"),
+            crate::calibrate::report::materials_ron(&ps.materials, &head("base model"))?.into_bytes(),
+        ));
+    }
+    if let Some((ps, volume)) = &d.extended_set {
+        let mut h = head(&format!("base model + {}", d.best_candidate));
+        h.push(format!("use with: --set {}", model_sets(ps, *volume).join(" --set ")));
+        files.push((
+            dir.join("extended.materials.ron"),
+            crate::calibrate::report::materials_ron(&ps.materials, &h)?.into_bytes(),
+        ));
+        let mut sets = model_sets(ps, *volume).join("\n");
+        sets.push('\n');
+        files.push((dir.join("extended.sets"), sets.into_bytes()));
+    }
+    for (p, b) in &files {
+        crate::report::write_atomic(p, b)?;
+    }
+    let (json, md) = (files[0].0.clone(), files[1].0.clone());
+    let extra: Vec<PathBuf> = files[2..].iter().map(|f| f.0.clone()).collect();
     let png = dir.join("residuals.png");
     let mut series = Vec::new();
     for p in Property::ALL {
@@ -188,5 +233,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         "simulated - measured, %",
         &series,
     )?;
-    Ok(vec![json, md, png])
+    let mut out = vec![json, md, png];
+    out.extend(extra);
+    Ok(out)
 }

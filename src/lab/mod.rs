@@ -64,8 +64,11 @@ pub struct LoadingParams {
     pub max_travel_m: f64,
     /// The driven wall's speed ramps up linearly until it has travelled this far, m.
     pub ramp_travel_m: f64,
-    /// A failure needs at least this many broken bonds (an elastic transient is no failure).
+    /// A failure needs at least this many break events (an elastic transient is no failure)...
     pub min_broken: usize,
+    /// ... and at least this fraction of the bond count (a local load drop, such as a stiff
+    /// additive cluster at a platen shedding its contact bonds, is no failure of the specimen).
+    pub min_broken_fraction: f64,
     /// Speeds above this (m/s) mean particles are flying off.
     pub max_particle_speed_m_s: f64,
     pub quiet: bool,
@@ -74,7 +77,8 @@ pub struct LoadingParams {
 
 impl LoadingParams {
     /// A wall driven straight down at `speed_m_s` with the lab defaults: the speed ramps up over
-    /// the first 1% of the travel cap, a failure needs 10 broken bonds, and particles faster than
+    /// the first 1% of the travel cap, a failure needs 10 break events and as many as 5% of the
+    /// bonds, and particles faster than
     /// 1000 x the loading speed + 50 m/s count as flying off.
     pub fn downward(
         driven_wall: usize,
@@ -93,6 +97,7 @@ impl LoadingParams {
             max_travel_m,
             ramp_travel_m: 0.01 * max_travel_m,
             min_broken: 10,
+            min_broken_fraction: 0.05,
             max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
             quiet,
             label: label.into(),
@@ -136,6 +141,7 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
     let mut events: Vec<BreakEvent> = Vec::new();
     let mut peak_index = 0usize;
     let mut peak_system = solver.system().clone();
+    let min_events = lp.min_broken.max((lp.min_broken_fraction * peak_system.bonds.len() as f64).ceil() as usize);
     let initial_bounds = crate::render::scene_bounds(&peak_system);
     let mut last_snapshot = 0usize;
     let mut pending_snapshot = false;
@@ -208,7 +214,7 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
         let peak = curve[peak_index].force_n;
         bar.set_position(((travel / lp.max_travel_m) * 1000.0) as u64);
         bar.set_message(format!("F {:.3e} N  peak {:.3e} N  broken {}  steps {}", f, peak, events.len(), steps));
-        if peak > 0.0 && k > peak_index && f < lp.stop_force_fraction * peak && events.len() >= lp.min_broken {
+        if peak > 0.0 && k > peak_index && f < lp.stop_force_fraction * peak && events.len() >= min_events {
             stop = StopReason::ForceDrop;
             break;
         }

@@ -32,17 +32,25 @@ pub fn near_pairs(p: &Particles, gap_ratio: f64) -> Vec<(u32, u32)> {
 
 /// Replaces Co particles by additives: `counts = [Co, WC, Ni]`. With `cluster_size <= 1` the
 /// additive particles are drawn independently (the paper's random replacement); otherwise they
-/// are placed in clusters grown over neighbour pairs, of mean size `cluster_size`.
+/// are placed in compact clusters of mean size `cluster_size`.
+///
+/// Both draw one random permutation of the particles first. The random replacement takes its
+/// first `counts[1]` entries for WC and the next `counts[2]` for Ni. The clustered placement
+/// walks the same permutation for cluster seeds (skipping particles already taken) and grows
+/// each cluster breadth-first over the neighbour pairs, neighbours taken in permutation order,
+/// to a target size `1 + round(u_k (2 s - 2))` (uniform in [1, 2 s - 1], mean `s`) from the k-th
+/// uniform draw `u_k` after the permutation. So the placement is continuous in `s` under common
+/// random numbers: `s = 1` gives exactly the random replacement, and specimens of nearby sizes
+/// share their cluster seeds (the diagnosis fits `s` through differences of such specimens).
 pub fn assign_kinds<R: Rng>(p: &mut Particles, counts: [usize; 3], cluster_size: f64, pairs: &[(u32, u32)], rng: &mut R, table: &MaterialTable) {
     let n = p.len();
     for i in 0..n {
         p.set_kind(i, Kind::Co, table);
     }
-    let mut is_co = vec![true; n];
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(rng);
     if cluster_size <= 1.0 {
-        let mut idx: Vec<usize> = (0..n).collect();
-        idx.shuffle(rng);
-        let mut it = idx.into_iter();
+        let mut it = order.into_iter();
         for (kind, count) in [(Kind::WC, counts[1]), (Kind::Ni, counts[2])] {
             for i in it.by_ref().take(count) {
                 p.set_kind(i, kind, table);
@@ -50,43 +58,83 @@ pub fn assign_kinds<R: Rng>(p: &mut Particles, counts: [usize; 3], cluster_size:
         }
         return;
     }
-    // neighbour lists
+    let mut rank = vec![0usize; n];
+    for (k, &i) in order.iter().enumerate() {
+        rank[i] = k;
+    }
+    // neighbour lists in permutation order
     let mut adj: Vec<Vec<u32>> = vec![Vec::new(); n];
     for &(i, j) in pairs {
         adj[i as usize].push(j);
         adj[j as usize].push(i);
     }
+    for a in adj.iter_mut() {
+        a.sort_by_key(|&x| rank[x as usize]);
+    }
+    let mut is_co = vec![true; n];
+    let mut next_seed = 0usize;
+    let mut queue = std::collections::VecDeque::new();
     for (kind, count) in [(Kind::WC, counts[1]), (Kind::Ni, counts[2])] {
         let mut placed = 0usize;
-        let mut guard = 0usize;
-        while placed < count && guard < 100 * n + 100 {
-            guard += 1;
-            let seed = rng.random_range(0..n);
+        while placed < count && next_seed < n {
+            let seed = order[next_seed];
+            next_seed += 1;
             if !is_co[seed] {
                 continue;
             }
-            // cluster size drawn uniformly in [1, 2 s - 1] (mean s)
-            let hi = (2.0 * cluster_size - 1.0).round().max(1.0) as usize;
-            let target = rng.random_range(1..=hi).min(count - placed);
-            let mut frontier = vec![seed];
+            let u: f64 = rng.random();
+            let target = (1 + (u * (2.0 * cluster_size - 2.0)).round() as usize).min(count - placed);
+            queue.clear();
+            queue.push_back(seed);
+            is_co[seed] = false;
             let mut got = 0usize;
-            while let Some(c) = frontier.pop() {
-                if got >= target {
-                    break;
-                }
-                if !is_co[c] {
-                    continue;
-                }
-                is_co[c] = false;
+            while let Some(c) = queue.pop_front() {
                 p.set_kind(c, kind, table);
                 got += 1;
-                let mut nb: Vec<usize> = adj[c].iter().map(|&x| x as usize).filter(|&x| is_co[x]).collect();
-                nb.shuffle(rng);
-                frontier.extend(nb);
+                if got + queue.len() >= target {
+                    // enough members queued: take them, add no more
+                    continue;
+                }
+                for &x in &adj[c] {
+                    let x = x as usize;
+                    if is_co[x] && got + queue.len() < target {
+                        is_co[x] = false;
+                        queue.push_back(x);
+                    }
+                }
             }
             placed += got;
         }
     }
+}
+
+/// Cuts vacancies of total disk area `area_m2` (per unit thickness) into a packing: particles are
+/// removed in the order of a random permutation drawn from its own stream (seeded by `seed`, so
+/// the rest of genesis is unchanged) until the removed area reaches `area_m2` (to within half a
+/// particle). Any kind may be removed, so the composition is kept on average. Specimens that
+/// differ only in the extra porosity share their packing, and the vacancies of a smaller porosity
+/// are a subset of those of a larger one (common random numbers across sizes). Returns the number
+/// removed.
+pub fn cut_vacancies(p: &mut Particles, area_m2: f64, seed: u64) -> usize {
+    use rand::SeedableRng;
+    let n = p.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7661_6361_6e63_6965));
+    let mut keep = vec![true; n];
+    let (mut removed_area, mut removed) = (0.0, 0usize);
+    for i in order {
+        let a = std::f64::consts::PI * p.radius[i] * p.radius[i];
+        if removed_area + 0.5 * a > area_m2 {
+            break;
+        }
+        keep[i] = false;
+        removed_area += a;
+        removed += 1;
+    }
+    if removed > 0 {
+        p.retain(&keep);
+    }
+    removed
 }
 
 /// Bonds (contact bond + parallel bond, both intact, forces zero) on the given pairs.

@@ -7,7 +7,9 @@
 //!    uniform radius reduction;
 //! 3. floaters (fewer than 3 contacts) deleted;
 //! 4. contact and parallel bonds installed on all near-touching pairs, additive particles
-//!    assigned (replacing Co at random, or in clusters with the `additive-clustering` extension).
+//!    assigned (replacing Co at random, or in clusters with the `additive-clustering` extension);
+//!    with the `additive-porosity` extension, vacancies are cut into the packing first
+//!    ([`bonds::cut_vacancies`]).
 
 pub mod bonds;
 pub mod generate;
@@ -147,10 +149,13 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
             (hexagonal::hexagonal_particles(c, r, mean_r, &ls.table), (0u64, 0.0, 0.0, 0usize))
         }
         Packing::Random => {
-            let porosity = effective_porosity(ls);
-            if !(porosity > 0.0 && porosity < 1.0) {
+            // the packing is made at the base porosity; additive porosity is cut in as vacancies
+            // below, so that specimens with and without it share their packing
+            let porosity = s.specimen.porosity;
+            let eff = effective_porosity(ls);
+            if !(eff > 0.0 && eff < 1.0) {
                 return Err(GenesisError::Invalid(format!(
-                    "effective porosity {porosity} (with additive-porosity) is outside (0, 1)"
+                    "effective porosity {eff} (with additive-porosity) is outside (0, 1)"
                 )));
             }
             let g = generate::GenesisParams {
@@ -176,6 +181,13 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     let pairs = bonds::near_pairs(&particles, gap);
     let counts = s.composition.counts(particles.len(), s.count_convention, &ls.table);
     bonds::assign_kinds(&mut particles, counts, s.extensions.additive_cluster_size, &pairs, &mut rng, &ls.table);
+    let extra_porosity = effective_porosity(ls) - s.specimen.porosity;
+    let pairs = if extra_porosity > 0.0 {
+        bonds::cut_vacancies(&mut particles, extra_porosity * w * h, seed);
+        bonds::near_pairs(&particles, gap)
+    } else {
+        pairs
+    };
     let scale = BondScale {
         wc: s.extensions.interface_strength_factor.wc,
         ni: s.extensions.interface_strength_factor.ni,

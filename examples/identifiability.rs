@@ -1,0 +1,188 @@
+//! Identifiability study of the diagnosis (docs/DIAGNOSIS.md): effects x sizes x noise seeds on
+//! synthetic data, the confusion matrix of named causes, the recovered sizes and the false-alarm
+//! rate on effect-free data.
+//!
+//! ```text
+//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md]
+//! ```
+//!
+//! * `crn`: the synthetic data are simulated on the same specimens (seed 1) as the diagnosis
+//!   (common random numbers: packing noise cancels, only measurement noise is left);
+//! * `independent`: the data come from other specimens (seeds 101, 102, 103) than the diagnosis
+//!   (seeds 1, 2, 3), as real measurements would: packing noise enters the residuals and the
+//!   diagnosis learns its size from its own seed spread.
+//!
+//! Specimens: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse, 0.4 m/s, compositions
+//! CoX100, CoX95-WC5, CoX90-WC10, noise 5% of the mean with 10 specimens per row.
+
+use gpu_dem::calibrate::eval::{small_specimen_sets, EvalSettings};
+use gpu_dem::diagnose::{self, parse_hidden, parse_label, DiagnoseConfig, Diagnoser};
+use gpu_dem::measured::parse_measured;
+use gpu_dem::scene::{load_scene, Resolution};
+use std::fmt::Write;
+
+fn diagnoser(seeds: Vec<u64>) -> Diagnoser {
+    let ls = load_scene("coX100.ron", &small_specimen_sets(), None).expect("scene");
+    let m = ls.materials.clone();
+    Diagnoser::new(
+        ls,
+        m,
+        EvalSettings {
+            resolution: Resolution::Coarse,
+            seeds,
+            threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
+        },
+    )
+    .expect("diagnoser")
+}
+
+/// (effect name, hidden sizes, scene path of the recovered size or "" for the switch)
+fn effects() -> Vec<(&'static str, Vec<f64>, &'static str)> {
+    vec![
+        ("none", vec![0.0], ""),
+        ("weak-interface", vec![0.9, 0.8, 0.6], "extensions.interface_strength_factor.wc"),
+        ("additive-porosity", vec![0.001, 0.002, 0.004], "extensions.additive_porosity_per_wt.wc"),
+        ("machine-compliance", vec![0.005, 0.01, 0.02], "extensions.machine_compliance_per_gpa"),
+        ("additive-clustering", vec![4.0, 8.0, 20.0], "extensions.additive_cluster_size"),
+        ("volume-fraction", vec![1.0], ""),
+    ]
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let regime = args.first().cloned().unwrap_or_else(|| "crn".into());
+    let reps: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(3);
+    let out = args.get(2).cloned().unwrap_or_else(|| format!("identifiability-{regime}.md"));
+    let (model_seeds, data_seeds) = match regime.as_str() {
+        "crn" => (vec![1], None),
+        "independent" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
+        r => panic!("regime `{r}`: expected crn or independent"),
+    };
+    let t0 = std::time::Instant::now();
+    let d = diagnoser(model_seeds.clone());
+    let dd = data_seeds.clone().map(diagnoser);
+    let comps: Vec<_> = ["CoX100", "CoX95-WC5", "CoX90-WC10"].iter().map(|c| parse_label(c).unwrap()).collect();
+    let cfg = DiagnoseConfig {
+        direct: true,
+        refine: 1,
+        ..Default::default()
+    };
+    let names: Vec<&str> = std::iter::once("none").chain(diagnose::CANDIDATES).collect();
+    // rows: (effect, size, rep, named, recovered, delta aicc, gain)
+    let mut rows: Vec<(String, f64, u64, String, f64, f64, f64)> = Vec::new();
+    for (eff, sizes, path) in effects() {
+        let reps_here = if eff == "none" { reps * 3 } else { reps };
+        for &size in &sizes {
+            for rep in 0..reps_here {
+                let hide = if eff == "none" { String::new() } else { format!("{eff}={size}") };
+                let hidden = parse_hidden(&hide).unwrap();
+                let noise_seed = 1000 + rep;
+                let text = diagnose::synth(dd.as_ref().unwrap_or(&d), &comps, &hidden, 5.0, 10, noise_seed).expect("synth");
+                let data = parse_measured(&text, &format!("synthetic[{hide}]")).unwrap();
+                let r = d.diagnose(&data, &cfg).expect("diagnose");
+                let rec = if path.is_empty() {
+                    f64::NAN
+                } else {
+                    r.candidates
+                        .iter()
+                        .find(|c| c.name == eff)
+                        .and_then(|c| c.parameters.iter().find(|p| p.name == path))
+                        .map(|p| p.value)
+                        .unwrap_or(f64::NAN)
+                };
+                let best = r.candidates.iter().find(|c| c.name == r.best_candidate);
+                eprintln!(
+                    "[{:6.0} s] {eff}={size} rep {rep}: named {} (best {} dAICc {:.1} gain {:.0}%), recovered {rec:.4}",
+                    t0.elapsed().as_secs_f64(),
+                    r.cause,
+                    r.best_candidate,
+                    best.map(|c| c.delta_aicc).unwrap_or(f64::NAN),
+                    100.0 * r.best_gain
+                );
+                rows.push((
+                    eff.to_string(),
+                    size,
+                    rep,
+                    r.cause.clone(),
+                    rec,
+                    best.map(|c| c.delta_aicc).unwrap_or(f64::NAN),
+                    r.best_gain,
+                ));
+            }
+        }
+    }
+    // report
+    let mut md = String::new();
+    let _ = writeln!(md, "# Identifiability study: regime `{regime}`\n");
+    let _ = writeln!(
+        md,
+        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; CoX100, CoX95-WC5, CoX90-WC10; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps}` in {:.0} s on {} threads; {} simulations.\n",
+        data_seeds.as_ref().map(|s| format!("{s:?}")).unwrap_or_else(|| "the same (common random numbers)".into()),
+        reps * 3,
+        t0.elapsed().as_secs_f64(),
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
+        d.simulations() + dd.as_ref().map(|x| x.simulations()).unwrap_or(0)
+    );
+    let _ = writeln!(md, "## Confusion matrix (rows: hidden effect and size; columns: named cause, counts)\n");
+    let _ = writeln!(md, "| hidden | size | {} | recovered size (mean, min-max) |", names.join(" | "));
+    let _ = writeln!(md, "|---|---|{}---|", "---|".repeat(names.len()));
+    for (eff, sizes, _) in effects() {
+        for &size in &sizes {
+            let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == size).collect();
+            let counts: Vec<String> = names.iter().map(|n| sel.iter().filter(|r| r.3 == *n).count().to_string()).collect();
+            let rec: Vec<f64> = sel.iter().filter(|r| r.3 == eff).map(|r| r.4).filter(|v| v.is_finite()).collect();
+            let rs = if rec.is_empty() {
+                "-".to_string()
+            } else {
+                let mean = rec.iter().sum::<f64>() / rec.len() as f64;
+                let lo = rec.iter().cloned().fold(f64::INFINITY, f64::min);
+                let hi = rec.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                format!("{mean:.4} ({lo:.4}-{hi:.4})")
+            };
+            let sz = if eff == "none" || eff == "volume-fraction" {
+                "-".to_string()
+            } else {
+                format!("{size}")
+            };
+            let _ = writeln!(md, "| {eff} | {sz} | {} | {rs} |", counts.join(" | "));
+        }
+    }
+    let nulls: Vec<_> = rows.iter().filter(|r| r.0 == "none").collect();
+    let fa = nulls.iter().filter(|r| r.3 != "none").count();
+    let _ = writeln!(md, "\nFalse alarms on effect-free data: {fa} of {}.\n", nulls.len());
+    let _ = writeln!(md, "## Smallest size found in every replicate\n");
+    for (eff, sizes, _) in effects().into_iter().filter(|e| e.0 != "none") {
+        let found: Vec<f64> = sizes
+            .iter()
+            .copied()
+            .filter(|&s| {
+                let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == s).collect();
+                !sel.is_empty() && sel.iter().all(|r| r.3 == eff)
+            })
+            .collect();
+        let txt = match eff {
+            "volume-fraction" => (if found.is_empty() { "not found reliably" } else { "found (switch)" }).to_string(),
+            // the weakest effect is the factor nearest 1
+            "weak-interface" => found
+                .iter()
+                .cloned()
+                .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v))))
+                .map_or("not found reliably at the sizes tried".into(), |v| format!("factor {v}")),
+            _ => found
+                .iter()
+                .cloned()
+                .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.min(v))))
+                .map_or("not found reliably at the sizes tried".into(), |v| format!("{v}")),
+        };
+        let _ = writeln!(md, "- {eff}: {txt}");
+    }
+    let _ = writeln!(
+        md,
+        "\n## Every run\n\n| hidden | size | replicate | named | best delta AICc | best gain | recovered |\n|---|---|---|---|---|---|---|"
+    );
+    for r in &rows {
+        let _ = writeln!(md, "| {} | {} | {} | {} | {:.1} | {:.0}% | {:.4} |", r.0, r.1, r.2, r.3, r.5, 100.0 * r.6, r.4);
+    }
+    std::fs::write(&out, md).expect("write report");
+    eprintln!("wrote {out}");
+}
