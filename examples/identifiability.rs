@@ -150,29 +150,30 @@ fn main() {
     let nulls: Vec<_> = rows.iter().filter(|r| r.0 == "none").collect();
     let fa = nulls.iter().filter(|r| r.3 != "none").count();
     let _ = writeln!(md, "\nFalse alarms on effect-free data: {fa} of {}.\n", nulls.len());
-    let _ = writeln!(md, "## Smallest size found in every replicate\n");
+    let _ = writeln!(md, "## Smallest size found reliably\n");
+    let _ = writeln!(
+        md,
+        "The weakest size such that it and every stronger size tried were named correctly in every replicate.\n"
+    );
     for (eff, sizes, _) in effects().into_iter().filter(|e| e.0 != "none") {
-        let found: Vec<f64> = sizes
-            .iter()
-            .copied()
-            .filter(|&s| {
-                let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == s).collect();
-                !sel.is_empty() && sel.iter().all(|r| r.3 == eff)
-            })
-            .collect();
-        let txt = match eff {
-            "volume-fraction" => (if found.is_empty() { "not found reliably" } else { "found (switch)" }).to_string(),
-            // the weakest effect is the factor nearest 1
-            "weak-interface" => found
-                .iter()
-                .cloned()
-                .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v))))
-                .map_or("not found reliably at the sizes tried".into(), |v| format!("factor {v}")),
-            _ => found
-                .iter()
-                .cloned()
-                .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.min(v))))
-                .map_or("not found reliably at the sizes tried".into(), |v| format!("{v}")),
+        let all_found = |s: f64| {
+            let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == s).collect();
+            !sel.is_empty() && sel.iter().all(|r| r.3 == eff)
+        };
+        // strongest first: the smallest factor for weak-interface, the largest size otherwise
+        let mut order = sizes.clone();
+        order.sort_by(|a, b| {
+            if eff == "weak-interface" {
+                a.partial_cmp(b).unwrap()
+            } else {
+                b.partial_cmp(a).unwrap()
+            }
+        });
+        let reliable = order.iter().copied().take_while(|&s| all_found(s)).last();
+        let txt = match (eff, reliable) {
+            ("volume-fraction", Some(_)) => "found (switch)".to_string(),
+            (_, Some(v)) => format!("{v}"),
+            (_, None) => "not found reliably at the sizes tried".to_string(),
         };
         let _ = writeln!(md, "- {eff}: {txt}");
     }
