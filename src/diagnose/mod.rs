@@ -915,10 +915,6 @@ impl Diagnoser {
                 relin.iter().map(|&mi| models[mi].name.clone()).collect::<Vec<_>>().join(", ")
             ));
         }
-        let fit = |md: &Model, y: &[f64], on: &[usize]| -> Fit {
-            let mi = models.iter().position(|q| q.name == md.name).unwrap_or(0);
-            fit_l(md, &locals[mi], y, on)
-        };
         // --- candidate rows and the decision
         let base_s = fits[0].1.clone();
         let amin = fits.iter().map(|f| f.1.aicc).fold(f64::INFINITY, f64::min);
@@ -992,7 +988,7 @@ impl Diagnoser {
                 let md = &models[*mi];
                 // y' = m - s_direct + (pred at x): the linear model re-anchored at the direct values
                 let y: Vec<f64> = (0..n).map(|i| m[i] - s[i] + fits[*mi].0.pred[i]).collect();
-                let ft = fit(md, &y, &all);
+                let ft = fit_l(md, &locals[*mi], &y, &all);
                 // x_new = x + (fit(y') - fit(m))
                 let mut xn = x.clone();
                 for j in 0..xn.len() {

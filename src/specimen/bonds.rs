@@ -113,15 +113,15 @@ pub fn assign_kinds<R: Rng>(p: &mut Particles, counts: [usize; 3], cluster_size:
 /// the rest of genesis is unchanged) until the removed area reaches `area_m2` (to within half a
 /// particle). Any kind may be removed, so the composition is kept on average. Specimens that
 /// differ only in the extra porosity share their packing, and the vacancies of a smaller porosity
-/// are a subset of those of a larger one (common random numbers across sizes). Returns the number
-/// removed.
-pub fn cut_vacancies(p: &mut Particles, area_m2: f64, seed: u64) -> usize {
+/// are a subset of those of a larger one (common random numbers across sizes). Returns the old ->
+/// new index map of [`Particles::retain`].
+pub fn cut_vacancies(p: &mut Particles, area_m2: f64, seed: u64) -> Vec<Option<u32>> {
     use rand::SeedableRng;
     let n = p.len();
     let mut order: Vec<usize> = (0..n).collect();
     order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7661_6361_6e63_6965));
     let mut keep = vec![true; n];
-    let (mut removed_area, mut removed) = (0.0, 0usize);
+    let mut removed_area = 0.0;
     for i in order {
         let a = std::f64::consts::PI * p.radius[i] * p.radius[i];
         if removed_area + 0.5 * a > area_m2 {
@@ -129,12 +129,8 @@ pub fn cut_vacancies(p: &mut Particles, area_m2: f64, seed: u64) -> usize {
         }
         keep[i] = false;
         removed_area += a;
-        removed += 1;
     }
-    if removed > 0 {
-        p.retain(&keep);
-    }
-    removed
+    p.retain(&keep)
 }
 
 /// Bonds (contact bond + parallel bond, both intact, forces zero) on the given pairs.

@@ -183,8 +183,9 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     bonds::assign_kinds(&mut particles, counts, s.extensions.additive_cluster_size, &pairs, &mut rng, &ls.table);
     let extra_porosity = effective_porosity(ls) - s.specimen.porosity;
     let pairs = if extra_porosity > 0.0 {
-        bonds::cut_vacancies(&mut particles, extra_porosity * w * h, seed);
-        bonds::near_pairs(&particles, gap)
+        // the surviving pairs, renumbered (the map is monotone, so their order is kept)
+        let map = bonds::cut_vacancies(&mut particles, extra_porosity * w * h, seed);
+        pairs.into_iter().filter_map(|(i, j)| Some((map[i as usize]?, map[j as usize]?))).collect()
     } else {
         pairs
     };
