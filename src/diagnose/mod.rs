@@ -888,14 +888,11 @@ impl Diagnoser {
                         if job.0 != mi {
                             continue;
                         }
-                        match (job.1, &res[k]) {
-                            (Some(j), Some(s0)) => {
-                                let col = models[mi].cols[j];
-                                for i in 0..n {
-                                    lc.jac[i][col] = (sa[i] - s0[i]) / x[j];
-                                }
+                        if let (Some(j), Some(s0)) = (job.1, &res[k]) {
+                            let col = models[mi].cols[j];
+                            for i in 0..n {
+                                lc.jac[i][col] = (sa[i] - s0[i]) / x[j];
                             }
-                            _ => {}
                         }
                     }
                     // the anchor carries a switch: no offset column any more
