@@ -12,14 +12,28 @@ use gpu_dem::solver::Solver;
 use gpu_dem::specimen::{self, SpecimenShape};
 use std::time::Instant;
 
-fn rate(sys: gpu_dem::state::System, steps: u64, threads: usize) -> (f64, f64) {
+/// Repetitions of each timed case (`GPU_DEM_BENCH_REPS`, default 3): the machine is a shared
+/// virtual one, so each case is timed several times and the median and the best are printed.
+fn reps() -> usize {
+    std::env::var("GPU_DEM_BENCH_REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(3).max(1)
+}
+
+/// Median and best rate (particle-steps/s) and the median wall time of `steps` steps.
+fn rate(sys: gpu_dem::state::System, steps: u64, threads: usize) -> (f64, f64, f64) {
     let n = sys.particles.len() as f64;
-    let mut s = CpuSolver::with_threads(sys, Some(threads));
-    s.advance(50).unwrap(); // warm-up
-    let t0 = Instant::now();
-    s.advance(steps).unwrap();
-    let secs = t0.elapsed().as_secs_f64();
-    (n * steps as f64 / secs, secs)
+    let mut secs: Vec<f64> = (0..reps())
+        .map(|_| {
+            // each repetition from the same initial state, so each times the same work
+            let mut s = CpuSolver::with_threads(sys.clone(), Some(threads));
+            s.advance(50).unwrap(); // warm-up
+            let t0 = Instant::now();
+            s.advance(steps).unwrap();
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    secs.sort_by(f64::total_cmp);
+    let med = secs[secs.len() / 2];
+    (n * steps as f64 / med, n * steps as f64 / secs[0], med)
 }
 
 fn main() {
@@ -31,7 +45,7 @@ fn main() {
         let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Full, 1).unwrap();
         let mut sys = sp.system;
         compression::add_platens(&mut sys, 0.0);
-        job::prepare_time_step(&ls, &mut sys);
+        job::prepare_time_step(&ls, &mut sys).expect("time step");
         sys.walls[compression::TOP_PLATEN].vy = -ls.scene.compression.speed_m_s;
         println!(
             "bench-hex17k: {} particles, {} bonds, dt {:.1e} s",
@@ -39,9 +53,27 @@ fn main() {
             sys.bonds.len(),
             sys.settings.dt_s
         );
+        {
+            // how much of the run the contact-list rebuilds take (they are timed within it)
+            let mut s = CpuSolver::with_threads(sys.clone(), Some(1));
+            s.advance(5000).unwrap();
+            let r0 = s.rebuilds();
+            let t0 = Instant::now();
+            for _ in 0..20 {
+                s.rebuild();
+            }
+            println!(
+                "  contact-list rebuilds in 5000 steps: {}, one rebuild {:.2} ms (1 thread)",
+                r0,
+                t0.elapsed().as_secs_f64() / 20.0 * 1e3
+            );
+        }
         for threads in [1, 2] {
-            let (r, secs) = rate(sys.clone(), 5000, threads);
-            println!("  cpu {threads} thread(s): 5000 steps in {secs:.2} s = {r:.3e} particle-steps/s");
+            let (r, best, secs) = rate(sys.clone(), 5000, threads);
+            println!(
+                "  cpu {threads} thread(s): 5000 steps in {secs:.2} s = {r:.3e} particle-steps/s (median of {}; best {best:.3e})",
+                reps()
+            );
         }
     }
     if want("scaling") {
@@ -69,7 +101,7 @@ fn main() {
             let n = sys.particles.len();
             let nb = sys.bonds.len();
             let steps = (2e7 / n as f64).clamp(10.0, 2000.0) as u64;
-            let (r, secs) = rate(sys, steps, 2);
+            let (r, _, secs) = rate(sys, steps, 2);
             println!("  N {n:>8}  bonds {nb:>8}  {steps:>5} steps in {secs:.2} s = {r:.3e} particle-steps/s");
         }
     }
@@ -85,11 +117,14 @@ fn main() {
         );
         let mut sys = sp.system;
         bending::add_rollers(&mut sys, ls.scene.bending.span_m, ls.scene.bending.roller_radius_m, 0.0);
-        job::prepare_time_step(&ls, &mut sys);
+        job::prepare_time_step(&ls, &mut sys).expect("time step");
         sys.walls[bending::LOAD_ROLLER].vy = -ls.scene.bending.speed_m_s;
         for threads in [1, 2] {
-            let (r, secs) = rate(sys.clone(), 2000, threads);
-            println!("  cpu {threads} thread(s): 2000 steps in {secs:.2} s = {r:.3e} particle-steps/s");
+            let (r, best, secs) = rate(sys.clone(), 2000, threads);
+            println!(
+                "  cpu {threads} thread(s): 2000 steps in {secs:.2} s = {r:.3e} particle-steps/s (median of {}; best {best:.3e})",
+                reps()
+            );
         }
     }
 }

@@ -316,6 +316,17 @@ impl System {
     /// Sets the time step to `safety * min_i dt_i`; with density scaling, first raises the inertia
     /// of particles whose critical step is below `safety`-free target `dt_target` (the median
     /// particle's critical step), then uses `safety * dt_target`. Returns the step, s.
+    /// Critical time step of the system as it is (no density scaling): the smallest
+    /// per-particle `sqrt(m / k)`, s.
+    pub fn critical_time_step(&self) -> f64 {
+        use crate::physics::timestep;
+        let (kt, kr) = self.particle_stiffness();
+        let p = &self.particles;
+        (0..p.len())
+            .map(|i| timestep::particle_critical_step(p.mass[i], p.inertia[i], kt[i], kr[i]))
+            .fold(f64::INFINITY, f64::min)
+    }
+
     pub fn set_time_step(&mut self, safety: f64, density_scaling: bool) -> f64 {
         use crate::physics::timestep;
         let (kt, kr) = self.particle_stiffness();

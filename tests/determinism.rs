@@ -24,7 +24,7 @@ fn cpu_runs_are_bit_identical_across_runs_and_thread_counts() {
     let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 2).unwrap();
     let mut sys = sp.system;
     compression::add_platens(&mut sys, 0.0);
-    job::prepare_time_step(&ls, &mut sys);
+    job::prepare_time_step(&ls, &mut sys).expect("time step");
     // a fast squeeze so bonds break within the few thousand steps
     sys.walls[compression::TOP_PLATEN].vy = -20.0;
     let run = |threads| {

@@ -191,3 +191,81 @@ fn coulomb_slip_at_mu_fn() {
     assert!(rel(fs_end, mu * fn_now) < 1e-4, "slip force {fs_end} vs mu Fn {}", mu * fn_now);
     let _ = parallel_bond::parallel_bond_geometry;
 }
+
+/// The multiply-only screen of `parallel_bond_break` decides exactly as the division form
+/// (`parallel_bond_check` of `parallel_bond_stresses`) on states spread from far below to far
+/// above both strengths, on states within a few ULP of them, and on non-finite states.
+#[test]
+fn parallel_bond_screen_decides_as_the_division_form() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut near = 0usize;
+    let mut broken = [0usize; 2];
+    for n in 0..400_000 {
+        let (ra, rb) = (rng.random_range(5e-6..60e-6), rng.random_range(5e-6..60e-6));
+        let g = parallel_bond::parallel_bond_geometry(ra, rb, rng.random_range(0.3..1.5), 1.3e9, 1.0);
+        let (sc, tc) = (rng.random_range(1e7..1e9), rng.random_range(1e7..1e9));
+        // a target stress ratio: anywhere in [0, 2), or within a few ULP of 1
+        let ratio = |rng: &mut rand_chacha::ChaCha8Rng| {
+            if rng.random_range(0..3) == 0 {
+                1.0 + rng.random_range(-8i32..=8) as f64 * f64::EPSILON
+            } else {
+                rng.random_range(0.0..2.0)
+            }
+        };
+        // split the tensile stress between the normal force and the moment
+        let share = [0.0, 1.0, rng.random_range(0.0..1.0)][rng.random_range(0..3)];
+        let sigma = ratio(&mut rng) * sc;
+        let fn_n = -(sigma * share) * g.area_m2;
+        let m_nm = (sigma * (1.0 - share)) * g.inertia_m4 / g.radius_m * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let fs_n = ratio(&mut rng) * tc * g.area_m2 * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let (fn_n, fs_n, m_nm) = match n % 1000 {
+            0 => (f64::NAN, fs_n, m_nm),
+            1 => (fn_n, f64::INFINITY, m_nm),
+            2 => (fn_n, fs_n, f64::NEG_INFINITY),
+            3 => (0.0, 0.0, 0.0),
+            // compression well past the strength: never a tensile break
+            4 => (1e3 * sc * g.area_m2, fs_n, 0.0),
+            _ => (fn_n, fs_n, m_nm),
+        };
+        let (sig, tau) = parallel_bond::parallel_bond_stresses(&g, fn_n, fs_n, m_nm);
+        let want = parallel_bond::parallel_bond_check(sig, tau, sc, tc);
+        let got = parallel_bond::parallel_bond_break(&g, fn_n, fs_n, m_nm, sc, tc);
+        assert_eq!(
+            got, want,
+            "state {n}: Fn {fn_n:e} Fs {fs_n:e} M {m_nm:e}, sigma {sig:e}/{sc:e}, tau {tau:e}/{tc:e}"
+        );
+        if (sig / sc - 1.0).abs() < 1e-12 || (tau / tc - 1.0).abs() < 1e-12 {
+            near += 1;
+        }
+        match want {
+            Some(BreakMode::Tensile) => broken[0] += 1,
+            Some(BreakMode::Shear) => broken[1] += 1,
+            None => {}
+        }
+    }
+    // the sample reaches both sides of both strengths, and the ULP neighbourhood of each
+    assert!(near > 50_000 && broken[0] > 50_000 && broken[1] > 20_000, "near {near}, broken {broken:?}");
+}
+
+/// A time step far above the critical one: the solver stops with a blow-up error naming the
+/// step and the time step as the likely cause, instead of running on; the same pair at the
+/// critical step's fraction runs on.
+#[test]
+fn too_large_a_time_step_is_a_blow_up_error() {
+    let t = table();
+    let r = 24e-6;
+    let p = pair(r, -0.02 * r, &t);
+    let sys = bonded_system(p, &t, 0.01, 0.7);
+    let critical = sys.critical_time_step();
+    assert!(critical.is_finite() && critical > 0.0);
+    let mut ok = sys.clone();
+    ok.settings.dt_s = 0.8 * critical;
+    CpuSolver::new(ok).advance(2000).expect("a stable step runs");
+    let mut bad = sys;
+    bad.settings.dt_s = 50.0 * critical;
+    bad.particles.vx[1] = 1.0;
+    let err = CpuSolver::new(bad).advance(2000).expect_err("an unstable step must be an error");
+    let msg = err.to_string();
+    assert!(msg.contains("blow-up at step") && msg.contains("time step too large"), "{msg}");
+}

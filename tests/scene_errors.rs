@@ -156,3 +156,33 @@ fn bad_scene_writes_nothing() {
     assert!(!st.status.success());
     assert!(String::from_utf8_lossy(&st.stderr).contains("tiny"));
 }
+
+/// A fixed time step above the specimen's critical step is refused before the run, naming the
+/// field, and nothing is written.
+#[test]
+fn time_step_above_critical_is_refused_and_writes_nothing() {
+    let out = std::env::temp_dir().join(format!("gpu-dem-dt-out-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .args([
+            "compression",
+            "--scene",
+            "coX100",
+            "--resolution",
+            "coarse",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--set",
+            "solver.dt_s=1e-6",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(!st.status.success());
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(err.contains("solver.dt_s") && err.contains("critical time step"), "{err}");
+    assert!(!out.exists(), "output written despite the error");
+}

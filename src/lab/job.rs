@@ -76,6 +76,8 @@ pub enum JobError {
     Genesis(#[from] specimen::GenesisError),
     #[error(transparent)]
     Solver(#[from] crate::solver::SolverError),
+    #[error("solver.dt_s = {dt_s:.3e} s (from {file} or --set) is above the critical time step {critical_s:.3e} s of this specimen (sqrt(m / k) of its stiffest particle): the run would blow up. Use a step at most the critical one, or leave solver.dt_s at 0 for solver.dt_safety x critical")]
+    TimeStep { file: String, dt_s: f64, critical_s: f64 },
 }
 
 /// Makes a solver for a system on a backend.
@@ -113,7 +115,7 @@ pub fn run_on_specimen(
     match test {
         Test::Bending => {
             let g = bending::add_rollers(&mut sys, s.bending.span_m, s.bending.roller_radius_m, s.bending.roller_friction);
-            prepare_time_step(ls, &mut sys);
+            prepare_time_step(ls, &mut sys)?;
             let dt = sys.settings.dt_s;
             let mut solver = factory(sys)?;
             let run = bending::run(
@@ -139,7 +141,7 @@ pub fn run_on_specimen(
         }
         Test::Compression => {
             let g = compression::add_platens(&mut sys, s.compression.platen_friction);
-            prepare_time_step(ls, &mut sys);
+            prepare_time_step(ls, &mut sys)?;
             let dt = sys.settings.dt_s;
             let mut solver = factory(sys)?;
             let run = compression::run(
@@ -167,11 +169,21 @@ pub fn run_on_specimen(
 }
 
 /// Time step from the scene: fixed `solver.dt_s`, or safety x critical (with density scaling).
-pub fn prepare_time_step(ls: &LoadedScene, sys: &mut crate::state::System) {
+/// A fixed step above the specimen's critical step is an error (it would blow up).
+pub fn prepare_time_step(ls: &LoadedScene, sys: &mut crate::state::System) -> Result<(), JobError> {
     let v = &ls.scene.solver;
     if v.dt_s > 0.0 {
+        let critical_s = sys.critical_time_step();
+        if v.dt_s > critical_s {
+            return Err(JobError::TimeStep {
+                file: ls.path.display().to_string(),
+                dt_s: v.dt_s,
+                critical_s,
+            });
+        }
         sys.settings.dt_s = v.dt_s;
     } else {
         sys.set_time_step(v.dt_safety, v.density_scaling);
     }
+    Ok(())
 }

@@ -83,3 +83,30 @@ pub fn parallel_bond_check(sigma_max_pa: f64, tau_max_pa: f64, normal_strength_p
         None
     }
 }
+
+/// Relative margin of the screen in [`parallel_bond_break`]: far above the few units of
+/// 2^-53 that the rounding of either formulation can reach, far below any physical margin.
+const SCREEN_MARGIN: f64 = 1e-9;
+
+/// The break decision of [`parallel_bond_check`] applied to [`parallel_bond_stresses`], bit for
+/// bit the same, at lower cost: the stresses take three divisions per bond and step, while
+/// almost every bond is far from both strengths. Multiplied through by `A I > 0`, the tensile
+/// criterion reads `-Fn I + |M| R_bar A >= sigma_c A I` and the shear one `|Fs| >= tau_c A`;
+/// with those products (no division) a bond is passed as intact only when both sides differ by
+/// more than [`SCREEN_MARGIN`] of the magnitudes involved, which no rounding of the division
+/// form can bridge. Every other bond (near a strength, or any non-finite value) takes the
+/// division form itself, so the decision never differs from it.
+#[inline]
+pub fn parallel_bond_break(g: &ParallelBondGeometry, fn_n: f64, fs_n: f64, m_nm: f64, normal_strength_pa: f64, shear_strength_pa: f64) -> Option<BreakMode> {
+    let t_fn = fn_n * g.inertia_m4;
+    let t_m = m_nm.abs() * g.radius_m * g.area_m2;
+    let lhs = (t_m - t_fn) + SCREEN_MARGIN * (t_fn.abs() + t_m);
+    let rhs = normal_strength_pa * g.area_m2 * g.inertia_m4;
+    let s_lhs = fs_n.abs() * (1.0 + SCREEN_MARGIN);
+    let s_rhs = shear_strength_pa * g.area_m2;
+    if lhs < rhs - SCREEN_MARGIN * rhs.abs() && s_lhs < s_rhs - SCREEN_MARGIN * s_rhs.abs() {
+        return None;
+    }
+    let (sig, tau) = parallel_bond_stresses(g, fn_n, fs_n, m_nm);
+    parallel_bond_check(sig, tau, normal_strength_pa, shear_strength_pa)
+}

@@ -79,6 +79,21 @@ impl PackedOut {
     }
 }
 
+/// Bonds per parallel task of the bond pass.
+const BOND_CHUNK: usize = 2048;
+/// Particles per parallel task of the gather-and-integrate pass.
+const PARTICLE_CHUNK: usize = 512;
+
+/// `max` that keeps a NaN (`f64::max` drops it), so a NaN displacement reaches the blow-up check.
+#[inline]
+fn nan_max(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.max(b)
+    }
+}
+
 const BROKE_CB_T: u8 = 1;
 const BROKE_CB_S: u8 = 2;
 const BROKE_PB_T: u8 = 4;
@@ -114,8 +129,7 @@ pub fn bonded_pair_step(b: &mut Bond, bp: &BondParams, k: &physics::PairKinemati
     let (mut pfn, mut pfs, mut pm) = (0.0, 0.0, 0.0);
     if b.pb_intact {
         let (a, s, m) = parallel_bond::parallel_bond_increment(&bp.pb, b.pb_fn, b.pb_fs, b.pb_m, k.vn_m_s, k.vs_m_s, k.wrel_rad_s, dt);
-        let (sig, tau) = parallel_bond::parallel_bond_stresses(&bp.pb, a, s, m);
-        if let Some(mode) = parallel_bond::parallel_bond_check(sig, tau, bp.pb_normal_strength_pa, bp.pb_shear_strength_pa) {
+        if let Some(mode) = parallel_bond::parallel_bond_break(&bp.pb, a, s, m, bp.pb_normal_strength_pa, bp.pb_shear_strength_pa) {
             b.pb_intact = false;
             flags |= if mode == BreakMode::Tensile { BROKE_PB_T } else { BROKE_PB_S };
         } else {
@@ -192,6 +206,8 @@ pub struct CpuSolver {
     events: Vec<BreakEvent>,
     pool: Option<rayon::ThreadPool>,
     max_disp2: f64,
+    /// Largest particle radius at the last rebuild, m.
+    rmax_m: f64,
     rebuilds: u64,
     /// Packed copy of the kinematic state (x, y, vx, vy, w, r) per particle, so the pair loops
     /// read one cache line per particle instead of six arrays; refreshed by every integration.
@@ -232,6 +248,7 @@ impl CpuSolver {
             events: Vec::new(),
             pool: threads.map(|t| rayon::ThreadPoolBuilder::new().num_threads(t).build().expect("thread pool")),
             max_disp2: 0.0,
+            rmax_m: 0.0,
             rebuilds: 0,
             packed: pack(&sys.particles),
             wall_acc: vec![[0.0; 3]; sys.particles.len()],
@@ -263,6 +280,7 @@ impl CpuSolver {
         let n = p.len();
         let skin = self.sys.settings.skin_m;
         let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
+        self.rmax_m = rmax;
         let cell = 2.0 * rmax + skin;
         let grid = CellGrid::build(&p.x, &p.y, cell.max(1e-12));
         let partners = &self.bond_partners;
@@ -376,18 +394,22 @@ impl CpuSolver {
             physics::pair_kinematics(b[0] - a[0], b[1] - a[1], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4])
         };
         // 1. bonded pairs, one slot each
+        //    (in chunks with a plain inner loop: the pair step inlines into it)
         let broke: u32 = sys
             .bonds
-            .par_iter_mut()
-            .zip(sys.bond_params.par_iter())
-            .zip(self.bond_out.par_iter_mut().zip(self.bond_flags.par_iter_mut()))
-            .with_min_len(2048)
-            .map(|((b, bp), (out, fl))| {
-                let k = kin(b.i as usize, b.j as usize);
-                let (r, f) = bonded_pair_step(b, bp, &k, dt);
-                *out = r;
-                *fl = f;
-                (f != 0) as u32
+            .par_chunks_mut(BOND_CHUNK)
+            .zip(sys.bond_params.par_chunks(BOND_CHUNK))
+            .zip(self.bond_out.par_chunks_mut(BOND_CHUNK).zip(self.bond_flags.par_chunks_mut(BOND_CHUNK)))
+            .map(|((bs, bps), (outs, fls))| {
+                let mut any = 0u32;
+                for (((b, bp), out), fl) in bs.iter_mut().zip(bps).zip(outs.iter_mut()).zip(fls.iter_mut()) {
+                    let k = kin(b.i as usize, b.j as usize);
+                    let (r, f) = bonded_pair_step(b, bp, &k, dt);
+                    *out = r;
+                    *fl = f;
+                    any += (f != 0) as u32;
+                }
+                any
             })
             .sum();
         if broke > 0 {
@@ -480,59 +502,84 @@ impl CpuSolver {
         let pkp = PackedOut(self.packed.as_mut_ptr());
         let (bond_csr, bond_out, contact_csr, contact_out) = (&self.bond_csr, &self.bond_out, &self.contact_csr, &self.contact_out);
         let wall_acc = &self.wall_acc;
-        let maxd2 = (0..n)
+        // in chunks, in two loops each: gather the chunk's forces into a small buffer (the
+        // variable-length part), then integrate it (straight-line code whose iterations the
+        // core overlaps); the arithmetic per particle is the same either way
+        let chunks = n.div_ceil(PARTICLE_CHUNK);
+        let maxd2 = (0..chunks)
             .into_par_iter()
-            .with_min_len(2048)
-            .map(|i| {
-                let (mut fx, mut fy, mut m) = (0.0, gravity * p.mass[i], 0.0);
-                for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
-                    for &e in csr.of(i) {
-                        let r = &out[(e >> 1) as usize];
-                        if e & 1 == 0 {
-                            fx -= r.fx_on_j;
-                            fy -= r.fy_on_j;
-                            m += r.m_on_i;
-                        } else {
-                            fx += r.fx_on_j;
-                            fy += r.fy_on_j;
-                            m += r.m_on_j;
+            .map(|c| {
+                let (lo, hi) = (c * PARTICLE_CHUNK, ((c + 1) * PARTICLE_CHUNK).min(n));
+                let mut acc = [[0.0f64; 3]; PARTICLE_CHUNK];
+                for (i, a) in (lo..hi).zip(acc.iter_mut()) {
+                    let (mut fx, mut fy, mut m) = (0.0, gravity * p.mass[i], 0.0);
+                    for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
+                        for &e in csr.of(i) {
+                            let r = &out[(e >> 1) as usize];
+                            if e & 1 == 0 {
+                                fx -= r.fx_on_j;
+                                fy -= r.fy_on_j;
+                                m += r.m_on_i;
+                            } else {
+                                fx += r.fx_on_j;
+                                fy += r.fy_on_j;
+                                m += r.m_on_j;
+                            }
                         }
                     }
+                    let wa = &wall_acc[i];
+                    *a = [fx + wa[0], fy + wa[1], m + wa[2]];
                 }
-                let wa = &wall_acc[i];
-                fx += wa[0];
-                fy += wa[1];
-                m += wa[2];
-                let fx_d = fx + damping::local_damping(fx, p.vx[i], alpha);
-                let fy_d = fy + damping::local_damping(fy, p.vy[i], alpha);
-                let m_d = m + damping::local_damping(m, p.w[i], alpha);
-                let vx = p.vx[i] + fx_d / p.mass[i] * dt;
-                let vy = p.vy[i] + fy_d / p.mass[i] * dt;
-                let w = p.w[i] + m_d / p.inertia[i] * dt;
-                let x = p.x[i] + vx * dt;
-                let y = p.y[i] + vy * dt;
-                // SAFETY: index i is written by this task only.
-                unsafe {
-                    ptr[0].set(i, x);
-                    ptr[1].set(i, y);
-                    ptr[2].set(i, vx);
-                    ptr[3].set(i, vy);
-                    ptr[4].set(i, w);
-                    ptr[5].set(i, p.theta[i] + w * dt);
-                    ptr[6].set(i, fx);
-                    ptr[7].set(i, fy);
-                    ptr[8].set(i, m);
-                    pkp.set(i, [x, y, vx, vy, w, p.radius[i]]);
+                let mut maxd2 = 0.0f64;
+                for (i, &[fx, fy, m]) in (lo..hi).zip(acc.iter()) {
+                    let fx_d = fx + damping::local_damping(fx, p.vx[i], alpha);
+                    let fy_d = fy + damping::local_damping(fy, p.vy[i], alpha);
+                    let m_d = m + damping::local_damping(m, p.w[i], alpha);
+                    let vx = p.vx[i] + fx_d / p.mass[i] * dt;
+                    let vy = p.vy[i] + fy_d / p.mass[i] * dt;
+                    let w = p.w[i] + m_d / p.inertia[i] * dt;
+                    let x = p.x[i] + vx * dt;
+                    let y = p.y[i] + vy * dt;
+                    // SAFETY: index i is written by this task only.
+                    unsafe {
+                        ptr[0].set(i, x);
+                        ptr[1].set(i, y);
+                        ptr[2].set(i, vx);
+                        ptr[3].set(i, vy);
+                        ptr[4].set(i, w);
+                        ptr[5].set(i, p.theta[i] + w * dt);
+                        ptr[6].set(i, fx);
+                        ptr[7].set(i, fy);
+                        ptr[8].set(i, m);
+                        pkp.set(i, [x, y, vx, vy, w, p.radius[i]]);
+                    }
+                    let (ddx, ddy) = (x - rx[i], y - ry[i]);
+                    maxd2 = nan_max(maxd2, ddx * ddx + ddy * ddy);
                 }
-                let (ddx, ddy) = (x - rx[i], y - ry[i]);
-                ddx * ddx + ddy * ddy
+                maxd2
             })
-            .reduce(|| 0.0, f64::max);
+            .reduce(|| 0.0, nan_max);
         if !maxd2.is_finite() {
             return Err(SolverError::BlowUp {
                 step: step_no,
                 what: "a particle position became NaN or infinite".into(),
                 cause: "time step too large for the stiffest contact, or an initial overlap too large".into(),
+            });
+        }
+        // the contact lists are rebuilt before any particle has moved half the skin, so a larger
+        // displacement than that plus the largest radius means one step moved a particle by more
+        // than a radius: contacts are skipped over and the run is meaningless
+        let half_skin = 0.5 * sys.settings.skin_m;
+        let limit = half_skin + self.rmax_m;
+        if maxd2 > limit * limit {
+            return Err(SolverError::BlowUp {
+                step: step_no,
+                what: format!(
+                    "a particle moved {:.3e} m in one step, more than the largest radius ({:.3e} m): particles are flying off",
+                    maxd2.sqrt() - half_skin,
+                    self.rmax_m
+                ),
+                cause: "time step too large for the stiffest contact (check solver.dt_s, solver.dt_safety, solver.density_scaling), or an initial overlap too large".into(),
             });
         }
         self.max_disp2 = maxd2;

@@ -59,6 +59,19 @@ impl CellGrid {
             ymin = ymin.min(y[i]);
             ymax = ymax.max(y[i]);
         }
+        // A dense packing has about one cell per particle. Particles thrown far out (a blown-up
+        // run) would ask for a grid of billions of cells: above 4 n + 1024 cells the cells are
+        // enlarged instead (still at least the interaction range, so no pair is missed).
+        let max_cells = (4 * n + 1024) as f64;
+        let mut cell_m = cell_m;
+        let cells = |c: f64| (((xmax - xmin) / c).floor() + 1.0) * (((ymax - ymin) / c).floor() + 1.0);
+        if cells(cell_m) > max_cells {
+            let wide = ((xmax - xmin) * (ymax - ymin) / max_cells).sqrt();
+            cell_m = cell_m.max(wide);
+            while cells(cell_m) > max_cells {
+                cell_m *= 1.25;
+            }
+        }
         let nx = (((xmax - xmin) / cell_m).floor() as usize + 1).max(1);
         let ny = (((ymax - ymin) / cell_m).floor() as usize + 1).max(1);
         let cell_of: Vec<u32> = (0..n).map(|i| cell_index(x[i], y[i], xmin, ymin, cell_m, nx, ny)).collect();
