@@ -393,25 +393,44 @@ impl CpuSolver {
             let (a, b) = (&pk[i], &pk[j]);
             physics::pair_kinematics(b[0] - a[0], b[1] - a[1], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4])
         };
-        // 1. bonded pairs, one slot each
-        //    (in chunks with a plain inner loop: the pair step inlines into it)
-        let broke: u32 = sys
-            .bonds
-            .par_chunks_mut(BOND_CHUNK)
-            .zip(sys.bond_params.par_chunks(BOND_CHUNK))
-            .zip(self.bond_out.par_chunks_mut(BOND_CHUNK).zip(self.bond_flags.par_chunks_mut(BOND_CHUNK)))
-            .map(|((bs, bps), (outs, fls))| {
-                let mut any = 0u32;
-                for (((b, bp), out), fl) in bs.iter_mut().zip(bps).zip(outs.iter_mut()).zip(fls.iter_mut()) {
-                    let k = kin(b.i as usize, b.j as usize);
-                    let (r, f) = bonded_pair_step(b, bp, &k, dt);
-                    *out = r;
-                    *fl = f;
-                    any += (f != 0) as u32;
-                }
-                any
-            })
-            .sum();
+        // 1. bonded pairs and 2. unbonded contacts, one slot each, side by side (one fork-join
+        //    for both: for small specimens the wait at the end of a pass costs more than its work)
+        //    (bonds in chunks with a plain inner loop: the pair step inlines into it)
+        let (bond_out, bond_flags) = (&mut self.bond_out, &mut self.bond_flags);
+        let (contacts, contact_out) = (&mut self.contacts, &mut self.contact_out);
+        let (broke, ()) = rayon::join(
+            || {
+                sys.bonds
+                    .par_chunks_mut(BOND_CHUNK)
+                    .zip(sys.bond_params.par_chunks(BOND_CHUNK))
+                    .zip(bond_out.par_chunks_mut(BOND_CHUNK).zip(bond_flags.par_chunks_mut(BOND_CHUNK)))
+                    .map(|((bs, bps), (outs, fls))| {
+                        let mut any = 0u32;
+                        for (((b, bp), out), fl) in bs.iter_mut().zip(bps).zip(outs.iter_mut()).zip(fls.iter_mut()) {
+                            let k = kin(b.i as usize, b.j as usize);
+                            let (r, f) = bonded_pair_step(b, bp, &k, dt);
+                            *out = r;
+                            *fl = f;
+                            any += (f != 0) as u32;
+                        }
+                        any
+                    })
+                    .sum::<u32>()
+            },
+            || {
+                contacts
+                    .par_iter_mut()
+                    .zip(contact_out.par_iter_mut())
+                    .with_min_len(2048)
+                    .for_each(|(c, out)| {
+                        let (i, j) = (c.i as usize, c.j as usize);
+                        let k = kin(i, j);
+                        let kn = contact::series_stiffness(p.kn_ball[i], p.kn_ball[j]);
+                        let mu = contact::pair_friction(p.friction[i], p.friction[j]);
+                        *out = unbonded_contact_step(&mut c.fs, kn, kn / kappa, mu, &k, dt);
+                    })
+            },
+        );
         if broke > 0 {
             for (bi, (&fl, b)) in self.bond_flags.iter().zip(sys.bonds.iter()).enumerate() {
                 if fl == 0 {
@@ -442,18 +461,6 @@ impl CpuSolver {
                 }
             }
         }
-        // 2. unbonded contacts
-        self.contacts
-            .par_iter_mut()
-            .zip(self.contact_out.par_iter_mut())
-            .with_min_len(2048)
-            .for_each(|(c, out)| {
-                let (i, j) = (c.i as usize, c.j as usize);
-                let k = kin(i, j);
-                let kn = contact::series_stiffness(p.kn_ball[i], p.kn_ball[j]);
-                let mu = contact::pair_friction(p.friction[i], p.friction[j]);
-                *out = unbonded_contact_step(&mut c.fs, kn, kn / kappa, mu, &k, dt);
-            });
         // 3. walls (few contacts): sequential, in candidate order, into per-particle accumulators
         let n = p.len();
         for (w, wall) in sys.walls.iter().enumerate() {
@@ -605,7 +612,10 @@ impl CpuSolver {
             .sum()
     }
 
-    /// Runs `f` on this solver's pool (or the global one).
+    /// Runs `f` on a worker thread of this solver's pool (or of the global one). The step's
+    /// parallel passes then start from inside the pool; started from an outside thread, each
+    /// pass would be handed to the pool and waited for (a futex wake-up and a context switch,
+    /// three times a step), which cost small specimens more than their work.
     fn in_pool<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
         match self.pool.take() {
             Some(pool) => {
@@ -613,7 +623,11 @@ impl CpuSolver {
                 self.pool = Some(pool);
                 r
             }
-            None => f(self),
+            None => {
+                let mut out = None;
+                rayon::scope(|_| out = Some(f(self)));
+                out.expect("the scope ran its body")
+            }
         }
     }
 
