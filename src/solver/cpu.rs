@@ -418,17 +418,13 @@ impl CpuSolver {
                     .sum::<u32>()
             },
             || {
-                contacts
-                    .par_iter_mut()
-                    .zip(contact_out.par_iter_mut())
-                    .with_min_len(2048)
-                    .for_each(|(c, out)| {
-                        let (i, j) = (c.i as usize, c.j as usize);
-                        let k = kin(i, j);
-                        let kn = contact::series_stiffness(p.kn_ball[i], p.kn_ball[j]);
-                        let mu = contact::pair_friction(p.friction[i], p.friction[j]);
-                        *out = unbonded_contact_step(&mut c.fs, kn, kn / kappa, mu, &k, dt);
-                    })
+                contacts.par_iter_mut().zip(contact_out.par_iter_mut()).with_min_len(2048).for_each(|(c, out)| {
+                    let (i, j) = (c.i as usize, c.j as usize);
+                    let k = kin(i, j);
+                    let kn = contact::series_stiffness(p.kn_ball[i], p.kn_ball[j]);
+                    let mu = contact::pair_friction(p.friction[i], p.friction[j]);
+                    *out = unbonded_contact_step(&mut c.fs, kn, kn / kappa, mu, &k, dt);
+                })
             },
         );
         if broke > 0 {
