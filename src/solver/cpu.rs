@@ -80,9 +80,9 @@ impl PackedOut {
 }
 
 /// Bonds per parallel task of the bond pass.
-const BOND_CHUNK: usize = 2048;
+const BOND_CHUNK: usize = 1024;
 /// Particles per parallel task of the gather-and-integrate pass.
-const PARTICLE_CHUNK: usize = 512;
+const PARTICLE_CHUNK: usize = 256;
 
 /// `max` that keeps a NaN (`f64::max` drops it), so a NaN displacement reaches the blow-up check.
 #[inline]
