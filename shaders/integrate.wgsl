@@ -112,7 +112,10 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ddx = ds_diff(s.hx, s.lx, s.rhx, s.rlx);
     let ddy = ds_diff(s.hy, s.ly, s.rhy, s.rly);
     let d2 = ddx * ddx + ddy * ddy;
-    if is_finite(d2) {
+    // a step that moves a particle by more than its radius skips over contacts: a blow-up
+    let sx = s.vx * dt;
+    let sy = s.vy * dt;
+    if is_finite(d2) && sx * sx + sy * sy <= pr.radius * pr.radius {
         atomicMax(&ctl[CTL_MAXD + pr.member], bitcast<u32>(d2));
     } else {
         atomicMin(&ctl[CTL_BLOWUP], atomicLoad(&ctl[CTL_STEP]));

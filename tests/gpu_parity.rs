@@ -615,3 +615,35 @@ fn double_single_positions_keep_small_steps() {
     assert!((xg - xc).abs() < 2e-13 && (yg - yc).abs() < 2e-13);
     assert!((naive - xc).abs() > 1e-7, "plain f32 should lose the motion");
 }
+
+/// A time step 50 times the stable one blows the specimen up: both paths stop with a blow-up
+/// error instead of running on (the GPU flags a non-finite position or a one-step move of more
+/// than a radius on the device; the CPU a move of more than the largest radius).
+#[test]
+fn too_large_a_time_step_is_a_blow_up_error_on_both_paths() {
+    let Some(c) = ctx() else { return };
+    let mut sys = platen_run_system();
+    sys.settings.dt_s *= 50.0;
+    for i in 0..sys.particles.len() {
+        sys.particles.vx[i] = if i % 2 == 0 { 1.0 } else { -1.0 };
+    }
+    let cpu_err = CpuSolver::new(sys.clone()).advance(400).expect_err("CPU must report the blow-up");
+    let mut g = GpuSolver::with_context(c, sys, GpuOptions::default()).unwrap();
+    let gpu_err = g.advance(400).expect_err("GPU must report the blow-up");
+    // a particle thrown 3 radii in one step, at the stable step: still finite, but contacts are
+    // skipped over; both paths stop
+    let mut sys = platen_run_system();
+    let dt = sys.settings.dt_s;
+    sys.particles.vx[0] = 3.0 * sys.particles.radius[0] / dt;
+    let cpu_jump = CpuSolver::new(sys.clone()).advance(2).expect_err("CPU must report the jump");
+    let mut g = GpuSolver::with_context(ctx().unwrap(), sys, GpuOptions::default()).unwrap();
+    let gpu_jump = g.advance(2).expect_err("GPU must report the jump");
+    for (path, e) in [
+        ("cpu", cpu_err.to_string()),
+        ("gpu", gpu_err.to_string()),
+        ("cpu jump", cpu_jump.to_string()),
+        ("gpu jump", gpu_jump.to_string()),
+    ] {
+        assert!(e.contains("blow-up at step") && e.contains("time step too large"), "{path}: {e}");
+    }
+}
