@@ -342,8 +342,10 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
         );
     }
     println!(
-        "  broken bonds: tensile {}  shear {}   ({:?})",
-        v["broken_bonds"]["tensile"], v["broken_bonds"]["shear"], v["stop_reason"]
+        "  broken bonds: tensile {}  shear {}   stopped on: {}",
+        v["broken_bonds"]["tensile"],
+        v["broken_bonds"]["shear"],
+        v["stop_reason"].as_str().unwrap_or("?")
     );
     println!(
         "  steps {}  dt {:.3e} s  wall {:.1} s  {:.3e} particle-steps/s",
