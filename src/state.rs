@@ -313,28 +313,31 @@ impl System {
         (kt, kr)
     }
 
-    /// Sets the time step to `safety * min_i dt_i`; with density scaling, first raises the inertia
-    /// of particles whose critical step is below `safety`-free target `dt_target` (the median
-    /// particle's critical step), then uses `safety * dt_target`. Returns the step, s.
-    /// Critical time step of the system as it is (no density scaling): the smallest
-    /// per-particle `sqrt(m / k)`, s.
-    pub fn critical_time_step(&self) -> f64 {
+    /// Per-particle critical steps `sqrt(m / k)` with the stiffnesses they came from.
+    fn particle_critical_steps(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         use crate::physics::timestep;
         let (kt, kr) = self.particle_stiffness();
         let p = &self.particles;
-        (0..p.len())
-            .map(|i| timestep::particle_critical_step(p.mass[i], p.inertia[i], kt[i], kr[i]))
-            .fold(f64::INFINITY, f64::min)
-    }
-
-    pub fn set_time_step(&mut self, safety: f64, density_scaling: bool) -> f64 {
-        use crate::physics::timestep;
-        let (kt, kr) = self.particle_stiffness();
-        let p = &mut self.particles;
-        let mut dts: Vec<f64> = (0..p.len())
+        let dts = (0..p.len())
             .map(|i| timestep::particle_critical_step(p.mass[i], p.inertia[i], kt[i], kr[i]))
             .collect();
-        let dt_crit = if density_scaling && !dts.is_empty() {
+        (dts, kt, kr)
+    }
+
+    /// Critical time step of the system as it is (no density scaling): the smallest
+    /// per-particle `sqrt(m / k)`, s.
+    pub fn critical_time_step(&self) -> f64 {
+        self.particle_critical_steps().0.into_iter().fold(f64::INFINITY, f64::min)
+    }
+
+    /// Sets the time step to `safety * min_i dt_i`; with density scaling, first raises the inertia
+    /// of particles whose critical step is below `safety`-free target `dt_target` (the median
+    /// particle's critical step), then uses `safety * dt_target`. Returns the step, s.
+    pub fn set_time_step(&mut self, safety: f64, density_scaling: bool) -> f64 {
+        use crate::physics::timestep;
+        let (mut dts, kt, kr) = self.particle_critical_steps();
+        let p = &mut self.particles;
+        if density_scaling && !dts.is_empty() {
             let mut sorted = dts.clone();
             sorted.sort_by(|a, b| a.total_cmp(b));
             let target = sorted[sorted.len() / 2];
@@ -344,10 +347,8 @@ impl System {
                 p.inertia[i] = inertia;
                 dts[i] = timestep::particle_critical_step(m, inertia, kt[i], kr[i]);
             }
-            dts.iter().cloned().fold(f64::INFINITY, f64::min)
-        } else {
-            dts.iter().cloned().fold(f64::INFINITY, f64::min)
-        };
+        }
+        let dt_crit = dts.iter().cloned().fold(f64::INFINITY, f64::min);
         self.settings.dt_s = safety * dt_crit;
         self.settings.dt_s
     }

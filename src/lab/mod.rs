@@ -182,7 +182,7 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
             return Err(SolverError::BlowUp {
                 step: solver.steps(),
                 what: "the wall force is not finite".into(),
-                cause: "time step too large or overlap too large".into(),
+                cause: crate::solver::BLOW_UP_CAUSE.into(),
             });
         }
         if f > curve[peak_index].force_n {
@@ -206,8 +206,7 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
                         "a particle moves at {vmax:.3e} m/s (limit {:.3e}), particles are flying off",
                         lp.max_particle_speed_m_s
                     ),
-                    cause: "time step too large for the stiffest contact (check solver.dt_safety, solver.density_scaling) or an initial overlap too large"
-                        .into(),
+                    cause: crate::solver::BLOW_UP_CAUSE.into(),
                 });
             }
         }

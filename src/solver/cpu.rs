@@ -566,7 +566,7 @@ impl CpuSolver {
             return Err(SolverError::BlowUp {
                 step: step_no,
                 what: "a particle position became NaN or infinite".into(),
-                cause: "time step too large for the stiffest contact, or an initial overlap too large".into(),
+                cause: crate::solver::BLOW_UP_CAUSE.into(),
             });
         }
         // the contact lists are rebuilt before any particle has moved half the skin, so a larger
@@ -582,7 +582,7 @@ impl CpuSolver {
                     maxd2.sqrt() - half_skin,
                     self.rmax_m
                 ),
-                cause: "time step too large for the stiffest contact (check solver.dt_s, solver.dt_safety, solver.density_scaling), or an initial overlap too large".into(),
+                cause: crate::solver::BLOW_UP_CAUSE.into(),
             });
         }
         self.max_disp2 = maxd2;

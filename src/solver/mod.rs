@@ -6,6 +6,10 @@ pub mod grid;
 
 use crate::state::{BreakEvent, System};
 
+/// The likely cause every blow-up error names (both backends and the lab loop).
+pub const BLOW_UP_CAUSE: &str =
+    "time step too large for the stiffest contact (check solver.dt_s, solver.dt_safety, solver.density_scaling), or an initial overlap too large";
+
 /// Errors a run can stop with.
 #[derive(Debug, thiserror::Error)]
 pub enum SolverError {

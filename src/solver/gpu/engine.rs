@@ -724,8 +724,9 @@ impl Engine {
         if ctl[CTL_BLOWUP] != u32::MAX {
             return Err(SolverError::BlowUp {
                 step: self.members[0].step0 + ctl[CTL_BLOWUP] as u64,
-                what: "a particle position became NaN or infinite, or a particle moved by more than its radius in one step: particles are flying off (GPU)".into(),
-                cause: "time step too large for the stiffest contact (check solver.dt_s, solver.dt_safety, solver.density_scaling), or an initial overlap too large".into(),
+                what: "a particle position became NaN or infinite, or a particle moved by more than its radius in one step: particles are flying off (GPU)"
+                    .into(),
+                cause: crate::solver::BLOW_UP_CAUSE.into(),
             });
         }
         Ok(())
