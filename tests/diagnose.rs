@@ -124,6 +124,18 @@ fn no_hidden_effect_gives_none() {
     assert!(r.parameters.is_empty());
 }
 
+/// The false-alarm check for the five-composition scenarios (their null threshold is lower).
+#[test]
+fn no_hidden_effect_gives_none_with_five_compositions() {
+    let r = scenario_on("", 17, true, &WIDE);
+    assert_eq!(
+        r.cause,
+        "none",
+        "{:?}",
+        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
+    );
+}
+
 #[test]
 fn finds_a_weak_wc_interface() {
     let r = scenario("weak-interface=0.6", 12, true);

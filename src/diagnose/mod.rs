@@ -321,7 +321,7 @@ pub struct CandidateRow {
     pub name: String,
     pub parameters: Vec<FittedParam>,
     pub fit: ModelSummary,
-    /// AICc(baseline) - AICc(candidate): positive is better.
+    /// AICc(baseline) - AICc(candidate), the baseline fitted on the candidate's local model: positive is better.
     pub delta_aicc: f64,
     /// 1 - heldout(candidate) / heldout(baseline).
     pub gain: f64,
@@ -940,8 +940,20 @@ impl Diagnoser {
                     }
                 })
                 .collect();
-            let d = base_s.aicc - s.aicc;
-            let g = 1.0 - s.heldout_rms_z / base_s.heldout_rms_z;
+            // Like with like: a candidate is compared with the base model on the same local model
+            // (a candidate with its parameters at their null values is the base model). A
+            // re-linearised candidate: the base parameters fitted on its own local model; one that
+            // was not: the start surrogate's baseline; a re-linearised switch (part of its anchor,
+            // no base-only model there): the baseline's own local model.
+            let reference = if !relin.contains(&(ci + 1)) {
+                screen[0].1.clone()
+            } else if c.switch {
+                base_s.clone()
+            } else {
+                summarise(&models[0], &locals[ci + 1], &m).1
+            };
+            let d = reference.aicc - s.aicc;
+            let g = 1.0 - s.heldout_rms_z / reference.heldout_rms_z;
             rows_out.push(CandidateRow {
                 name: c.name.clone(),
                 parameters,
@@ -954,13 +966,14 @@ impl Diagnoser {
                 signature: c.signature.clone(),
             });
         }
-        let best = (0..cands.len()).max_by(|&a, &b| rows_out[a].delta_aicc.partial_cmp(&rows_out[b].delta_aicc).unwrap_or(std::cmp::Ordering::Equal));
+        // the best candidate: the lowest AICc (the deltas have different references)
+        let best = (0..cands.len()).min_by(|&a, &b| rows_out[a].fit.aicc.partial_cmp(&rows_out[b].fit.aicc).unwrap_or(std::cmp::Ordering::Equal));
         let named = best.filter(|&b| rows_out[b].passes);
         let indistinguishable: Vec<String> = match named {
             Some(b) => rows_out
                 .iter()
                 .enumerate()
-                .filter(|(k, r)| *k != b && r.passes && rows_out[b].delta_aicc - r.delta_aicc <= cfg.tie_aicc)
+                .filter(|(k, r)| *k != b && r.passes && r.fit.aicc - rows_out[b].fit.aicc <= cfg.tie_aicc)
                 .map(|(_, r)| r.name.clone())
                 .collect(),
             None => Vec::new(),
