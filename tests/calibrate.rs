@@ -172,6 +172,21 @@ fn params_ties_and_materials_file() {
         .pairs
         .values()
         .all(|x| x.parallel_bond_normal_strength_pa == 4.5e8 && x.parallel_bond_shear_strength_pa == 4.5e8));
+    // one pair's parallel-bond tensile and shear strengths move alone; the shared scale still
+    // multiplies them afterwards
+    let pwn = Param::PairParallelBondNormalStrength(pair_index(Kind::Co, Kind::WC));
+    let pws = Param::PairParallelBondShearStrength(pair_index(Kind::Co, Kind::WC));
+    assert_eq!(Param::parse("pairs.WC-Co.parallel_bond_normal_strength_pa").unwrap(), pwn);
+    assert_eq!(Param::parse(&pws.name()).unwrap(), pws);
+    assert!(Param::parse("pairs.Co-WC.friction").is_err());
+    let mut q = p.clone();
+    q.set(&pwn, 2.0e8);
+    q.set(&pws, 6.0e8);
+    assert_eq!((q.get(&pwn), q.get(&pws)), (2.0e8, 6.0e8));
+    assert_eq!(q.materials.pairs["Co-WC"].parallel_bond_normal_strength_pa, 2.0e8);
+    assert_eq!(q.materials.pairs["Co-Co"].parallel_bond_shear_strength_pa, 4.5e8);
+    q.set(&Param::ParallelBondStrength, 9.0e8);
+    assert_eq!((q.get(&pwn), q.get(&pws)), (4.0e8, 1.2e9));
     // a tie follows the fitted ratio (1.5 x)
     Tie::new(cw.clone(), &[cc.clone()], "test").apply(&mut p, &start);
     assert!((p.get(&cw) - 1.5e8).abs() < 1.0);

@@ -144,6 +144,30 @@ fn cb(a: Kind, b: Kind) -> Param {
     Param::ContactBondStrength(pair_index(a, b))
 }
 
+/// The additive-additive bonds follow the Co-additive ones (contact bond, parallel-bond tensile
+/// and shear strengths), each keeping its start ratio.
+fn tie_like_pairs(a: Kind, reason: &str, held: &mut Vec<Held>, ties: &mut Vec<Tie>) {
+    for (t, src) in [(cb(a, a), cb(Kind::Co, a)), (pbn(a, a), pbn(Kind::Co, a)), (pbs(a, a), pbs(Kind::Co, a))] {
+        let t = Tie::new(t, &[src], reason);
+        held.push(Held {
+            parameter: t.target.name(),
+            reason: t.reason.clone(),
+        });
+        ties.push(t);
+    }
+}
+
+/// Why the additive steps hold a pair's parallel-bond shear strength (it stays free with `--free`).
+const PB_SHEAR_HELD: &str = "the Co-WC parallel bonds did not break in shear in the R2 tests of the paper's data: a 16% change of their shear strength left every TRS, UCS and E unchanged, bit for bit (they fail in tension); free it with --free when a material breaks its bonds in shear";
+
+fn pbn(a: Kind, b: Kind) -> Param {
+    Param::PairParallelBondNormalStrength(pair_index(a, b))
+}
+
+fn pbs(a: Kind, b: Kind) -> Param {
+    Param::PairParallelBondShearStrength(pair_index(a, b))
+}
+
 /// Is `name` one of the hold-out entries (by name or by label)?
 pub fn is_held_out(hold_out: &[String], name: &str, c: &Composition) -> bool {
     hold_out.iter().any(|h| h == name || *h == c.label())
@@ -155,8 +179,8 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
     let mut steps = Vec::new();
     let defs: [(&str, &str); 4] = [
         ("R1", "Co particle, Co-Co contact bond and the parallel bond shared by all pairs, on CoX100"),
-        ("R2", "WC particle, Co-WC and WC-WC contact bonds, on the CoX-WC compositions"),
-        ("R3", "Ni particle, Co-Ni and Ni-Ni contact bonds, on the CoX-Ni compositions"),
+        ("R2", "WC particle, Co-WC and WC-WC contact and parallel bonds, on the CoX-WC compositions"),
+        ("R3", "Ni particle, Co-Ni and Ni-Ni contact and parallel bonds, on the CoX-Ni compositions"),
         ("R4", "Ni-WC contact bond, on the CoX-WC-Ni compositions"),
     ];
     // (parameter, properties that identify it)
@@ -220,6 +244,18 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                     &mut free,
                     &mut held,
                 );
+                // the tensile strength of the Co-WC binder bridges, apart from the Co-Co ones
+                cand(
+                    pbn(Co, WC),
+                    &[Property::Trs],
+                    "no TRS of a CoX-WC composition in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
+                held.push(Held {
+                    parameter: pbs(Co, WC).name(),
+                    reason: PB_SHEAR_HELD.into(),
+                });
                 cand(
                     Param::ParticleModulus(WC),
                     &[Property::E],
@@ -227,16 +263,7 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                     &mut free,
                     &mut held,
                 );
-                let t = Tie::new(
-                    cb(WC, WC),
-                    &[cb(Co, WC)],
-                    "WC-WC bonds are at most 1.9% of all bonds (Table 1: 10 wt% WC), too few for TRS/UCS/E to identify their strength; it keeps the paper's WC-WC/Co-WC ratio",
-                );
-                held.push(Held {
-                    parameter: t.target.name(),
-                    reason: t.reason.clone(),
-                });
-                ties.push(t);
+                tie_like_pairs(WC, "WC-WC bonds are at most 1.9% of all bonds (Table 1: 10 wt% WC), too few for TRS/UCS/E to identify their strength; it keeps the paper's WC-WC/Co-WC ratio", &mut held, &mut ties);
             }
             2 => {
                 init_ties.push(Tie::new(
@@ -254,22 +281,29 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                     &mut held,
                 );
                 cand(
+                    pbn(Co, Ni),
+                    &[Property::Trs],
+                    "no TRS of a CoX-Ni composition in the calibration data",
+                    &mut free,
+                    &mut held,
+                );
+                held.push(Held {
+                    parameter: pbs(Co, Ni).name(),
+                    reason: PB_SHEAR_HELD.into(),
+                });
+                cand(
                     Param::ParticleModulus(Ni),
                     &[Property::E],
                     "no E of a CoX-Ni composition in the calibration data",
                     &mut free,
                     &mut held,
                 );
-                let t = Tie::new(
-                    cb(Ni, Ni),
-                    &[cb(Co, Ni)],
+                tie_like_pairs(
+                    Ni,
                     "Ni-Ni bonds are a few per cent of all bonds at most, too few to be identified; it keeps the paper's Ni-Ni/Co-Ni ratio",
+                    &mut held,
+                    &mut ties,
                 );
-                held.push(Held {
-                    parameter: t.target.name(),
-                    reason: t.reason.clone(),
-                });
-                ties.push(t);
             }
             _ => {
                 init_ties.push(Tie::new(
@@ -277,6 +311,18 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                     &[cb(Co, WC), cb(Co, Ni)],
                     "paper value x the geometric mean of the Co-WC and Co-Ni strength ratios",
                 ));
+                for (t, a, b) in [(pbn(Ni, WC), pbn(Co, WC), pbn(Co, Ni)), (pbs(Ni, WC), pbs(Co, WC), pbs(Co, Ni))] {
+                    let t = Tie::new(
+                        t,
+                        &[a, b],
+                        "paper value x the geometric mean of the Co-WC and Co-Ni parallel-bond strength ratios (R4's data are few: the contact bond alone is fitted)",
+                    );
+                    init_ties.push(t.clone());
+                    held.push(Held {
+                        parameter: t.target.name(),
+                        reason: t.reason.clone(),
+                    });
+                }
                 cand(
                     cb(Ni, WC),
                     &[Property::Trs, Property::Ucs, Property::E],
@@ -445,6 +491,10 @@ fn all_params() -> Vec<Param> {
     }
     v.push(Param::ParallelBondModulus);
     v.push(Param::ParallelBondStrength);
+    for i in 0..6 {
+        v.push(Param::PairParallelBondNormalStrength(i));
+        v.push(Param::PairParallelBondShearStrength(i));
+    }
     v
 }
 

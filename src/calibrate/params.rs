@@ -18,6 +18,12 @@ pub enum Param {
     ParallelBondModulus,
     /// Parallel-bond normal and shear strength of all six pairs (as above).
     ParallelBondStrength,
+    /// Parallel-bond normal (tensile) strength of one pair (index into `PAIR_NAMES`): the
+    /// per-pair freedom the additive steps need (a binder bridge to a WC grain need not be as
+    /// strong as one between Co grains, nor equally strong in tension and in shear).
+    PairParallelBondNormalStrength(usize),
+    /// Parallel-bond shear strength of one pair.
+    PairParallelBondShearStrength(usize),
     /// A numeric scene value by its `--set` path, e.g. `extensions.interface_strength_factor.wc`.
     Scene(String),
 }
@@ -30,6 +36,8 @@ impl Param {
             Param::ContactBondStrength(i) => format!("pairs.{}.contact_bond_strength_pa", PAIR_NAMES[*i]),
             Param::ParallelBondModulus => "pairs.*.parallel_bond_modulus_pa".into(),
             Param::ParallelBondStrength => "pairs.*.parallel_bond_strength_pa".into(),
+            Param::PairParallelBondNormalStrength(i) => format!("pairs.{}.parallel_bond_normal_strength_pa", PAIR_NAMES[*i]),
+            Param::PairParallelBondShearStrength(i) => format!("pairs.{}.parallel_bond_shear_strength_pa", PAIR_NAMES[*i]),
             Param::Scene(p) => format!("scene.{p}"),
         }
     }
@@ -56,10 +64,14 @@ impl Param {
                 };
             }
             let idx = pair_by_name(p).ok_or_else(|| format!("`{s}`: unknown pair `{p}` (expected one of {})", PAIR_NAMES.join(", ")))?;
-            if f != "contact_bond_strength_pa" {
-                return Err(format!("`{s}`: per-pair calibratable field is contact_bond_strength_pa"));
-            }
-            return Ok(Param::ContactBondStrength(idx));
+            return match f {
+                "contact_bond_strength_pa" => Ok(Param::ContactBondStrength(idx)),
+                "parallel_bond_normal_strength_pa" => Ok(Param::PairParallelBondNormalStrength(idx)),
+                "parallel_bond_shear_strength_pa" => Ok(Param::PairParallelBondShearStrength(idx)),
+                _ => Err(format!(
+                    "`{s}`: per-pair calibratable fields are contact_bond_strength_pa, parallel_bond_normal_strength_pa and parallel_bond_shear_strength_pa"
+                )),
+            };
         }
         let p = s.strip_prefix("scene.").unwrap_or(s);
         if p.is_empty() {
@@ -130,6 +142,14 @@ impl ParamSet {
                 .unwrap_or(f64::NAN),
             Param::ParallelBondModulus => co_co().map(|x| x.parallel_bond_modulus_pa).unwrap_or(f64::NAN),
             Param::ParallelBondStrength => co_co().map(|x| x.parallel_bond_normal_strength_pa).unwrap_or(f64::NAN),
+            Param::PairParallelBondNormalStrength(i) => pair_key(m, *i)
+                .and_then(|k| m.pairs.get(&k))
+                .map(|x| x.parallel_bond_normal_strength_pa)
+                .unwrap_or(f64::NAN),
+            Param::PairParallelBondShearStrength(i) => pair_key(m, *i)
+                .and_then(|k| m.pairs.get(&k))
+                .map(|x| x.parallel_bond_shear_strength_pa)
+                .unwrap_or(f64::NAN),
             Param::Scene(path) => self.overrides.iter().find(|(q, _)| q == path).map(|(_, v)| *v).unwrap_or(f64::NAN),
         }
     }
@@ -154,6 +174,16 @@ impl ParamSet {
                     };
                     x.contact_bond_normal_strength_pa = v;
                     x.contact_bond_shear_strength_pa = v * ratio;
+                }
+            }
+            Param::PairParallelBondNormalStrength(i) => {
+                if let Some(key) = pair_key(m, *i) {
+                    m.pairs.get_mut(&key).unwrap().parallel_bond_normal_strength_pa = v;
+                }
+            }
+            Param::PairParallelBondShearStrength(i) => {
+                if let Some(key) = pair_key(m, *i) {
+                    m.pairs.get_mut(&key).unwrap().parallel_bond_shear_strength_pa = v;
                 }
             }
             Param::ParallelBondModulus | Param::ParallelBondStrength => {
