@@ -62,7 +62,7 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub hold_out: Option<String>,
     /// Extra free parameter (repeatable): a material parameter (particles.WC.modulus_pa,
-    /// pairs.Co-WC.contact_bond_strength_pa, pairs.Co-WC.parallel_bond_strength_pa, pairs.*.parallel_bond_modulus_pa, ...) or any numeric
+    /// pairs.Co-WC.contact_bond_strength_pa, pairs.Co-WC.parallel_bond_normal_strength_pa, pairs.*.parallel_bond_modulus_pa, ...) or any numeric
     /// scene value (extensions.interface_strength_factor.wc); `@R2` picks the stepwise step
     /// (default: the last step with data).
     #[arg(long = "free", value_name = "PARAM[@STEP]")]

@@ -144,17 +144,13 @@ fn cb(a: Kind, b: Kind) -> Param {
     Param::ContactBondStrength(pair_index(a, b))
 }
 
-/// The additive-additive bonds follow the Co-additive ones (contact bond, parallel-bond tensile
-/// and shear strengths), each keeping its start ratio.
-fn tie_like_pairs(a: Kind, reason: &str, held: &mut Vec<Held>, ties: &mut Vec<Tie>) {
-    for (t, src) in [(cb(a, a), cb(Kind::Co, a)), (pbn(a, a), pbn(Kind::Co, a)), (pbs(a, a), pbs(Kind::Co, a))] {
-        let t = Tie::new(t, &[src], reason);
-        held.push(Held {
-            parameter: t.target.name(),
-            reason: t.reason.clone(),
-        });
-        ties.push(t);
-    }
+/// Lists a tie's target as held (with the tie's reason) and hands the tie on.
+fn held_tie(t: Tie, held: &mut Vec<Held>) -> Tie {
+    held.push(Held {
+        parameter: t.target.name(),
+        reason: t.reason.clone(),
+    });
+    t
 }
 
 /// Why the additive steps hold a pair's parallel-bond shear strength (it stays free with `--free`).
@@ -229,81 +225,61 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                     reason: "not identified by R1's data: E, TRS and UCS of CoX100 fix a stiffness scale, a strength scale and the tensile/compressive strength ratio; how the stiffness splits between the particle contacts (E_c) and the parallel bonds (E_bar, about 9% of a bond's normal stiffness at Table 6 values) would need a fourth measurement (e.g. Poisson's ratio), so E_bar keeps its start value and the Co modulus carries E".into(),
                 });
             }
-            1 => {
+            1 | 2 => {
+                // R2 (WC) and R3 (Ni): the same plan for one additive x
+                let (x, label, start, tie_reason) = if k == 1 {
+                    (
+                        WC,
+                        "CoX-WC",
+                        "start: ",
+                        "WC-WC bonds are at most 1.9% of all bonds (Table 1: 10 wt% WC), too few for TRS/UCS/E to identify their strength; it keeps the paper's WC-WC/Co-WC ratio",
+                    )
+                } else {
+                    (
+                        Ni,
+                        "CoX-Ni",
+                        "",
+                        "Ni-Ni bonds are a few per cent of all bonds at most, too few to be identified; it keeps the paper's Ni-Ni/Co-Ni ratio",
+                    )
+                };
                 init_ties.push(Tie::new(
-                    Param::ParticleModulus(WC),
+                    Param::ParticleModulus(x),
                     &[Param::ParticleModulus(Co)],
-                    "start: paper value x the Co modulus ratio of R1",
+                    &format!("{start}paper value x the Co modulus ratio of R1"),
                 ));
-                init_ties.push(Tie::new(cb(Co, WC), &[cb(Co, Co)], "start: paper value x the Co-Co strength ratio of R1"));
-                init_ties.push(Tie::new(cb(WC, WC), &[cb(Co, Co)], "start: paper value x the Co-Co strength ratio of R1"));
+                let cb_start = format!("{start}paper value x the Co-Co strength ratio of R1");
+                init_ties.push(Tie::new(cb(Co, x), &[cb(Co, Co)], &cb_start));
+                init_ties.push(Tie::new(cb(x, x), &[cb(Co, Co)], &cb_start));
                 cand(
-                    cb(Co, WC),
+                    cb(Co, x),
                     &strength,
-                    "no TRS or UCS of a CoX-WC composition in the calibration data",
+                    &format!("no TRS or UCS of a {label} composition in the calibration data"),
                     &mut free,
                     &mut held,
                 );
-                // the tensile strength of the Co-WC binder bridges, apart from the Co-Co ones
+                // the tensile strength of the Co-additive binder bridges, apart from the Co-Co ones
                 cand(
-                    pbn(Co, WC),
+                    pbn(Co, x),
                     &[Property::Trs],
-                    "no TRS of a CoX-WC composition in the calibration data",
+                    &format!("no TRS of a {label} composition in the calibration data"),
                     &mut free,
                     &mut held,
                 );
                 held.push(Held {
-                    parameter: pbs(Co, WC).name(),
+                    parameter: pbs(Co, x).name(),
                     reason: PB_SHEAR_HELD.into(),
                 });
                 cand(
-                    Param::ParticleModulus(WC),
+                    Param::ParticleModulus(x),
                     &[Property::E],
-                    "no E of a CoX-WC composition in the calibration data",
+                    &format!("no E of a {label} composition in the calibration data"),
                     &mut free,
                     &mut held,
                 );
-                tie_like_pairs(WC, "WC-WC bonds are at most 1.9% of all bonds (Table 1: 10 wt% WC), too few for TRS/UCS/E to identify their strength; it keeps the paper's WC-WC/Co-WC ratio", &mut held, &mut ties);
-            }
-            2 => {
-                init_ties.push(Tie::new(
-                    Param::ParticleModulus(Ni),
-                    &[Param::ParticleModulus(Co)],
-                    "paper value x the Co modulus ratio of R1",
-                ));
-                init_ties.push(Tie::new(cb(Co, Ni), &[cb(Co, Co)], "paper value x the Co-Co strength ratio of R1"));
-                init_ties.push(Tie::new(cb(Ni, Ni), &[cb(Co, Co)], "paper value x the Co-Co strength ratio of R1"));
-                cand(
-                    cb(Co, Ni),
-                    &strength,
-                    "no TRS or UCS of a CoX-Ni composition in the calibration data",
-                    &mut free,
-                    &mut held,
-                );
-                cand(
-                    pbn(Co, Ni),
-                    &[Property::Trs],
-                    "no TRS of a CoX-Ni composition in the calibration data",
-                    &mut free,
-                    &mut held,
-                );
-                held.push(Held {
-                    parameter: pbs(Co, Ni).name(),
-                    reason: PB_SHEAR_HELD.into(),
-                });
-                cand(
-                    Param::ParticleModulus(Ni),
-                    &[Property::E],
-                    "no E of a CoX-Ni composition in the calibration data",
-                    &mut free,
-                    &mut held,
-                );
-                tie_like_pairs(
-                    Ni,
-                    "Ni-Ni bonds are a few per cent of all bonds at most, too few to be identified; it keeps the paper's Ni-Ni/Co-Ni ratio",
-                    &mut held,
-                    &mut ties,
-                );
+                // the additive-additive bonds follow the Co-additive ones, each keeping its start ratio
+                for (t, src) in [(cb(x, x), cb(Co, x)), (pbn(x, x), pbn(Co, x)), (pbs(x, x), pbs(Co, x))] {
+                    ties.push(held_tie(Tie::new(t, &[src], tie_reason), &mut held));
+                }
             }
             _ => {
                 init_ties.push(Tie::new(
@@ -312,16 +288,14 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                     "paper value x the geometric mean of the Co-WC and Co-Ni strength ratios",
                 ));
                 for (t, a, b) in [(pbn(Ni, WC), pbn(Co, WC), pbn(Co, Ni)), (pbs(Ni, WC), pbs(Co, WC), pbs(Co, Ni))] {
-                    let t = Tie::new(
-                        t,
-                        &[a, b],
-                        "paper value x the geometric mean of the Co-WC and Co-Ni parallel-bond strength ratios (R4's data are few: the contact bond alone is fitted)",
-                    );
-                    init_ties.push(t.clone());
-                    held.push(Held {
-                        parameter: t.target.name(),
-                        reason: t.reason.clone(),
-                    });
+                    init_ties.push(held_tie(
+                        Tie::new(
+                            t,
+                            &[a, b],
+                            "paper value x the geometric mean of the Co-WC and Co-Ni parallel-bond strength ratios (R4's data are few: the contact bond alone is fitted)",
+                        ),
+                        &mut held,
+                    ));
                 }
                 cand(
                     cb(Ni, WC),

@@ -2,7 +2,7 @@
 //! diagnosis extensions) that the optimiser moves, and ties that make held parameters follow
 //! fitted ones.
 
-use crate::material::{Kind, Materials, PAIR_NAMES};
+use crate::material::{Kind, Materials, PairMaterial, PAIR_NAMES};
 use serde::Serialize;
 
 /// One calibratable quantity.
@@ -133,23 +133,15 @@ impl ParamSet {
     /// Current value of a parameter (NaN when it is not present).
     pub fn get(&self, p: &Param) -> f64 {
         let m = &self.materials;
-        let co_co = || pair_key(m, 0).and_then(|k| m.pairs.get(&k));
+        let pair = |i: usize| pair_key(m, i).and_then(|k| m.pairs.get(&k));
+        let field = |i: usize, f: fn(&PairMaterial) -> f64| pair(i).map(f).unwrap_or(f64::NAN);
         match p {
             Param::ParticleModulus(k) => m.particles.get(k.name()).map(|x| x.modulus_pa).unwrap_or(f64::NAN),
-            Param::ContactBondStrength(i) => pair_key(m, *i)
-                .and_then(|k| m.pairs.get(&k))
-                .map(|x| x.contact_bond_normal_strength_pa)
-                .unwrap_or(f64::NAN),
-            Param::ParallelBondModulus => co_co().map(|x| x.parallel_bond_modulus_pa).unwrap_or(f64::NAN),
-            Param::ParallelBondStrength => co_co().map(|x| x.parallel_bond_normal_strength_pa).unwrap_or(f64::NAN),
-            Param::PairParallelBondNormalStrength(i) => pair_key(m, *i)
-                .and_then(|k| m.pairs.get(&k))
-                .map(|x| x.parallel_bond_normal_strength_pa)
-                .unwrap_or(f64::NAN),
-            Param::PairParallelBondShearStrength(i) => pair_key(m, *i)
-                .and_then(|k| m.pairs.get(&k))
-                .map(|x| x.parallel_bond_shear_strength_pa)
-                .unwrap_or(f64::NAN),
+            Param::ContactBondStrength(i) => field(*i, |x| x.contact_bond_normal_strength_pa),
+            Param::ParallelBondModulus => field(0, |x| x.parallel_bond_modulus_pa),
+            Param::ParallelBondStrength => field(0, |x| x.parallel_bond_normal_strength_pa),
+            Param::PairParallelBondNormalStrength(i) => field(*i, |x| x.parallel_bond_normal_strength_pa),
+            Param::PairParallelBondShearStrength(i) => field(*i, |x| x.parallel_bond_shear_strength_pa),
             Param::Scene(path) => self.overrides.iter().find(|(q, _)| q == path).map(|(_, v)| *v).unwrap_or(f64::NAN),
         }
     }

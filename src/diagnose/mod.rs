@@ -321,9 +321,11 @@ pub struct CandidateRow {
     pub name: String,
     pub parameters: Vec<FittedParam>,
     pub fit: ModelSummary,
-    /// AICc(baseline) - AICc(candidate), the baseline fitted on the candidate's local model: positive is better.
+    /// AICc(reference) - AICc(candidate): positive is better. The reference is the base model on
+    /// the candidate's local model (the start surrogate, or its re-linearised one; for a
+    /// re-linearised switch, the baseline's own).
     pub delta_aicc: f64,
-    /// 1 - heldout(candidate) / heldout(baseline).
+    /// 1 - heldout(candidate) / heldout(reference).
     pub gain: f64,
     pub akaike_weight: f64,
     /// Passes both thresholds.
