@@ -27,20 +27,43 @@ fn cpu_runs_are_bit_identical_across_runs_and_thread_counts() {
     job::prepare_time_step(&ls, &mut sys).expect("time step");
     // a fast squeeze so bonds break within the few thousand steps
     sys.walls[compression::TOP_PLATEN].vy = -20.0;
+    let finish = |mut s: CpuSolver| {
+        let ev = s.take_break_events();
+        (digest(&s), ev, s.wall_forces())
+    };
+    // `advance` from outside a pool: a team of `threads` threads with static shares
     let run = |threads| {
         let mut s = CpuSolver::with_threads(sys.clone(), Some(threads));
         s.advance(4000).unwrap();
-        let ev = s.take_break_events().len();
-        (digest(&s), ev, s.wall_forces())
+        finish(s)
     };
     let (a, ea, fa) = run(1);
     let (b, eb, fb) = run(2);
     let (c, ec, fc) = run(2);
-    assert!(ea > 0, "no bond broke: the test would not exercise breaks");
-    assert_eq!(ea, eb);
-    assert_eq!(eb, ec);
-    assert_eq!(a, b, "1 thread vs 2 threads");
-    assert_eq!(b, c, "two runs with 2 threads");
-    assert_eq!(fa, fb);
-    assert_eq!(fb, fc);
+    let (d, ed, fd) = run(3);
+    // single steps: the passes on rayon's pool, in tasks of rayon's choosing
+    let mut s = CpuSolver::with_threads(sys.clone(), Some(2));
+    for _ in 0..4000 {
+        s.step().unwrap();
+    }
+    let (e, ee, fe) = finish(s);
+    // `advance` from inside a pool's worker: on that pool
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let (f, ef, ff) = pool.install(|| {
+        let mut s = CpuSolver::new(sys.clone());
+        s.advance(4000).unwrap();
+        finish(s)
+    });
+    assert!(!ea.is_empty(), "no bond broke: the test would not exercise breaks");
+    for (name, (x, ex, fx)) in [
+        ("2 threads", (&b, &eb, &fb)),
+        ("2 threads again", (&c, &ec, &fc)),
+        ("3 threads", (&d, &ed, &fd)),
+        ("single steps on the pool", (&e, &ee, &fe)),
+        ("advance inside a pool", (&f, &ef, &ff)),
+    ] {
+        assert_eq!(&a, x, "1 thread vs {name}: state");
+        assert_eq!(&ea, ex, "1 thread vs {name}: break events");
+        assert_eq!(&fa, fx, "1 thread vs {name}: wall forces");
+    }
 }

@@ -8,6 +8,7 @@ use crate::material::PAIR_NAMES;
 use crate::physics::{self, contact, contact_bond, damping, parallel_bond, BreakMode, PairResultant};
 use crate::state::{Bond, BondParams, BondPart, BreakEvent, System, Wall};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
 
 /// Compressed per-particle lists of (interaction index << 1 | role), role 0 = "i", 1 = "j".
 #[derive(Debug, Clone, Default)]
@@ -56,29 +57,6 @@ pub struct WallContact {
     pub fs: f64,
 }
 
-/// Raw pointer wrapper for disjoint parallel writes (index i written by exactly one task).
-#[derive(Clone, Copy)]
-struct Out(*mut f64);
-unsafe impl Send for Out {}
-unsafe impl Sync for Out {}
-impl Out {
-    #[inline]
-    unsafe fn set(self, i: usize, v: f64) {
-        *self.0.add(i) = v;
-    }
-}
-
-#[derive(Clone, Copy)]
-struct PackedOut(*mut [f64; 6]);
-unsafe impl Send for PackedOut {}
-unsafe impl Sync for PackedOut {}
-impl PackedOut {
-    #[inline]
-    unsafe fn set(self, i: usize, v: [f64; 6]) {
-        *self.0.add(i) = v;
-    }
-}
-
 /// Bonds per parallel task of the bond pass.
 const BOND_CHUNK: usize = 1024;
 /// Particles per parallel task of the gather-and-integrate pass.
@@ -91,6 +69,375 @@ fn nan_max(a: f64, b: f64) -> f64 {
         f64::NAN
     } else {
         a.max(b)
+    }
+}
+
+/// Unbonded contacts per parallel task of the force pass.
+const CONTACT_CHUNK: usize = 2048;
+
+/// Raw pointers to one step's arrays, shared by the threads of its passes. Each pass writes the
+/// slots of its own index range only, and reads what no pass of the same phase writes.
+#[derive(Clone, Copy)]
+struct StepView {
+    n: usize,
+    nb: usize,
+    nc: usize,
+    dt: f64,
+    alpha: f64,
+    kappa: f64,
+    gravity: f64,
+    packed: *mut [f64; 6],
+    bonds: *mut Bond,
+    bond_params: *const BondParams,
+    bond_out: *mut PairResultant,
+    bond_flags: *mut u8,
+    break_at: *mut [f64; 2],
+    contacts: *mut Contact,
+    contact_out: *mut PairResultant,
+    bond_csr: *const Csr,
+    contact_csr: *const Csr,
+    x: *mut f64,
+    y: *mut f64,
+    vx: *mut f64,
+    vy: *mut f64,
+    w: *mut f64,
+    theta: *mut f64,
+    fx: *mut f64,
+    fy: *mut f64,
+    moment: *mut f64,
+    radius: *const f64,
+    mass: *const f64,
+    inertia: *const f64,
+    kn_ball: *const f64,
+    friction: *const f64,
+    ref_x: *const f64,
+    ref_y: *const f64,
+    wall_acc: *mut [f64; 3],
+    walls: *const Wall,
+    nw: usize,
+    wall_contacts: *mut Vec<WallContact>,
+    wall_force: *mut [f64; 2],
+}
+// SAFETY: the passes write disjoint slots (see the type's docs) and the view lives no longer
+// than the borrow of the solver it was taken from.
+unsafe impl Send for StepView {}
+unsafe impl Sync for StepView {}
+
+impl StepView {
+    #[inline]
+    unsafe fn kin(&self, i: usize, j: usize) -> physics::PairKinematics {
+        let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
+        physics::pair_kinematics(b[0] - a[0], b[1] - a[1], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4])
+    }
+
+    /// Bonded pairs `lo..hi`: forces into their slots, break flags (and where they broke);
+    /// returns how many bonds have flags.
+    unsafe fn bonds(&self, lo: usize, hi: usize) -> u32 {
+        let mut any = 0u32;
+        for bi in lo..hi {
+            let b = &mut *self.bonds.add(bi);
+            let k = self.kin(b.i as usize, b.j as usize);
+            let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), &k, self.dt);
+            *self.bond_out.add(bi) = r;
+            *self.bond_flags.add(bi) = f;
+            if f != 0 {
+                let a = &*self.packed.add(b.i as usize);
+                *self.break_at.add(bi) = [a[0] + k.arm_i_m * k.nx, a[1] + k.arm_i_m * k.ny];
+                any += 1;
+            }
+        }
+        any
+    }
+
+    /// Unbonded contacts `lo..hi`: forces into their slots, shear histories updated.
+    unsafe fn contacts(&self, lo: usize, hi: usize) {
+        for ci in lo..hi {
+            let c = &mut *self.contacts.add(ci);
+            let (i, j) = (c.i as usize, c.j as usize);
+            let k = self.kin(i, j);
+            let kn = contact::series_stiffness(*self.kn_ball.add(i), *self.kn_ball.add(j));
+            let mu = contact::pair_friction(*self.friction.add(i), *self.friction.add(j));
+            *self.contact_out.add(ci) = unbonded_contact_step(&mut c.fs, kn, kn / self.kappa, mu, &k, self.dt);
+        }
+    }
+
+    /// All wall contacts, sequentially in candidate order, into the per-particle accumulators.
+    unsafe fn walls(&self) {
+        for wi in 0..self.nw {
+            let wall = &*self.walls.add(wi);
+            let mut total = [0.0f64; 2];
+            for wc in (*self.wall_contacts.add(wi)).iter_mut() {
+                let i = wc.p as usize;
+                let r = *self.radius.add(i);
+                let (ov, nx, ny) = wall.overlap(*self.x.add(i), *self.y.add(i), r);
+                let (fx, fy, m) = wall_contact_step(
+                    &mut wc.fs,
+                    ov,
+                    nx,
+                    ny,
+                    r,
+                    *self.vx.add(i) - wall.vx,
+                    *self.vy.add(i) - wall.vy,
+                    *self.w.add(i),
+                    *self.kn_ball.add(i),
+                    self.kappa,
+                    wall.friction,
+                    self.dt,
+                );
+                let a = &mut *self.wall_acc.add(i);
+                a[0] += fx;
+                a[1] += fy;
+                a[2] += m;
+                total[0] -= fx;
+                total[1] -= fy;
+            }
+            *self.wall_force.add(wi) = total;
+        }
+    }
+
+    /// Gathers and integrates particles `lo..hi`; returns their largest squared displacement
+    /// since the last rebuild (NaN if one is NaN).
+    unsafe fn integrate(&self, lo: usize, hi: usize) -> f64 {
+        let mut maxd2 = 0.0f64;
+        let mut start = lo;
+        while start < hi {
+            let end = (start + PARTICLE_CHUNK).min(hi);
+            maxd2 = nan_max(maxd2, self.integrate_chunk(start, end));
+            start = end;
+        }
+        maxd2
+    }
+
+    /// In two loops: gather the chunk's forces into a small buffer (the variable-length part),
+    /// then integrate it (straight-line code whose iterations the core overlaps).
+    unsafe fn integrate_chunk(&self, lo: usize, hi: usize) -> f64 {
+        let (bond_csr, contact_csr) = (&*self.bond_csr, &*self.contact_csr);
+        let bond_out = std::slice::from_raw_parts(self.bond_out, self.nb);
+        let contact_out = std::slice::from_raw_parts(self.contact_out, self.nc);
+        let mut acc = [[0.0f64; 3]; PARTICLE_CHUNK];
+        for (i, a) in (lo..hi).zip(acc.iter_mut()) {
+            let (mut fx, mut fy, mut m) = (0.0, self.gravity * *self.mass.add(i), 0.0);
+            for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
+                for &e in csr.of(i) {
+                    let r = &out[(e >> 1) as usize];
+                    if e & 1 == 0 {
+                        fx -= r.fx_on_j;
+                        fy -= r.fy_on_j;
+                        m += r.m_on_i;
+                    } else {
+                        fx += r.fx_on_j;
+                        fy += r.fy_on_j;
+                        m += r.m_on_j;
+                    }
+                }
+            }
+            let wa = &*self.wall_acc.add(i);
+            *a = [fx + wa[0], fy + wa[1], m + wa[2]];
+        }
+        let (dt, alpha) = (self.dt, self.alpha);
+        let mut maxd2 = 0.0f64;
+        for (i, &[fx, fy, m]) in (lo..hi).zip(acc.iter()) {
+            let (mass, pvx, pvy, pw) = (*self.mass.add(i), *self.vx.add(i), *self.vy.add(i), *self.w.add(i));
+            let fx_d = fx + damping::local_damping(fx, pvx, alpha);
+            let fy_d = fy + damping::local_damping(fy, pvy, alpha);
+            let m_d = m + damping::local_damping(m, pw, alpha);
+            let vx = pvx + fx_d / mass * dt;
+            let vy = pvy + fy_d / mass * dt;
+            let w = pw + m_d / *self.inertia.add(i) * dt;
+            let x = *self.x.add(i) + vx * dt;
+            let y = *self.y.add(i) + vy * dt;
+            *self.x.add(i) = x;
+            *self.y.add(i) = y;
+            *self.vx.add(i) = vx;
+            *self.vy.add(i) = vy;
+            *self.w.add(i) = w;
+            *self.theta.add(i) += w * dt;
+            *self.fx.add(i) = fx;
+            *self.fy.add(i) = fy;
+            *self.moment.add(i) = m;
+            *self.packed.add(i) = [x, y, vx, vy, w, *self.radius.add(i)];
+            let (ddx, ddy) = (x - *self.ref_x.add(i), y - *self.ref_y.add(i));
+            maxd2 = nan_max(maxd2, ddx * ddx + ddy * ddy);
+        }
+        maxd2
+    }
+}
+
+/// A barrier for the solver's thread team. Waiters spin for a few microseconds (a step's passes
+/// are that short), then yield their core (so a team that shares its cores with other work still
+/// progresses), then, after a millisecond, sleep until the barrier opens (a team whose solver
+/// sits idle between runs costs nothing). `wait` returns false once a thread of the team panicked.
+struct SpinBarrier {
+    n: usize,
+    count: AtomicUsize,
+    generation: AtomicUsize,
+    sleepers: AtomicUsize,
+    poisoned: AtomicBool,
+    lock: std::sync::Mutex<()>,
+    wake: std::sync::Condvar,
+}
+
+/// How long a waiter at the team's barrier spins before it starts yielding its core.
+const SPIN_FOR: std::time::Duration = std::time::Duration::from_micros(50);
+/// How long it yields before it sleeps.
+const YIELD_FOR: std::time::Duration = std::time::Duration::from_millis(2);
+
+impl SpinBarrier {
+    fn new(n: usize) -> SpinBarrier {
+        SpinBarrier {
+            n,
+            count: AtomicUsize::new(0),
+            generation: AtomicUsize::new(0),
+            sleepers: AtomicUsize::new(0),
+            poisoned: AtomicBool::new(false),
+            lock: std::sync::Mutex::new(()),
+            wake: std::sync::Condvar::new(),
+        }
+    }
+
+    fn poison(&self) {
+        self.poisoned.store(true, Ordering::SeqCst);
+        let _l = self.lock.lock().unwrap_or_else(|e| e.into_inner());
+        self.wake.notify_all();
+    }
+
+    fn wait(&self) -> bool {
+        let g = self.generation.load(Ordering::SeqCst);
+        if self.count.fetch_add(1, Ordering::SeqCst) + 1 == self.n {
+            self.count.store(0, Ordering::SeqCst);
+            self.generation.fetch_add(1, Ordering::SeqCst);
+            if self.sleepers.load(Ordering::SeqCst) > 0 {
+                let _l = self.lock.lock().unwrap_or_else(|e| e.into_inner());
+                self.wake.notify_all();
+            }
+            return !self.poisoned.load(Ordering::SeqCst);
+        }
+        let open = || self.generation.load(Ordering::SeqCst) != g || self.poisoned.load(Ordering::SeqCst);
+        let start = std::time::Instant::now();
+        while !open() {
+            for _ in 0..64 {
+                std::hint::spin_loop();
+            }
+            let waited = start.elapsed();
+            if waited > YIELD_FOR {
+                // announce the sleep, then re-check under the lock: a releaser that opened the
+                // barrier before seeing the announcement is seen here, one after it notifies
+                let mut l = self.lock.lock().unwrap_or_else(|e| e.into_inner());
+                self.sleepers.fetch_add(1, Ordering::SeqCst);
+                while !open() {
+                    l = self.wake.wait(l).unwrap_or_else(|e| e.into_inner());
+                }
+                self.sleepers.fetch_sub(1, Ordering::SeqCst);
+                break;
+            } else if waited > SPIN_FOR {
+                std::thread::yield_now();
+            }
+        }
+        !self.poisoned.load(Ordering::SeqCst)
+    }
+}
+
+/// Poisons the barrier when its thread unwinds, so the rest of the team stops waiting.
+struct PoisonOnPanic<'a>(&'a SpinBarrier);
+impl Drop for PoisonOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.poison();
+        }
+    }
+}
+
+/// What the team's threads share.
+struct Team {
+    threads: usize,
+    view: std::cell::UnsafeCell<Option<StepView>>,
+    stop: AtomicBool,
+    broke: Vec<AtomicU32>,
+    maxd2: Vec<AtomicU64>,
+    barrier: SpinBarrier,
+}
+// SAFETY: `view` is written by the leader only while the workers wait at the barrier.
+unsafe impl Sync for Team {}
+
+impl Team {
+    fn share(&self, len: usize, t: usize) -> (usize, usize) {
+        (len * t / self.threads, len * (t + 1) / self.threads)
+    }
+    /// Thread `t`'s share of the force passes; returns how many of its bonds have break flags.
+    /// SAFETY: `v` is a view published for this step.
+    unsafe fn phase_a(&self, v: &StepView, t: usize) -> u32 {
+        let (lo, hi) = self.share(v.nb, t);
+        let b = v.bonds(lo, hi);
+        let (lo, hi) = self.share(v.nc, t);
+        v.contacts(lo, hi);
+        b
+    }
+    /// Thread `t`'s share of the gather-and-integrate pass; returns its largest displacement^2.
+    /// SAFETY: as for `phase_a`, after every thread finished it.
+    unsafe fn phase_b(&self, v: &StepView, t: usize) -> f64 {
+        let (lo, hi) = self.share(v.n, t);
+        v.integrate(lo, hi)
+    }
+    /// The loop of worker `t`: one step per opening of the barrier, until told to stop.
+    fn work(&self, t: usize) {
+        let _guard = PoisonOnPanic(&self.barrier);
+        loop {
+            if !self.barrier.wait() || self.stop.load(Ordering::SeqCst) {
+                return;
+            }
+            // SAFETY: the leader published the view before the barrier opened and leaves it and
+            // the solver alone until the step's last barrier
+            let v = unsafe { (*self.view.get()).expect("a published step") };
+            self.broke[t].store(unsafe { self.phase_a(&v, t) }, Ordering::Relaxed);
+            if !self.barrier.wait() {
+                return;
+            }
+            self.maxd2[t].store(unsafe { self.phase_b(&v, t) }.to_bits(), Ordering::Relaxed);
+            if !self.barrier.wait() {
+                return;
+            }
+        }
+    }
+}
+
+/// The solver's worker threads (the thread that calls `advance` is the team's leader, thread 0).
+/// They live as long as the solver, so the OS settles them on their own cores once; dropping
+/// the handle stops and joins them.
+struct TeamThreads {
+    team: std::sync::Arc<Team>,
+    handles: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl TeamThreads {
+    fn start(threads: usize) -> TeamThreads {
+        let team = std::sync::Arc::new(Team {
+            threads,
+            view: std::cell::UnsafeCell::new(None),
+            stop: AtomicBool::new(false),
+            broke: (0..threads).map(|_| AtomicU32::new(0)).collect(),
+            maxd2: (0..threads).map(|_| AtomicU64::new(0)).collect(),
+            barrier: SpinBarrier::new(threads),
+        });
+        let handles = (1..threads)
+            .map(|t| {
+                let team = team.clone();
+                std::thread::Builder::new()
+                    .name(format!("gpu-dem-cpu-{t}"))
+                    .spawn(move || team.work(t))
+                    .expect("spawning a thread of the CPU solver's team")
+            })
+            .collect();
+        TeamThreads { team, handles }
+    }
+}
+
+impl Drop for TeamThreads {
+    fn drop(&mut self) {
+        self.team.stop.store(true, Ordering::SeqCst);
+        self.team.barrier.wait();
+        for h in self.handles.drain(..) {
+            let _ = h.join();
+        }
     }
 }
 
@@ -214,6 +561,10 @@ pub struct CpuSolver {
     packed: Vec<[f64; 6]>,
     /// Wall forces and moments per particle of the current step (zero but for wall contacts).
     wall_acc: Vec<[f64; 3]>,
+    /// Where each bond that broke in the current step broke (its contact point), m.
+    break_at: Vec<[f64; 2]>,
+    /// The worker threads of `advance` (started by its first call with more than one thread).
+    team: Option<TeamThreads>,
 }
 
 fn pack(p: &crate::state::Particles) -> Vec<[f64; 6]> {
@@ -252,6 +603,8 @@ impl CpuSolver {
             rebuilds: 0,
             packed: pack(&sys.particles),
             wall_acc: vec![[0.0; 3]; sys.particles.len()],
+            break_at: vec![[0.0; 2]; nb],
+            team: None,
             sys,
         };
         s.rebuild();
@@ -371,69 +724,80 @@ impl CpuSolver {
         2.0 * dp >= skin || dp + dw >= skin
     }
 
-    /// One time step.
-    pub fn step(&mut self) -> Result<(), SolverError> {
+    /// Serial work before a step: the packed copy follows hand edits, the contact lists are
+    /// rebuilt when a particle or wall has moved far enough.
+    fn pre_step(&mut self) {
         if self.packed.len() != self.sys.particles.len() {
             self.packed = pack(&self.sys.particles);
             self.wall_acc = vec![[0.0; 3]; self.sys.particles.len()];
         }
+        if self.break_at.len() != self.sys.bonds.len() {
+            self.break_at = vec![[0.0; 2]; self.sys.bonds.len()];
+        }
         if self.needs_rebuild() {
             self.rebuild();
         }
-        let dt = self.sys.settings.dt_s;
-        let alpha = self.sys.settings.damping;
-        let kappa = self.sys.settings.kappa;
-        let gravity = self.sys.settings.gravity_y;
+    }
+
+    /// Raw views of the step's arrays for the parallel passes; valid until `self` is next used.
+    fn view(&mut self) -> StepView {
+        let s = &self.sys.settings;
+        let p = &mut self.sys.particles;
+        StepView {
+            n: p.len(),
+            nb: self.sys.bonds.len().min(self.bond_out.len()),
+            nc: self.contacts.len(),
+            dt: s.dt_s,
+            alpha: s.damping,
+            kappa: s.kappa,
+            gravity: s.gravity_y,
+            packed: self.packed.as_mut_ptr(),
+            bonds: self.sys.bonds.as_mut_ptr(),
+            bond_params: self.sys.bond_params.as_ptr(),
+            bond_out: self.bond_out.as_mut_ptr(),
+            bond_flags: self.bond_flags.as_mut_ptr(),
+            break_at: self.break_at.as_mut_ptr(),
+            contacts: self.contacts.as_mut_ptr(),
+            contact_out: self.contact_out.as_mut_ptr(),
+            bond_csr: &self.bond_csr,
+            contact_csr: &self.contact_csr,
+            x: p.x.as_mut_ptr(),
+            y: p.y.as_mut_ptr(),
+            vx: p.vx.as_mut_ptr(),
+            vy: p.vy.as_mut_ptr(),
+            w: p.w.as_mut_ptr(),
+            theta: p.theta.as_mut_ptr(),
+            fx: p.fx.as_mut_ptr(),
+            fy: p.fy.as_mut_ptr(),
+            moment: p.moment.as_mut_ptr(),
+            radius: p.radius.as_ptr(),
+            mass: p.mass.as_ptr(),
+            inertia: p.inertia.as_ptr(),
+            kn_ball: p.kn_ball.as_ptr(),
+            friction: p.friction.as_ptr(),
+            ref_x: self.ref_x.as_ptr(),
+            ref_y: self.ref_y.as_ptr(),
+            wall_acc: self.wall_acc.as_mut_ptr(),
+            walls: self.sys.walls.as_ptr(),
+            nw: self.sys.walls.len(),
+            wall_contacts: self.wall_contacts.as_mut_ptr(),
+            wall_force: self.wall_force.as_mut_ptr(),
+        }
+    }
+
+    /// Serial work after a step's passes: break events, the blow-up checks, wall motion and the
+    /// clock. `broke` counts bonds with break flags, `maxd2` is the largest squared displacement
+    /// since the last rebuild.
+    fn post_step(&mut self, broke: u32, maxd2: f64) -> Result<(), SolverError> {
         let step_no = self.sys.step;
         let time = self.sys.time_s;
         let sys = &mut self.sys;
-        let p = &sys.particles;
-        let pk = &self.packed;
-        let kin = |i: usize, j: usize| {
-            let (a, b) = (&pk[i], &pk[j]);
-            physics::pair_kinematics(b[0] - a[0], b[1] - a[1], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4])
-        };
-        // 1. bonded pairs and 2. unbonded contacts, one slot each, side by side (one fork-join
-        //    for both: for small specimens the wait at the end of a pass costs more than its work)
-        //    (bonds in chunks with a plain inner loop: the pair step inlines into it)
-        let (bond_out, bond_flags) = (&mut self.bond_out, &mut self.bond_flags);
-        let (contacts, contact_out) = (&mut self.contacts, &mut self.contact_out);
-        let (broke, ()) = rayon::join(
-            || {
-                sys.bonds
-                    .par_chunks_mut(BOND_CHUNK)
-                    .zip(sys.bond_params.par_chunks(BOND_CHUNK))
-                    .zip(bond_out.par_chunks_mut(BOND_CHUNK).zip(bond_flags.par_chunks_mut(BOND_CHUNK)))
-                    .map(|((bs, bps), (outs, fls))| {
-                        let mut any = 0u32;
-                        for (((b, bp), out), fl) in bs.iter_mut().zip(bps).zip(outs.iter_mut()).zip(fls.iter_mut()) {
-                            let k = kin(b.i as usize, b.j as usize);
-                            let (r, f) = bonded_pair_step(b, bp, &k, dt);
-                            *out = r;
-                            *fl = f;
-                            any += (f != 0) as u32;
-                        }
-                        any
-                    })
-                    .sum::<u32>()
-            },
-            || {
-                contacts.par_iter_mut().zip(contact_out.par_iter_mut()).with_min_len(2048).for_each(|(c, out)| {
-                    let (i, j) = (c.i as usize, c.j as usize);
-                    let k = kin(i, j);
-                    let kn = contact::series_stiffness(p.kn_ball[i], p.kn_ball[j]);
-                    let mu = contact::pair_friction(p.friction[i], p.friction[j]);
-                    *out = unbonded_contact_step(&mut c.fs, kn, kn / kappa, mu, &k, dt);
-                })
-            },
-        );
         if broke > 0 {
             for (bi, (&fl, b)) in self.bond_flags.iter().zip(sys.bonds.iter()).enumerate() {
                 if fl == 0 {
                     continue;
                 }
-                let k = kin(b.i as usize, b.j as usize);
-                let (cx, cy) = (p.x[b.i as usize] + k.arm_i_m * k.nx, p.y[b.i as usize] + k.arm_i_m * k.ny);
+                let [cx, cy] = self.break_at[bi];
                 for (bit, part, mode) in [
                     (BROKE_CB_T, BondPart::Contact, BreakMode::Tensile),
                     (BROKE_CB_S, BondPart::Contact, BreakMode::Shear),
@@ -457,111 +821,6 @@ impl CpuSolver {
                 }
             }
         }
-        // 3. walls (few contacts): sequential, in candidate order, into per-particle accumulators
-        let n = p.len();
-        for (w, wall) in sys.walls.iter().enumerate() {
-            let mut total = [0.0f64; 2];
-            for wc in self.wall_contacts[w].iter_mut() {
-                let i = wc.p as usize;
-                let (ov, nx, ny) = wall.overlap(p.x[i], p.y[i], p.radius[i]);
-                let (fx, fy, m) = wall_contact_step(
-                    &mut wc.fs,
-                    ov,
-                    nx,
-                    ny,
-                    p.radius[i],
-                    p.vx[i] - wall.vx,
-                    p.vy[i] - wall.vy,
-                    p.w[i],
-                    p.kn_ball[i],
-                    kappa,
-                    wall.friction,
-                    dt,
-                );
-                self.wall_acc[i][0] += fx;
-                self.wall_acc[i][1] += fy;
-                self.wall_acc[i][2] += m;
-                total[0] -= fx;
-                total[1] -= fy;
-            }
-            self.wall_force[w] = total;
-        }
-        // 4. per particle, in one pass: gather the slots in fixed order, add the wall forces,
-        //    integrate (leapfrog with local damping)
-        let p = &mut sys.particles;
-        let ptr = [
-            Out(p.x.as_mut_ptr()),
-            Out(p.y.as_mut_ptr()),
-            Out(p.vx.as_mut_ptr()),
-            Out(p.vy.as_mut_ptr()),
-            Out(p.w.as_mut_ptr()),
-            Out(p.theta.as_mut_ptr()),
-            Out(p.fx.as_mut_ptr()),
-            Out(p.fy.as_mut_ptr()),
-            Out(p.moment.as_mut_ptr()),
-        ];
-        let p = &sys.particles;
-        let (rx, ry) = (&self.ref_x, &self.ref_y);
-        let pkp = PackedOut(self.packed.as_mut_ptr());
-        let (bond_csr, bond_out, contact_csr, contact_out) = (&self.bond_csr, &self.bond_out, &self.contact_csr, &self.contact_out);
-        let wall_acc = &self.wall_acc;
-        // in chunks, in two loops each: gather the chunk's forces into a small buffer (the
-        // variable-length part), then integrate it (straight-line code whose iterations the
-        // core overlaps); the arithmetic per particle is the same either way
-        let chunks = n.div_ceil(PARTICLE_CHUNK);
-        let maxd2 = (0..chunks)
-            .into_par_iter()
-            .map(|c| {
-                let (lo, hi) = (c * PARTICLE_CHUNK, ((c + 1) * PARTICLE_CHUNK).min(n));
-                let mut acc = [[0.0f64; 3]; PARTICLE_CHUNK];
-                for (i, a) in (lo..hi).zip(acc.iter_mut()) {
-                    let (mut fx, mut fy, mut m) = (0.0, gravity * p.mass[i], 0.0);
-                    for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
-                        for &e in csr.of(i) {
-                            let r = &out[(e >> 1) as usize];
-                            if e & 1 == 0 {
-                                fx -= r.fx_on_j;
-                                fy -= r.fy_on_j;
-                                m += r.m_on_i;
-                            } else {
-                                fx += r.fx_on_j;
-                                fy += r.fy_on_j;
-                                m += r.m_on_j;
-                            }
-                        }
-                    }
-                    let wa = &wall_acc[i];
-                    *a = [fx + wa[0], fy + wa[1], m + wa[2]];
-                }
-                let mut maxd2 = 0.0f64;
-                for (i, &[fx, fy, m]) in (lo..hi).zip(acc.iter()) {
-                    let fx_d = fx + damping::local_damping(fx, p.vx[i], alpha);
-                    let fy_d = fy + damping::local_damping(fy, p.vy[i], alpha);
-                    let m_d = m + damping::local_damping(m, p.w[i], alpha);
-                    let vx = p.vx[i] + fx_d / p.mass[i] * dt;
-                    let vy = p.vy[i] + fy_d / p.mass[i] * dt;
-                    let w = p.w[i] + m_d / p.inertia[i] * dt;
-                    let x = p.x[i] + vx * dt;
-                    let y = p.y[i] + vy * dt;
-                    // SAFETY: index i is written by this task only.
-                    unsafe {
-                        ptr[0].set(i, x);
-                        ptr[1].set(i, y);
-                        ptr[2].set(i, vx);
-                        ptr[3].set(i, vy);
-                        ptr[4].set(i, w);
-                        ptr[5].set(i, p.theta[i] + w * dt);
-                        ptr[6].set(i, fx);
-                        ptr[7].set(i, fy);
-                        ptr[8].set(i, m);
-                        pkp.set(i, [x, y, vx, vy, w, p.radius[i]]);
-                    }
-                    let (ddx, ddy) = (x - rx[i], y - ry[i]);
-                    maxd2 = nan_max(maxd2, ddx * ddx + ddy * ddy);
-                }
-                maxd2
-            })
-            .reduce(|| 0.0, nan_max);
         if !maxd2.is_finite() {
             return Err(SolverError::BlowUp {
                 step: step_no,
@@ -591,12 +850,88 @@ impl CpuSolver {
                 self.wall_acc[wc.p as usize] = [0.0; 3];
             }
         }
+        let dt = sys.settings.dt_s;
         for wall in sys.walls.iter_mut() {
             let (dx, dy) = (wall.vx * dt, wall.vy * dt);
             wall.translate(dx, dy);
         }
         sys.step += 1;
         sys.time_s += dt;
+        Ok(())
+    }
+
+    /// One time step, its passes on rayon's pool:
+    /// 1. bonded pairs and 2. unbonded contacts, one slot each, side by side (one fork-join for
+    ///    both: for small specimens the wait at the end of a pass costs more than its work);
+    /// 3. walls (few contacts), sequential, into per-particle accumulators;
+    /// 4. per particle, in one pass: gather the slots in fixed order, add the wall forces,
+    ///    integrate (leapfrog with local damping).
+    pub fn step(&mut self) -> Result<(), SolverError> {
+        self.pre_step();
+        let v = self.view();
+        let (n, nb, nc) = (v.n, v.nb, v.nc);
+        let v = &v;
+        // SAFETY (all passes): the view was taken just now and `self` is not touched until
+        // `post_step`; each task writes the slots of its own index range only.
+        let (broke, ()) = rayon::join(
+            || {
+                (0..nb.div_ceil(BOND_CHUNK))
+                    .into_par_iter()
+                    .map(|c| unsafe { v.bonds(c * BOND_CHUNK, ((c + 1) * BOND_CHUNK).min(nb)) })
+                    .sum::<u32>()
+            },
+            || {
+                (0..nc.div_ceil(CONTACT_CHUNK))
+                    .into_par_iter()
+                    .for_each(|c| unsafe { v.contacts(c * CONTACT_CHUNK, ((c + 1) * CONTACT_CHUNK).min(nc)) })
+            },
+        );
+        unsafe { v.walls() };
+        let maxd2 = (0..n.div_ceil(PARTICLE_CHUNK))
+            .into_par_iter()
+            .map(|c| unsafe { v.integrate(c * PARTICLE_CHUNK, ((c + 1) * PARTICLE_CHUNK).min(n)) })
+            .reduce(|| 0.0, nan_max);
+        self.post_step(broke, maxd2)
+    }
+
+    /// `n` steps by the solver's team of `threads` threads (this one and `threads - 1` workers
+    /// that live as long as the solver), each with a static share of the bonds, contacts and
+    /// particles, meeting at a spinning barrier three times a step. It does exactly the
+    /// arithmetic of [`CpuSolver::step`]; only which thread does which slot differs, so the
+    /// results are the same bit for bit. A thread pool's workers fall asleep between passes this
+    /// short and are woken for the next (a futex wake-up and a context switch, twice a step); a
+    /// team that spins through the gaps does not. With one thread it is a plain loop.
+    fn advance_team(&mut self, steps: u64, threads: usize) -> Result<(), SolverError> {
+        if self.team.as_ref().map(|t| t.team.threads) != Some(threads) {
+            self.team = None;
+            self.team = Some(TeamThreads::start(threads));
+        }
+        let team = self.team.as_ref().expect("just started").team.clone();
+        let _guard = PoisonOnPanic(&team.barrier);
+        let lost = || panic!("a thread of the CPU solver's team panicked");
+        for _ in 0..steps {
+            self.pre_step();
+            let v = self.view();
+            // SAFETY: the workers wait at the barrier and read the view only after it opens;
+            // until the step's last barrier this thread touches `self` through the view only
+            // (its share of the passes, and the walls pass, whose state no worker touches)
+            unsafe { *team.view.get() = Some(v) };
+            if !team.barrier.wait() {
+                lost();
+            }
+            let broke0 = unsafe { team.phase_a(&v, 0) };
+            unsafe { v.walls() };
+            if !team.barrier.wait() {
+                lost();
+            }
+            let maxd2_0 = unsafe { team.phase_b(&v, 0) };
+            if !team.barrier.wait() {
+                lost();
+            }
+            let broke = broke0 + team.broke[1..].iter().map(|b| b.load(Ordering::Relaxed)).sum::<u32>();
+            let maxd2 = team.maxd2[1..].iter().map(|m| f64::from_bits(m.load(Ordering::Relaxed))).fold(maxd2_0, nan_max);
+            self.post_step(broke, maxd2)?;
+        }
         Ok(())
     }
 
@@ -669,6 +1004,13 @@ impl CpuSolver {
 
 impl Solver for CpuSolver {
     fn advance(&mut self, n: u64) -> Result<(), SolverError> {
+        // from outside any pool: a team of as many threads as the solver's pool has (1: this
+        // thread alone, no pool at all); from inside a pool's worker (solvers side by side on
+        // its workers), with more than one thread: on the pool
+        let threads = self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads()).max(1);
+        if threads == 1 || rayon::current_thread_index().is_none() {
+            return self.advance_team(n, threads);
+        }
         self.in_pool(|s| {
             for _ in 0..n {
                 s.step()?;
