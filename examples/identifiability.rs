@@ -3,7 +3,7 @@
 //! rate on effect-free data.
 //!
 //! ```text
-//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md]
+//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md] [compositions]
 //! ```
 //!
 //! * `crn`: the synthetic data are simulated on the same specimens (seed 1) as the diagnosis
@@ -12,8 +12,10 @@
 //!   (seeds 1, 2, 3), as real measurements would: packing noise enters the residuals and the
 //!   diagnosis learns its size from its own seed spread.
 //!
-//! Specimens: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse, 0.4 m/s, compositions
-//! CoX100, CoX95-WC5, CoX90-WC10, noise 5% of the mean with 10 specimens per row.
+//! Specimens: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse, 0.4 m/s, noise 5% of the
+//! mean with 10 specimens per row. Compositions (comma-separated labels): by default the five of
+//! the CI's porosity and compliance scenarios, CoX100, CoX97-WC3, CoX95-WC5, CoX90-WC10,
+//! CoX80-WC20.
 
 use gpu_dem::calibrate::eval::{small_specimen_sets, EvalSettings};
 use gpu_dem::diagnose::{self, parse_hidden, parse_label, DiagnoseConfig, Diagnoser};
@@ -41,8 +43,8 @@ fn effects() -> Vec<(&'static str, Vec<f64>, &'static str)> {
     vec![
         ("none", vec![0.0], ""),
         ("weak-interface", vec![0.9, 0.8, 0.6], "extensions.interface_strength_factor.wc"),
-        ("additive-porosity", vec![0.001, 0.002, 0.004], "extensions.additive_porosity_per_wt.wc"),
-        ("machine-compliance", vec![0.005, 0.01, 0.02], "extensions.machine_compliance_per_gpa"),
+        ("additive-porosity", vec![0.002, 0.005, 0.01], "extensions.additive_porosity_per_wt.wc"),
+        ("machine-compliance", vec![0.01, 0.02, 0.04], "extensions.machine_compliance_per_gpa"),
         ("additive-clustering", vec![4.0, 8.0, 20.0], "extensions.additive_cluster_size"),
         ("volume-fraction", vec![1.0], ""),
     ]
@@ -61,7 +63,14 @@ fn main() {
     let t0 = std::time::Instant::now();
     let d = diagnoser(model_seeds.clone());
     let dd = data_seeds.clone().map(diagnoser);
-    let comps: Vec<_> = ["CoX100", "CoX95-WC5", "CoX90-WC10"].iter().map(|c| parse_label(c).unwrap()).collect();
+    let labels = args
+        .get(3)
+        .cloned()
+        .unwrap_or_else(|| "CoX100,CoX97-WC3,CoX95-WC5,CoX90-WC10,CoX80-WC20".into());
+    let comps: Vec<_> = labels
+        .split(',')
+        .map(|c| parse_label(c.trim()).unwrap_or_else(|e| panic!("composition `{c}`: {e}")))
+        .collect();
     let cfg = DiagnoseConfig {
         direct: true,
         refine: 1,
@@ -116,7 +125,7 @@ fn main() {
     let _ = writeln!(md, "# Identifiability study: regime `{regime}`\n");
     let _ = writeln!(
         md,
-        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; CoX100, CoX95-WC5, CoX90-WC10; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps}` in {:.0} s on {} threads; {} simulations.\n",
+        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}` in {:.0} s on {} threads; {} simulations.\n",
         data_seeds.as_ref().map(|s| format!("{s:?}")).unwrap_or_else(|| "the same (common random numbers)".into()),
         reps * 3,
         t0.elapsed().as_secs_f64(),
