@@ -409,6 +409,9 @@ fn validate_and_predict_run_on_held_out_rows() {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibrate-validate");
     let files = report::write_validation(&v, &dir.join("validation")).unwrap();
     assert!(files.iter().all(|f| f.is_file()), "{files:?}");
+    // `--out X.md` names the same files as `--out X`
+    let files_md = report::write_validation(&v, &dir.join("validation.md")).unwrap();
+    assert_eq!(files, files_md);
     let p = calibrate::predict(
         &ev,
         &ParamSet::new(ls.materials.clone()),
