@@ -75,6 +75,11 @@ fn nan_max(a: f64, b: f64) -> f64 {
 /// Unbonded contacts per parallel task of the force pass.
 const CONTACT_CHUNK: usize = 2048;
 
+/// `0..len` in consecutive ranges of `size` (the last one shorter), as parallel tasks.
+fn chunk_ranges(len: usize, size: usize) -> impl IndexedParallelIterator<Item = (usize, usize)> {
+    (0..len.div_ceil(size)).into_par_iter().map(move |c| (c * size, ((c + 1) * size).min(len)))
+}
+
 /// Raw pointers to one step's arrays, shared by the threads of its passes. Each pass writes the
 /// slots of its own index range only, and reads what no pass of the same phase writes.
 #[derive(Clone, Copy)]
@@ -265,8 +270,8 @@ impl StepView {
 
 /// A barrier for the solver's thread team. Waiters spin for a few microseconds (a step's passes
 /// are that short), then yield their core (so a team that shares its cores with other work still
-/// progresses), then, after a millisecond, sleep until the barrier opens (a team whose solver
-/// sits idle between runs costs nothing). `wait` returns false once a thread of the team panicked.
+/// progresses), then, after `YIELD_FOR`, sleep until the barrier opens (a team whose solver sits
+/// idle between runs costs nothing). `wait` returns false once a thread of the team panicked.
 struct SpinBarrier {
     n: usize,
     count: AtomicUsize,
@@ -874,22 +879,12 @@ impl CpuSolver {
         // SAFETY (all passes): the view was taken just now and `self` is not touched until
         // `post_step`; each task writes the slots of its own index range only.
         let (broke, ()) = rayon::join(
-            || {
-                (0..nb.div_ceil(BOND_CHUNK))
-                    .into_par_iter()
-                    .map(|c| unsafe { v.bonds(c * BOND_CHUNK, ((c + 1) * BOND_CHUNK).min(nb)) })
-                    .sum::<u32>()
-            },
-            || {
-                (0..nc.div_ceil(CONTACT_CHUNK))
-                    .into_par_iter()
-                    .for_each(|c| unsafe { v.contacts(c * CONTACT_CHUNK, ((c + 1) * CONTACT_CHUNK).min(nc)) })
-            },
+            || chunk_ranges(nb, BOND_CHUNK).map(|(lo, hi)| unsafe { v.bonds(lo, hi) }).sum::<u32>(),
+            || chunk_ranges(nc, CONTACT_CHUNK).for_each(|(lo, hi)| unsafe { v.contacts(lo, hi) }),
         );
         unsafe { v.walls() };
-        let maxd2 = (0..n.div_ceil(PARTICLE_CHUNK))
-            .into_par_iter()
-            .map(|c| unsafe { v.integrate(c * PARTICLE_CHUNK, ((c + 1) * PARTICLE_CHUNK).min(n)) })
+        let maxd2 = chunk_ranges(n, PARTICLE_CHUNK)
+            .map(|(lo, hi)| unsafe { v.integrate(lo, hi) })
             .reduce(|| 0.0, nan_max);
         self.post_step(broke, maxd2)
     }
