@@ -267,6 +267,65 @@ pub struct ScatterPoint {
     pub simulated_err: f64,
 }
 
+/// Places one text box per point (pixel anchors, box sizes), inside `frame` (left, top, right,
+/// bottom), so that no two boxes overlap and no box covers a point: candidates beside the point
+/// first (centred above or below, above or below to the right or left, level), then further out in rings; of the free places the
+/// one nearest its own point wins, one nearer another point only when nothing else is free; a
+/// label that finds no free place takes its first candidate inside the frame. Returns the top-left corner and the
+/// size of each box, in order.
+pub fn place_labels(anchors: &[(i32, i32)], sizes: &[(u32, u32)], frame: (i32, i32, i32, i32)) -> Vec<(i32, i32, u32, u32)> {
+    const GAP: i32 = 12;
+    const DOT: i32 = 10;
+    type Box4 = (i32, i32, u32, u32);
+    let overlaps = |a: Box4, b: Box4| a.0 < b.0 + b.2 as i32 && b.0 < a.0 + a.2 as i32 && a.1 < b.1 + b.3 as i32 && b.1 < a.1 + a.3 as i32;
+    // distance from a point to the nearest point of a box
+    let dist = |p: (i32, i32), b: Box4| {
+        let dx = (b.0 - p.0).max(p.0 - (b.0 + b.2 as i32)).max(0) as f64;
+        let dy = (b.1 - p.1).max(p.1 - (b.1 + b.3 as i32)).max(0) as f64;
+        dx.hypot(dy)
+    };
+    let inside = |b: Box4| b.0 >= frame.0 && b.1 >= frame.1 && b.0 + b.2 as i32 <= frame.2 && b.1 + b.3 as i32 <= frame.3;
+    let mut placed: Vec<Box4> = Vec::new();
+    for (k, (&(x, y), &(w, h))) in anchors.iter().zip(sizes).enumerate() {
+        let (wi, hi) = (w as i32, h as i32);
+        let mut cands: Vec<Box4> = Vec::new();
+        for ring in 0..12 {
+            let dy = GAP + ring * (hi + 4);
+            let dx = GAP + ring * 16;
+            for (bx, by) in [
+                (x - wi / 2, y - dy - hi),
+                (x - wi / 2, y + dy),
+                (x + dx, y - dy - hi),
+                (x - dx - wi, y - dy - hi),
+                (x + dx, y + dy),
+                (x - dx - wi, y + dy),
+                (x + dx + DOT, y - hi / 2),
+                (x - dx - DOT - wi, y - hi / 2),
+            ] {
+                cands.push((bx, by, w, h));
+            }
+        }
+        // free places only; nearest to its own point, and nearer to it than to any other point
+        let score = |b: Box4| {
+            let own = dist((x, y), b);
+            let other = anchors
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != k)
+                .map(|(_, a)| dist(*a, b))
+                .fold(f64::INFINITY, f64::min);
+            own + if other < own { 1e4 } else { 0.0 }
+        };
+        let free = |b: Box4| {
+            inside(b) && placed.iter().all(|q| !overlaps(b, *q)) && anchors.iter().all(|a| !overlaps(b, (a.0 - DOT, a.1 - DOT, 2 * DOT as u32, 2 * DOT as u32)))
+        };
+        let best = cands.iter().copied().filter(|b| free(*b)).min_by(|a, b| score(*a).total_cmp(&score(*b)));
+        let b = best.or_else(|| cands.iter().copied().find(|b| inside(*b))).unwrap_or(cands[0]);
+        placed.push(b);
+    }
+    placed
+}
+
 /// Simulated (y) vs measured (x): points with horizontal (measured) and vertical (simulated)
 /// error bars, each labelled with its `label`, and the dashed identity line y = x. Both axes
 /// share one range (the values with their bars, padded) so the identity is the diagonal. Points with non-finite values are skipped.
@@ -342,12 +401,23 @@ pub fn scatter_errorbars_png(path: &Path, title: &str, x_label: &str, y_label: &
             .label("simulated vs measured")
             .legend(|(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, SCATTER_COLOUR.filled()));
         let style = TextStyle::from(("sans-serif", LEGEND_FONT_PX).into_font()).color(&BLACK);
+        let anchors: Vec<(i32, i32)> = pts.iter().map(|p| chart.backend_coord(&(p.measured, p.simulated))).collect();
+        let mut sizes = Vec::with_capacity(pts.len());
         for p in &pts {
-            let (mx, my) = chart.backend_coord(&(p.measured, p.simulated));
-            // labels of points in the right quarter go to the left of the point
-            let right = p.measured > r.start + 0.75 * (r.end - r.start);
-            let (h, dx) = if right { (HPos::Right, -12) } else { (HPos::Left, 12) };
-            root.draw(&Text::new(p.label.clone(), (mx + dx, my - 10), style.pos(Pos::new(h, VPos::Bottom))))
+            sizes.push(root.estimate_text_size(&p.label, &style).map_err(io_err)?);
+        }
+        let (w, h) = root.dim_in_pixel();
+        let area = chart.plotting_area().get_pixel_range();
+        let frame = (area.0.start, area.1.start, area.0.end.min(w as i32), area.1.end.min(h as i32));
+        for ((p, a), b) in pts.iter().zip(&anchors).zip(place_labels(&anchors, &sizes, frame)) {
+            // a label moved away from its point gets a thin leader line
+            let cx = a.0.clamp(b.0, b.0 + b.2 as i32);
+            let cy = a.1.clamp(b.1, b.1 + b.3 as i32);
+            if (cx - a.0).abs() > 24 || (cy - a.1).abs() > 24 {
+                root.draw(&PathElement::new(vec![(a.0, a.1), (cx, cy)], ERRORBAR_COLOUR.mix(0.6).stroke_width(1)))
+                    .map_err(io_err)?;
+            }
+            root.draw(&Text::new(p.label.clone(), (b.0, b.1), style.pos(Pos::new(HPos::Left, VPos::Top))))
                 .map_err(io_err)?;
         }
         chart

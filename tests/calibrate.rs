@@ -117,6 +117,9 @@ fn nothing_is_written_on_a_bad_file() {
         max_iter: 1,
         max_evals: 1,
         fd_step: 0.1,
+        jacobian: gpu_dem::calibrate::cli::JacobianScheme::Central,
+        bound_factor: 10.0,
+        bound: vec![],
         std_fallback: 0.05,
         no_baseline: true,
         reference: None,
@@ -125,6 +128,21 @@ fn nothing_is_written_on_a_bad_file() {
     let e = gpu_dem::calibrate::cli::run_calibrate(&a).unwrap_err().to_string();
     assert!(e.contains("bad.csv:2: column `property`"), "{e}");
     assert!(!dir.join("out").exists());
+    // a bad flag on a good file: the same, nothing runs or is written
+    for (bound, factor, msg) in [
+        (vec!["pairs.Co-Co.contact_bond_strength_pa=5:1".to_string()], 10.0, "--bound pairs.Co-Co"),
+        (vec![], 0.5, "--bound-factor 0.5"),
+    ] {
+        let b = gpu_dem::calibrate::cli::CalibrateArgs {
+            measured: "data/chen2018-measured.csv".into(),
+            bound: bound.clone(),
+            bound_factor: factor,
+            ..a.clone()
+        };
+        let e = gpu_dem::calibrate::cli::run_calibrate(&b).unwrap_err().to_string();
+        assert!(e.contains(msg), "{e}");
+        assert!(!dir.join("out").exists());
+    }
     // validate too
     let v = gpu_dem::calibrate::cli::ValidateArgs {
         materials: "scenes/materials.ron".into(),
@@ -240,6 +258,118 @@ fn optimisers_find_a_known_minimum() {
         },
     );
     assert!(r.x[0] <= 0.05);
+}
+
+#[test]
+fn central_differences_see_a_one_sided_response() {
+    // a strength that only acts once it is the weakest link: raising it (x > 0) changes nothing,
+    // lowering it does. The data want x = -0.5.
+    let model = |x: &[f64]| vec![(x[0].min(0.0) + 0.5) / 0.05];
+    let mut batch = |pts: &[Vec<f64>]| pts.iter().map(|p| Some(model(p))).collect::<Vec<_>>();
+    let base = OptOptions {
+        z_tol: 0.1,
+        max_iter: 10,
+        max_evals: 40,
+        ..Default::default()
+    };
+    // forward differences see a zero slope at the start and cannot move
+    let fwd = levenberg_marquardt(&mut batch, &[0.0], &base);
+    assert_eq!(fwd.x[0], 0.0, "{fwd:?}");
+    assert!(fwd.residuals[0].abs() > 5.0);
+    let central = OptOptions { central: true, ..base.clone() };
+    let r = levenberg_marquardt(&mut batch, &[0.0], &central);
+    assert!(r.residuals[0].abs() <= 0.1, "{r:?}");
+    assert!((r.x[0] + 0.5).abs() <= 0.1 * 0.05 + 1e-12, "{:?}", r.x);
+    // the Jacobian used two points per parameter
+    assert_eq!(r.trace.iter().filter(|t| t.role == "jacobian").count() % 2, 0);
+}
+
+#[test]
+fn optimisers_respect_bounds() {
+    // minimum at x0 = 0.4, outside the box [-1, 0.2]: the fit ends on the bound, never beyond
+    let xs = [0.4f64, -0.3];
+    let model = |x: &[f64]| -> Vec<f64> {
+        let e: Vec<f64> = x.iter().map(|v| v.exp()).collect();
+        let t: Vec<f64> = xs.iter().map(|v| v.exp()).collect();
+        vec![(e[0] - t[0]) / 0.02, (e[1] - t[1]) / 0.02, (e[0] * e[1] - t[0] * t[1]) / 0.02]
+    };
+    let mut batch = |pts: &[Vec<f64>]| pts.iter().map(|p| Some(model(p))).collect::<Vec<_>>();
+    for central in [false, true] {
+        let o = OptOptions {
+            z_tol: 0.05,
+            max_iter: 30,
+            max_evals: 200,
+            central,
+            lower: vec![-1.0, -1.0],
+            upper: vec![0.2, 1.0],
+            ..Default::default()
+        };
+        let r = levenberg_marquardt(&mut batch, &[0.0, 0.0], &o);
+        for t in &r.trace {
+            assert!(t.x[0] <= 0.2 && t.x[0] >= -1.0 && t.x[1] <= 1.0 && t.x[1] >= -1.0, "{:?}", t.x);
+        }
+        assert_eq!(r.x[0], 0.2, "central {central}: {r:?}");
+        // the other parameter is fitted with x0 on its bound (the best x1 is then above -0.3)
+        let start = gpu_dem::calibrate::optim::objective(&Some(model(&[0.0, 0.0])));
+        assert!(r.objective < 0.5 * start, "{} vs {start}", r.objective);
+        // a start outside the box is projected into it
+        let r = levenberg_marquardt(&mut batch, &[0.5, 0.0], &o);
+        assert!(r.trace[0].x[0] == 0.2, "{:?}", r.trace[0].x);
+        let nm = nelder_mead(&mut batch, &[0.0, 0.0], 0.3, &OptOptions { max_iter: 60, ..o.clone() });
+        for t in &nm.trace {
+            assert!(t.x[0] <= 0.2 && t.x[0] >= -1.0, "{:?}", t.x);
+        }
+        assert!((nm.x[0] - 0.2).abs() < 0.02, "{:?}", nm.x);
+    }
+}
+
+#[test]
+fn bounds_and_friction_parameters_parse() {
+    use gpu_dem::calibrate::cli::parse_bound;
+    assert_eq!(Param::parse("particles.WC.friction").unwrap(), Param::ParticleFriction(Kind::WC));
+    assert!(Param::parse("particles.WC.density_kg_m3").unwrap_err().contains("modulus_pa and friction"));
+    let (p, lo, hi) = parse_bound("particles.WC.modulus_pa=1e11:1e12").unwrap();
+    assert_eq!((p, lo, hi), (Param::ParticleModulus(Kind::WC), 1e11, 1e12));
+    for (bad, msg) in [
+        ("particles.WC.modulus_pa", "expected PARAM=LO:HI"),
+        ("particles.WC.modulus_pa=1e11", "expected LO:HI"),
+        ("particles.WC.modulus_pa=x:1e12", "lower bound `x` is not a number"),
+        ("particles.WC.modulus_pa=2:1", "below the upper"),
+        ("particles.XX.modulus_pa=1:2", "unknown particle kind"),
+    ] {
+        let e = parse_bound(bad).unwrap_err().to_string();
+        assert!(e.contains(msg) && e.contains("--bound"), "{bad}: {e}");
+    }
+    // the default bounds: friction in [0.01, 1], moduli and strengths within the factor
+    let wc = Param::ParticleFriction(Kind::WC);
+    assert_eq!(wc.default_bounds(0.05, 10.0), (0.01, 1.0));
+    assert_eq!(Param::ParticleModulus(Kind::WC).default_bounds(8e11, 10.0), (8e10, 8e12));
+    let (lo, hi) = Param::ParticleModulus(Kind::WC).default_bounds(8e11, f64::INFINITY);
+    assert!(lo == 0.0 && hi.is_infinite());
+    // friction moves on a linear scale, moduli and strengths on a log scale
+    assert!((wc.value_at(0.05, 0.15) - 0.2).abs() < 1e-15);
+    assert!((wc.coordinate_of(0.05, 1.0) - 0.95).abs() < 1e-15);
+    let e = Param::ParticleModulus(Kind::WC);
+    assert!((e.value_at(8e11, (0.5f64).ln()) - 4e11).abs() < 1.0);
+    assert!((e.coordinate_of(8e11, 8e10) - (0.1f64).ln()).abs() < 1e-12);
+    assert_eq!(e.coordinate_of(8e11, 0.0), f64::NEG_INFINITY);
+    // the table value moves, and R2 frees the WC friction where it has UCS data (and not without)
+    let (m, _) = load_materials(Path::new("scenes/materials.ron")).unwrap();
+    let mut ps = ParamSet::new(m);
+    assert_eq!(ps.get(&wc), 0.05);
+    ps.set(&wc, 0.4);
+    assert_eq!((ps.get(&wc), ps.materials.particles["WC"].friction), (0.4, 0.4));
+    let data = measured::load_measured(Path::new("data/chen2018-measured.csv")).unwrap();
+    let rows: Vec<_> = data.rows.iter().collect();
+    let steps = calibrate::paper_steps(&rows, 0.05);
+    assert!(steps[1].free.contains(&wc), "{:?}", steps[1].free);
+    let no_ucs: Vec<_> = data.rows.iter().filter(|r| r.property != Property::Ucs).collect();
+    let steps = calibrate::paper_steps(&no_ucs, 0.05);
+    assert!(!steps[1].free.contains(&wc));
+    assert!(steps[1]
+        .held
+        .iter()
+        .any(|h| h.parameter == "particles.WC.friction" && h.reason.contains("no UCS")));
 }
 
 fn small_sets() -> Vec<String> {
@@ -412,6 +542,12 @@ fn validate_and_predict_run_on_held_out_rows() {
     // `--out X.md` names the same files as `--out X`
     let files_md = report::write_validation(&v, &dir.join("validation.md")).unwrap();
     assert_eq!(files, files_md);
+    // a name with a dot keeps it: X.validation.md -> X.validation.json / .md / .validation-strength.png
+    let dotted = report::write_validation(&v, &dir.join("paper.validation.md")).unwrap();
+    let names: Vec<String> = dotted.iter().map(|f| f.file_name().unwrap().to_string_lossy().to_string()).collect();
+    for want in ["paper.validation.json", "paper.validation.md", "paper.validation.validation-strength.png"] {
+        assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
+    }
     let p = calibrate::predict(
         &ev,
         &ParamSet::new(ls.materials.clone()),

@@ -363,6 +363,34 @@ fn curve_png_has_curve_peak_and_fit() {
 }
 
 #[test]
+fn scatter_labels_do_not_overlap() {
+    // the calibration plot's crowded case: four points within a few pixels, labels 220 x 26 px
+    let anchors = [(400, 500), (410, 505), (430, 498), (900, 300), (905, 310), (1400, 200)];
+    let sizes = [(220u32, 26u32); 6];
+    let frame = (100, 50, 1500, 900);
+    let boxes = plot::place_labels(&anchors, &sizes, frame);
+    assert_eq!(boxes.len(), anchors.len());
+    let overlaps =
+        |a: (i32, i32, u32, u32), b: (i32, i32, u32, u32)| a.0 < b.0 + b.2 as i32 && b.0 < a.0 + a.2 as i32 && a.1 < b.1 + b.3 as i32 && b.1 < a.1 + a.3 as i32;
+    for (i, a) in boxes.iter().enumerate() {
+        assert!(
+            a.0 >= frame.0 && a.1 >= frame.1 && a.0 + a.2 as i32 <= frame.2 && a.1 + a.3 as i32 <= frame.3,
+            "{a:?}"
+        );
+        for b in &boxes[i + 1..] {
+            assert!(!overlaps(*a, *b), "{a:?} {b:?}");
+        }
+        for p in &anchors {
+            assert!(!overlaps(*a, (p.0 - 10, p.1 - 10, 20, 20)), "label {a:?} covers point {p:?}");
+        }
+        // each label stays near its own point
+        let (px, py) = anchors[i];
+        let d = ((a.0 + a.2 as i32 / 2 - px).abs()).max((a.1 + a.3 as i32 / 2 - py).abs());
+        assert!(d < 400, "label {i} {a:?} is {d} px from its point");
+    }
+}
+
+#[test]
 fn scatter_and_residual_plots() {
     let c = |c: plotters::style::RGBColor| [c.0, c.1, c.2];
     let pts: Vec<ScatterPoint> = [

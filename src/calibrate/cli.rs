@@ -76,9 +76,21 @@ pub struct CalibrateArgs {
     /// Most parameter points per step.
     #[arg(long, default_value_t = 40)]
     pub max_evals: usize,
-    /// Forward-difference step of the Jacobian in log space.
+    /// Finite-difference step of the Jacobian in log space.
     #[arg(long, default_value_t = 0.1)]
     pub fd_step: f64,
+    /// Finite differences of the Levenberg-Marquardt Jacobian: central (2 points per free
+    /// parameter; sees a strength that acts on one side only) or forward (1 point).
+    #[arg(long, value_enum, default_value_t = JacobianScheme::Central)]
+    pub jacobian: JacobianScheme,
+    /// Moduli and strengths stay within this factor of the start table's values (friction in
+    /// [0.01, 1]); `inf` lifts the default bounds.
+    #[arg(long, default_value_t = crate::calibrate::DEFAULT_BOUND_FACTOR)]
+    pub bound_factor: f64,
+    /// Bounds of one parameter in absolute units, replacing its default (repeatable), e.g.
+    /// `--bound particles.WC.modulus_pa=1e11:1e12`.
+    #[arg(long = "bound", value_name = "PARAM=LO:HI")]
+    pub bound: Vec<String>,
     /// Relative sigma for rows without a standard deviation.
     #[arg(long, default_value_t = 0.05)]
     pub std_fallback: f64,
@@ -91,6 +103,33 @@ pub struct CalibrateArgs {
     pub reference: Option<PathBuf>,
     #[command(flatten)]
     pub eval: EvalArgs,
+}
+
+/// Finite-difference scheme of the Jacobian.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum JacobianScheme {
+    Central,
+    Forward,
+}
+
+/// Parses `--bound PARAM=LO:HI`.
+pub fn parse_bound(s: &str) -> Result<(Param, f64, f64)> {
+    let (p, r) = s
+        .split_once('=')
+        .ok_or_else(|| anyhow::anyhow!("--bound {s}: expected PARAM=LO:HI, e.g. particles.WC.modulus_pa=1e11:1e12"))?;
+    let (lo, hi) = r.split_once(':').ok_or_else(|| anyhow::anyhow!("--bound {s}: expected LO:HI after `=`"))?;
+    let num = |v: &str, what: &str| -> Result<f64> {
+        v.trim()
+            .parse::<f64>()
+            .map_err(|_| anyhow::anyhow!("--bound {s}: {what} bound `{v}` is not a number"))
+    };
+    let (lo, hi) = (num(lo, "lower")?, num(hi, "upper")?);
+    anyhow::ensure!(
+        !lo.is_nan() && !hi.is_nan() && lo < hi,
+        "--bound {s}: the lower bound must be below the upper one"
+    );
+    let p = Param::parse(p).map_err(|e| anyhow::anyhow!("--bound {s}: {e}"))?;
+    Ok((p, lo, hi))
 }
 
 /// `gpu-dem validate`.
@@ -272,6 +311,12 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         None => r.base.materials.clone(),
     };
     let extra_free = a.free.iter().map(|s| parse_free(s)).collect::<Result<Vec<_>>>()?;
+    let bounds = a.bound.iter().map(|s| parse_bound(s)).collect::<Result<Vec<_>>>()?;
+    anyhow::ensure!(
+        a.bound_factor > 1.0,
+        "--bound-factor {}: must be above 1 (inf: no default bounds)",
+        a.bound_factor
+    );
     let cfg = CalibrationConfig {
         strategy: a.strategy,
         optimizer: a.optimizer,
@@ -280,6 +325,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
             max_iter: a.max_iter,
             max_evals: a.max_evals,
             fd_step: a.fd_step,
+            central: a.jacobian == JacobianScheme::Central,
             ..OptOptions::default()
         },
         hold_out: a
@@ -291,6 +337,8 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         std_fallback_rel: a.std_fallback,
         baseline: !a.no_baseline,
         progress: !a.eval.quiet,
+        bound_factor: a.bound_factor,
+        bounds,
     };
     let out = a.out.clone().unwrap_or_else(|| crate::report::new_run_dir("calibrate").join("materials.ron"));
     let ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;

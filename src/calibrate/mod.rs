@@ -45,6 +45,27 @@ pub enum Optimizer {
 /// The Table 8 compositions (validation in the paper), held out of fitting by default.
 pub const PAPER_HOLD_OUT: [&str; 2] = ["CoX90-WC5-Ni5", "CoX80-WC10-Ni10"];
 
+/// Moduli and strengths stay within this factor of the start table's values by default.
+pub const DEFAULT_BOUND_FACTOR: f64 = 10.0;
+
+/// The bounds of a free parameter (absolute values).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParamBound {
+    pub parameter: String,
+    pub lower: f64,
+    pub upper: f64,
+    /// Where the fit ended: "lower", "upper" or "" (inside).
+    pub at: String,
+}
+
+/// The bounds of `p` under `cfg`, given the calibration's start table.
+pub fn bounds_of(p: &Param, start: &ParamSet, cfg: &CalibrationConfig) -> (f64, f64) {
+    match cfg.bounds.iter().find(|(q, _, _)| q == p) {
+        Some((_, lo, hi)) => (*lo, *hi),
+        None => p.default_bounds(start.get(p), cfg.bound_factor),
+    }
+}
+
 /// Configuration of a calibration.
 #[derive(Debug, Clone)]
 pub struct CalibrationConfig {
@@ -62,6 +83,11 @@ pub struct CalibrationConfig {
     pub baseline: bool,
     /// One line per evaluated batch on stderr.
     pub progress: bool,
+    /// Default bounds of moduli and strengths: within this factor of the start table's value
+    /// (`Param::default_bounds`; infinite: unbounded).
+    pub bound_factor: f64,
+    /// Explicit bounds (absolute values) that replace the defaults of their parameters.
+    pub bounds: Vec<(Param, f64, f64)>,
 }
 
 impl Default for CalibrationConfig {
@@ -75,6 +101,8 @@ impl Default for CalibrationConfig {
             std_fallback_rel: 0.05,
             baseline: true,
             progress: false,
+            bound_factor: DEFAULT_BOUND_FACTOR,
+            bounds: Vec::new(),
         }
     }
 }
@@ -269,6 +297,15 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
                     parameter: pbs(Co, x).name(),
                     reason: PB_SHEAR_HELD.into(),
                 });
+                // the additive particle's friction (Table 5: WC 0.05): once bonds break, the
+                // friction of the contacts at additive grains carries the compressive load
+                cand(
+                    Param::ParticleFriction(x),
+                    &[Property::Ucs],
+                    &format!("no UCS of a {label} composition in the calibration data"),
+                    &mut free,
+                    &mut held,
+                );
                 cand(
                     Param::ParticleModulus(x),
                     &[Property::E],
@@ -349,7 +386,10 @@ pub struct StepOutcome {
     pub stop_reason: String,
     pub simulations: usize,
     pub wall_seconds: f64,
-    /// Every evaluated point: log-ratio to the step's start and the z-scores.
+    /// The bounds of the free parameters and whether the fit ended on one.
+    pub bounds: Vec<ParamBound>,
+    /// Every evaluated point: the optimiser coordinates (log-ratios to the step's start; for a
+    /// friction coefficient the change itself) and the z-scores.
     pub trace: Vec<optim::TracePoint>,
 }
 
@@ -459,6 +499,8 @@ fn all_params() -> Vec<Param> {
         Param::ParticleModulus(Kind::Co),
         Param::ParticleModulus(Kind::WC),
         Param::ParticleModulus(Kind::Ni),
+        Param::ParticleFriction(Kind::WC),
+        Param::ParticleFriction(Kind::Ni),
     ];
     for i in 0..6 {
         v.push(Param::ContactBondStrength(i));
@@ -519,13 +561,13 @@ fn fit_step(
     ties: &[Tie],
     targets: &[Target],
     cfg: &CalibrationConfig,
-) -> (ParamSet, OptResult) {
+) -> (ParamSet, OptResult, Vec<ParamBound>) {
     let cases = cases_for(targets);
     let v0: Vec<f64> = free.iter().map(|p| cur.get(p)).collect();
     let point = |x: &[f64]| -> ParamSet {
         let mut ps = cur.clone();
         for (k, p) in free.iter().enumerate() {
-            ps.set(p, v0[k] * x[k].exp());
+            ps.set(p, p.value_at(v0[k], x[k]));
         }
         apply_ties(&mut ps, start, ties);
         ps
@@ -536,7 +578,11 @@ fn fit_step(
         let out: Vec<Option<Vec<f64>>> = ev.evaluate(&pts, &cases).iter().map(|rs| residuals(targets, rs)).collect();
         if cfg.progress {
             for (x, r) in xs.iter().zip(&out) {
-                let xs: Vec<String> = x.iter().map(|v| format!("{:.3}", v.exp())).collect();
+                let xs: Vec<String> = x
+                    .iter()
+                    .zip(free.iter().zip(&v0))
+                    .map(|(v, (p, v0))| format!("{:.3}", p.value_at(*v0, *v) / v0))
+                    .collect();
                 let zs: Vec<String> = r.as_ref().map(|r| r.iter().map(|z| format!("{z:.2}")).collect()).unwrap_or_default();
                 eprintln!(
                     "  [{:.0} s, {} sims] ratios [{}] z [{}] objective {:.3}",
@@ -550,12 +596,43 @@ fn fit_step(
         }
         out
     };
+    // bounds in log-ratio units of this step's start (a start outside is projected into the box)
+    let mut opt = cfg.opt.clone();
+    opt.lower.clear();
+    opt.upper.clear();
+    for (k, p) in free.iter().enumerate() {
+        let (lo, hi) = bounds_of(p, start, cfg);
+        let lx = p.coordinate_of(v0[k], lo);
+        let hx = p.coordinate_of(v0[k], hi);
+        opt.lower.push(lx);
+        opt.upper.push(hx.max(lx));
+    }
     let x0 = vec![0.0; free.len()];
     let r = match cfg.optimizer {
-        Optimizer::Lm => optim::levenberg_marquardt(&mut f, &x0, &cfg.opt),
-        Optimizer::NelderMead => optim::nelder_mead(&mut f, &x0, 0.2, &cfg.opt),
+        Optimizer::Lm => optim::levenberg_marquardt(&mut f, &x0, &opt),
+        Optimizer::NelderMead => optim::nelder_mead(&mut f, &x0, 0.2, &opt),
     };
-    (point(&r.x), r)
+    let bounds = free
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let (lower, upper) = bounds_of(p, start, cfg);
+            let at = if r.x[k] <= opt.lower[k] {
+                "lower"
+            } else if r.x[k] >= opt.upper[k] {
+                "upper"
+            } else {
+                ""
+            };
+            ParamBound {
+                parameter: p.name(),
+                lower,
+                upper,
+                at: at.into(),
+            }
+        })
+        .collect();
+    (point(&r.x), r, bounds)
 }
 
 /// Runs a calibration. `start` is the starting point (usually the paper's materials); the
@@ -680,6 +757,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             stop_reason: String::new(),
             simulations: 0,
             wall_seconds: 0.0,
+            bounds: Vec::new(),
             trace: Vec::new(),
         };
         if cfg.progress {
@@ -706,8 +784,14 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             for t in &s.ties {
                 status.insert(t.target.name(), format!("tied ({}): {}", s.name, t.describe()));
             }
-            let (best, r) = fit_step(ev, &cur, &start, &s.free, &s.ties, &s.targets, cfg);
+            let (best, r, bounds) = fit_step(ev, &cur, &start, &s.free, &s.ties, &s.targets, cfg);
             cur = best;
+            for b in &bounds {
+                if !b.at.is_empty() {
+                    status.insert(b.parameter.clone(), format!("fitted ({}), at its {} bound", s.name, b.at));
+                }
+            }
+            out.bounds = bounds;
             out.fitted = true;
             out.iterations = r.iterations;
             out.evaluations = r.evaluations;

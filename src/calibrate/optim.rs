@@ -29,6 +29,14 @@ pub struct OptOptions {
     pub fd_step: f64,
     /// Largest step in log space per iteration (ln 2: at most a factor 2).
     pub max_step: f64,
+    /// Central differences (2n points per Jacobian) instead of forward ones (n points). A DEM
+    /// strength can respond on one side only (raising a bond's strength changes nothing while
+    /// another bond is the weakest link; lowering it does), which a forward difference misses.
+    pub central: bool,
+    /// Box bounds on `x` (same length as `x`, or empty: unbounded). A step is projected into
+    /// the box; a parameter at a bound that the step pushes outward is held for that step.
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
 }
 
 impl Default for OptOptions {
@@ -39,6 +47,9 @@ impl Default for OptOptions {
             max_evals: 60,
             fd_step: 0.1,
             max_step: std::f64::consts::LN_2,
+            central: false,
+            lower: Vec::new(),
+            upper: Vec::new(),
         }
     }
 }
@@ -70,6 +81,19 @@ pub fn objective(r: &Option<Vec<f64>>) -> f64 {
     match r {
         Some(v) if v.iter().all(|x| x.is_finite()) => v.iter().map(|x| x * x).sum(),
         _ => f64::INFINITY,
+    }
+}
+
+impl OptOptions {
+    fn lo(&self, j: usize) -> f64 {
+        self.lower.get(j).copied().unwrap_or(f64::NEG_INFINITY)
+    }
+    fn hi(&self, j: usize) -> f64 {
+        self.upper.get(j).copied().unwrap_or(f64::INFINITY)
+    }
+    /// `x` projected into the box.
+    pub fn project(&self, x: &[f64]) -> Vec<f64> {
+        x.iter().enumerate().map(|(j, v)| v.max(self.lo(j)).min(self.hi(j))).collect()
     }
 }
 
@@ -136,32 +160,124 @@ impl Recorder<'_, '_> {
     }
 }
 
-/// Forward-difference Jacobian around `x` with residuals `r` (one batch of n points). A failed
-/// point gives a zero column (the parameter is then not moved by Gauss-Newton).
-fn jacobian(rec: &mut Recorder, x: &[f64], r: &[f64], h: f64) -> Vec<Vec<f64>> {
+/// Finite-difference Jacobian around `x` with residuals `r` (one batch): forward differences
+/// (backward where `x + h` leaves the box), or central ones clipped to the box (a one-sided
+/// difference where `x` sits on a bound). A failed point gives a zero column (the parameter is
+/// then not moved by Gauss-Newton).
+fn jacobian(rec: &mut Recorder, x: &[f64], r: &[f64], o: &OptOptions) -> Vec<Vec<f64>> {
     let n = x.len();
-    let pts: Vec<Vec<f64>> = (0..n)
-        .map(|j| {
+    let h = o.fd_step;
+    // per column: the points (up to two) and their offsets
+    let mut pts: Vec<Vec<f64>> = Vec::new();
+    let mut cols: Vec<Vec<(usize, f64)>> = Vec::new();
+    for j in 0..n {
+        let up = (x[j] + h).min(o.hi(j));
+        let down = (x[j] - h).max(o.lo(j));
+        let mut offs = Vec::new();
+        if o.central {
+            for v in [up, down] {
+                if v != x[j] {
+                    offs.push(v);
+                }
+            }
+        } else if up > x[j] {
+            offs.push(up);
+        } else if down < x[j] {
+            offs.push(down);
+        }
+        let mut c = Vec::new();
+        for v in offs {
             let mut p = x.to_vec();
-            p[j] += h;
-            p
-        })
-        .collect();
+            p[j] = v;
+            c.push((pts.len(), v - x[j]));
+            pts.push(p);
+        }
+        cols.push(c);
+    }
     let rs = rec.eval(pts, "jacobian");
     let m = r.len();
     let mut jac = vec![vec![0.0; n]; m];
-    for (j, rj) in rs.iter().enumerate() {
-        if let Some(rj) = rj {
-            for i in 0..m {
-                jac[i][j] = (rj[i] - r[i]) / h;
+    for (j, c) in cols.iter().enumerate() {
+        match c.as_slice() {
+            [(k, dx)] => {
+                if let Some(rk) = &rs[*k] {
+                    for i in 0..m {
+                        jac[i][j] = (rk[i] - r[i]) / dx;
+                    }
+                }
             }
+            [(k1, d1), (k2, d2)] => match (&rs[*k1], &rs[*k2]) {
+                (Some(a), Some(b)) => {
+                    for i in 0..m {
+                        jac[i][j] = (a[i] - b[i]) / (d1 - d2);
+                    }
+                }
+                (Some(a), None) => {
+                    for i in 0..m {
+                        jac[i][j] = (a[i] - r[i]) / d1;
+                    }
+                }
+                (None, Some(b)) => {
+                    for i in 0..m {
+                        jac[i][j] = (b[i] - r[i]) / d2;
+                    }
+                }
+                (None, None) => {}
+            },
+            _ => {}
         }
     }
     jac
 }
 
+/// Gauss-Newton / LM step: solves (J^T J + lambda diag) d = -J^T r over the parameters that are
+/// not held; a parameter on a bound whose step points out of the box is held and the system
+/// solved again. None: singular.
+fn lm_step(jac: &[Vec<f64>], r: &[f64], lambda: f64, x: &[f64], o: &OptOptions) -> Option<Vec<f64>> {
+    let n = x.len();
+    let m = r.len();
+    let mut active: Vec<bool> = vec![true; n];
+    loop {
+        let idx: Vec<usize> = (0..n).filter(|&p| active[p]).collect();
+        let k = idx.len();
+        let mut d = vec![0.0; n];
+        if k == 0 {
+            return Some(d);
+        }
+        let mut a = vec![vec![0.0; k]; k];
+        let mut g = vec![0.0; k];
+        for i in 0..m {
+            for (pa, &p) in idx.iter().enumerate() {
+                g[pa] += jac[i][p] * r[i];
+                for (qa, &q) in idx.iter().enumerate() {
+                    a[pa][qa] += jac[i][p] * jac[i][q];
+                }
+            }
+        }
+        let dmax = (0..k).map(|p| a[p][p]).fold(0.0, f64::max).max(1e-12);
+        for p in 0..k {
+            a[p][p] += lambda * a[p][p] + 1e-9 * dmax;
+        }
+        let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
+        let sol = solve_spd(&a, &neg_g)?;
+        let mut changed = false;
+        for (pa, &p) in idx.iter().enumerate() {
+            d[p] = sol[pa];
+            let out = (x[p] >= o.hi(p) && d[p] > 0.0) || (x[p] <= o.lo(p) && d[p] < 0.0);
+            if out {
+                active[p] = false;
+                changed = true;
+            }
+        }
+        if !changed {
+            return Some(d);
+        }
+    }
+}
+
 /// Levenberg-Marquardt over `x` (log-parameters) from `x0`.
 pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptResult {
+    let x0 = &o.project(x0)[..];
     let n = x0.len();
     let mut rec = Recorder { f, trace: Vec::new() };
     let r0 = rec.eval(vec![x0.to_vec()], "start").pop().unwrap();
@@ -191,7 +307,7 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
         };
     }
     let m = r.len();
-    let mut jac = jacobian(&mut rec, &x, &r, o.fd_step);
+    let mut jac = jacobian(&mut rec, &x, &r, o);
     let mut lambda = 1e-3;
     let mut fails = 0usize;
     let mut it = 0usize;
@@ -210,23 +326,7 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
             break;
         }
         it += 1;
-        // normal equations (J^T J + lambda diag) d = -J^T r
-        let mut a = vec![vec![0.0; n]; n];
-        let mut g = vec![0.0; n];
-        for i in 0..m {
-            for p in 0..n {
-                g[p] += jac[i][p] * r[i];
-                for q in 0..n {
-                    a[p][q] += jac[i][p] * jac[i][q];
-                }
-            }
-        }
-        let dmax = (0..n).map(|p| a[p][p]).fold(0.0, f64::max).max(1e-12);
-        for p in 0..n {
-            a[p][p] += lambda * a[p][p] + 1e-9 * dmax;
-        }
-        let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
-        let Some(mut d) = solve_spd(&a, &neg_g) else {
+        let Some(mut d) = lm_step(&jac, &r, lambda, &x, o) else {
             stop_reason = "singular normal equations".into();
             break;
         };
@@ -236,11 +336,17 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
                 *v *= o.max_step / dm;
             }
         }
+        // project into the box; `d` becomes the step actually taken
+        let xn = o.project(&x.iter().zip(&d).map(|(a, b)| a + b).collect::<Vec<f64>>());
+        d = xn.iter().zip(&x).map(|(a, b)| a - b).collect();
         if max_abs(&d) < 1e-4 {
-            stop_reason = "step below 1e-4 (log units)".into();
+            stop_reason = if x.iter().enumerate().any(|(j, v)| *v <= o.lo(j) || *v >= o.hi(j)) {
+                "step below 1e-4 (log units) with parameters on their bounds".into()
+            } else {
+                "step below 1e-4 (log units)".into()
+            };
             break;
         }
-        let xn: Vec<f64> = x.iter().zip(&d).map(|(a, b)| a + b).collect();
         let rn = rec.eval(vec![xn.clone()], "step").pop().unwrap();
         let on = objective(&rn);
         if let Some(rn) = rn.as_ref().filter(|_| on.is_finite()) {
@@ -263,8 +369,9 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
         } else {
             lambda = (lambda * 5.0).max(1e-2);
             fails += 1;
-            if fails >= 2 && rec.trace.len() + n < o.max_evals {
-                jac = jacobian(&mut rec, &x, &r, o.fd_step);
+            let jac_points = if o.central { 2 * n } else { n };
+            if fails >= 2 && rec.trace.len() + jac_points < o.max_evals {
+                jac = jacobian(&mut rec, &x, &r, o);
             }
             if fails >= 4 {
                 stop_reason = "no improvement in 4 steps".into();
@@ -288,10 +395,12 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
 pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> OptResult {
     let n = x0.len();
     let mut rec = Recorder { f, trace: Vec::new() };
-    let mut pts: Vec<Vec<f64>> = vec![x0.to_vec()];
+    let x0 = o.project(x0);
+    let mut pts: Vec<Vec<f64>> = vec![x0.clone()];
     for j in 0..n {
-        let mut p = x0.to_vec();
-        p[j] += step;
+        let mut p = x0.clone();
+        // the first simplex stays in the box: step down where stepping up leaves it
+        p[j] = if x0[j] + step <= o.hi(j) { x0[j] + step } else { (x0[j] - step).max(o.lo(j)) };
         pts.push(p);
     }
     let rs = rec.eval(pts.clone(), "simplex");
@@ -340,6 +449,7 @@ pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> Op
         }
         let along = |t: f64| -> Vec<f64> { (0..n).map(|k| c[k] + t * (worst.0[k] - c[k])).collect() };
         let mut ev = |p: Vec<f64>, role: &str| {
+            let p = o.project(&p);
             let r = rec.eval(vec![p.clone()], role).pop().unwrap();
             let o = objective(&r);
             (p, r, o)

@@ -10,6 +10,9 @@ use serde::Serialize;
 pub enum Param {
     /// `particles.<kind>.modulus_pa` (the particle modulus E_c).
     ParticleModulus(Kind),
+    /// `particles.<kind>.friction` (the particle friction coefficient; a pair uses the smaller
+    /// of its two particles').
+    ParticleFriction(Kind),
     /// Contact-bond strength of one pair (index into `PAIR_NAMES`): normal and shear move
     /// together (Table 6 gives normal = shear; a file with other ratios keeps its ratio).
     ContactBondStrength(usize),
@@ -33,6 +36,7 @@ impl Param {
     pub fn name(&self) -> String {
         match self {
             Param::ParticleModulus(k) => format!("particles.{}.modulus_pa", k.name()),
+            Param::ParticleFriction(k) => format!("particles.{}.friction", k.name()),
             Param::ContactBondStrength(i) => format!("pairs.{}.contact_bond_strength_pa", PAIR_NAMES[*i]),
             Param::ParallelBondModulus => "pairs.*.parallel_bond_modulus_pa".into(),
             Param::ParallelBondStrength => "pairs.*.parallel_bond_strength_pa".into(),
@@ -47,12 +51,17 @@ impl Param {
     pub fn parse(s: &str) -> Result<Param, String> {
         let s = s.trim();
         if let Some(rest) = s.strip_prefix("particles.") {
-            let (k, f) = rest.split_once('.').ok_or_else(|| format!("`{s}`: expected particles.<Co|WC|Ni>.modulus_pa"))?;
+            let (k, f) = rest
+                .split_once('.')
+                .ok_or_else(|| format!("`{s}`: expected particles.<Co|WC|Ni>.modulus_pa or particles.<Co|WC|Ni>.friction"))?;
             let kind = Kind::parse(k).ok_or_else(|| format!("`{s}`: unknown particle kind `{k}`"))?;
-            if f != "modulus_pa" {
-                return Err(format!("`{s}`: only the particle modulus (modulus_pa) is calibratable"));
-            }
-            return Ok(Param::ParticleModulus(kind));
+            return match f {
+                "modulus_pa" => Ok(Param::ParticleModulus(kind)),
+                "friction" => Ok(Param::ParticleFriction(kind)),
+                _ => Err(format!(
+                    "`{s}`: the calibratable particle fields are modulus_pa and friction (density is not calibrated)"
+                )),
+            };
         }
         if let Some(rest) = s.strip_prefix("pairs.") {
             let (p, f) = rest.split_once('.').ok_or_else(|| format!("`{s}`: expected pairs.<pair>.<field>"))?;
@@ -83,8 +92,53 @@ impl Param {
     /// Unit of the value.
     pub fn unit(&self) -> &'static str {
         match self {
-            Param::Scene(_) => "",
+            Param::Scene(_) | Param::ParticleFriction(_) => "",
             _ => "Pa",
+        }
+    }
+
+    /// Whether the optimiser moves this parameter on a linear scale (`v0 + x`) instead of the
+    /// log scale (`v0 exp(x)`) of moduli and strengths: a friction coefficient starts at 0.05 for
+    /// WC (Table 5), where a log step of 0.15 changes it by 0.008 and no test responds, while its
+    /// effect on the strength is about linear in the coefficient itself.
+    pub fn linear_scale(&self) -> bool {
+        matches!(self, Param::ParticleFriction(_))
+    }
+
+    /// The value at optimiser coordinate `x` from the step's start value `v0`.
+    pub fn value_at(&self, v0: f64, x: f64) -> f64 {
+        if self.linear_scale() {
+            v0 + x
+        } else {
+            v0 * x.exp()
+        }
+    }
+
+    /// The optimiser coordinate of value `v` (the inverse of [`Param::value_at`]); -inf / inf
+    /// for a bound the coordinate cannot reach.
+    pub fn coordinate_of(&self, v0: f64, v: f64) -> f64 {
+        if self.linear_scale() {
+            v - v0
+        } else if v > 0.0 && v0 > 0.0 {
+            (v / v0).ln()
+        } else if v <= 0.0 {
+            f64::NEG_INFINITY
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Default physical bounds of a fitted value, given its value in the calibration's start
+    /// table (`start`, the paper's by default): a friction coefficient stays in [0.01, 1]; a
+    /// modulus or strength within one order of magnitude of its start value (a fit that needs more
+    /// is compensating for something the model lacks, and should say so at the bound instead of
+    /// running off to values no material has); scene values are unbounded.
+    pub fn default_bounds(&self, start: f64, factor: f64) -> (f64, f64) {
+        match self {
+            Param::ParticleFriction(_) => (0.01, 1.0),
+            Param::Scene(_) => (f64::NEG_INFINITY, f64::INFINITY),
+            _ if factor.is_finite() && factor > 1.0 && start > 0.0 => (start / factor, start * factor),
+            _ => (0.0, f64::INFINITY),
         }
     }
 }
@@ -137,6 +191,7 @@ impl ParamSet {
         let field = |i: usize, f: fn(&PairMaterial) -> f64| pair(i).map(f).unwrap_or(f64::NAN);
         match p {
             Param::ParticleModulus(k) => m.particles.get(k.name()).map(|x| x.modulus_pa).unwrap_or(f64::NAN),
+            Param::ParticleFriction(k) => m.particles.get(k.name()).map(|x| x.friction).unwrap_or(f64::NAN),
             Param::ContactBondStrength(i) => field(*i, |x| x.contact_bond_normal_strength_pa),
             Param::ParallelBondModulus => field(0, |x| x.parallel_bond_modulus_pa),
             Param::ParallelBondStrength => field(0, |x| x.parallel_bond_normal_strength_pa),
@@ -154,6 +209,11 @@ impl ParamSet {
             Param::ParticleModulus(k) => {
                 if let Some(x) = m.particles.get_mut(k.name()) {
                     x.modulus_pa = v;
+                }
+            }
+            Param::ParticleFriction(k) => {
+                if let Some(x) = m.particles.get_mut(k.name()) {
+                    x.friction = v;
                 }
             }
             Param::ContactBondStrength(i) => {

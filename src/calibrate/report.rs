@@ -193,6 +193,21 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
             st.targets
         );
         s += &format!("- free: {}\n", if st.free.is_empty() { "none".into() } else { st.free.join(", ") });
+        if !st.bounds.is_empty() {
+            let b: Vec<String> = st
+                .bounds
+                .iter()
+                .map(|b| {
+                    let at = if b.at.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (ended at the {} bound)", b.at)
+                    };
+                    format!("{} in [{}, {}]{at}", b.parameter, fmt_bound(b.lower), fmt_bound(b.upper))
+                })
+                .collect();
+            s += &format!("- bounds: {}\n", b.join("; "));
+        }
         for h in &st.held {
             s += &format!("- held: {}: {}\n", h.parameter, h.reason);
         }
@@ -289,8 +304,9 @@ pub fn write_validation(v: &Validation, out: &Path) -> anyhow::Result<Vec<PathBu
     // `<out>.validation-strength.png`: not the calibration's `<out>-strength.png` beside it
     let stem = out.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "validation".into());
     let mut written = scatter_pngs(&v.rows, &out.with_file_name(format!("{stem}.validation.ron")), "Validation")?;
-    let jp = out.with_extension("json");
-    let mp = out.with_extension("md");
+    // appended, not replaced: `--out paper.validation.md` gives paper.validation.json
+    let jp = out.with_file_name(format!("{stem}.json"));
+    let mp = out.with_file_name(format!("{stem}.md"));
     write_atomic(&jp, json.as_bytes())?;
     write_atomic(&mp, md.as_bytes())?;
     written.extend([jp, mp]);
@@ -323,4 +339,18 @@ pub fn prediction_text(p: &Prediction) -> String {
         s += &format!("  error: {e}\n");
     }
     s
+}
+
+fn fmt_bound(v: f64) -> String {
+    if v.is_infinite() {
+        if v > 0.0 {
+            "inf".into()
+        } else {
+            "-inf".into()
+        }
+    } else if v != 0.0 && (v.abs() >= 1e4 || v.abs() < 1e-2) {
+        format!("{v:.3e}")
+    } else {
+        format!("{v}")
+    }
 }
