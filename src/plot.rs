@@ -268,11 +268,11 @@ pub struct ScatterPoint {
 }
 
 /// Places one text box per point (pixel anchors, box sizes), inside `frame` (left, top, right,
-/// bottom), so that no two boxes overlap and no box covers a point: candidates beside the point
-/// first (centred above or below, above or below to the right or left, level), then further out in rings; of the free places the
-/// one nearest its own point wins, one nearer another point only when nothing else is free; a
-/// label that finds no free place takes its first candidate inside the frame. Returns the top-left corner and the
-/// size of each box, in order.
+/// bottom), so that no two boxes overlap and no box covers a point. Candidates lie beside the
+/// point first (centred above or below, above or below to the right or left, level), then further
+/// out in rings; of the free places the one nearest its own point wins, one nearer another point
+/// only when nothing else is free; a label that finds no free place takes its first candidate
+/// inside the frame. Returns the top-left corner and the size of each box, in order.
 pub fn place_labels(anchors: &[(i32, i32)], sizes: &[(u32, u32)], frame: (i32, i32, i32, i32)) -> Vec<(i32, i32, u32, u32)> {
     const GAP: i32 = 12;
     const DOT: i32 = 10;

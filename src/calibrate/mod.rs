@@ -596,17 +596,18 @@ fn fit_step(
         }
         out
     };
-    // bounds in log-ratio units of this step's start (a start outside is projected into the box)
+    // bounds in optimiser coordinates from this step's start (a start outside is projected into the box)
+    let limits: Vec<(f64, f64)> = free.iter().map(|p| bounds_of(p, start, cfg)).collect();
     let mut opt = cfg.opt.clone();
-    opt.lower.clear();
-    opt.upper.clear();
-    for (k, p) in free.iter().enumerate() {
-        let (lo, hi) = bounds_of(p, start, cfg);
-        let lx = p.coordinate_of(v0[k], lo);
-        let hx = p.coordinate_of(v0[k], hi);
-        opt.lower.push(lx);
-        opt.upper.push(hx.max(lx));
-    }
+    (opt.lower, opt.upper) = free
+        .iter()
+        .zip(&v0)
+        .zip(&limits)
+        .map(|((p, v), &(lo, hi))| {
+            let lx = p.coordinate_of(*v, lo);
+            (lx, p.coordinate_of(*v, hi).max(lx))
+        })
+        .unzip();
     let x0 = vec![0.0; free.len()];
     let r = match cfg.optimizer {
         Optimizer::Lm => optim::levenberg_marquardt(&mut f, &x0, &opt),
@@ -616,7 +617,7 @@ fn fit_step(
         .iter()
         .enumerate()
         .map(|(k, p)| {
-            let (lower, upper) = bounds_of(p, start, cfg);
+            let (lower, upper) = limits[k];
             let at = if r.x[k] <= opt.lower[k] {
                 "lower"
             } else if r.x[k] >= opt.upper[k] {

@@ -198,33 +198,15 @@ fn jacobian(rec: &mut Recorder, x: &[f64], r: &[f64], o: &OptOptions) -> Vec<Vec
     let m = r.len();
     let mut jac = vec![vec![0.0; n]; m];
     for (j, c) in cols.iter().enumerate() {
-        match c.as_slice() {
-            [(k, dx)] => {
-                if let Some(rk) = &rs[*k] {
-                    for i in 0..m {
-                        jac[i][j] = (rk[i] - r[i]) / dx;
-                    }
-                }
+        // the points that evaluated; where only one did, the centre `(0, r)` is the other end
+        let mut got: Vec<(f64, &[f64])> = c.iter().filter_map(|(k, d)| rs[*k].as_deref().map(|v| (*d, v))).collect();
+        if got.len() == 1 {
+            got.push((0.0, r));
+        }
+        if let [(da, a), (db, b)] = got[..] {
+            for i in 0..m {
+                jac[i][j] = (a[i] - b[i]) / (da - db);
             }
-            [(k1, d1), (k2, d2)] => match (&rs[*k1], &rs[*k2]) {
-                (Some(a), Some(b)) => {
-                    for i in 0..m {
-                        jac[i][j] = (a[i] - b[i]) / (d1 - d2);
-                    }
-                }
-                (Some(a), None) => {
-                    for i in 0..m {
-                        jac[i][j] = (a[i] - r[i]) / d1;
-                    }
-                }
-                (None, Some(b)) => {
-                    for i in 0..m {
-                        jac[i][j] = (b[i] - r[i]) / d2;
-                    }
-                }
-                (None, None) => {}
-            },
-            _ => {}
         }
     }
     jac
