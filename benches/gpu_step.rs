@@ -35,6 +35,7 @@ fn hex_system(n_target: usize) -> System {
             skin_m: 0.3 * r,
             kappa: ls.table.kappa,
             gravity_y: 0.0,
+            rolling_mu: [0.0; 3],
         },
         step: 0,
         time_s: 0.0,

@@ -3,8 +3,10 @@
 //! rate on effect-free data.
 //!
 //! ```text
-//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md] [compositions]
+//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md] [compositions] [effects]
 //! ```
+//!
+//! `effects`: comma-separated effect names to run (`none` included), default all.
 //!
 //! * `crn`: the synthetic data are simulated on the same specimens (seed 1) as the diagnosis
 //!   (common random numbers: packing noise cancels, only measurement noise is left);
@@ -47,6 +49,7 @@ fn effects() -> Vec<(&'static str, Vec<f64>, &'static str)> {
         ("machine-compliance", vec![0.01, 0.02, 0.04], "extensions.machine_compliance_per_gpa"),
         ("additive-clustering", vec![4.0, 8.0, 20.0], "extensions.additive_cluster_size"),
         ("volume-fraction", vec![1.0], ""),
+        ("matrix-friction", vec![0.02, 0.04, 0.08], "extensions.matrix_friction_per_wt.wc"),
     ]
 }
 
@@ -79,7 +82,9 @@ fn main() {
     let names: Vec<&str> = std::iter::once("none").chain(diagnose::CANDIDATES).collect();
     // rows: (effect, size, rep, named, recovered, delta aicc, gain)
     let mut rows: Vec<(String, f64, u64, String, f64, f64, f64)> = Vec::new();
-    for (eff, sizes, path) in effects() {
+    let only: Option<Vec<String>> = args.get(4).map(|s| s.split(',').map(|e| e.trim().to_string()).collect());
+    let chosen = |e: &str| only.as_ref().is_none_or(|o| o.iter().any(|x| x == e));
+    for (eff, sizes, path) in effects().into_iter().filter(|e| chosen(e.0)) {
         let reps_here = if eff == "none" { reps * 3 } else { reps };
         for &size in &sizes {
             for rep in 0..reps_here {
@@ -135,7 +140,7 @@ fn main() {
     let _ = writeln!(md, "## Confusion matrix (rows: hidden effect and size; columns: named cause, counts)\n");
     let _ = writeln!(md, "| hidden | size | {} | recovered size (mean, min-max) |", names.join(" | "));
     let _ = writeln!(md, "|---|---|{}---|", "---|".repeat(names.len()));
-    for (eff, sizes, _) in effects() {
+    for (eff, sizes, _) in effects().into_iter().filter(|e| chosen(e.0)) {
         for &size in &sizes {
             let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == size).collect();
             let counts: Vec<String> = names.iter().map(|n| sel.iter().filter(|r| r.3 == *n).count().to_string()).collect();
@@ -164,7 +169,7 @@ fn main() {
         md,
         "The weakest size such that it and every stronger size tried were named correctly in every replicate.\n"
     );
-    for (eff, sizes, _) in effects().into_iter().filter(|e| e.0 != "none") {
+    for (eff, sizes, _) in effects().into_iter().filter(|e| e.0 != "none" && chosen(e.0)) {
         let all_found = |s: f64| {
             let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == s).collect();
             !sel.is_empty() && sel.iter().all(|r| r.3 == eff)

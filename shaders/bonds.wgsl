@@ -18,7 +18,7 @@
 fn bond_law(p: BondP) -> BondLaw {
     return BondLaw(p.kn, p.ks, p.mu, p.cb_normal_n, p.cb_shear_n,
         ParallelBondGeometry(p.pb_radius_m, p.pb_area_m2, p.pb_inertia_m4, p.pb_kn_area_n_m, p.pb_ks_area_n_m, p.pb_kn_inertia_nm_rad),
-        p.pb_normal_strength_pa, p.pb_shear_strength_pa);
+        p.pb_normal_strength_pa, p.pb_shear_strength_pa, p.rolling_mu, p.kr, p.r_bar_m);
 }
 
 fn push_event(step: u32, b: u32, bit: u32, x: f32, y: f32) {
@@ -52,9 +52,9 @@ fn bond_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let s0x = p.s0hx + p.s0lx;
     let s0y = p.s0hy + p.s0ly;
     let u = p.u0 - (2.0 * (s0x * ex + s0y * ey) + (ex * ex + ey * ey)) / (kin.dist_m + p.d_up);
-    let r = bonded_pair_step((st.flags & 1u) != 0u, (st.flags & 2u) != 0u, st.cs_fs, st.pb_fn, st.pb_fs, st.pb_m,
+    let r = bonded_pair_step((st.flags & 1u) != 0u, (st.flags & 2u) != 0u, st.cs_fs, st.cs_mr, st.pb_fn, st.pb_fs, st.pb_m,
         bond_law(p), kin, u, dt);
-    bs[b] = BondS(select(0u, 1u, r.cb_intact) | select(0u, 2u, r.pb_intact), r.cs_fs, r.pb_fn, r.pb_fs, r.pb_m, 0.0, 0.0, 0.0);
+    bs[b] = BondS(select(0u, 1u, r.cb_intact) | select(0u, 2u, r.pb_intact), r.cs_fs, r.pb_fn, r.pb_fs, r.pb_m, r.cs_mr, 0.0, 0.0);
     bond_out[b] = Res(r.r.fx_on_j, r.r.fy_on_j, r.r.m_on_i, r.r.m_on_j);
     if r.flags != 0u {
         let step = atomicLoad(&ctl[CTL_STEP]);

@@ -54,7 +54,7 @@ struct PProp {
     friction: f32,
     member: u32,
     radius_lo: f32, // radius - f32(radius): wall overlaps use the double-single radius
-    pad1: u32,
+    rolling: f32,   // rolling-resistance coefficient of the kind (additive-rolling; 0 = none)
 }
 
 struct Member {
@@ -82,7 +82,7 @@ struct BondP {
     pb_normal_strength_pa: f32, pb_shear_strength_pa: f32,
     s0hx: f32, s0hy: f32, s0lx: f32, s0ly: f32,
     d_up: f32, u0: f32,
-    pad0: f32, pad1: f32, pad2: f32,
+    rolling_mu: f32, kr: f32, r_bar_m: f32,
 }
 
 struct BondS {
@@ -91,12 +91,15 @@ struct BondS {
     pb_fn: f32,
     pb_fs: f32,
     pb_m: f32,
-    pad0: f32, pad1: f32, pad2: f32,
+    cs_mr: f32, // rolling moment of the contact part once frictional
+    pad1: f32, pad2: f32,
 }
 
 struct Slot {
     j: u32,
     fs: f32,
+    mr: f32, // rolling moment on j
+    pad: f32,
 }
 
 struct Res {

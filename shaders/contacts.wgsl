@@ -77,7 +77,7 @@ fn find_contacts(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let lim = ri + pp[j].radius + m.skin;
                 if dx * dx + dy * dy < lim * lim && !is_bonded(i, j) {
                     if n < cap {
-                        slots[base + n] = Slot(j, 0.0);
+                        slots[base + n] = Slot(j, 0.0, 0.0, 0.0);
                         n++;
                     } else {
                         over = true;
@@ -109,10 +109,13 @@ fn find_contacts(@builtin(global_invocation_id) gid: vec3<u32>) {
             o++;
         }
         var fs = 0.0;
+        var mr = 0.0;
         if o < np && slots[prev + o].j == j {
             fs = slots[prev + o].fs;
+            mr = slots[prev + o].mr;
         }
         slots[base + k].fs = fs;
+        slots[base + k].mr = mr;
     }
     atomicStore(&pcount[3u * i], n);
 }
@@ -178,8 +181,11 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
             sj.vx - si.vx, sj.vy - si.vy, si.w, sj.w);
         let kn = series_stiffness(pi.kn_ball, pj.kn_ball);
         let mu = pair_friction(pi.friction, pj.friction);
-        let r = unbonded_contact_step(slots[s].fs, kn, kn / m.kappa, mu, kin, m.dt);
+        let mu_r = pair_rolling(pi.rolling, pj.rolling);
+        let r_bar = effective_radius(pi.radius, pj.radius);
+        let r = unbonded_contact_step(slots[s].fs, slots[s].mr, kn, kn / m.kappa, mu, mu_r, r_bar, kin, m.dt);
         slots[s].fs = r.fs;
+        slots[s].mr = r.mr;
         slot_out[s] = Res(r.r.fx_on_j, r.r.fy_on_j, r.r.m_on_i, r.r.m_on_j);
     }
 }

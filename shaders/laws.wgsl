@@ -195,6 +195,29 @@ fn density_scaled(mass_kg: f32, inertia_kg_m2: f32, k_tran_n_m: f32, k_rot_nm_ra
     return vec2<f32>(max(mass_kg, k_tran_n_m * d2), max(inertia_kg_m2, k_rot_nm_rad * d2));
 }
 
+// ---- physics/rolling.rs ----
+
+fn effective_radius(r_a_m: f32, r_b_m: f32) -> f32 {
+    return r_a_m * r_b_m / (r_a_m + r_b_m);
+}
+
+fn rolling_stiffness(ks_n_m: f32, r_bar_m: f32) -> f32 {
+    return ks_n_m * r_bar_m * r_bar_m;
+}
+
+fn pair_rolling(mu_r_a: f32, mu_r_b: f32) -> f32 {
+    return max(mu_r_a, mu_r_b);
+}
+
+fn rolling_moment(m_old_nm: f32, kr: f32, dtheta_rad: f32, mu_r: f32, r_bar_m: f32, fn_n: f32) -> f32 {
+    let m = m_old_nm - kr * dtheta_rad;
+    let limit = mu_r * r_bar_m * max(fn_n, 0.0);
+    if abs(m) > limit {
+        return copysign(limit, m);
+    }
+    return m;
+}
+
 // ---- solver/cpu.rs per-interaction steps ----
 
 struct BondLaw {
@@ -206,12 +229,16 @@ struct BondLaw {
     pb: ParallelBondGeometry,
     pb_normal_strength_pa: f32,
     pb_shear_strength_pa: f32,
+    rolling_mu: f32,
+    kr: f32,
+    r_bar_m: f32,
 }
 
 struct BondStep {
     cb_intact: bool,
     pb_intact: bool,
     cs_fs: f32,
+    cs_mr: f32,
     pb_fn: f32,
     pb_fs: f32,
     pb_m: f32,
@@ -221,7 +248,7 @@ struct BondStep {
 
 // cpu.rs `bonded_pair_step`. `u` is U - U_ref, computed by the caller without cancellation
 // (the CPU computes it as k.overlap_m - bp.overlap_ref_m in f64).
-fn bonded_pair_step(cb_intact_in: bool, pb_intact_in: bool, cs_fs: f32, pb_fn: f32, pb_fs: f32, pb_m: f32,
+fn bonded_pair_step(cb_intact_in: bool, pb_intact_in: bool, cs_fs: f32, cs_mr: f32, pb_fn: f32, pb_fs: f32, pb_m: f32,
                     bp: BondLaw, k: PairKinematics, u: f32, dt: f32) -> BondStep {
     var out: BondStep;
     out.cb_intact = cb_intact_in;
@@ -229,6 +256,7 @@ fn bonded_pair_step(cb_intact_in: bool, pb_intact_in: bool, cs_fs: f32, pb_fn: f
     out.flags = 0u;
     if !cb_intact_in && !pb_intact_in && u <= 0.0 {
         out.cs_fs = 0.0;
+        out.cs_mr = 0.0;
         out.pb_fn = pb_fn;
         out.pb_fs = pb_fs;
         out.pb_m = pb_m;
@@ -251,6 +279,11 @@ fn bonded_pair_step(cb_intact_in: bool, pb_intact_in: bool, cs_fs: f32, pb_fn: f
         }
     }
     out.cs_fs = fs_c;
+    var mr = 0.0;
+    if !out.cb_intact && u > 0.0 && bp.rolling_mu > 0.0 {
+        mr = rolling_moment(cs_mr, bp.kr, k.wrel_rad_s * dt, bp.rolling_mu, bp.r_bar_m, fn_c);
+    }
+    out.cs_mr = mr;
     var pfn = 0.0;
     var pfs = 0.0;
     var pm = 0.0;
@@ -270,23 +303,28 @@ fn bonded_pair_step(cb_intact_in: bool, pb_intact_in: bool, cs_fs: f32, pb_fn: f
     out.pb_fn = pfn;
     out.pb_fs = pfs;
     out.pb_m = pm;
-    out.r = pair_resultant(k, fn_c + pfn, fs_c + pfs, pm);
+    out.r = pair_resultant(k, fn_c + pfn, fs_c + pfs, pm + mr);
     return out;
 }
 
 struct ContactStep {
     fs: f32,
+    mr: f32,
     r: PairResultant,
 }
 
 // cpu.rs `unbonded_contact_step`
-fn unbonded_contact_step(fs: f32, kn: f32, ks: f32, mu: f32, k: PairKinematics, dt: f32) -> ContactStep {
+fn unbonded_contact_step(fs: f32, mr_in: f32, kn: f32, ks: f32, mu: f32, mu_r: f32, r_bar: f32, k: PairKinematics, dt: f32) -> ContactStep {
     if k.overlap_m <= 0.0 {
-        return ContactStep(0.0, PairResultant(0.0, 0.0, 0.0, 0.0));
+        return ContactStep(0.0, 0.0, PairResultant(0.0, 0.0, 0.0, 0.0));
     }
     let fn_c = linear_normal_force(kn, k.overlap_m, false);
     let f = shear_force_coulomb(fs, ks, k.vs_m_s * dt, mu, fn_c, false).fs;
-    return ContactStep(f, pair_resultant(k, fn_c, f, 0.0));
+    var mr = mr_in;
+    if mu_r > 0.0 {
+        mr = rolling_moment(mr_in, rolling_stiffness(ks, r_bar), k.wrel_rad_s * dt, mu_r, r_bar, fn_c);
+    }
+    return ContactStep(f, mr, pair_resultant(k, fn_c, f, mr));
 }
 
 struct WallStep {

@@ -1,5 +1,5 @@
 // laws_probe.wgsl: evaluates one law of laws.wgsl per case, for the law-by-law parity test
-// (tests/gpu_parity.rs). Case layout: 32 f32 inputs, [0] = function id; 16 f32 outputs.
+// (tests/gpu_parity.rs). Case layout: 40 f32 inputs, [0] = function id; 16 f32 outputs.
 
 @group(0) @binding(0) var<storage, read_write> inp: array<f32>;
 @group(0) @binding(1) var<storage, read_write> outp: array<f32>;
@@ -30,10 +30,10 @@ fn geom_at(a: u32, k: u32) -> ParallelBondGeometry {
 @compute @workgroup_size(64)
 fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
-    if (c + 1u) * 32u > arrayLength(&inp) {
+    if (c + 1u) * 40u > arrayLength(&inp) {
         return;
     }
-    let a = c * 32u;
+    let a = c * 40u;
     let o = c * 16u;
     let f = u32(inp[a]);
     switch f {
@@ -86,19 +86,22 @@ fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
             put(o, 0u, r.fs); put(o, 1u, r.fx); put(o, 2u, r.fy); put(o, 3u, r.m);
         }
         case 13u: {
-            let r = unbonded_contact_step(x(a, 0u), x(a, 1u), x(a, 2u), x(a, 3u), kin_at(a, 4u), x(a, 12u));
-            put(o, 0u, r.fs); put_res(o, 1u, r.r);
+            // fs, mr, kn, ks, mu, mu_r, r_bar; kin 8; dt
+            let r = unbonded_contact_step(x(a, 0u), x(a, 1u), x(a, 2u), x(a, 3u), x(a, 4u), x(a, 5u), x(a, 6u), kin_at(a, 7u), x(a, 15u));
+            put(o, 0u, r.fs); put_res(o, 1u, r.r); put(o, 5u, r.mr);
         }
         case 14u: {
             put(o, 0u, strength_force(x(a, 0u), x(a, 1u), x(a, 2u)));
         }
         case 15u: {
-            // flags cb, pb; cs_fs, pb_fn, pb_fs, pb_m; law (kn ks mu cbn cbs, geom 6, pbn pbs); kin 8; u; dt
-            let law = BondLaw(x(a, 6u), x(a, 7u), x(a, 8u), x(a, 9u), x(a, 10u), geom_at(a, 11u), x(a, 17u), x(a, 18u));
-            let r = bonded_pair_step(x(a, 0u) > 0.5, x(a, 1u) > 0.5, x(a, 2u), x(a, 3u), x(a, 4u), x(a, 5u), law, kin_at(a, 19u), x(a, 27u), x(a, 28u));
+            // flags cb, pb; cs_fs, cs_mr, pb_fn, pb_fs, pb_m; law (kn ks mu cbn cbs, geom 6, pbn pbs,
+            // rolling_mu kr r_bar); kin 8; u; dt
+            let law = BondLaw(x(a, 7u), x(a, 8u), x(a, 9u), x(a, 10u), x(a, 11u), geom_at(a, 12u), x(a, 18u), x(a, 19u),
+                x(a, 20u), x(a, 21u), x(a, 22u));
+            let r = bonded_pair_step(x(a, 0u) > 0.5, x(a, 1u) > 0.5, x(a, 2u), x(a, 3u), x(a, 4u), x(a, 5u), x(a, 6u), law, kin_at(a, 23u), x(a, 31u), x(a, 32u));
             put(o, 0u, select(0.0, 1.0, r.cb_intact)); put(o, 1u, select(0.0, 1.0, r.pb_intact));
             put(o, 2u, r.cs_fs); put(o, 3u, r.pb_fn); put(o, 4u, r.pb_fs); put(o, 5u, r.pb_m);
-            put_res(o, 6u, r.r); put(o, 10u, f32(r.flags));
+            put_res(o, 6u, r.r); put(o, 10u, f32(r.flags)); put(o, 11u, r.cs_mr);
         }
         case 16u: {
             put(o, 0u, local_damping(x(a, 0u), x(a, 1u), x(a, 2u)));
@@ -107,6 +110,13 @@ fn probe(@builtin(global_invocation_id) gid: vec3<u32>) {
             put(o, 2u, d.x); put(o, 3u, d.y);
             put(o, 4u, ball_normal_stiffness(x(a, 8u)));
             put(o, 5u, pair_friction(x(a, 9u), x(a, 10u)));
+        }
+        case 17u: {
+            // m_old, ks, dtheta, mu_r, r_a, r_b, fn, mu_r_b
+            let rb = effective_radius(x(a, 4u), x(a, 5u));
+            let mu_r = pair_rolling(x(a, 3u), x(a, 7u));
+            put(o, 0u, rb); put(o, 1u, rolling_stiffness(x(a, 1u), rb)); put(o, 2u, mu_r);
+            put(o, 3u, rolling_moment(x(a, 0u), rolling_stiffness(x(a, 1u), rb), x(a, 2u), mu_r, rb, x(a, 6u)));
         }
         default: {}
     }

@@ -193,6 +193,19 @@ pub struct Extensions {
     pub additive_cluster_size: f64,
     /// `machine-compliance`: reported E is apparent, 1/E_app = 1/E + c; c in 1/GPa (0 = off).
     pub machine_compliance_per_gpa: f64,
+    /// `additive-rolling`: rolling-resistance coefficient mu_r of frictional contacts that touch a
+    /// WC / Ni particle (angular grains interlock; 0 = off). physics::rolling.
+    pub additive_rolling_resistance: PerAdditive,
+    /// `matrix-friction`: relative rise of every contact's Coulomb friction per wt% of additive,
+    /// mu = mu_table (1 + c_wc wc_wt + c_ni ni_wt) (0 = off).
+    pub matrix_friction_per_wt: PerAdditive,
+}
+
+impl Extensions {
+    /// Rolling-resistance coefficient by particle kind (index `Kind as usize`; Co has none).
+    pub fn rolling_by_kind(&self) -> [f64; 3] {
+        [0.0, self.additive_rolling_resistance.wc, self.additive_rolling_resistance.ni]
+    }
 }
 
 impl Default for Extensions {
@@ -202,6 +215,8 @@ impl Default for Extensions {
             interface_strength_factor: PerAdditive { wc: 1.0, ni: 1.0 },
             additive_cluster_size: 1.0,
             machine_compliance_per_gpa: 0.0,
+            additive_rolling_resistance: PerAdditive::default(),
+            matrix_friction_per_wt: PerAdditive::default(),
         }
     }
 }
@@ -471,6 +486,27 @@ impl Scene {
         }
         if !(e.machine_compliance_per_gpa >= 0.0) {
             return Err(("extensions.machine_compliance_per_gpa".into(), "must be >= 0".into()));
+        }
+        for (f, x) in [
+            ("extensions.additive_rolling_resistance.wc", e.additive_rolling_resistance.wc),
+            ("extensions.additive_rolling_resistance.ni", e.additive_rolling_resistance.ni),
+        ] {
+            if !(x >= 0.0 && x.is_finite()) {
+                return Err((f.into(), format!("a rolling-resistance coefficient must be finite and >= 0, got {x}")));
+            }
+        }
+        let m = &e.matrix_friction_per_wt;
+        let scale = 1.0 + m.wc * self.composition.wc_wt + m.ni * self.composition.ni_wt;
+        if !(scale > 0.0 && scale.is_finite()) {
+            let f = if m.wc != 0.0 {
+                "extensions.matrix_friction_per_wt.wc"
+            } else {
+                "extensions.matrix_friction_per_wt.ni"
+            };
+            return Err((
+                f.into(),
+                format!("the friction factor 1 + c_wc wc_wt + c_ni ni_wt must be finite and > 0, got {scale}"),
+            ));
         }
         Ok(())
     }

@@ -3,7 +3,7 @@
 //! solver uploads it and downloads into it.
 
 use crate::material::{pair_index, Kind, MaterialTable};
-use crate::physics::{contact, contact_bond, parallel_bond, BreakMode};
+use crate::physics::{contact, contact_bond, parallel_bond, rolling, BreakMode};
 use serde::Serialize;
 
 /// Particles as structure of arrays, SI units. Velocities are at the half step (leapfrog).
@@ -117,6 +117,12 @@ pub struct BondParams {
     pub pb: parallel_bond::ParallelBondGeometry,
     pub pb_normal_strength_pa: f64,
     pub pb_shear_strength_pa: f64,
+    /// Rolling-resistance coefficient of the pair (`additive-rolling`; 0 = none) and the rolling
+    /// stiffness `k_s R_bar^2`, N m/rad (physics::rolling).
+    pub rolling_mu: f64,
+    pub kr: f64,
+    /// Effective radius `R_A R_B / (R_A + R_B)`, m (the rolling moment's lever).
+    pub r_bar_m: f64,
 }
 
 /// A bonded pair (i < j), installed at genesis. It keeps acting as a frictional contact after
@@ -131,6 +137,8 @@ pub struct Bond {
     pub pb_intact: bool,
     /// Shear force of the contact part, N (along t, on j).
     pub cs_fs: f64,
+    /// Rolling moment of the contact part, N m (on j), once it is frictional.
+    pub cs_mr: f64,
     /// Parallel-bond normal force, shear force and moment.
     pub pb_fn: f64,
     pub pb_fs: f64,
@@ -172,20 +180,31 @@ pub fn bond_params(p: &Particles, i: usize, j: usize, table: &MaterialTable, ext
         pb: parallel_bond::parallel_bond_geometry(ri, rj, table.lambda, pm.parallel_bond_modulus_pa, table.kappa_bar),
         pb_normal_strength_pa: s * pm.parallel_bond_normal_strength_pa,
         pb_shear_strength_pa: s * pm.parallel_bond_shear_strength_pa,
+        rolling_mu: rolling::pair_rolling(extension.rolling[ki as usize], extension.rolling[kj as usize]),
+        kr: rolling::rolling_stiffness(kn / table.kappa, rolling::effective_radius(ri, rj)),
+        r_bar_m: rolling::effective_radius(ri, rj),
     }
 }
 
-/// Strength scaling of bonds that touch an additive particle (the `weak-interface` extension).
+/// The extensions that act on bonded pairs: strength scaling of bonds that touch an additive
+/// particle (`weak-interface`) and the rolling resistance of their contact once frictional
+/// (`additive-rolling`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BondScale {
     /// Factor on bond strengths of pairs touching WC / Ni (1.0 = the base model).
     pub wc: f64,
     pub ni: f64,
+    /// Rolling-resistance coefficient by particle kind (index `Kind as usize`; 0 = none).
+    pub rolling: [f64; 3],
 }
 
 impl Default for BondScale {
     fn default() -> Self {
-        BondScale { wc: 1.0, ni: 1.0 }
+        BondScale {
+            wc: 1.0,
+            ni: 1.0,
+            rolling: [0.0; 3],
+        }
     }
 }
 
@@ -269,6 +288,9 @@ pub struct Settings {
     pub kappa: f64,
     /// Gravity is off in all lab tests (PFC default); kept for completeness, m/s^2.
     pub gravity_y: f64,
+    /// Rolling-resistance coefficient by particle kind for unbonded contacts (index
+    /// `Kind as usize`; all 0 = none; the `additive-rolling` extension).
+    pub rolling_mu: [f64; 3],
 }
 
 /// The whole simulated system.
@@ -302,13 +324,17 @@ impl System {
             let k = bp.kn.max(bp.ks) + bp.pb.kn_area_n_m.max(bp.pb.ks_area_n_m);
             kt[i] += k;
             kt[j] += k;
-            kr[i] += bp.ks * p.radius[i] * p.radius[i] + bp.pb.kn_inertia_nm_rad;
-            kr[j] += bp.ks * p.radius[j] * p.radius[j] + bp.pb.kn_inertia_nm_rad;
+            // the rolling spring once the contact is frictional (the pair's k_r where it has one)
+            let roll = if bp.rolling_mu > 0.0 { bp.kr } else { 0.0 };
+            kr[i] += bp.ks * p.radius[i] * p.radius[i] + bp.pb.kn_inertia_nm_rad + roll;
+            kr[j] += bp.ks * p.radius[j] * p.radius[j] + bp.pb.kn_inertia_nm_rad + roll;
         }
-        // one wall or unbonded contact with the particle's own stiffness
+        // one wall or unbonded contact with the particle's own stiffness (and, with rolling
+        // resistance on, its rolling spring k_s R_bar^2, R_bar = R / 2 for a like partner)
+        let roll = if self.settings.rolling_mu.iter().any(|&m| m > 0.0) { 1.25 } else { 1.0 };
         for i in 0..n {
             kt[i] += p.kn_ball[i];
-            kr[i] += p.kn_ball[i] / self.settings.kappa * p.radius[i] * p.radius[i];
+            kr[i] += roll * p.kn_ball[i] / self.settings.kappa * p.radius[i] * p.radius[i];
         }
         (kt, kr)
     }

@@ -92,7 +92,7 @@ fn statistics_helpers() {
     assert!((x[0] - 2.0).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
     let (b, _) = stats::weighted_slope(&[0.0, 5.0, 10.0], &[1.0, 2.0, 3.0], &[1.0; 3]);
     assert!((b - 0.2).abs() < 1e-12);
-    // the library: five candidates with documented basis and signature
+    // the library: six candidates with documented basis and signature
     let lib = diagnose::library(true, true);
     assert_eq!(lib.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(), diagnose::CANDIDATES);
     assert!(lib
@@ -201,4 +201,19 @@ fn finds_volume_fraction_counts() {
     let sets = std::fs::read_to_string(dir.join("extended.sets")).unwrap();
     assert_eq!(sets.trim(), "count_convention=Volume");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Matrix friction moves only UCS, and the small 3 x 3 mm blocks scatter in UCS, so the effect is
+/// hidden over five compositions up to 20 wt% WC (friction x1.8 at 10 wt%, x2.6 at 20 wt%).
+#[test]
+fn finds_matrix_friction() {
+    let r = scenario_on("matrix-friction=0.08", 18, true, &WIDE);
+    assert_eq!(
+        r.cause,
+        "matrix-friction",
+        "{:?}",
+        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
+    );
+    let c = param(&r, "extensions.matrix_friction_per_wt.wc");
+    assert!((c - 0.08).abs() <= 0.03, "recovered friction rise per wt% {c}");
 }

@@ -107,3 +107,42 @@ fn machine_compliance_lowers_apparent_modulus_only() {
     let e = apparent_modulus_gpa(14.0, 0.01);
     assert!((1.0 / e - (1.0 / 14.0 + 0.01)).abs() < 1e-12);
 }
+
+/// `matrix-friction` scales every particle's friction (so every contact's) by 1 + c wt%, on the
+/// same packing and bonds; the reused-specimen path of the calibration (apply_materials) gives
+/// the same friction as a fresh build. `additive-rolling` gives the pairs touching WC their
+/// coefficient and leaves Co-Co pairs without one.
+#[test]
+fn matrix_friction_and_rolling_resistance_reach_the_contacts() {
+    let a = spec(&[]);
+    let b = spec(&["extensions.matrix_friction_per_wt.wc=0.05"]);
+    assert_eq!(a.system.particles.x, b.system.particles.x);
+    assert_eq!(a.system.bonds.len(), b.system.bonds.len());
+    for i in 0..a.system.particles.len() {
+        assert_eq!(b.system.particles.friction[i], a.system.particles.friction[i] * 1.5);
+    }
+    for (pa, pb) in a.system.bond_params.iter().zip(&b.system.bond_params) {
+        assert_eq!(pb.mu, pa.mu * 1.5);
+        assert_eq!((pb.kn, pb.cb_normal_n), (pa.kn, pa.cb_normal_n));
+    }
+    let ls = load_scene("coX90wc10", &["extensions.matrix_friction_per_wt.wc=0.05".to_string()], None).unwrap();
+    let mut sys = a.system.clone();
+    gpu_dem::calibrate::eval::apply_materials(&mut sys, &ls);
+    assert_eq!(sys.particles.friction, b.system.particles.friction);
+    // nothing without additive
+    let ls0 = load_scene("coX100", &["extensions.matrix_friction_per_wt.wc=0.05".to_string()], None).unwrap();
+    assert_eq!(specimen::friction_factor(&ls0), 1.0);
+
+    let c = spec(&["extensions.additive_rolling_resistance.wc=0.3"]);
+    assert_eq!(c.system.settings.rolling_mu, [0.0, 0.3, 0.0]);
+    let p = &c.system.particles;
+    let mut touching = 0;
+    for (bd, bp) in c.system.bonds.iter().zip(&c.system.bond_params) {
+        let wc = p.kind[bd.i as usize] == 1 || p.kind[bd.j as usize] == 1;
+        assert_eq!(bp.rolling_mu, if wc { 0.3 } else { 0.0 });
+        touching += wc as usize;
+        assert!(bp.kr > 0.0 && bp.r_bar_m > 0.0);
+    }
+    assert!(touching > 0);
+    assert!(a.system.bond_params.iter().all(|bp| bp.rolling_mu == 0.0));
+}

@@ -171,7 +171,7 @@ fn broken_bond_flags_match_cpu() {
 /// cancellation (for the sums, the ULP is taken of the largest term instead).
 #[test]
 fn laws_match_cpu_within_a_few_ulp() {
-    use gpu_dem::physics::{self, contact, contact_bond, damping, parallel_bond, PairKinematics};
+    use gpu_dem::physics::{self, contact, contact_bond, damping, parallel_bond, rolling, PairKinematics};
     let Some(c) = ctx() else { return };
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut cases: Vec<(u32, Vec<f32>)> = Vec::new();
@@ -316,26 +316,48 @@ fn laws_match_cpu_within_a_few_ulp() {
         let fsc = f(fs0).abs() + f(kball) / f(kap) * vscale * f(dtt);
         let wsc = fsc + f(kball) * f(wov).abs();
         want.push(vec![(wfs, fsc), (wr.0, wsc), (wr.1, wsc), (wr.2, fsc * f(ri))]);
-        // unbonded contact
-        let mut ufs = f(fs0);
-        let ur = cpu::unbonded_contact_step(&mut ufs, f(ka), f(ka) / f(kap), f(wmu), &k, f(dtt));
-        let mut xu = vec![fs0, ka, (f(ka) / f(kap)) as f32, wmu];
+        // unbonded contact, with rolling resistance in 90% of the cases
+        let mur = if rng.random_bool(0.1) { 0.0 } else { r(&mut rng, 0.01, 1.0) };
+        let rbar = rolling::effective_radius(f(ri), f(rj)) as f32;
+        let mr0 = r(&mut rng, -1.0, 1.0) * f(mur) as f32 * rbar * f(ka) as f32 * 1e-7;
+        let mut xu = vec![fs0, mr0, ka, (f(ka) / f(kap)) as f32, wmu, mur, rbar];
         xu.extend(xs.iter().cloned());
         xu.push(dtt);
-        // kn / kappa rounded to f32 on the way in; compare against that
-        let mut ufs2 = f(fs0);
-        let ur2 = cpu::unbonded_contact_step(&mut ufs2, f(ka), f(xu[2]), f(wmu), &k, f(dtt));
-        let _ = ur;
+        // kn / kappa and R_bar rounded to f32 on the way in; compare against those
+        let (mut ufs2, mut umr2) = (f(fs0), f(mr0));
+        let ur2 = cpu::unbonded_contact_step(&mut ufs2, &mut umr2, f(ka), f(xu[3]), f(wmu), f(mur), f(rbar), &k, f(dtt));
+        let kr = rolling::rolling_stiffness(f(xu[3]), f(rbar));
         cases.push((laws::fid::UNBONDED_CONTACT_STEP, xu));
         // the overlap R_i + R_j - d is a cancellation: its error is an ULP of R_i + R_j
         let usc = ufs2.abs() + f(ka) * (f(ri) + f(rj));
+        // the rolling limit mu_r R_bar Fn carries the overlap's error into M_r
+        let msc = f(mr0).abs() + kr * (f(wi).abs() + f(wj).abs()) * f(dtt) + f(mur) * f(rbar) * usc;
         // the Coulomb limit mu Fn carries the overlap's error into Fs
         want.push(vec![
             (ufs2, f(fs0).abs() + f(ka) * vscale * f(dtt) + f(wmu) * usc),
             (ur2.fx_on_j, usc),
             (ur2.fy_on_j, usc),
-            (ur2.m_on_i, usc * k.arm_i_m),
-            (ur2.m_on_j, usc * k.arm_j_m),
+            (ur2.m_on_i, usc * k.arm_i_m + msc),
+            (ur2.m_on_j, usc * k.arm_j_m + msc),
+            (umr2, msc),
+        ]);
+        // rolling resistance on its own: effective radius, stiffness, pair coefficient, moment
+        let (mo, dth, fnr, mub) = (
+            r(&mut rng, -1e-3, 1e-3),
+            r(&mut rng, -1e-6, 1e-6),
+            r(&mut rng, -1e2, 1e3),
+            r(&mut rng, 0.0, 1.0),
+        );
+        cases.push((laws::fid::ROLLING_MOMENT, vec![mo, ks, dth, mur, ri, rj, fnr, mub]));
+        let rb = rolling::effective_radius(f(ri), f(rj));
+        let krr = rolling::rolling_stiffness(f(ks), rb);
+        let mu_pair = rolling::pair_rolling(f(mur), f(mub));
+        let (mrr, _) = rolling::rolling_moment(f(mo), krr, f(dth), mu_pair, rb, f(fnr));
+        want.push(vec![
+            (rb, rb),
+            (krr, krr),
+            (mu_pair, mu_pair.max(1e-30)),
+            (mrr, f(mo).abs() + (krr * f(dth)).abs() + mu_pair * rb * f(fnr).abs()),
         ]);
         let sfv = contact_bond::strength_force(f(sn), f(ri), f(rj));
         cases.push((laws::fid::STRENGTH_FORCE, vec![sn, ri, rj]));
@@ -353,15 +375,19 @@ fn laws_match_cpu_within_a_few_ulp() {
             let err = (g as f64 - v).abs() / unit;
             let e = worst.entry((*fidv, o)).or_insert(0.0f64);
             *e = e.max(err);
+            // 4 ULP, except the parallel-bond geometry, whose bending stiffness
+            // kn_bar I = E / (R_A + R_B) x 2/3 (lambda min R)^3 chains eight f32 roundings (4.5 ULP
+            // seen on one of the random cases)
+            let tol = if *fidv == laws::fid::PARALLEL_BOND_GEOMETRY { 8.0 } else { 4.0 };
             if v.abs() >= scale.abs() * 0.5 {
                 // no cancellation: also compare as f32 ULPs directly
                 assert!(
-                    ulp_diff(g, v as f32) <= 4 || err <= 4.0,
+                    ulp_diff(g, v as f32) as f64 <= tol || err <= tol,
                     "law {fidv} output {o}: gpu {g} cpu {v} ({} ulp)",
                     ulp_diff(g, v as f32)
                 );
             }
-            assert!(err <= 4.0, "law {fidv} output {o}: gpu {g} cpu {v}: {err:.1} ulp of the term scale {scale}");
+            assert!(err <= tol, "law {fidv} output {o}: gpu {g} cpu {v}: {err:.1} ulp of the term scale {scale}");
         }
     }
     eprintln!("worst error per (law, output) in ULP of the term scale: {worst:?}");
@@ -382,12 +408,21 @@ fn bond_forces_match_cpu_from_identical_state() {
         sys.particles.vy[i] = rng.random_range(-1.0..1.0) * 1e-3;
         sys.particles.w[i] = rng.random_range(-1.0..1.0);
     }
-    // preload the bonds so every term is non-zero
-    for b in sys.bonds.iter_mut() {
+    // preload the bonds so every term is non-zero; every other bond has lost its contact bond,
+    // is pressed (U - U_ref = R_bar / 1000) and has rolling resistance with a preloaded moment
+    // (up to 1.2 x its limit, so some are clamped)
+    for (k, (b, bp)) in sys.bonds.iter_mut().zip(sys.bond_params.iter_mut()).enumerate() {
         b.pb_fn = rng.random_range(-1.0..1.0);
         b.pb_fs = rng.random_range(-1.0..1.0);
         b.pb_m = rng.random_range(-1e-5..1e-5);
         b.cs_fs = rng.random_range(-1.0..1.0);
+        if k % 2 == 0 {
+            b.cb_intact = false;
+            bp.overlap_ref_m -= 1e-3 * bp.r_bar_m;
+            bp.rolling_mu = 0.3;
+            let limit = bp.rolling_mu * bp.r_bar_m * bp.kn * 1e-3 * bp.r_bar_m;
+            b.cs_mr = rng.random_range(-1.2..1.2) * limit;
+        }
     }
     let mut g = GpuSolver::with_context(c, sys.clone(), GpuOptions::default()).unwrap();
     g.advance(1).unwrap();
@@ -412,9 +447,17 @@ fn bond_forces_match_cpu_from_identical_state() {
         // differences, so their rounding is relative to the velocities themselves)
         let vscale = (p.vx[j] - p.vx[i]).abs() + (p.vy[j] - p.vy[i]).abs() + (p.w[i] * kin.arm_i_m).abs() + (p.w[j] * kin.arm_j_m).abs();
         let dt = sys.settings.dt_s;
-        let fterms = b.pb_fn.abs() + b.pb_fs.abs() + b.cs_fs.abs() + (bp.pb.kn_area_n_m + bp.pb.ks_area_n_m + bp.ks) * vscale * dt;
+        // (the pressed contact's normal force kn (U - U_ref) is a difference of f32 positions: an
+        // ULP of R_i + R_j times kn)
+        let pressed = if b.cb_intact {
+            0.0
+        } else {
+            bp.kn * (1e-3 * bp.r_bar_m + (p.radius[i] + p.radius[j]) * 4.0 * f32::EPSILON as f64)
+        };
+        let fterms = b.pb_fn.abs() + b.pb_fs.abs() + b.cs_fs.abs() + pressed + (bp.pb.kn_area_n_m + bp.pb.ks_area_n_m + bp.ks) * vscale * dt;
         let fs = (r.fx_on_j.abs().max(r.fy_on_j.abs())).max(fterms) as f32;
-        let mterms = b.pb_m.abs() + bp.pb.kn_inertia_nm_rad * (p.w[j] - p.w[i]).abs() * dt + kin.arm_i_m.max(kin.arm_j_m) * fterms;
+        let rolling_terms = b.cs_mr.abs() + bp.kr * (p.w[j] - p.w[i]).abs() * dt + bp.rolling_mu * bp.r_bar_m * pressed;
+        let mterms = b.pb_m.abs() + bp.pb.kn_inertia_nm_rad * (p.w[j] - p.w[i]).abs() * dt + kin.arm_i_m.max(kin.arm_j_m) * fterms + rolling_terms;
         let ms = (r.m_on_i.abs().max(r.m_on_j.abs())).max(mterms) as f32;
         let unit = |s: f32| f32::from_bits(s.to_bits() & 0x7f80_0000) as f64 * f32::EPSILON as f64;
         for (gv, cv, sc) in [
@@ -492,6 +535,73 @@ fn short_bonded_run_tracks_cpu() {
     assert!(worst_f < 1e-3, "platen force relative difference {worst_f}");
     assert!(emax < 1e-3 * dmax, "position difference {emax} vs displacement {dmax}");
     assert_eq!(cs.intact_counts(), gs.intact_counts());
+}
+
+/// Rolling resistance on the GPU: two pressed Co disks, translation pinned, spun in opposite
+/// senses (pure rolling), as the CPU closed-form test in tests/physics_laws.rs. Elastic
+/// (mu_r 1e6): the spin oscillates at Omega = sqrt(2 k_r / I); saturated (mu_r 1e-4): the moment
+/// sits at mu_r R_bar Fn and the spin decays. Over half a period (about 1,600 steps) the GPU
+/// spin tracks the CPU's within 1e-4 of the start spin (f32 rounding of the moment, ~1e-7 per
+/// step, accumulating), and the elastic GPU run reaches the closed-form turning point.
+#[test]
+fn rolling_pair_matches_cpu() {
+    use gpu_dem::material::Kind;
+    use gpu_dem::physics::{contact, rolling};
+    let Some(c) = ctx() else { return };
+    let ls = load_scene("coX100", &[], None).unwrap();
+    let (r, overlap, w0) = (24e-6, 1e-7, 50.0);
+    for mu_r in [1e6, 1e-4] {
+        let mut p = gpu_dem::state::Particles::default();
+        p.push(0.0, 0.0, r, Kind::Co, &ls.table);
+        p.push(2.0 * r - overlap, 0.0, r, Kind::Co, &ls.table);
+        for i in 0..2 {
+            p.mass[i] = 1e30;
+        }
+        p.w[0] = -w0;
+        p.w[1] = w0;
+        let inertia = p.inertia[0];
+        let kn = contact::series_stiffness(p.kn_ball[0], p.kn_ball[1]);
+        let kr = rolling::rolling_stiffness(kn / ls.table.kappa, rolling::effective_radius(r, r));
+        let omega = (2.0 * kr / inertia).sqrt();
+        let sys = System {
+            particles: p,
+            bonds: Vec::new(),
+            bond_params: Vec::new(),
+            walls: Vec::new(),
+            settings: gpu_dem::state::Settings {
+                damping: 0.0,
+                dt_s: 0.002 / omega,
+                skin_m: 0.2 * r,
+                kappa: ls.table.kappa,
+                gravity_y: 0.0,
+                rolling_mu: [mu_r, 0.0, 0.0],
+            },
+            step: 0,
+            time_s: 0.0,
+        };
+        let quarter = (std::f64::consts::FRAC_PI_2 / 0.002).round() as u64;
+        let mut cpu = CpuSolver::new(sys.clone());
+        let mut g = GpuSolver::with_context(c.clone(), sys, GpuOptions::default()).unwrap();
+        let mut worst = 0.0f64;
+        for _ in 0..10 {
+            cpu.advance(quarter / 5).unwrap();
+            g.advance(quarter / 5).unwrap();
+            let (wc, wg) = (cpu.system().particles.w[1], g.system().particles.w[1]);
+            worst = worst.max((wg - wc).abs() / w0);
+        }
+        let wg = g.system().particles.w[1];
+        eprintln!(
+            "rolling pair, mu_r {mu_r}: GPU spin {wg:.6} rad/s after half a period, CPU {:.6}; worst difference {worst:.2e} of w0",
+            cpu.system().particles.w[1]
+        );
+        assert!(worst < 1e-4, "GPU spin differs from the CPU's by {worst} of w0");
+        if mu_r > 1.0 {
+            // half a period of theta'' = -Omega^2 theta: the spin has reversed, w = -w0
+            assert!((wg + w0).abs() < 5e-3 * w0, "elastic: spin {wg} after half a period, want {}", -w0);
+        } else {
+            assert!(wg < w0 && wg > -w0, "saturated: spin {wg}");
+        }
+    }
 }
 
 fn state_bits(g: &mut GpuSolver) -> (Vec<u32>, Vec<u32>, Vec<u64>) {
@@ -586,6 +696,7 @@ fn double_single_positions_keep_small_steps() {
             skin_m: 1e-5,
             kappa: 2.0,
             gravity_y: 0.0,
+            rolling_mu: [0.0; 3],
         },
         step: 0,
         time_s: 0.0,

@@ -49,6 +49,7 @@ fn system(cols: usize, rows: usize, r: f64) -> System {
             skin_m: 1e-6,
             kappa: 2.5,
             gravity_y: 0.0,
+            rolling_mu: [0.0; 3],
         },
         step: 1234,
         time_s: 1.234e-6,

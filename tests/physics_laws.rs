@@ -269,3 +269,70 @@ fn too_large_a_time_step_is_a_blow_up_error() {
     let msg = err.to_string();
     assert!(msg.contains("blow-up at step") && msg.contains("time step too large"), "{msg}");
 }
+
+/// Rolling resistance (physics::rolling) on an unbonded pair of equal disks pressed together and
+/// spun in opposite senses (pure rolling: no slip at the contact point, so the shear spring stays
+/// at zero) with their translation pinned: while elastic, the relative rotation is a harmonic
+/// oscillator, theta'' = -2 k_r theta / I, so the moment peaks at k_r (2 w0) / Omega with
+/// Omega = sqrt(2 k_r / I) a quarter period T / 4 = pi / (2 Omega) after the start, and the energy
+/// (spin plus rolling spring) is conserved; with a small coefficient the moment saturates at
+/// mu_r R_bar Fn.
+#[test]
+fn rolling_resistance_oscillates_then_saturates() {
+    use gpu_dem::physics::rolling;
+    let t = table();
+    let r = 24e-6;
+    let overlap = 1e-7;
+    let w0 = 50.0;
+    for (mu_r, elastic) in [(1e6, true), (1e-4, false)] {
+        let mut p = pair(r, -overlap, &t);
+        for i in 0..2 {
+            p.mass[i] = 1e30;
+            p.friction[i] = 0.8;
+        }
+        p.w[0] = -w0;
+        p.w[1] = w0;
+        let inertia = p.inertia[0];
+        let mut sys = bonded_system(p, &t, -1.0, 0.0);
+        sys.settings.rolling_mu = [mu_r, 0.0, 0.0];
+        let kn = contact::series_stiffness(sys.particles.kn_ball[0], sys.particles.kn_ball[1]);
+        let rbar = rolling::effective_radius(r, r);
+        let kr = rolling::rolling_stiffness(kn / t.kappa, rbar);
+        let omega = (2.0 * kr / inertia).sqrt();
+        let dt = 0.002 / omega;
+        sys.settings.dt_s = dt;
+        let mut s = CpuSolver::new(sys);
+        let quarter = (std::f64::consts::FRAC_PI_2 / omega / dt).round() as usize;
+        let (mut mmax, mut at, mut e_err) = (0.0f64, 0usize, 0.0f64);
+        let e0 = inertia * w0 * w0;
+        for n in 1..=2 * quarter {
+            s.step().unwrap();
+            let c = s.contacts()[0];
+            assert_eq!(c.fs, 0.0, "pure rolling must not load the shear spring");
+            if c.mr.abs() > mmax {
+                mmax = c.mr.abs();
+                at = n;
+            }
+            // spin at the half step, spring at the full step: compare at the mean spin
+            let p = &s.sys.particles;
+            let e = 0.5 * inertia * (p.w[0] * p.w[0] + p.w[1] * p.w[1]) + 0.5 * c.mr * c.mr / kr;
+            e_err = e_err.max(rel(e, e0));
+        }
+        if elastic {
+            let want = kr * 2.0 * w0 / omega;
+            assert!(rel(mmax, want) < 2e-3, "peak moment {mmax} vs k_r 2 w0 / Omega {want}");
+            assert!(
+                (at as f64 - quarter as f64).abs() <= 0.01 * quarter as f64,
+                "peak at step {at}, quarter period {quarter}"
+            );
+            assert!(e_err < 5e-3, "energy drift {e_err}");
+        } else {
+            let fnn = kn * overlap;
+            let want = mu_r * rbar * fnn;
+            assert!(rel(mmax, want) < 1e-9, "saturated moment {mmax} vs mu_r R_bar Fn {want}");
+            // slipping in rolling dissipates: the spin has slowed
+            let p = &s.sys.particles;
+            assert!(p.w[1] < w0, "spin {} did not slow", p.w[1]);
+        }
+    }
+}

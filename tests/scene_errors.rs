@@ -114,6 +114,15 @@ fn set_overrides_and_their_errors() {
     let p = tmp_scene("ok.ron", "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))");
     let e = load_scene(p.to_str().unwrap(), &["solver.damping=1.5".into()], None).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("solver.damping"));
+    // the extensions' ranges: a negative rolling coefficient, a friction factor that is not positive
+    let e = load_scene(p.to_str().unwrap(), &["extensions.additive_rolling_resistance.wc=-0.1".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("extensions.additive_rolling_resistance.wc"));
+    let p2 = tmp_scene("wc10.ron", "(name: \"x\", composition: (cox_wt: 90.0, wc_wt: 10.0))");
+    let e = load_scene(p2.to_str().unwrap(), &["extensions.matrix_friction_per_wt.wc=-0.2".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("extensions.matrix_friction_per_wt.wc"));
+    assert!(e.to_string().contains("must be finite and > 0, got -1"), "{e}");
+    let ls = load_scene(p2.to_str().unwrap(), &["extensions.matrix_friction_per_wt.wc=0.05".into()], None).unwrap();
+    assert_eq!(gpu_dem::specimen::friction_factor(&ls), 1.5);
 }
 
 #[test]

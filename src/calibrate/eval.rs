@@ -188,14 +188,20 @@ pub fn apply_materials(sys: &mut System, ls: &LoadedScene) {
         let k = Kind::from_index(sys.particles.kind[i]);
         sys.particles.set_kind(i, k, t);
     }
+    specimen::apply_friction(&mut sys.particles, ls);
     let e = &ls.scene.extensions.interface_strength_factor;
-    let scale = BondScale { wc: e.wc, ni: e.ni };
+    let scale = BondScale {
+        wc: e.wc,
+        ni: e.ni,
+        rolling: ls.scene.extensions.rolling_by_kind(),
+    };
     let p = &sys.particles;
     for (b, bp) in sys.bonds.iter().zip(sys.bond_params.iter_mut()) {
         *bp = bond_params(p, b.i as usize, b.j as usize, t, &scale);
     }
     sys.settings.kappa = t.kappa;
     sys.settings.damping = ls.scene.solver.damping;
+    sys.settings.rolling_mu = ls.scene.extensions.rolling_by_kind();
 }
 
 impl Evaluator {

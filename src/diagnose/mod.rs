@@ -71,12 +71,13 @@ pub struct Candidate {
 }
 
 /// The candidate names, in the order of the library.
-pub const CANDIDATES: [&str; 5] = [
+pub const CANDIDATES: [&str; 6] = [
     "volume-fraction",
     "additive-porosity",
     "weak-interface",
     "additive-clustering",
     "machine-compliance",
+    "matrix-friction",
 ];
 
 fn per_additive(path: &str, has_wc: bool, has_ni: bool, mk: impl Fn(String) -> CandParam) -> Vec<CandParam> {
@@ -170,6 +171,23 @@ pub fn library(has_wc: bool, has_ni: bool) -> Vec<Candidate> {
             affects_pure: true,
             basis: "the load train deflects with the specimen: the measured modulus is apparent, 1/E_app = 1/E + c".into(),
             signature: "lowers E only, by the relative amount c E: independent of composition except through E itself; strengths untouched".into(),
+        },
+        Candidate {
+            name: "matrix-friction".into(),
+            params: per_additive("extensions.matrix_friction_per_wt", has_wc, has_ni, |p| CandParam {
+                path: p,
+                start: 0.0,
+                step: 0.03,
+                log: false,
+                lo: 0.0,
+                hi: 0.2,
+                prior: 0.1,
+                unit: "relative friction rise per wt%".into(),
+            }),
+            switch: false,
+            affects_pure: false,
+            basis: "W and C dissolved from the carbide harden the Co during sintering, and hard fragments ride in sliding contacts: the fractured matrix resists sliding more, every contact's friction rising with additive content".into(),
+            signature: "raises UCS only (compression fails by sliding on contacts whose bonds broke; bending breaks in tension first), growing with additive wt%; TRS and E untouched; nothing at CoX100".into(),
         },
     ];
     if !any {

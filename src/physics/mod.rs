@@ -10,6 +10,7 @@ pub mod contact;
 pub mod contact_bond;
 pub mod damping;
 pub mod parallel_bond;
+pub mod rolling;
 pub mod timestep;
 
 /// Thickness of the 2D disks, m (PFC2D convention: unit thickness).

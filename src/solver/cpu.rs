@@ -5,7 +5,7 @@
 use super::grid::CellGrid;
 use super::{Solver, SolverError};
 use crate::material::PAIR_NAMES;
-use crate::physics::{self, contact, contact_bond, damping, parallel_bond, BreakMode, PairResultant};
+use crate::physics::{self, contact, contact_bond, damping, parallel_bond, rolling, BreakMode, PairResultant};
 use crate::state::{Bond, BondParams, BondPart, BreakEvent, System, Wall};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
@@ -48,6 +48,8 @@ pub struct Contact {
     pub i: u32,
     pub j: u32,
     pub fs: f64,
+    /// Rolling moment on j, N m (0 unless the pair has rolling resistance).
+    pub mr: f64,
 }
 
 /// A wall-particle contact candidate with its shear history.
@@ -115,6 +117,8 @@ struct StepView {
     inertia: *const f64,
     kn_ball: *const f64,
     friction: *const f64,
+    kind: *const u8,
+    rolling: *const [f64; 3],
     ref_x: *const f64,
     ref_y: *const f64,
     wall_acc: *mut [f64; 3],
@@ -162,7 +166,10 @@ impl StepView {
             let k = self.kin(i, j);
             let kn = contact::series_stiffness(*self.kn_ball.add(i), *self.kn_ball.add(j));
             let mu = contact::pair_friction(*self.friction.add(i), *self.friction.add(j));
-            *self.contact_out.add(ci) = unbonded_contact_step(&mut c.fs, kn, kn / self.kappa, mu, &k, self.dt);
+            let roll = &*self.rolling;
+            let mu_r = rolling::pair_rolling(roll[*self.kind.add(i) as usize], roll[*self.kind.add(j) as usize]);
+            let rbar = rolling::effective_radius(*self.radius.add(i), *self.radius.add(j));
+            *self.contact_out.add(ci) = unbonded_contact_step(&mut c.fs, &mut c.mr, kn, kn / self.kappa, mu, mu_r, rbar, &k, self.dt);
         }
     }
 
@@ -458,6 +465,7 @@ pub fn bonded_pair_step(b: &mut Bond, bp: &BondParams, k: &physics::PairKinemati
     let u = k.overlap_m - bp.overlap_ref_m;
     if !b.cb_intact && !b.pb_intact && u <= 0.0 {
         b.cs_fs = 0.0;
+        b.cs_mr = 0.0;
         return (PairResultant::default(), 0);
     }
     // contact part: linear springs about the reference overlap, tension while the contact bond holds
@@ -477,6 +485,13 @@ pub fn bonded_pair_step(b: &mut Bond, bp: &BondParams, k: &physics::PairKinemati
         }
     }
     b.cs_fs = fs_c;
+    // rolling resistance of the contact part once it is frictional (in compression, no contact bond)
+    let mr = if !b.cb_intact && u > 0.0 && bp.rolling_mu > 0.0 {
+        rolling::rolling_moment(b.cs_mr, bp.kr, k.wrel_rad_s * dt, bp.rolling_mu, bp.r_bar_m, fn_c).0
+    } else {
+        0.0
+    };
+    b.cs_mr = mr;
     // parallel bond
     let (mut pfn, mut pfs, mut pm) = (0.0, 0.0, 0.0);
     if b.pb_intact {
@@ -493,20 +508,36 @@ pub fn bonded_pair_step(b: &mut Bond, bp: &BondParams, k: &physics::PairKinemati
     b.pb_fn = pfn;
     b.pb_fs = pfs;
     b.pb_m = pm;
-    (physics::pair_resultant(k, fn_c + pfn, fs_c + pfs, pm), flags)
+    (physics::pair_resultant(k, fn_c + pfn, fs_c + pfs, pm + mr), flags)
 }
 
-/// Forces of one unbonded ball-ball contact (linear, Coulomb); updates its shear history.
+/// Forces of one unbonded ball-ball contact (linear, Coulomb, rolling resistance `mu_r` when
+/// positive); updates its shear and rolling histories.
+#[allow(clippy::too_many_arguments)]
 #[inline]
-pub fn unbonded_contact_step(fs: &mut f64, kn: f64, ks: f64, mu: f64, k: &physics::PairKinematics, dt: f64) -> PairResultant {
+pub fn unbonded_contact_step(
+    fs: &mut f64,
+    mr: &mut f64,
+    kn: f64,
+    ks: f64,
+    mu: f64,
+    mu_r: f64,
+    r_bar: f64,
+    k: &physics::PairKinematics,
+    dt: f64,
+) -> PairResultant {
     if k.overlap_m <= 0.0 {
         *fs = 0.0;
+        *mr = 0.0;
         return PairResultant::default();
     }
     let fn_c = contact::linear_normal_force(kn, k.overlap_m, false);
     let (f, _) = contact::shear_force_coulomb(*fs, ks, k.vs_m_s * dt, mu, fn_c, false);
     *fs = f;
-    physics::pair_resultant(k, fn_c, f, 0.0)
+    if mu_r > 0.0 {
+        *mr = rolling::rolling_moment(*mr, rolling::rolling_stiffness(ks, r_bar), k.wrel_rad_s * dt, mu_r, r_bar, fn_c).0;
+    }
+    physics::pair_resultant(k, fn_c, f, *mr)
 }
 
 /// Force (fx, fy) and moment on a particle from a wall contact; updates the shear history.
@@ -679,12 +710,12 @@ impl CpuSolver {
             while oi < old.len() && (old[oi].i, old[oi].j) < (i, j) {
                 oi += 1;
             }
-            let fs = if oi < old.len() && old[oi].i == i && old[oi].j == j {
-                old[oi].fs
+            let (fs, mr) = if oi < old.len() && old[oi].i == i && old[oi].j == j {
+                (old[oi].fs, old[oi].mr)
             } else {
-                0.0
+                (0.0, 0.0)
             };
-            new.push(Contact { i, j, fs });
+            new.push(Contact { i, j, fs, mr });
         }
         debug_assert!(new.windows(2).all(|w| (w[0].i, w[0].j) < (w[1].i, w[1].j)));
         self.contact_csr = Csr::build(n, new.iter().map(|c| (c.i, c.j)));
@@ -780,6 +811,8 @@ impl CpuSolver {
             inertia: p.inertia.as_ptr(),
             kn_ball: p.kn_ball.as_ptr(),
             friction: p.friction.as_ptr(),
+            kind: p.kind.as_ptr(),
+            rolling: &self.sys.settings.rolling_mu,
             ref_x: self.ref_x.as_ptr(),
             ref_y: self.ref_y.as_ptr(),
             wall_acc: self.wall_acc.as_mut_ptr(),

@@ -166,6 +166,7 @@ pub fn pack_random<R: Rng>(g: &GenesisParams, rng: &mut R, table: &MaterialTable
             skin_m: 0.3 * rmin,
             kappa: g.kappa,
             gravity_y: 0.0,
+            rolling_mu: [0.0; 3],
         },
         step: 0,
         time_s: 0.0,

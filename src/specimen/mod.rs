@@ -115,6 +115,21 @@ pub fn effective_porosity(ls: &LoadedScene) -> f64 {
     s.specimen.porosity + e.wc * s.composition.wc_wt + e.ni * s.composition.ni_wt
 }
 
+/// Friction factor of the `matrix-friction` extension, `1 + c_wc wc_wt + c_ni ni_wt`.
+pub fn friction_factor(ls: &LoadedScene) -> f64 {
+    let s = &ls.scene;
+    let e = &s.extensions.matrix_friction_per_wt;
+    1.0 + e.wc * s.composition.wc_wt + e.ni * s.composition.ni_wt
+}
+
+/// Sets every particle's friction to its kind's table value times the `matrix-friction` factor.
+pub fn apply_friction(p: &mut crate::state::Particles, ls: &LoadedScene) {
+    let f = friction_factor(ls);
+    for i in 0..p.len() {
+        p.friction[i] = ls.table.particle[p.kind[i] as usize].friction * f;
+    }
+}
+
 /// Solver settings of a scene for a given mean radius (skin scales with it).
 pub fn settings_for(ls: &LoadedScene, mean_radius: f64) -> Settings {
     Settings {
@@ -123,6 +138,7 @@ pub fn settings_for(ls: &LoadedScene, mean_radius: f64) -> Settings {
         skin_m: ls.scene.solver.skin_ratio * mean_radius,
         kappa: ls.table.kappa,
         gravity_y: 0.0,
+        rolling_mu: ls.scene.extensions.rolling_by_kind(),
     }
 }
 
@@ -189,9 +205,11 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     } else {
         pairs
     };
+    apply_friction(&mut particles, ls);
     let scale = BondScale {
         wc: s.extensions.interface_strength_factor.wc,
         ni: s.extensions.interface_strength_factor.ni,
+        rolling: s.extensions.rolling_by_kind(),
     };
     let (bond_list, params) = bonds::install_bonds(&particles, &pairs, &ls.table, &scale);
     let mut system = System {

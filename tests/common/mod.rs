@@ -29,6 +29,7 @@ pub fn bonded_system(p: Particles, table: &MaterialTable, gap_ratio: f64, dampin
             skin_m: 0.2 * rmin,
             kappa: table.kappa,
             gravity_y: 0.0,
+            rolling_mu: [0.0; 3],
         },
         step: 0,
         time_s: 0.0,

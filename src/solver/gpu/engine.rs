@@ -268,7 +268,7 @@ impl Engine {
                     kn_ball: p.kn_ball[i] as f32,
                     friction: p.friction[i] as f32,
                     member: mi as u32,
-                    pad1: 0,
+                    rolling: sys.settings.rolling_mu[p.kind[i] as usize] as f32,
                 });
             }
             for (k, (bd, prm)) in sys.bonds.iter().zip(&sys.bond_params).enumerate() {
@@ -306,7 +306,9 @@ impl Engine {
                     s0ly,
                     d_up: d_up as f32,
                     u0: u0 as f32,
-                    ..Default::default()
+                    rolling_mu: prm.rolling_mu as f32,
+                    kr: prm.kr as f32,
+                    r_bar_m: prm.r_bar_m as f32,
                 });
                 bs.push(BondS {
                     flags: bd.cb_intact as u32 | (bd.pb_intact as u32) << 1,
@@ -314,6 +316,7 @@ impl Engine {
                     pb_fn: bd.pb_fn as f32,
                     pb_fs: bd.pb_fs as f32,
                     pb_m: bd.pb_m as f32,
+                    cs_mr: bd.cs_mr as f32,
                     ..Default::default()
                 });
                 pairs.push(((p0 + i) as u32, (p0 + j) as u32));
@@ -417,7 +420,7 @@ impl Engine {
             ));
         }
         let (levels, scan_len) = scan::plan(n_cells + 1);
-        let slot_bytes = 2 * n as u64 * cap_out as u64 * 8;
+        let slot_bytes = 2 * n as u64 * cap_out as u64 * std::mem::size_of::<Slot>() as u64;
         let sizes: [(&str, u64); 6] = [
             ("particle state", n as u64 * 64),
             ("contact slots", slot_bytes),
@@ -774,6 +777,7 @@ impl Engine {
                 b.pb_fn = s.pb_fn as f64;
                 b.pb_fs = s.pb_fs as f64;
                 b.pb_m = s.pb_m as f64;
+                b.cs_mr = s.cs_mr as f64;
             }
             if !m.fresh {
                 for k in 0..m.nw {
@@ -814,9 +818,10 @@ impl Engine {
     /// Unbonded contact candidates (i, j, shear force), global indices, sorted by (i, j).
     pub fn read_contacts(&self) -> Result<Vec<(u32, u32, f32)>, SolverError> {
         let cap = self.cap_out as usize;
-        let r = self
-            .ctx
-            .read_many(&[(&self.b_slots, 0, (self.n * cap) as u64 * 8), (&self.b_pcount, 0, 3 * self.n as u64 * 4)])?;
+        let r = self.ctx.read_many(&[
+            (&self.b_slots, 0, (self.n * cap * std::mem::size_of::<Slot>()) as u64),
+            (&self.b_pcount, 0, 3 * self.n as u64 * 4),
+        ])?;
         let slots: Vec<Slot> = bytemuck::pod_collect_to_vec(&r[0]);
         let pc: Vec<u32> = bytemuck::pod_collect_to_vec(&r[1]);
         let mut v = Vec::new();

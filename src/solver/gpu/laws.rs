@@ -8,7 +8,7 @@ pub const SOURCE: &str = include_str!("../../../shaders/laws_probe.wgsl");
 pub const ENTRIES: &[&str] = &["probe"];
 pub const BINDINGS: u32 = 2;
 /// Inputs per case ([0] = function id) and outputs per case.
-pub const IN: usize = 32;
+pub const IN: usize = 40;
 pub const OUT: usize = 16;
 
 pub fn kernel(ctx: &GpuContext) -> Result<Kernel, SolverError> {
@@ -34,9 +34,10 @@ pub mod fid {
     pub const STRENGTH_FORCE: u32 = 14;
     pub const BONDED_PAIR_STEP: u32 = 15;
     pub const MISC: u32 = 16;
+    pub const ROLLING_MOMENT: u32 = 17;
 }
 
-/// Evaluates the cases on the device: each case is (function id, up to 31 inputs).
+/// Evaluates the cases on the device: each case is (function id, up to 39 inputs).
 pub fn eval(ctx: &GpuContext, cases: &[(u32, Vec<f32>)]) -> Result<Vec<[f32; OUT]>, SolverError> {
     let k = kernel(ctx)?;
     let mut inp = vec![0f32; cases.len() * IN];

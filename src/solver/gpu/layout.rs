@@ -64,7 +64,8 @@ pub struct PProp {
     pub member: u32,
     /// radius - (radius as f32): with `radius`, a double-single radius for wall overlaps.
     pub radius_lo: f32,
-    pub pad1: u32,
+    /// Rolling-resistance coefficient of the particle's kind (`additive-rolling`; 0 = none).
+    pub rolling: f32,
 }
 
 #[repr(C)]
@@ -141,9 +142,9 @@ pub struct BondP {
     pub s0ly: f32,
     pub d_up: f32,
     pub u0: f32,
-    pub pad0: f32,
-    pub pad1: f32,
-    pub pad2: f32,
+    pub rolling_mu: f32,
+    pub kr: f32,
+    pub r_bar_m: f32,
 }
 
 #[repr(C)]
@@ -154,7 +155,7 @@ pub struct BondS {
     pub pb_fn: f32,
     pub pb_fs: f32,
     pub pb_m: f32,
-    pub pad0: f32,
+    pub cs_mr: f32,
     pub pad1: f32,
     pub pad2: f32,
 }
@@ -164,6 +165,9 @@ pub struct BondS {
 pub struct Slot {
     pub j: u32,
     pub fs: f32,
+    /// Rolling moment on j (0 unless the pair has rolling resistance).
+    pub mr: f32,
+    pub pad: f32,
 }
 
 #[repr(C)]
