@@ -130,9 +130,10 @@ fn main() {
     let _ = writeln!(md, "# Identifiability study: regime `{regime}`\n");
     let _ = writeln!(
         md,
-        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}` in {:.0} s on {} threads; {} simulations.\n",
+        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}` in {:.0} s on {} threads; {} simulations.\n",
         data_seeds.as_ref().map(|s| format!("{s:?}")).unwrap_or_else(|| "the same (common random numbers)".into()),
         reps * 3,
+        args.get(4).map(|e| format!(" {e}")).unwrap_or_default(),
         t0.elapsed().as_secs_f64(),
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
         d.simulations() + dd.as_ref().map(|x| x.simulations()).unwrap_or(0)

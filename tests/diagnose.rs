@@ -92,12 +92,18 @@ fn statistics_helpers() {
     assert!((x[0] - 2.0).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6, "{x:?}");
     let (b, _) = stats::weighted_slope(&[0.0, 5.0, 10.0], &[1.0, 2.0, 3.0], &[1.0; 3]);
     assert!((b - 0.2).abs() < 1e-12);
-    // the library: six candidates with documented basis and signature
+    // the library: seven candidates with documented basis and signature
     let lib = diagnose::library(true, true);
     assert_eq!(lib.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(), diagnose::CANDIDATES);
     assert!(lib
         .iter()
         .all(|c| !c.basis.is_empty() && !c.signature.is_empty() && (c.switch || !c.params.is_empty())));
+    // nesting: the compound holds porosity and matrix friction, nothing else nests
+    let by = |n: &str| lib.iter().find(|c| c.name == n).unwrap();
+    let both = by("porosity-and-hardening");
+    assert!(diagnose::nested(by("additive-porosity"), both) && diagnose::nested(by("matrix-friction"), both));
+    assert!(!diagnose::nested(by("weak-interface"), both) && !diagnose::nested(both, by("additive-porosity")));
+    assert!(!diagnose::nested(by("volume-fraction"), both));
     let h = parse_hidden("weak-interface=0.7,machine-compliance=0.02").unwrap();
     assert_eq!(
         h.overrides,
@@ -216,4 +222,27 @@ fn finds_matrix_friction() {
     );
     let c = param(&r, "extensions.matrix_friction_per_wt.wc");
     assert!((c - 0.08).abs() <= 0.03, "recovered friction rise per wt% {c}");
+}
+
+/// Both sintering effects at once (porosity lowers every property, the hardened matrix lifts UCS
+/// back): the compound candidate, not either effect alone, over five compositions. Porosity
+/// 0.003 per wt% (0.005 made the 20 wt% blocks so porous that their UCS hid the friction).
+#[test]
+fn finds_porosity_and_hardening() {
+    let r = scenario_on("additive-porosity=0.003,matrix-friction=0.08", 19, true, &WIDE);
+    assert_eq!(
+        r.cause,
+        "porosity-and-hardening",
+        "{:?}",
+        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
+    );
+    // the porosity within 0.001; the friction's UCS response is far from linear and the porous
+    // 126-particle blocks scatter, so its size comes back biased low (0.031 +- 0.022 for 0.08,
+    // docs/DIAGNOSIS.md): the tolerance is a factor, 0.25-1.5 x the hidden size
+    let (c, f) = (
+        param(&r, "extensions.additive_porosity_per_wt.wc"),
+        param(&r, "extensions.matrix_friction_per_wt.wc"),
+    );
+    assert!((c - 0.003).abs() <= 0.001, "recovered porosity per wt% {c}");
+    assert!((0.02..=0.12).contains(&f), "recovered friction rise per wt% {f}");
 }

@@ -71,14 +71,43 @@ pub struct Candidate {
 }
 
 /// The candidate names, in the order of the library.
-pub const CANDIDATES: [&str; 6] = [
+pub const CANDIDATES: [&str; 7] = [
     "volume-fraction",
     "additive-porosity",
     "weak-interface",
     "additive-clustering",
     "machine-compliance",
     "matrix-friction",
+    "porosity-and-hardening",
 ];
+
+/// The parameter of `additive-porosity` (also in `porosity-and-hardening`).
+fn porosity_param(path: String) -> CandParam {
+    CandParam {
+        path,
+        start: 0.0,
+        step: 0.004,
+        log: false,
+        lo: 0.0,
+        hi: 0.03,
+        prior: 0.02,
+        unit: "porosity per wt%".into(),
+    }
+}
+
+/// The parameter of `matrix-friction` (also in `porosity-and-hardening`).
+fn friction_param(path: String) -> CandParam {
+    CandParam {
+        path,
+        start: 0.0,
+        step: 0.03,
+        log: false,
+        lo: 0.0,
+        hi: 0.2,
+        prior: 0.1,
+        unit: "relative friction rise per wt%".into(),
+    }
+}
 
 fn per_additive(path: &str, has_wc: bool, has_ni: bool, mk: impl Fn(String) -> CandParam) -> Vec<CandParam> {
     let mut v = Vec::new();
@@ -106,16 +135,7 @@ pub fn library(has_wc: bool, has_ni: bool) -> Vec<Candidate> {
         },
         Candidate {
             name: "additive-porosity".into(),
-            params: per_additive("extensions.additive_porosity_per_wt", has_wc, has_ni, |p| CandParam {
-                path: p,
-                start: 0.0,
-                step: 0.004,
-                log: false,
-                lo: 0.0,
-                hi: 0.03,
-                prior: 0.02,
-                unit: "porosity per wt%".into(),
-            }),
+            params: per_additive("extensions.additive_porosity_per_wt", has_wc, has_ni, porosity_param),
             switch: false,
             affects_pure: false,
             basis: "additive particles hinder densification in sintering: porosity rises with additive content".into(),
@@ -174,26 +194,34 @@ pub fn library(has_wc: bool, has_ni: bool) -> Vec<Candidate> {
         },
         Candidate {
             name: "matrix-friction".into(),
-            params: per_additive("extensions.matrix_friction_per_wt", has_wc, has_ni, |p| CandParam {
-                path: p,
-                start: 0.0,
-                step: 0.03,
-                log: false,
-                lo: 0.0,
-                hi: 0.2,
-                prior: 0.1,
-                unit: "relative friction rise per wt%".into(),
-            }),
+            params: per_additive("extensions.matrix_friction_per_wt", has_wc, has_ni, friction_param),
             switch: false,
             affects_pure: false,
             basis: "W and C dissolved from the carbide harden the Co during sintering, and hard fragments ride in sliding contacts: the fractured matrix resists sliding more, every contact's friction rising with additive content".into(),
             signature: "raises UCS only (compression fails by sliding on contacts whose bonds broke; bending breaks in tension first), growing with additive wt%; TRS and E untouched; nothing at CoX100".into(),
+        },
+        Candidate {
+            name: "porosity-and-hardening".into(),
+            params: per_additive("extensions.additive_porosity_per_wt", has_wc, has_ni, porosity_param)
+                .into_iter()
+                .chain(per_additive("extensions.matrix_friction_per_wt", has_wc, has_ni, friction_param))
+                .collect(),
+            switch: false,
+            affects_pure: false,
+            basis: "the additive does both in sintering: it hinders densification (additive-porosity) and hardens the matrix it dissolves in (matrix-friction); two parameters per additive".into(),
+            signature: "lowers TRS and E with additive wt% while UCS falls less, stays or rises (the friction offsets the porosity in compression only); nothing at CoX100".into(),
         },
     ];
     if !any {
         out.retain(|c| c.name == "machine-compliance");
     }
     out
+}
+
+/// Whether candidate `a` is nested in `b`: `a`'s parameters are a strict subset of `b`'s (by scene
+/// path; switches are never nested).
+pub fn nested(a: &Candidate, b: &Candidate) -> bool {
+    !a.switch && !b.switch && a.params.len() < b.params.len() && a.params.iter().all(|p| b.params.iter().any(|q| q.path == p.path))
 }
 
 /// Settings of a diagnosis.
@@ -987,7 +1015,21 @@ impl Diagnoser {
             });
         }
         // the best candidate: the lowest AICc (the deltas have different references)
-        let best = (0..cands.len()).min_by(|&a, &b| rows_out[a].fit.aicc.partial_cmp(&rows_out[b].fit.aicc).unwrap_or(std::cmp::Ordering::Equal));
+        let by_aicc = |a: &usize, b: &usize| rows_out[*a].fit.aicc.partial_cmp(&rows_out[*b].fit.aicc).unwrap_or(std::cmp::Ordering::Equal);
+        let best = (0..cands.len()).min_by(by_aicc);
+        // nested candidates (porosity-and-hardening holds additive-porosity's parameter): the larger
+        // one stands only if it beats a passing simpler one by the AICc threshold and on held-out
+        // error; otherwise its extra parameter is not earned and the simpler one is the best
+        let best = best.map(|b| {
+            (0..cands.len())
+                .filter(|&a| {
+                    nested(&cands[a], &cands[b])
+                        && rows_out[a].passes
+                        && (rows_out[a].fit.aicc - rows_out[b].fit.aicc <= th_a || rows_out[b].gain <= rows_out[a].gain)
+                })
+                .min_by(by_aicc)
+                .unwrap_or(b)
+        });
         let named = best.filter(|&b| rows_out[b].passes);
         let indistinguishable: Vec<String> = match named {
             Some(b) => rows_out
