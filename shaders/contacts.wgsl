@@ -182,7 +182,10 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         let kn = series_stiffness(pi.kn_ball, pj.kn_ball);
         let mu = pair_friction(pi.friction, pj.friction);
         let mu_r = pair_rolling(pi.rolling, pj.rolling);
-        let r_bar = effective_radius(pi.radius, pj.radius);
+        var r_bar = 0.0; // the effective radius only where it is used (a division per slot and step)
+        if mu_r > 0.0 {
+            r_bar = effective_radius(pi.radius, pj.radius);
+        }
         let r = unbonded_contact_step(slots[s].fs, slots[s].mr, kn, kn / m.kappa, mu, mu_r, r_bar, kin, m.dt);
         slots[s].fs = r.fs;
         slots[s].mr = r.mr;

@@ -166,10 +166,12 @@ pub fn bond_params(p: &Particles, i: usize, j: usize, table: &MaterialTable, ext
     let pm = &table.pair[pair_index(ki, kj)];
     let (ri, rj) = (p.radius[i], p.radius[j]);
     let kn = contact::series_stiffness(p.kn_ball[i], p.kn_ball[j]);
+    let ks = kn / table.kappa;
+    let r_bar = rolling::effective_radius(ri, rj);
     let s = extension.strength_factor(ki, kj);
     BondParams {
         kn,
-        ks: kn / table.kappa,
+        ks,
         mu: contact::pair_friction(p.friction[i], p.friction[j]),
         overlap_ref_m: {
             let d = ((p.x[j] - p.x[i]).powi(2) + (p.y[j] - p.y[i]).powi(2)).sqrt();
@@ -181,8 +183,8 @@ pub fn bond_params(p: &Particles, i: usize, j: usize, table: &MaterialTable, ext
         pb_normal_strength_pa: s * pm.parallel_bond_normal_strength_pa,
         pb_shear_strength_pa: s * pm.parallel_bond_shear_strength_pa,
         rolling_mu: rolling::pair_rolling(extension.rolling[ki as usize], extension.rolling[kj as usize]),
-        kr: rolling::rolling_stiffness(kn / table.kappa, rolling::effective_radius(ri, rj)),
-        r_bar_m: rolling::effective_radius(ri, rj),
+        kr: rolling::rolling_stiffness(ks, r_bar),
+        r_bar_m: r_bar,
     }
 }
 

@@ -70,6 +70,16 @@ fn scenario_on(hide: &str, noise_seed: u64, direct: bool, comps: &[&str]) -> Dia
     r
 }
 
+/// The named cause, with every candidate's delta AICc and gain in the message.
+fn assert_cause(r: &Diagnosis, want: &str) {
+    assert_eq!(
+        r.cause,
+        want,
+        "{:?}",
+        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
+    );
+}
+
 fn param(r: &Diagnosis, path: &str) -> f64 {
     r.parameters
         .iter()
@@ -121,12 +131,7 @@ fn statistics_helpers() {
 #[test]
 fn no_hidden_effect_gives_none() {
     let r = scenario("", 11, true);
-    assert_eq!(
-        r.cause,
-        "none",
-        "{:?}",
-        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
-    );
+    assert_cause(&r, "none");
     assert!(r.parameters.is_empty());
 }
 
@@ -134,12 +139,7 @@ fn no_hidden_effect_gives_none() {
 #[test]
 fn no_hidden_effect_gives_none_with_five_compositions() {
     let r = scenario_on("", 17, true, &WIDE);
-    assert_eq!(
-        r.cause,
-        "none",
-        "{:?}",
-        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
-    );
+    assert_cause(&r, "none");
 }
 
 #[test]
@@ -214,12 +214,7 @@ fn finds_volume_fraction_counts() {
 #[test]
 fn finds_matrix_friction() {
     let r = scenario_on("matrix-friction=0.08", 18, true, &WIDE);
-    assert_eq!(
-        r.cause,
-        "matrix-friction",
-        "{:?}",
-        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
-    );
+    assert_cause(&r, "matrix-friction");
     let c = param(&r, "extensions.matrix_friction_per_wt.wc");
     assert!((c - 0.08).abs() <= 0.03, "recovered friction rise per wt% {c}");
 }
@@ -230,12 +225,7 @@ fn finds_matrix_friction() {
 #[test]
 fn finds_porosity_and_hardening() {
     let r = scenario_on("additive-porosity=0.003,matrix-friction=0.08", 19, true, &WIDE);
-    assert_eq!(
-        r.cause,
-        "porosity-and-hardening",
-        "{:?}",
-        r.candidates.iter().map(|c| (&c.name, c.delta_aicc, c.gain)).collect::<Vec<_>>()
-    );
+    assert_cause(&r, "porosity-and-hardening");
     // the porosity within 0.001; the friction's UCS response is far from linear and the porous
     // 126-particle blocks scatter, so its size comes back biased low (0.031 +- 0.022 for 0.08,
     // docs/DIAGNOSIS.md): the tolerance is a factor, 0.25-1.5 x the hidden size

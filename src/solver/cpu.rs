@@ -168,7 +168,12 @@ impl StepView {
             let mu = contact::pair_friction(*self.friction.add(i), *self.friction.add(j));
             let roll = &*self.rolling;
             let mu_r = rolling::pair_rolling(roll[*self.kind.add(i) as usize], roll[*self.kind.add(j) as usize]);
-            let rbar = rolling::effective_radius(*self.radius.add(i), *self.radius.add(j));
+            // the effective radius only where it is used (a division per contact and step)
+            let rbar = if mu_r > 0.0 {
+                rolling::effective_radius(*self.radius.add(i), *self.radius.add(j))
+            } else {
+                0.0
+            };
             *self.contact_out.add(ci) = unbonded_contact_step(&mut c.fs, &mut c.mr, kn, kn / self.kappa, mu, mu_r, rbar, &k, self.dt);
         }
     }
