@@ -206,7 +206,7 @@ fn params_ties_and_materials_file() {
     q.set(&Param::ParallelBondStrength, 9.0e8);
     assert_eq!((q.get(&pwn), q.get(&pws)), (4.0e8, 1.2e9));
     // a tie follows the fitted ratio (1.5 x)
-    Tie::new(cw.clone(), &[cc.clone()], "test").apply(&mut p, &start);
+    Tie::new(cw.clone(), std::slice::from_ref(&cc), "test").apply(&mut p, &start);
     assert!((p.get(&cw) - 1.5e8).abs() < 1.0);
     p.set(&Param::Scene("extensions.interface_strength_factor.wc".into()), 0.8);
     assert_eq!(p.override_strings(), vec!["extensions.interface_strength_factor.wc=8e-1".to_string()]);
@@ -235,8 +235,8 @@ fn optimisers_find_a_known_minimum() {
     };
     let r = levenberg_marquardt(&mut batch, &[0.0, 0.0, 0.0], &o);
     assert!(r.residuals.iter().all(|z| z.abs() <= 0.05), "{r:?}");
-    for k in 0..3 {
-        assert!((r.x[k] - xs[k]).abs() < 0.01, "{:?}", r.x);
+    for (x, want) in r.x.iter().zip(&xs) {
+        assert!((x - want).abs() < 0.01, "{:?}", r.x);
     }
     assert!(r.evaluations < 20, "{}", r.evaluations);
     let o = OptOptions {
@@ -403,16 +403,16 @@ fn reused_specimen_matches_a_fresh_run() {
         composition: ls.scene.composition,
         properties: vec![Property::Ucs, Property::E],
     };
-    let r = ev.evaluate(&[ParamSet::new(ls.materials.clone())], &[case.clone()]);
+    let r = ev.evaluate(&[ParamSet::new(ls.materials.clone())], std::slice::from_ref(&case));
     assert_eq!(r[0][0].properties[&Property::Ucs].mean, b.measured.strength_mpa());
     assert_eq!(r[0][0].properties[&Property::E].mean, b.measured.e_gpa());
     assert_eq!(ev.simulations(), 1);
     // a second evaluation of the same point is a cache hit; a changed WC modulus is not
-    ev.evaluate(&[ParamSet::new(ls.materials.clone())], &[case.clone()]);
+    ev.evaluate(&[ParamSet::new(ls.materials.clone())], std::slice::from_ref(&case));
     assert_eq!(ev.simulations(), 1);
     let mut p = ParamSet::new(ls.materials.clone());
     p.set(&Param::ParticleModulus(Kind::Ni), 1e10); // no Ni in CoX95-WC5: still a hit
-    ev.evaluate(&[p.clone()], &[case.clone()]);
+    ev.evaluate(&[p.clone()], std::slice::from_ref(&case));
     assert_eq!(ev.simulations(), 1);
     p.set(&Param::ParticleModulus(Kind::WC), 4e11);
     ev.evaluate(&[p], &[case]);
@@ -557,4 +557,59 @@ fn validate_and_predict_run_on_held_out_rows() {
     assert!(p.error.is_none());
     assert_eq!(p.properties.len(), 2);
     assert!(report::prediction_text(&p).contains("CoX85-WC10-Ni5"));
+}
+
+/// A calibration's fitted scene values (from `--free` scene paths) are part of its model:
+/// `predict` (and `validate`, the same settings code) applies them from the report, after the
+/// report's protocol overrides, and an explicit `--set` of the same path wins.
+#[test]
+fn fitted_scene_values_of_a_report_are_applied() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fitted-sets");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy("scenes/materials.ron", dir.join("m.ron")).unwrap();
+    let report = |fitted: &[&str]| {
+        serde_json::json!({
+            "settings": {"resolution": "coarse", "seeds": [1], "threads": 1},
+            "scene": "coX100.ron",
+            "scene_sets": calibrate::eval::small_specimen_sets(),
+            "fitted_sets": fitted,
+            "fit_compositions": ["CoX100"],
+        })
+        .to_string()
+    };
+    std::fs::write(dir.join("fitted.json"), report(&["extensions.additive_porosity_per_wt.wc=0.01"])).unwrap();
+    std::fs::write(dir.join("plain.json"), report(&[])).unwrap();
+    let e_of = |rep: &str, extra: &[String]| -> f64 {
+        let out = dir.join(format!("{rep}-{}.json", extra.len()));
+        let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+            .arg("predict")
+            .arg("--materials")
+            .arg(dir.join("m.ron"))
+            .arg("--report")
+            .arg(dir.join(format!("{rep}.json")))
+            .args(["--composition", "cox=90,wc=10", "--properties", "e", "--quiet", "--out"])
+            .arg(&out)
+            .args(extra)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        v["properties"][0]["mean"].as_f64().unwrap()
+    };
+    let plain = e_of("plain", &[]);
+    let fitted = e_of("fitted", &[]);
+    // 10% extra porosity at 10 wt% WC: the modulus falls
+    assert!(fitted < 0.97 * plain, "E {fitted} with the fitted porosity, {plain} without");
+    // an explicit --set of the same path wins over the fitted value; flags replace the report's
+    // protocol overrides, so the specimen sizes are given again
+    let mut flags: Vec<String> = Vec::new();
+    for s in calibrate::eval::small_specimen_sets() {
+        flags.push("--set".into());
+        flags.push(s);
+    }
+    flags.push("--set".into());
+    flags.push("extensions.additive_porosity_per_wt.wc=0".into());
+    assert_eq!(e_of("fitted", &flags), plain);
 }

@@ -41,17 +41,24 @@ fn scenario(hide: &str, noise_seed: u64, direct: bool) -> Diagnosis {
 }
 
 fn scenario_on(hide: &str, noise_seed: u64, direct: bool, comps: &[&str]) -> Diagnosis {
+    scenario_held(hide, noise_seed, direct, comps, &[])
+}
+
+/// [`scenario_on`] with compositions `held` in the data but never fitted (the synthetic rows of
+/// `comps` come first, so their noise is that of `scenario_on` on `comps` alone).
+fn scenario_held(hide: &str, noise_seed: u64, direct: bool, comps: &[&str], held: &[&str]) -> Diagnosis {
     // one scenario at a time: the tests share one evaluator (and its result cells)
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
     let t0 = std::time::Instant::now();
     let d = diagnoser();
-    let comps: Vec<_> = comps.iter().map(|c| parse_label(c).unwrap()).collect();
+    let comps: Vec<_> = comps.iter().chain(held).map(|c| parse_label(c).unwrap()).collect();
     let text = diagnose::synth(d, &comps, &parse_hidden(hide).unwrap(), 5.0, 10, noise_seed).unwrap();
     let data = parse_measured(&text, &format!("synthetic[{hide}]")).unwrap();
     let cfg = DiagnoseConfig {
         direct,
         refine: 1,
+        hold_out: held.iter().map(|h| h.to_string()).collect(),
         ..Default::default()
     };
     let r = d.diagnose(&data, &cfg).unwrap();
@@ -142,13 +149,23 @@ fn no_hidden_effect_gives_none_with_five_compositions() {
     assert_cause(&r, "none");
 }
 
+/// CoX80-WC20 is in the data but held out: never fitted (not among the residuals), predicted at
+/// the end by both fitted models; the weak interface, fitted on 0-10 wt% WC, predicts it better
+/// than the base model.
 #[test]
 fn finds_a_weak_wc_interface() {
-    let r = scenario("weak-interface=0.6", 12, true);
+    let r = scenario_held("weak-interface=0.6", 12, true, &COMPS, &["CoX80-WC20"]);
     assert_eq!(r.cause, "weak-interface");
     let f = param(&r, "extensions.interface_strength_factor.wc");
     assert!((f - 0.6).abs() <= 0.1, "recovered factor {f}");
     assert!(r.gain > 0.0);
+    assert!(r.residuals.iter().all(|x| x.composition != "CoX80-WC20"));
+    let h = r.held_out.as_ref().expect("held-out predictions");
+    assert_eq!(h.compositions, vec!["CoX80-WC20".to_string()]);
+    assert_eq!(h.rows.len(), 3);
+    assert_eq!(h.candidate, "weak-interface");
+    assert!(h.rows.iter().all(|x| x.baseline.is_finite() && x.extended.is_finite()), "{h:?}");
+    assert!(h.extended_rms_z < h.baseline_rms_z, "{h:?}");
 }
 
 /// Compliance is told from a softer binder only by the spread of E across compositions, so this

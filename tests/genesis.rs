@@ -50,10 +50,10 @@ fn coarse_specimen_porosity_floaters_and_bond_fractions() {
     }
     let (w, h) = (ls.scene.bending.length_m, ls.scene.bending.height_m);
     let tol = 0.1 * p.radius.iter().cloned().fold(f64::INFINITY, f64::min);
-    for i in 0..p.len() {
+    for (i, &ci) in cnt.iter().enumerate() {
         let r = p.radius[i];
         let walls = [p.y[i] - r < tol, h - p.y[i] - r < tol, p.x[i] - r < tol, w - p.x[i] - r < tol];
-        let c = cnt[i] + walls.iter().filter(|x| **x).count();
+        let c = ci + walls.iter().filter(|x| **x).count();
         assert!(c >= 3, "particle {i} has {c} contacts: a floater");
     }
     // additive count by the paper convention, bond fractions of random replacement

@@ -138,25 +138,8 @@ fn bad_scene_writes_nothing() {
         "bad.ron",
         "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (porosity: -1.0),\n)\n",
     );
-    let out = std::env::temp_dir().join(format!("gpu-dem-bad-out-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
-        .args([
-            "specimen",
-            "--scene",
-            p.to_str().unwrap(),
-            "--resolution",
-            "coarse",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(!st.status.success());
-    let err = String::from_utf8_lossy(&st.stderr);
+    let err = fails_writing_nothing("bad", &["specimen", "--scene", p.to_str().unwrap(), "--resolution", "coarse", "--quiet"]);
     assert!(err.contains("bad.ron:4") && err.contains("specimen.porosity"), "{err}");
-    assert!(!out.exists(), "output written despite the error");
     // a bad flag too
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
         .args(["bending", "--resolution", "tiny"])
@@ -170,10 +153,9 @@ fn bad_scene_writes_nothing() {
 /// field, and nothing is written.
 #[test]
 fn time_step_above_critical_is_refused_and_writes_nothing() {
-    let out = std::env::temp_dir().join(format!("gpu-dem-dt-out-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
-        .args([
+    let err = fails_writing_nothing(
+        "dt",
+        &[
             "compression",
             "--scene",
             "coX100",
@@ -184,14 +166,45 @@ fn time_step_above_critical_is_refused_and_writes_nothing() {
             "--quiet",
             "--set",
             "solver.dt_s=1e-6",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+        ],
+    );
+    assert!(err.contains("solver.dt_s") && err.contains("critical time step"), "{err}");
+}
+
+/// A `--hold-out` composition the measured file does not hold is refused before any simulation
+/// (a typo would otherwise fit the rows it meant to hold out), and nothing is written.
+#[test]
+fn diagnose_hold_out_must_name_a_composition_of_the_file() {
+    let err = fails_writing_nothing(
+        "holdout",
+        &[
+            "diagnose",
+            "--measured",
+            "data/chen2018-measured.csv",
+            "--hold-out",
+            "CoX90-WC5-Ni5,CoX85-WC15",
+            "--quiet",
+        ],
+    );
+    assert!(
+        err.contains("--hold-out") && err.contains("CoX85-WC15") && err.contains("chen2018-measured.csv"),
+        "{err}"
+    );
+}
+
+/// Runs the binary in the project root with `args` and `--out OUT` appended (OUT a fresh temporary
+/// path named after `tag`), expects a failure that wrote nothing, and returns its stderr.
+fn fails_writing_nothing(tag: &str, args: &[&str]) -> String {
+    let out = std::env::temp_dir().join(format!("gpu-dem-{tag}-out-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .args(args)
+        .arg("--out")
+        .arg(&out)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .unwrap();
-    assert!(!st.status.success());
-    let err = String::from_utf8_lossy(&st.stderr);
-    assert!(err.contains("solver.dt_s") && err.contains("critical time step"), "{err}");
+    assert!(!st.status.success(), "{args:?} succeeded");
     assert!(!out.exists(), "output written despite the error");
+    String::from_utf8_lossy(&st.stderr).to_string()
 }

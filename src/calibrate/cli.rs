@@ -189,6 +189,8 @@ struct ReportSettings {
     resolution: Option<Resolution>,
     seeds: Vec<u64>,
     sets: Vec<String>,
+    /// The calibration's fitted scene values (`path=value`): part of the model.
+    fitted_sets: Vec<String>,
     fit_compositions: Vec<String>,
     found: Option<PathBuf>,
 }
@@ -228,6 +230,7 @@ fn read_report(explicit: Option<&Path>, materials: &Path) -> Result<ReportSettin
         resolution,
         seeds,
         sets: strs("scene_sets"),
+        fitted_sets: strs("fitted_sets"),
         fit_compositions: strs("fit_compositions"),
         found: Some(path),
     })
@@ -242,7 +245,11 @@ struct Resolved {
 
 fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Result<Resolved> {
     let scene = a.scene.clone().or_else(|| rep.scene.clone()).unwrap_or_else(|| "coX100.ron".into());
-    let sets = if a.sets.is_empty() { rep.sets.clone() } else { a.sets.clone() };
+    // the protocol: the flags, else the calibration's overrides; the calibration's fitted scene
+    // values come after it (they are part of the model), the flags last (they win)
+    let mut sets = if a.sets.is_empty() { rep.sets.clone() } else { Vec::new() };
+    sets.extend(rep.fitted_sets.iter().cloned());
+    sets.extend(a.sets.iter().cloned());
     let base = load_scene(&scene, &sets, materials)?;
     let resolution = a.resolution.or(rep.resolution).unwrap_or(Resolution::Coarse);
     let seeds: Vec<u64> = if !a.seed_list.is_empty() {
@@ -266,7 +273,8 @@ fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Resu
     })
 }
 
-fn parse_list(s: &str) -> Vec<String> {
+/// A comma-separated list; `none` is the empty list.
+pub(crate) fn parse_list(s: &str) -> Vec<String> {
     if s.trim().eq_ignore_ascii_case("none") {
         return Vec::new();
     }

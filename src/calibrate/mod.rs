@@ -441,6 +441,10 @@ pub struct Calibration {
     pub settings: eval::EvalSettings,
     pub scene: String,
     pub scene_sets: Vec<String>,
+    /// Fitted scene values (`path=value`, from `--free` scene paths): part of the calibrated model
+    /// but not of the materials file; `validate` and `predict` apply them from the report, the
+    /// lab commands take them as `--set`.
+    pub fitted_sets: Vec<String>,
     pub hold_out: Vec<String>,
     /// Compositions used in fitting (validate predicts the others).
     pub fit_compositions: Vec<String>,
@@ -843,6 +847,13 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             }
         })
         .collect();
+    let fitted_sets: Vec<String> = cur.overrides.iter().map(|(p, v)| format!("{p}={v}")).collect();
+    if !fitted_sets.is_empty() {
+        notes.push(format!(
+            "fitted scene values, not in the materials file: validate and predict apply them from this report; lab commands need `--set {}`",
+            fitted_sets.join(" --set ")
+        ));
+    }
     let mut fit_compositions: Vec<String> = Vec::new();
     for c in &all_cases {
         fit_compositions.push(c.name.clone());
@@ -854,6 +865,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         settings: ev.settings.clone(),
         scene: ev.base.path.display().to_string(),
         scene_sets: Vec::new(),
+        fitted_sets,
         hold_out: cfg.hold_out.clone(),
         fit_compositions,
         steps: outcomes,

@@ -159,6 +159,9 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
         c.scene,
         if c.scene_sets.is_empty() { "none".into() } else { c.scene_sets.join(" ") }
     );
+    if !c.fitted_sets.is_empty() {
+        s += &format!("- fitted scene values (applied after the overrides): {}\n", c.fitted_sets.join(" "));
+    }
     s += &format!(
         "- {} simulations, {:.0} s of simulation (sum over jobs), {:.0} s wall\n",
         c.simulations, c.simulated_seconds, c.wall_seconds

@@ -22,6 +22,11 @@ pub struct DiagnoseArgs {
     /// Output folder (report.json, report.md, residuals.png). Default: runs/diagnose.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Compositions never fitted (names of the file or labels like CoX90-WC5-Ni5), comma-separated,
+    /// or `none`; the fitted base and extended models predict them at the end. Default: the
+    /// paper's Table 8 (CoX90-WC5-Ni5, CoX80-WC10-Ni10).
+    #[arg(long)]
+    pub hold_out: Option<String>,
     /// Only these candidates (comma-separated; default: the whole library).
     #[arg(long, value_delimiter = ',')]
     pub candidates: Vec<String>,
@@ -103,6 +108,17 @@ pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Di
 /// Runs `gpu-dem diagnose`.
 pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
     let data = measured::load_measured(&a.measured).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(list) = a.hold_out.as_deref() {
+        for h in crate::calibrate::cli::parse_list(list) {
+            anyhow::ensure!(
+                data.rows
+                    .iter()
+                    .any(|r| crate::calibrate::is_held_out(std::slice::from_ref(&h), &r.composition_name, &r.composition)),
+                "--hold-out: `{h}` matches no composition of {}",
+                data.file
+            );
+        }
+    }
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let cfg = DiagnoseConfig {
         fd_step: a.fd_step,
@@ -113,6 +129,11 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         refine: a.refine,
         relinearise: a.relinearise,
         only: a.candidates.clone(),
+        hold_out: a
+            .hold_out
+            .as_deref()
+            .map(crate::calibrate::cli::parse_list)
+            .unwrap_or_else(|| crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect()),
         progress: !a.eval.quiet,
         ..Default::default()
     };
@@ -122,6 +143,17 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
     println!("cause: {} (confidence {:.2}, held-out gain {:.0}%)", r.cause, r.confidence, 100.0 * r.gain);
     for p in &r.parameters {
         println!("  {} = {} +- {} {}", p.name, p.value, p.sd, p.unit);
+    }
+    if let Some(h) = &r.held_out {
+        println!(
+            "held out ({}): RMS error {:.1}% (base) -> {:.1}% ({}), RMS z {:.2} -> {:.2}",
+            h.compositions.join(", "),
+            h.baseline_rms_error_pct,
+            h.extended_rms_error_pct,
+            h.candidate,
+            h.baseline_rms_z,
+            h.extended_rms_z
+        );
     }
     for f in files {
         println!("wrote {}", f.display());

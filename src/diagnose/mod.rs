@@ -253,6 +253,9 @@ pub struct DiagnoseConfig {
     pub direct: bool,
     /// Only these candidates (empty: the whole library).
     pub only: Vec<String>,
+    /// Compositions never fitted (names of the file or labels): the fitted base and extended
+    /// models predict them at the end (`Diagnosis::held_out`).
+    pub hold_out: Vec<String>,
     pub progress: bool,
 }
 
@@ -271,6 +274,7 @@ impl Default for DiagnoseConfig {
             relinearise: 2,
             direct: true,
             only: Vec::new(),
+            hold_out: Vec::new(),
             progress: false,
         }
     }
@@ -305,6 +309,10 @@ pub struct Point {
 
 /// Simulated mean and seed standard deviation per row.
 pub type Sims = Vec<(f64, f64)>;
+
+/// A re-linearisation run: model index, the candidate coordinate zeroed (None: the anchor), and the
+/// model point to simulate.
+type RelinJob = (usize, Option<usize>, (usize, Vec<f64>));
 
 /// The base parameters freed for data with / without WC and Ni: the Co modulus (E scale), the
 /// parallel-bond strength (strength scale), the Co-WC and Co-Ni contact-bond strengths (additive
@@ -398,6 +406,41 @@ pub struct ResidualRow {
     pub z_extended: f64,
 }
 
+/// A held-out row (a composition never fitted) predicted by the fitted base and extended models.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeldOutRow {
+    pub composition: String,
+    pub property: Property,
+    pub measured: f64,
+    pub meas_se: f64,
+    pub baseline: f64,
+    /// Seed standard deviation of the baseline prediction.
+    pub baseline_sd: f64,
+    pub baseline_error_pct: f64,
+    /// (prediction - measured) / sqrt(meas_se^2 + (seed sd)^2 / seeds).
+    pub z_baseline: f64,
+    pub extended: f64,
+    pub extended_sd: f64,
+    pub extended_error_pct: f64,
+    pub z_extended: f64,
+}
+
+/// Prediction of the held-out compositions (never fitted) by the two fitted models.
+#[derive(Debug, Clone, Serialize)]
+pub struct HeldOut {
+    pub compositions: Vec<String>,
+    /// The extended model's candidate (the best one, named or not).
+    pub candidate: String,
+    pub rows: Vec<HeldOutRow>,
+    pub baseline_rms_error_pct: f64,
+    pub extended_rms_error_pct: f64,
+    pub baseline_rms_z: f64,
+    pub extended_rms_z: f64,
+    /// 1 - extended RMS z / baseline RMS z.
+    pub gain: f64,
+    pub simulations: usize,
+}
+
 /// Slope of the baseline residual (in % of the measured value) against an additive's wt%.
 #[derive(Debug, Clone, Serialize)]
 pub struct ContentSlope {
@@ -468,6 +511,9 @@ pub struct Diagnosis {
     pub simulated_seconds: f64,
     pub wall_seconds: f64,
     pub notes: Vec<String>,
+    /// The held-out compositions predicted by the fitted models (none held out, or no extended
+    /// model: `None`).
+    pub held_out: Option<HeldOut>,
     /// The fitted base model (materials and scene overrides) at its refined point.
     #[serde(skip)]
     pub baseline_set: Option<ParamSet>,
@@ -659,8 +705,10 @@ impl Diagnoser {
         let t0 = std::time::Instant::now();
         let sims0 = self.simulations();
         let secs0 = self.simulated_seconds();
-        let rows = rows_of(data, cfg);
-        anyhow::ensure!(!rows.is_empty(), "{}: no measured rows", data.file);
+        let (rows, held): (Vec<Row>, Vec<Row>) = rows_of(data, cfg)
+            .into_iter()
+            .partition(|r| !crate::calibrate::is_held_out(&cfg.hold_out, &r.composition, &r.comp));
+        anyhow::ensure!(!rows.is_empty(), "{}: no measured rows to fit (all held out)", data.file);
         let n = rows.len();
         let (has_wc, has_ni) = kinds_present(&rows);
         let (base, ties) = base_params(has_wc, has_ni);
@@ -907,8 +955,8 @@ impl Diagnoser {
                 }
             }
             for _ in 0..cfg.relinearise {
-                // (model, k): k = None the anchor, Some(j) the anchor without candidate coordinate j
-                let mut jobs: Vec<(usize, Option<usize>, (usize, Vec<f64>))> = Vec::new();
+                // (model, k, point): k = None the anchor, Some(j) the anchor without candidate coordinate j
+                let mut jobs: Vec<RelinJob> = Vec::new();
                 for &mi in &relin {
                     let x = fits[mi].0.x.clone();
                     jobs.push((mi, None, (mi, x.clone())));
@@ -1189,6 +1237,15 @@ impl Diagnoser {
             Some(b) => (rows_out[b].name.clone(), rows_out[b].akaike_weight, rows_out[b].gain),
             None => ("none".to_string(), weight(base_s.aicc), 0.0),
         };
+        let held_out = match (&baseline_set, &extended_set, best) {
+            (Some(bs), Some((es, vol)), Some(b)) if !held.is_empty() => Some(self.predict_held_out(&held, bs, (es, *vol), &rows_out[b].name, &mut notes)),
+            _ => {
+                if !held.is_empty() {
+                    notes.push("no extended model: the held-out compositions were not predicted".into());
+                }
+                None
+            }
+        };
         Ok(Diagnosis {
             cause,
             confidence,
@@ -1219,9 +1276,66 @@ impl Diagnoser {
             simulated_seconds: self.simulated_seconds() - secs0,
             wall_seconds: t0.elapsed().as_secs_f64(),
             notes,
+            held_out,
             baseline_set,
             extended_set,
         })
+    }
+
+    /// Predicts the held-out rows with the fitted base and extended models.
+    fn predict_held_out(&self, held: &[Row], base: &ParamSet, ext: (&ParamSet, bool), name: &str, notes: &mut Vec<String>) -> HeldOut {
+        let sims0 = self.simulations();
+        let r = self.simulate_sets(&[(base.clone(), false, None), (ext.0.clone(), ext.1, None)], held);
+        let nseeds = self.ev.settings.seeds.len().max(1) as f64;
+        let nan = vec![(f64::NAN, f64::NAN); held.len()];
+        let mut get = |k: usize, what: &str| match &r[k] {
+            Ok(s) => s.clone(),
+            Err(e) => {
+                notes.push(format!("held-out prediction by the {what} model failed: {e}"));
+                nan.clone()
+            }
+        };
+        let (sb, se) = (get(0, "base"), get(1, "extended"));
+        let z = |row: &Row, (m, sd): (f64, f64)| (m - row.measured) / (row.meas_se.powi(2) + sd.powi(2) / nseeds).sqrt().max(1e-12);
+        let pct = |row: &Row, m: f64| 100.0 * (m - row.measured) / row.measured;
+        let rows: Vec<HeldOutRow> = held
+            .iter()
+            .enumerate()
+            .map(|(i, row)| HeldOutRow {
+                composition: row.composition.clone(),
+                property: row.property,
+                measured: row.measured,
+                meas_se: row.meas_se,
+                baseline: sb[i].0,
+                baseline_sd: sb[i].1,
+                baseline_error_pct: pct(row, sb[i].0),
+                z_baseline: z(row, sb[i]),
+                extended: se[i].0,
+                extended_sd: se[i].1,
+                extended_error_pct: pct(row, se[i].0),
+                z_extended: z(row, se[i]),
+            })
+            .collect();
+        let rms = |v: Vec<f64>| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+        let base_z = rms(rows.iter().map(|r| r.z_baseline).collect());
+        let ext_z = rms(rows.iter().map(|r| r.z_extended).collect());
+        let mut compositions: Vec<String> = Vec::new();
+        for r in held {
+            if !compositions.contains(&r.composition) {
+                compositions.push(r.composition.clone());
+            }
+        }
+        HeldOut {
+            compositions,
+            candidate: name.to_string(),
+            baseline_rms_error_pct: rms(rows.iter().map(|r| r.baseline_error_pct).collect()),
+            extended_rms_error_pct: rms(rows.iter().map(|r| r.extended_error_pct).collect()),
+            baseline_rms_z: base_z,
+            extended_rms_z: ext_z,
+            gain: 1.0 - ext_z / base_z,
+            rows,
+            simulations: self.simulations() - sims0,
+        }
     }
 }
 
@@ -1391,8 +1505,8 @@ pub fn synth(d: &Diagnoser, comps: &[Composition], hidden: &Hidden, noise_pct: f
             c.wc_wt,
             c.ni_wt,
             row.property.key(),
-            format!("{obs:.6}"),
-            format!("{std:.6}"),
+            format_args!("{obs:.6}"),
+            format_args!("{std:.6}"),
             specimens
         );
     }

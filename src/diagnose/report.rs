@@ -123,6 +123,39 @@ pub fn markdown(d: &Diagnosis) -> String {
             r.z_extended
         );
     }
+    if let Some(h) = &d.held_out {
+        let _ = writeln!(
+            s,
+            "\n## Held-out compositions (never fitted)\n\n{}, predicted by the fitted base model and by the extended model (`{}`, the best candidate{}): RMS error {:.1}% -> {:.1}%, RMS z {} -> {} (gain {:.0}%); {} simulations.\n\n| composition | property | measured | +- SE | base model (+- seed sd) | error | z | extended (+- seed sd) | error | z |\n|---|---|---|---|---|---|---|---|---|---|",
+            h.compositions.join(", "),
+            h.candidate,
+            if h.candidate == d.cause { ", named" } else { ", not named" },
+            h.baseline_rms_error_pct,
+            h.extended_rms_error_pct,
+            f(h.baseline_rms_z),
+            f(h.extended_rms_z),
+            100.0 * h.gain,
+            h.simulations
+        );
+        for r in &h.rows {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} +- {} | {:+.1}% | {:.2} | {} +- {} | {:+.1}% | {:.2} |",
+                r.composition,
+                r.property.key(),
+                f(r.measured),
+                f(r.meas_se),
+                f(r.baseline),
+                f(r.baseline_sd),
+                r.baseline_error_pct,
+                r.z_baseline,
+                f(r.extended),
+                f(r.extended_sd),
+                r.extended_error_pct,
+                r.z_extended
+            );
+        }
+    }
     if !d.content_dependence.is_empty() {
         let _ = writeln!(
             s,
