@@ -830,6 +830,9 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             )
         })
         .collect();
+    if let Some(n) = seed_noise_note(&targets) {
+        notes.push(n);
+    }
     let mut plist = all_params();
     for (p, _) in &cfg.extra_free {
         plist.push(p.clone());
@@ -878,6 +881,33 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         start,
         result: cur,
     })
+}
+
+/// Targets whose seed standard error (seed sd / sqrt(seeds)) exceeds half their sigma: there the
+/// simulated mean carries as much packing noise as the measurement allows error, and a fit follows
+/// the specimens as much as the material. A note naming them, or `None`.
+pub fn seed_noise_note(targets: &[Comparison]) -> Option<String> {
+    let noisy: Vec<String> = targets
+        .iter()
+        .filter(|t| t.seed_values.len() >= 2 && t.seed_std / (t.seed_values.len() as f64).sqrt() > 0.5 * t.sigma)
+        .map(|t| {
+            format!(
+                "{} {} (seed SE {:.3e}, sigma {:.3e})",
+                t.composition,
+                t.property.key(),
+                t.seed_std / (t.seed_values.len() as f64).sqrt(),
+                t.sigma
+            )
+        })
+        .collect();
+    if noisy.is_empty() {
+        None
+    } else {
+        Some(format!(
+            "the seed standard error exceeds half the measurement sigma for {}: the fit follows these specimens as much as the material; use more seeds or a finer resolution",
+            noisy.join(", ")
+        ))
+    }
 }
 
 /// A numeric value of a scene by its `--set` path.
