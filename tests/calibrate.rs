@@ -618,35 +618,20 @@ fn fitted_scene_values_of_a_report_are_applied() {
 /// paper's CoX97-WC3 UCS at two coarse seeds: seed sd 252 MPa, SE 178, sigma 82).
 #[test]
 fn seed_noise_is_noted() {
-    let t = |name: &str, p: Property, mean: f64, sigma: f64| calibrate::Target {
-        composition_name: name.into(),
-        composition: measured::parse_composition("cox=97,wc=3").unwrap(),
-        property: p,
-        mean,
-        std: Some(sigma),
-        sigma,
+    let row = |p: Property, mean: f64, sigma: f64, seeds: Vec<f64>| {
+        let t = calibrate::Target {
+            composition_name: "CoX97-WC3".into(),
+            composition: measured::parse_composition("cox=97,wc=3").unwrap(),
+            property: p,
+            mean,
+            std: Some(sigma),
+            sigma,
+        };
+        calibrate::compare(&t, Some(&calibrate::eval::PropStats::from_values(seeds)), None, None, "R2")
     };
-    let ucs = calibrate::compare(
-        &t("CoX97-WC3", Property::Ucs, 1713.0, 82.0),
-        Some(&calibrate::eval::PropStats::from_values(vec![1533.0, 1889.0])),
-        None,
-        None,
-        "R2",
-    );
-    let trs = calibrate::compare(
-        &t("CoX97-WC3", Property::Trs, 1054.0, 85.0),
-        Some(&calibrate::eval::PropStats::from_values(vec![1070.0, 1110.0])),
-        None,
-        None,
-        "R2",
-    );
-    let one = calibrate::compare(
-        &t("CoX97-WC3", Property::E, 13.9, 0.9),
-        Some(&calibrate::eval::PropStats::from_values(vec![13.0])),
-        None,
-        None,
-        "R2",
-    );
+    let ucs = row(Property::Ucs, 1713.0, 82.0, vec![1533.0, 1889.0]);
+    let trs = row(Property::Trs, 1054.0, 85.0, vec![1070.0, 1110.0]);
+    let one = row(Property::E, 13.9, 0.9, vec![13.0]);
     let n = calibrate::seed_noise_note(&[ucs.clone(), trs.clone(), one]).expect("a note");
     assert!(n.contains("CoX97-WC3 ucs_mpa") && !n.contains("trs_mpa") && !n.contains("e_gpa"), "{n}");
     assert!(calibrate::seed_noise_note(&[trs]).is_none());

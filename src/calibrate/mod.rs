@@ -197,6 +197,19 @@ pub fn is_held_out(hold_out: &[String], name: &str, c: &Composition) -> bool {
     hold_out.iter().any(|h| h == name || *h == c.label())
 }
 
+/// The entries of a hold-out list that match no composition of `measured`.
+pub fn unmatched_hold_outs<'a>(hold_out: &'a [String], measured: &MeasuredSet) -> Vec<&'a String> {
+    hold_out
+        .iter()
+        .filter(|h| {
+            !measured
+                .rows
+                .iter()
+                .any(|r| is_held_out(std::slice::from_ref(*h), &r.composition_name, &r.composition))
+        })
+        .collect()
+}
+
 /// The paper's stepwise plan for the calibration rows (hold-outs already removed).
 pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
     use Kind::*;
@@ -646,14 +659,8 @@ fn fit_step(
 pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, reference: &[SimulatedRow], cfg: &CalibrationConfig) -> anyhow::Result<Calibration> {
     let t0 = std::time::Instant::now();
     let mut notes = Vec::new();
-    for h in &cfg.hold_out {
-        if !measured
-            .rows
-            .iter()
-            .any(|r| is_held_out(std::slice::from_ref(h), &r.composition_name, &r.composition))
-        {
-            notes.push(format!("hold-out `{h}` matches no composition of {}", measured.file));
-        }
+    for h in unmatched_hold_outs(&cfg.hold_out, measured) {
+        notes.push(format!("hold-out `{h}` matches no composition of {}", measured.file));
     }
     let rows: Vec<&MeasuredRow> = measured
         .rows
@@ -889,15 +896,10 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
 pub fn seed_noise_note(targets: &[Comparison]) -> Option<String> {
     let noisy: Vec<String> = targets
         .iter()
-        .filter(|t| t.seed_values.len() >= 2 && t.seed_std / (t.seed_values.len() as f64).sqrt() > 0.5 * t.sigma)
-        .map(|t| {
-            format!(
-                "{} {} (seed SE {:.3e}, sigma {:.3e})",
-                t.composition,
-                t.property.key(),
-                t.seed_std / (t.seed_values.len() as f64).sqrt(),
-                t.sigma
-            )
+        .filter(|t| t.seed_values.len() >= 2)
+        .filter_map(|t| {
+            let se = t.seed_std / (t.seed_values.len() as f64).sqrt();
+            (se > 0.5 * t.sigma).then(|| format!("{} {} (seed SE {se:.3e}, sigma {:.3e})", t.composition, t.property.key(), t.sigma))
         })
         .collect();
     if noisy.is_empty() {

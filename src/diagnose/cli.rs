@@ -108,17 +108,17 @@ pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Di
 /// Runs `gpu-dem diagnose`.
 pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
     let data = measured::load_measured(&a.measured).map_err(|e| anyhow::anyhow!("{e}"))?;
-    if let Some(list) = a.hold_out.as_deref() {
-        for h in crate::calibrate::cli::parse_list(list) {
-            anyhow::ensure!(
-                data.rows
-                    .iter()
-                    .any(|r| crate::calibrate::is_held_out(std::slice::from_ref(&h), &r.composition_name, &r.composition)),
-                "--hold-out: `{h}` matches no composition of {}",
-                data.file
-            );
+    let hold_out: Vec<String> = match a.hold_out.as_deref() {
+        Some(list) => {
+            let h = crate::calibrate::cli::parse_list(list);
+            // an explicit list must match the file (the default Table 8 need not)
+            if let Some(bad) = crate::calibrate::unmatched_hold_outs(&h, &data).first() {
+                anyhow::bail!("--hold-out: `{bad}` matches no composition of {}", data.file);
+            }
+            h
         }
-    }
+        None => crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
+    };
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let cfg = DiagnoseConfig {
         fd_step: a.fd_step,
@@ -129,11 +129,7 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         refine: a.refine,
         relinearise: a.relinearise,
         only: a.candidates.clone(),
-        hold_out: a
-            .hold_out
-            .as_deref()
-            .map(crate::calibrate::cli::parse_list)
-            .unwrap_or_else(|| crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect()),
+        hold_out,
         progress: !a.eval.quiet,
         ..Default::default()
     };

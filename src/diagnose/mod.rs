@@ -1319,14 +1319,8 @@ impl Diagnoser {
         let rms = |v: Vec<f64>| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
         let base_z = rms(rows.iter().map(|r| r.z_baseline).collect());
         let ext_z = rms(rows.iter().map(|r| r.z_extended).collect());
-        let mut compositions: Vec<String> = Vec::new();
-        for r in held {
-            if !compositions.contains(&r.composition) {
-                compositions.push(r.composition.clone());
-            }
-        }
         HeldOut {
-            compositions,
+            compositions: cases_of(held).into_iter().map(|c| c.name).collect(),
             candidate: name.to_string(),
             baseline_rms_error_pct: rms(rows.iter().map(|r| r.baseline_error_pct).collect()),
             extended_rms_error_pct: rms(rows.iter().map(|r| r.extended_error_pct).collect()),
