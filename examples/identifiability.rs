@@ -31,11 +31,7 @@ fn diagnoser(seeds: Vec<u64>) -> Diagnoser {
     Diagnoser::new(
         ls,
         m,
-        EvalSettings {
-            resolution: Resolution::Coarse,
-            seeds,
-            threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
-        },
+        EvalSettings::new(Resolution::Coarse, seeds, std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2)),
     )
     .expect("diagnoser")
 }

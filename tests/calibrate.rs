@@ -388,16 +388,7 @@ fn reused_specimen_matches_a_fresh_run() {
     let b = job::run_job(&ls, Test::Compression, Resolution::Coarse, 3, &job::cpu_factory, true).unwrap();
     assert_eq!(a.measured.strength_mpa(), b.measured.strength_mpa());
     // through the evaluator (cache, single-threaded solvers, parallel jobs)
-    let ev = Evaluator::new(
-        ls.clone(),
-        ls.materials.clone(),
-        EvalSettings {
-            resolution: Resolution::Coarse,
-            seeds: vec![3],
-            threads: 2,
-        },
-    )
-    .unwrap();
+    let ev = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![3], 2)).unwrap();
     let case = Case {
         name: "CoX95-WC5".into(),
         composition: ls.scene.composition,
@@ -449,11 +440,7 @@ fn recovers_known_parameters_from_synthetic_data() {
     truth.set(&cc, 1.4 * paper.get(&cc));
     truth.set(&pb, 1.25 * paper.get(&pb));
     truth.set(&co, 0.8 * paper.get(&co));
-    let settings = EvalSettings {
-        resolution: Resolution::Coarse,
-        seeds: vec![1, 2],
-        threads: 2,
-    };
+    let settings = EvalSettings::new(Resolution::Coarse, vec![1, 2], 2);
     let ev = Evaluator::new(ls.clone(), paper.materials.clone(), settings).unwrap();
     let c100 = Composition {
         cox_wt: 100.0,
@@ -509,16 +496,7 @@ fn recovers_known_parameters_from_synthetic_data() {
 #[test]
 fn validate_and_predict_run_on_held_out_rows() {
     let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
-    let ev = Evaluator::new(
-        ls.clone(),
-        ls.materials.clone(),
-        EvalSettings {
-            resolution: Resolution::Coarse,
-            seeds: vec![1],
-            threads: 2,
-        },
-    )
-    .unwrap();
+    let ev = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![1], 2)).unwrap();
     let m = measured::load_measured(Path::new("data/chen2018-measured.csv")).unwrap();
     let refs = measured::load_simulated(Path::new("data/chen2018-simulated.csv")).unwrap();
     // exclude everything but the Table 8 rows
@@ -612,6 +590,63 @@ fn fitted_scene_values_of_a_report_are_applied() {
     flags.push("--set".into());
     flags.push("extensions.additive_porosity_per_wt.wc=0".into());
     assert_eq!(e_of("fitted", &flags), plain);
+}
+
+/// Compression specimens can have their own seeds (`--compression-seeds`): the blocks of a
+/// property come from those seeds, the beams from `seeds`, each seed the same specimen as in any
+/// other evaluator (common random numbers), and a report's compression seeds reach predict.
+#[test]
+fn compression_seeds_are_their_own() {
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let mut settings = EvalSettings::new(Resolution::Coarse, vec![1, 2], 2);
+    settings.compression_seeds = vec![1, 2, 3, 4];
+    assert_eq!(settings.seeds_of(Test::Bending), &[1, 2]);
+    assert_eq!(settings.seeds_of_property(Property::Ucs), &[1, 2, 3, 4]);
+    let ev = Evaluator::new(ls.clone(), ls.materials.clone(), settings).unwrap();
+    let case = |properties: Vec<Property>| Case {
+        name: "CoX100".into(),
+        composition: ls.scene.composition,
+        properties,
+    };
+    let point = [ParamSet::new(ls.materials.clone())];
+    let r = ev.evaluate(&point, &[case(vec![Property::Trs, Property::Ucs, Property::E])]);
+    let props = &r[0][0].properties;
+    assert_eq!(props[&Property::Trs].values.len(), 2);
+    assert_eq!(props[&Property::Ucs].values.len(), 4);
+    assert_eq!(props[&Property::E].values.len(), 4);
+    assert_eq!(ev.simulations(), 6);
+    // the same blocks as an evaluator with four seeds for both tests
+    let ev4 = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![1, 2, 3, 4], 2)).unwrap();
+    let r4 = ev4.evaluate(&point, &[case(vec![Property::Ucs])]);
+    assert_eq!(r4[0][0].properties[&Property::Ucs].values, props[&Property::Ucs].values);
+    // predict takes them from a calibration report
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("compression-seeds");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy("scenes/materials.ron", dir.join("m.ron")).unwrap();
+    let rep = serde_json::json!({
+        "settings": {"resolution": "coarse", "seeds": [1, 2], "compression_seeds": [1, 2, 3, 4], "threads": 2},
+        "scene": "coX100.ron",
+        "scene_sets": calibrate::eval::small_specimen_sets(),
+        "fit_compositions": ["CoX100"],
+    });
+    std::fs::write(dir.join("m.report.json"), rep.to_string()).unwrap();
+    let out = dir.join("p.json");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .arg("predict")
+        .arg("--materials")
+        .arg(dir.join("m.ron"))
+        .args(["--composition", "cox=100", "--properties", "ucs", "--quiet", "--out"])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v["settings"]["compression_seeds"], serde_json::json!([1, 2, 3, 4]));
+    let mean = v["properties"][0]["mean"].as_f64().unwrap();
+    let want = props[&Property::Ucs].mean;
+    assert!((mean - want).abs() <= 1e-9 * want, "predicted UCS {mean}, evaluator {want}");
 }
 
 /// The calibration notes the targets whose seed standard error exceeds half their sigma (the

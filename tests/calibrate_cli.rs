@@ -42,12 +42,15 @@ fn subcommands_parse() {
         "extensions.interface_strength_factor.wc@R2",
         "--seeds",
         "2",
+        "--compression-seeds",
+        "8",
     ])
     .command
     {
         Cmd::Calibrate(a) => {
             assert_eq!(a.strategy, gpu_dem::calibrate::Strategy::Joint);
             assert_eq!(a.eval.seeds, Some(2));
+            assert_eq!(a.eval.compression_seeds, Some(8));
             assert_eq!(a.eval.sets, vec!["bending.speed_m_s=0.4".to_string()]);
             assert_eq!(a.free.len(), 1);
         }

@@ -18,16 +18,7 @@ fn diagnoser() -> &'static Diagnoser {
     D.get_or_init(|| {
         let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
         let m = ls.materials.clone();
-        Diagnoser::new(
-            ls,
-            m,
-            EvalSettings {
-                resolution: Resolution::Coarse,
-                seeds: vec![1],
-                threads: 2,
-            },
-        )
-        .unwrap()
+        Diagnoser::new(ls, m, EvalSettings::new(Resolution::Coarse, vec![1], 2)).unwrap()
     })
 }
 

@@ -192,6 +192,16 @@ fn diagnose_hold_out_must_name_a_composition_of_the_file() {
     );
 }
 
+/// `--compression-seeds 0` is refused by name before any simulation, and nothing is written.
+#[test]
+fn zero_compression_seeds_are_refused() {
+    let err = fails_writing_nothing(
+        "cseeds",
+        &["calibrate", "--measured", "data/chen2018-measured.csv", "--compression-seeds", "0", "--quiet"],
+    );
+    assert!(err.contains("--compression-seeds must be at least 1"), "{err}");
+}
+
 /// Runs the binary in the project root with `args` and `--out OUT` appended (OUT a fresh temporary
 /// path named after `tag`), expects a failure that wrote nothing, and returns its stderr.
 fn fails_writing_nothing(tag: &str, args: &[&str]) -> String {

@@ -28,6 +28,11 @@ pub struct EvalArgs {
     /// Explicit seeds, comma-separated (instead of --seeds).
     #[arg(long, value_delimiter = ',')]
     pub seed_list: Vec<u64>,
+    /// Compression specimens per composition: seeds 1..=N (default: as the bending ones, --seeds
+    /// or --seed-list; validate: the calibration's). Blocks are cheap and scatter more in
+    /// strength than beams: at coarse resolution 8 blocks cost about as much as one beam.
+    #[arg(long)]
+    pub compression_seeds: Option<usize>,
     /// Override a scene value for every composition: --set path=value (repeatable), e.g.
     /// --set bending.speed_m_s=0.4 (validate: the calibration's when none is given).
     #[arg(long = "set", value_name = "PATH=VALUE")]
@@ -188,6 +193,7 @@ struct ReportSettings {
     scene: Option<String>,
     resolution: Option<Resolution>,
     seeds: Vec<u64>,
+    compression_seeds: Vec<u64>,
     sets: Vec<String>,
     /// The calibration's fitted scene values (`path=value`): part of the model.
     fitted_sets: Vec<String>,
@@ -220,15 +226,18 @@ fn read_report(explicit: Option<&Path>, materials: &Path) -> Result<ReportSettin
         "coarse" => Some(Resolution::Coarse),
         _ => None,
     });
-    let seeds = v
-        .pointer("/settings/seeds")
-        .and_then(|x| x.as_array())
-        .map(|a| a.iter().filter_map(|s| s.as_u64()).collect())
-        .unwrap_or_default();
+    let seed_array = |k: &str| -> Vec<u64> {
+        v.pointer(k)
+            .and_then(|x| x.as_array())
+            .map(|a| a.iter().filter_map(|s| s.as_u64()).collect())
+            .unwrap_or_default()
+    };
+    let (seeds, compression_seeds) = (seed_array("/settings/seeds"), seed_array("/settings/compression_seeds"));
     Ok(ReportSettings {
         scene: v.get("scene").and_then(|x| x.as_str()).map(String::from),
         resolution,
         seeds,
+        compression_seeds,
         sets: strs("scene_sets"),
         fitted_sets: strs("fitted_sets"),
         fit_compositions: strs("fit_compositions"),
@@ -262,15 +271,32 @@ fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Resu
         vec![1, 2, 3]
     };
     anyhow::ensure!(!seeds.is_empty(), "--seeds must be at least 1");
+    let compression_seeds = compression_seeds_of(a, &rep.compression_seeds)?;
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
         .max(1);
     Ok(Resolved {
         base,
-        settings: EvalSettings { resolution, seeds, threads },
+        settings: EvalSettings {
+            resolution,
+            seeds,
+            compression_seeds,
+            threads,
+        },
         sets,
     })
+}
+
+/// The compression seeds of the flags (`--compression-seeds N`: 1..=N), else `recorded` (a
+/// calibration report's) when no bending seed flag is given either; empty means "as the bending ones".
+pub(crate) fn compression_seeds_of(a: &EvalArgs, recorded: &[u64]) -> Result<Vec<u64>> {
+    match a.compression_seeds {
+        Some(0) => anyhow::bail!("--compression-seeds must be at least 1"),
+        Some(n) => Ok((1..=n as u64).collect()),
+        None if a.seeds.is_none() && a.seed_list.is_empty() => Ok(recorded.to_vec()),
+        None => Ok(Vec::new()),
+    }
 }
 
 /// A comma-separated list; `none` is the empty list.
@@ -352,13 +378,13 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
     let ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;
     if !a.eval.quiet {
         eprintln!(
-            "calibrate ({:?}, {:?}): {} rows of {}, resolution {}, seeds {:?}, {} threads",
+            "calibrate ({:?}, {:?}): {} rows of {}, resolution {}, {}, {} threads",
             cfg.strategy,
             cfg.optimizer,
             measured.rows.len(),
             measured.file,
             r.settings.resolution.name(),
-            r.settings.seeds,
+            r.settings.seeds_text(),
             r.settings.threads
         );
     }

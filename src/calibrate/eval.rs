@@ -60,8 +60,44 @@ pub struct EvalSettings {
     pub resolution: Resolution,
     /// Specimen seeds; every point uses all of them (common random numbers).
     pub seeds: Vec<u64>,
+    /// Seeds of the compression specimens where they differ from `seeds` (empty: `seeds`). A
+    /// coarse block costs about a seventh of a coarse beam and scatters more in strength (UCS
+    /// 8-17% against TRS 3-6%), so more blocks than beams buy the same precision cheaply.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub compression_seeds: Vec<u64>,
     /// Worker threads (jobs in parallel).
     pub threads: usize,
+}
+
+impl EvalSettings {
+    /// Settings with the same seeds for both tests.
+    pub fn new(resolution: Resolution, seeds: Vec<u64>, threads: usize) -> EvalSettings {
+        EvalSettings {
+            resolution,
+            seeds,
+            compression_seeds: Vec::new(),
+            threads,
+        }
+    }
+    /// The seeds of `test`'s specimens.
+    pub fn seeds_of(&self, test: Test) -> &[u64] {
+        match test {
+            Test::Compression if !self.compression_seeds.is_empty() => &self.compression_seeds,
+            _ => &self.seeds,
+        }
+    }
+    /// "seeds [1, 2, 3]" or "bending seeds [1, 2, 3], compression seeds [1, ..., 8]".
+    pub fn seeds_text(&self) -> String {
+        if self.compression_seeds.is_empty() || self.compression_seeds == self.seeds {
+            format!("seeds {:?}", self.seeds)
+        } else {
+            format!("bending seeds {:?}, compression seeds {:?}", self.seeds, self.compression_seeds)
+        }
+    }
+    /// The seeds of the specimens that give `p`.
+    pub fn seeds_of_property(&self, p: Property) -> &[u64] {
+        self.seeds_of(test_of(p))
+    }
 }
 
 /// A composition to evaluate and the properties wanted.
@@ -321,7 +357,7 @@ impl Evaluator {
                     .filter(|t| c.properties.iter().any(|p| test_of(*p) == *t))
                     .collect();
                 for t in tests {
-                    for &s in &self.settings.seeds {
+                    for &s in self.settings.seeds_of(t) {
                         jobs.push((pi, ci, t, s));
                     }
                 }

@@ -906,7 +906,7 @@ pub fn seed_noise_note(targets: &[Comparison]) -> Option<String> {
         None
     } else {
         Some(format!(
-            "the seed standard error exceeds half the measurement sigma for {}: the fit follows these specimens as much as the material; use more seeds or a finer resolution",
+            "the seed standard error exceeds half the measurement sigma for {}: the fit follows these specimens as much as the material; use more seeds (`--compression-seeds N` for UCS and E: blocks are cheap) or a finer resolution",
             noisy.join(", ")
         ))
     }

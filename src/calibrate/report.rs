@@ -149,9 +149,9 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
     );
     s += &format!("- fitted on: {}\n", c.fit_compositions.join(", "));
     s += &format!(
-        "- resolution {}, seeds {:?} (common random numbers), {} worker threads\n",
+        "- resolution {}, {} (common random numbers), {} worker threads\n",
         c.settings.resolution.name(),
-        c.settings.seeds,
+        c.settings.seeds_text(),
         c.settings.threads
     );
     s += &format!(
@@ -246,9 +246,9 @@ pub fn write_calibration(c: &Calibration, materials_path: &Path) -> anyhow::Resu
         format!("Calibrated by `gpu-dem calibrate` ({:?}) on {}", c.strategy, c.measured_file),
         format!("fitted on: {}; held out: {}", c.fit_compositions.join(", "), c.hold_out.join(", ")),
         format!(
-            "resolution {}, seeds {:?}; report: {}",
+            "resolution {}, {}; report: {}",
             c.settings.resolution.name(),
-            c.settings.seeds,
+            c.settings.seeds_text(),
             sidecar(materials_path, ".report.md").display()
         ),
     ];
@@ -275,9 +275,9 @@ pub fn validation_markdown(v: &Validation) -> String {
         if v.excluded.is_empty() { "none".into() } else { v.excluded.join(", ") }
     );
     s += &format!(
-        "- resolution {}, seeds {:?}; {} simulations, {:.0} s wall\n",
+        "- resolution {}, {}; {} simulations, {:.0} s wall\n",
         v.settings.resolution.name(),
-        v.settings.seeds,
+        v.settings.seeds_text(),
         v.simulations,
         v.wall_seconds
     );
@@ -319,13 +319,13 @@ pub fn write_validation(v: &Validation, out: &Path) -> anyhow::Result<Vec<PathBu
 /// Text lines of a prediction.
 pub fn prediction_text(p: &Prediction) -> String {
     let mut s = format!(
-        "{} (CoX {} / WC {} / Ni {} wt%), {} resolution, {} seeds:\n",
+        "{} (CoX {} / WC {} / Ni {} wt%), {} resolution, {}:\n",
         p.composition,
         p.cox_wt,
         p.wc_wt,
         p.ni_wt,
         p.settings.resolution.name(),
-        p.settings.seeds.len()
+        p.settings.seeds_text()
     );
     for v in &p.properties {
         let d = if v.property == Property::E { 2 } else { 0 };

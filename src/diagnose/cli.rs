@@ -99,6 +99,7 @@ pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Di
     let settings = EvalSettings {
         resolution: e.resolution.unwrap_or(Resolution::Coarse),
         seeds,
+        compression_seeds: crate::calibrate::cli::compression_seeds_of(e, &[])?,
         threads,
     };
     let reference = ls.materials.clone();

@@ -796,20 +796,24 @@ impl Diagnoser {
             }
         }
         // --- uncertainties: measurement SE + seed SE (pooled relative seed spread per property)
-        let nseeds = self.ev.settings.seeds.len();
         let mut seed_se = vec![0.0; n];
-        if nseeds > 1 {
-            for p in Property::ALL {
-                let idx: Vec<usize> = (0..n).filter(|&i| rows[i].property == p).collect();
-                if idx.is_empty() {
-                    continue;
-                }
-                let v = idx.iter().map(|&i| (s0[i].1 / s0[i].0).powi(2)).sum::<f64>() / idx.len() as f64;
-                for &i in &idx {
-                    seed_se[i] = v.sqrt() * s0[i].0.abs() / (nseeds as f64).sqrt();
-                }
+        let mut one_seed = false;
+        for p in Property::ALL {
+            let idx: Vec<usize> = (0..n).filter(|&i| rows[i].property == p).collect();
+            let nseeds = self.ev.settings.seeds_of_property(p).len();
+            if idx.is_empty() {
+                continue;
             }
-        } else {
+            if nseeds < 2 {
+                one_seed = true;
+                continue;
+            }
+            let v = idx.iter().map(|&i| (s0[i].1 / s0[i].0).powi(2)).sum::<f64>() / idx.len() as f64;
+            for &i in &idx {
+                seed_se[i] = v.sqrt() * s0[i].0.abs() / (nseeds as f64).sqrt();
+            }
+        }
+        if one_seed {
             notes.push("one seed: the seed spread is unknown and not part of the uncertainties".into());
         }
         let u: Vec<f64> = (0..n).map(|i| (rows[i].meas_se.powi(2) + seed_se[i].powi(2)).sqrt().max(1e-12)).collect();
@@ -1286,7 +1290,7 @@ impl Diagnoser {
     fn predict_held_out(&self, held: &[Row], base: &ParamSet, ext: (&ParamSet, bool), name: &str, notes: &mut Vec<String>) -> HeldOut {
         let sims0 = self.simulations();
         let r = self.simulate_sets(&[(base.clone(), false, None), (ext.0.clone(), ext.1, None)], held);
-        let nseeds = self.ev.settings.seeds.len().max(1) as f64;
+        let nseeds = |p: Property| self.ev.settings.seeds_of_property(p).len().max(1) as f64;
         let nan = vec![(f64::NAN, f64::NAN); held.len()];
         let mut get = |k: usize, what: &str| match &r[k] {
             Ok(s) => s.clone(),
@@ -1296,7 +1300,7 @@ impl Diagnoser {
             }
         };
         let (sb, se) = (get(0, "base"), get(1, "extended"));
-        let z = |row: &Row, (m, sd): (f64, f64)| (m - row.measured) / (row.meas_se.powi(2) + sd.powi(2) / nseeds).sqrt().max(1e-12);
+        let z = |row: &Row, (m, sd): (f64, f64)| (m - row.measured) / (row.meas_se.powi(2) + sd.powi(2) / nseeds(row.property)).sqrt().max(1e-12);
         let pct = |row: &Row, m: f64| 100.0 * (m - row.measured) / row.measured;
         let rows: Vec<HeldOutRow> = held
             .iter()
