@@ -260,6 +260,29 @@ fn optimisers_find_a_known_minimum() {
     assert!(r.x[0] <= 0.05);
 }
 
+/// Levenberg-Marquardt keeps the best point it evaluated: here the forward-difference point lowers
+/// the objective (1 -> 0.49) while the Gauss-Newton step from the start overshoots into a steep wall
+/// (objective 81), and with the budget spent the result is the difference point, not the start.
+#[test]
+fn levenberg_marquardt_keeps_a_better_jacobian_point() {
+    let model = |x: &[f64]| vec![1.0 - 2.0 * x[0] + 100.0 * (x[0] - 0.2).max(0.0).powi(2)];
+    let mut batch = |pts: &[Vec<f64>]| pts.iter().map(|p| Some(model(p))).collect::<Vec<_>>();
+    let o = OptOptions {
+        z_tol: 0.01,
+        max_iter: 1,
+        max_evals: 3,
+        fd_step: 0.15,
+        ..Default::default()
+    };
+    let r = levenberg_marquardt(&mut batch, &[0.0], &o);
+    assert_eq!(r.evaluations, 3, "{r:?}");
+    let step = r.trace.iter().find(|t| t.role == "step").expect("a step point");
+    assert!(step.objective > 1.0, "the step should overshoot: {step:?}");
+    assert_eq!(r.x, vec![0.15], "{r:?}");
+    assert!((r.objective - 0.49).abs() < 1e-12, "{r:?}");
+    assert!(r.stop_reason.contains("Jacobian point"), "{}", r.stop_reason);
+}
+
 #[test]
 fn central_differences_see_a_one_sided_response() {
     // a strength that only acts once it is the weakest link: raising it (x > 0) changes nothing,
@@ -460,7 +483,7 @@ fn recovers_known_parameters_from_synthetic_data() {
     let cfg = CalibrationConfig {
         baseline: false,
         opt: OptOptions {
-            z_tol: 0.5,
+            z_tol: 0.25,
             max_iter: 8,
             max_evals: 16,
             fd_step: 0.1,
@@ -472,7 +495,7 @@ fn recovers_known_parameters_from_synthetic_data() {
     eprintln!("{}", report::calibration_markdown(&cal, Path::new("synthetic.ron")));
     let ratios: Vec<(String, f64)> = [&co, &cc, &pb].iter().map(|p| (p.name(), cal.result.get(p) / truth.get(p))).collect();
     eprintln!("recovered / truth: {ratios:?}");
-    // every target within 2% (|z| <= 0.5 of a 3% sigma is asked for; the landscape of a small
+    // every target within 2% (|z| <= 0.25 of a 3% sigma is asked for; the landscape of a small
     // brittle specimen has steps, so the optimiser may stop just outside)
     for t in &cal.targets {
         assert!(t.error_pct.abs() <= 2.0, "{} {}: {:.2}%", t.composition, t.property.key(), t.error_pct);

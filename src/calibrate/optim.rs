@@ -257,7 +257,28 @@ fn lm_step(jac: &[Vec<f64>], r: &[f64], lambda: f64, x: &[f64], o: &OptOptions) 
     }
 }
 
-/// Levenberg-Marquardt over `x` (log-parameters) from `x0`.
+/// Moves `(x, r, obj)` to the best evaluated point of `trace` when it is better (lower objective).
+/// A Jacobian point is a real evaluation: where it beats the point it was computed at (a
+/// parameter with a one-sided or strongly curved response), the optimiser goes on from it with
+/// the same Jacobian, a first-order estimate there too, instead of discarding it.
+fn adopt_best(trace: &[TracePoint], x: &mut Vec<f64>, r: &mut Vec<f64>, obj: &mut f64) -> bool {
+    let best = trace
+        .iter()
+        .filter(|t| t.objective.is_finite())
+        .min_by(|a, b| a.objective.total_cmp(&b.objective));
+    match best {
+        Some(b) if b.objective < *obj => {
+            x.clone_from(&b.x);
+            r.clone_from(b.residuals.as_ref().expect("a finite objective has residuals"));
+            *obj = b.objective;
+            true
+        }
+        _ => false,
+    }
+}
+
+/// Levenberg-Marquardt over `x` (log-parameters) from `x0`. The result is the best point it
+/// evaluated (Jacobian points included).
 pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptResult {
     let x0 = &o.project(x0)[..];
     let n = x0.len();
@@ -290,10 +311,11 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
     }
     let m = r.len();
     let mut jac = jacobian(&mut rec, &x, &r, o);
+    let mut adopted = usize::from(adopt_best(&rec.trace, &mut x, &mut r, &mut obj));
     let mut lambda = 1e-3;
     let mut fails = 0usize;
     let mut it = 0usize;
-    let stop_reason;
+    let mut stop_reason;
     loop {
         if max_abs(&r) <= o.z_tol {
             stop_reason = format!("converged: every |z| <= {}", o.z_tol);
@@ -354,12 +376,19 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
             let jac_points = if o.central { 2 * n } else { n };
             if fails >= 2 && rec.trace.len() + jac_points < o.max_evals {
                 jac = jacobian(&mut rec, &x, &r, o);
+                if adopt_best(&rec.trace, &mut x, &mut r, &mut obj) {
+                    adopted += 1;
+                    fails = 0;
+                }
             }
             if fails >= 4 {
                 stop_reason = "no improvement in 4 steps".into();
                 break;
             }
         }
+    }
+    if adopted > 0 {
+        stop_reason += &format!("; {adopted} Jacobian point(s) taken as better than the point they were computed at");
     }
     let evaluations = rec.trace.len();
     OptResult {
