@@ -260,43 +260,45 @@ fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Resu
     sets.extend(rep.fitted_sets.iter().cloned());
     sets.extend(a.sets.iter().cloned());
     let base = load_scene(&scene, &sets, materials)?;
-    let resolution = a.resolution.or(rep.resolution).unwrap_or(Resolution::Coarse);
-    let seeds: Vec<u64> = if !a.seed_list.is_empty() {
-        a.seed_list.clone()
-    } else if let Some(n) = a.seeds {
-        (1..=n as u64).collect()
-    } else if !rep.seeds.is_empty() {
-        rep.seeds.clone()
-    } else {
-        vec![1, 2, 3]
-    };
-    anyhow::ensure!(!seeds.is_empty(), "--seeds must be at least 1");
-    let compression_seeds = compression_seeds_of(a, &rep.compression_seeds)?;
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
-        .max(1);
     Ok(Resolved {
         base,
-        settings: EvalSettings {
-            resolution,
-            seeds,
-            compression_seeds,
-            threads,
-        },
+        settings: eval_settings(a, rep.resolution, &rep.seeds, &rep.compression_seeds)?,
         sets,
     })
 }
 
-/// The compression seeds of the flags (`--compression-seeds N`: 1..=N), else `recorded` (a
-/// calibration report's) when no bending seed flag is given either; empty means "as the bending ones".
-pub(crate) fn compression_seeds_of(a: &EvalArgs, recorded: &[u64]) -> Result<Vec<u64>> {
-    match a.compression_seeds {
+/// The evaluation settings of the flags, else of a calibration report (`resolution`, `seeds`,
+/// `compression_seeds` as it recorded them; none and empty without one), else the defaults
+/// (coarse, seeds 1-3, compression as bending, all cores). A bending seed flag without
+/// `--compression-seeds` also drops the recorded compression seeds (both tests then share it).
+pub(crate) fn eval_settings(a: &EvalArgs, resolution: Option<Resolution>, seeds: &[u64], compression_seeds: &[u64]) -> Result<EvalSettings> {
+    let seed_flag = a.seeds.is_some() || !a.seed_list.is_empty();
+    let seeds: Vec<u64> = if !a.seed_list.is_empty() {
+        a.seed_list.clone()
+    } else if let Some(n) = a.seeds {
+        (1..=n as u64).collect()
+    } else if !seeds.is_empty() {
+        seeds.to_vec()
+    } else {
+        vec![1, 2, 3]
+    };
+    anyhow::ensure!(!seeds.is_empty(), "--seeds must be at least 1");
+    let compression_seeds = match a.compression_seeds {
         Some(0) => anyhow::bail!("--compression-seeds must be at least 1"),
-        Some(n) => Ok((1..=n as u64).collect()),
-        None if a.seeds.is_none() && a.seed_list.is_empty() => Ok(recorded.to_vec()),
-        None => Ok(Vec::new()),
-    }
+        Some(n) => (1..=n as u64).collect(),
+        None if !seed_flag => compression_seeds.to_vec(),
+        None => Vec::new(),
+    };
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+        .max(1);
+    Ok(EvalSettings {
+        resolution: a.resolution.or(resolution).unwrap_or(Resolution::Coarse),
+        seeds,
+        compression_seeds,
+        threads,
+    })
 }
 
 /// A comma-separated list; `none` is the empty list.

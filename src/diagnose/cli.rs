@@ -3,9 +3,8 @@
 
 use super::{parse_hidden, parse_label, report, synth, DiagnoseConfig, Diagnoser};
 use crate::calibrate::cli::EvalArgs;
-use crate::calibrate::eval::EvalSettings;
 use crate::measured;
-use crate::scene::{load_scene, Resolution};
+use crate::scene::load_scene;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -90,18 +89,7 @@ pub struct SynthArgs {
 pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Diagnoser> {
     let scene = e.scene.clone().unwrap_or_else(|| "coX100.ron".into());
     let ls = load_scene(&scene, &e.sets, materials).map_err(|x| anyhow::anyhow!("{x}"))?;
-    let seeds: Vec<u64> = if !e.seed_list.is_empty() {
-        e.seed_list.clone()
-    } else {
-        (1..=e.seeds.unwrap_or(3) as u64).collect()
-    };
-    let threads = e.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-    let settings = EvalSettings {
-        resolution: e.resolution.unwrap_or(Resolution::Coarse),
-        seeds,
-        compression_seeds: crate::calibrate::cli::compression_seeds_of(e, &[])?,
-        threads,
-    };
+    let settings = crate::calibrate::cli::eval_settings(e, None, &[], &[])?;
     let reference = ls.materials.clone();
     Diagnoser::new(ls, reference, settings)
 }
