@@ -44,6 +44,10 @@ fn subcommands_parse() {
         "2",
         "--compression-seeds",
         "8",
+        "--backend",
+        "gpu",
+        "--ensemble",
+        "64",
     ])
     .command
     {
@@ -51,6 +55,8 @@ fn subcommands_parse() {
             assert_eq!(a.strategy, gpu_dem::calibrate::Strategy::Joint);
             assert_eq!(a.eval.seeds, Some(2));
             assert_eq!(a.eval.compression_seeds, Some(8));
+            assert_eq!(a.eval.backend, Some(gpu_dem::cli::BackendChoice::Gpu));
+            assert_eq!(a.eval.ensemble, Some(64));
             assert_eq!(a.eval.sets, vec!["bending.speed_m_s=0.4".to_string()]);
             assert_eq!(a.free.len(), 1);
         }
@@ -71,7 +77,11 @@ fn subcommands_parse() {
     ])
     .command
     {
-        Cmd::Predict(a) => assert_eq!(a.properties, vec!["trs", "ucs", "e"]),
+        Cmd::Predict(a) => {
+            assert_eq!(a.properties, vec!["trs", "ucs", "e"]);
+            assert_eq!(a.eval.backend, None, "default: auto");
+            assert_eq!(a.eval.ensemble, None, "default: 256");
+        }
         _ => panic!(),
     }
 }

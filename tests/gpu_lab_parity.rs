@@ -116,3 +116,118 @@ fn cpu_bending_strength_under_a_one_ulp_perturbation() {
         let _ = bending::LOAD_ROLLER;
     }
 }
+
+/// A GPU ensemble of lab specimens gives each member its solo GPU run bit for bit: the same load
+/// curve, break events and measurements, although the members stop at different steps (a member
+/// that has stopped rests while the others go on). The calibration evaluator on GPU ensembles
+/// returns the same values and caches them.
+#[test]
+fn ensemble_lab_members_equal_solo_gpu_runs() {
+    use gpu_dem::calibrate::eval::{small_specimen_sets, Case, EvalSettings, Evaluator};
+    use gpu_dem::calibrate::params::ParamSet;
+    use gpu_dem::measured::Property;
+    use gpu_dem::specimen::{self, SpecimenShape};
+    let Some(ctx) = open_device_for_tests() else { return };
+    let mut sets = small_specimen_sets();
+    sets.push("compression.speed_m_s=0.4".into());
+    let ls = load_scene("coX95wc5", &sets, None).unwrap();
+    let prepared = |seed: u64| {
+        let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, seed).unwrap();
+        job::prepare(&ls, Test::Compression, sp.system, sp.stats, true, 0.0).unwrap()
+    };
+    let c = ctx.clone();
+    let gpu = move |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+        Ok(Box::new(GpuSolver::with_context(c.clone(), sys, GpuOptions::default())?))
+    };
+    let seeds = [1u64, 2];
+    let solo: Vec<job::JobOutput> = seeds.iter().map(|&s| prepared(s).run(&gpu).unwrap()).collect();
+    let ens = job::run_prepared_ensemble(ctx.clone(), seeds.iter().map(|&s| prepared(s)).collect()).unwrap();
+    for (k, (e, s)) in ens.iter().zip(&solo).enumerate() {
+        let e = e.as_ref().unwrap();
+        eprintln!(
+            "member {k}: UCS {:.3} MPa, E {:.3} GPa, {} steps, {} breaks ({})",
+            e.measured.strength_mpa(),
+            e.measured.e_gpa(),
+            e.run.steps,
+            e.run.events.len(),
+            e.backend_name
+        );
+        assert!(e.backend_name.contains("ensemble of 2"), "{}", e.backend_name);
+        assert!(e.run.curve == s.run.curve, "member {k}: load curve differs from its solo run");
+        assert!(e.run.events == s.run.events, "member {k}: break events differ from its solo run");
+        assert_eq!(e.run.stop, s.run.stop);
+        assert_eq!(e.measured.strength_mpa(), s.measured.strength_mpa());
+        assert_eq!(e.measured.e_gpa(), s.measured.e_gpa());
+    }
+    let steps: Vec<u64> = solo.iter().map(|s| s.run.steps).collect();
+    assert_ne!(
+        steps[0], steps[1],
+        "the members should stop at different steps for this test to exercise resting"
+    );
+    // the evaluator on GPU ensembles
+    let ev = Evaluator::new(
+        ls.clone(),
+        ls.materials.clone(),
+        EvalSettings::new(Resolution::Coarse, seeds.to_vec(), 1).on_gpu(ctx, 8),
+    )
+    .unwrap();
+    let case = Case {
+        name: "CoX95-WC5".into(),
+        composition: ls.scene.composition,
+        properties: vec![Property::Ucs, Property::E],
+    };
+    let point = [ParamSet::new(ls.materials.clone())];
+    let r = ev.evaluate(&point, std::slice::from_ref(&case));
+    let ucs: Vec<f64> = solo.iter().map(|s| s.measured.strength_mpa()).collect();
+    let e: Vec<f64> = solo.iter().map(|s| s.measured.e_gpa()).collect();
+    assert_eq!(r[0][0].properties[&Property::Ucs].values, ucs);
+    assert_eq!(r[0][0].properties[&Property::E].values, e);
+    assert_eq!(ev.simulations(), 2);
+    ev.evaluate(&point, &[case]);
+    assert_eq!(ev.simulations(), 2, "a second evaluation of the same point is a cache hit");
+}
+
+/// `predict --backend gpu` runs its specimens as a GPU ensemble, says so in its output, and
+/// predicts within 2% of the CPU path (small coarse blocks, two seeds; compression parity above).
+#[test]
+fn predict_runs_on_gpu_ensembles() {
+    if open_device_for_tests().is_none() {
+        return;
+    }
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("predict-gpu");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |backend: &str| -> serde_json::Value {
+        let out = dir.join(format!("{backend}.json"));
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"));
+        cmd.args([
+            "predict",
+            "--materials",
+            "scenes/materials.ron",
+            "--composition",
+            "cox=100",
+            "--properties",
+            "ucs",
+        ])
+        .args(["--seeds", "2", "--backend", backend, "--quiet", "--out"])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+        for s in gpu_dem::calibrate::eval::small_specimen_sets() {
+            cmd.arg("--set").arg(s);
+        }
+        let st = cmd.output().unwrap();
+        assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+        let text = String::from_utf8_lossy(&st.stdout).to_string();
+        eprintln!("{text}");
+        if backend == "gpu" {
+            assert!(text.contains("ensembles of up to 256"), "{text}");
+        }
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
+    };
+    let g = run("gpu");
+    let c = run("cpu");
+    assert!(g["settings"]["backend"].as_str().unwrap().starts_with("gpu"), "{}", g["settings"]);
+    assert_eq!(c["settings"]["backend"], "cpu");
+    let (ug, uc) = (g["properties"][0]["mean"].as_f64().unwrap(), c["properties"][0]["mean"].as_f64().unwrap());
+    assert!((ug - uc).abs() / uc < 0.02, "UCS gpu {ug} cpu {uc} MPa");
+}

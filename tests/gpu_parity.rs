@@ -670,6 +670,42 @@ fn ensemble_members_equal_solo_runs() {
     assert!(ens.system(1).unwrap().bonds == sb.bonds, "member 1 bonds differ from its solo run");
 }
 
+/// Watched particles (`watch.wgsl`) read back with the walls give the positions a full download
+/// gives, bit for bit, after several advances, for a solver and for two
+/// ensemble members with different lists; unwatched particles fall back to the download.
+#[test]
+fn watched_positions_equal_downloaded_ones() {
+    let Some(c) = ctx() else { return };
+    let a = platen_run_system();
+    let mut b = hex_specimen();
+    add_platens(&mut b, 0.02);
+    let wa: Vec<usize> = (0..a.particles.len()).step_by(7).collect();
+    let wb: Vec<usize> = (0..b.particles.len()).rev().step_by(5).collect();
+    let mut solo = GpuSolver::with_context(c.clone(), a.clone(), GpuOptions::default()).unwrap();
+    solo.watch(&wa);
+    let mut ens = GpuEnsemble::with_context(c, vec![a, b], GpuOptions::default()).unwrap();
+    ens.watch(0, &wa);
+    ens.watch(1, &wb);
+    for round in 0..3 {
+        solo.advance(100).unwrap();
+        ens.advance(100).unwrap();
+        let w_solo = solo.positions_of(&wa);
+        let w0 = ens.positions_of(0, &wa).unwrap();
+        let w1 = ens.positions_of(1, &wb).unwrap();
+        let p = solo.system().particles.clone();
+        let d_solo: Vec<[f64; 2]> = wa.iter().map(|&i| [p.x[i], p.y[i]]).collect();
+        assert!(w_solo == d_solo, "round {round}: watched positions differ from the download");
+        assert!(w0 == d_solo, "round {round}: member 0 watched positions differ from its solo run");
+        let p1 = ens.system(1).unwrap().particles.clone();
+        let d1: Vec<[f64; 2]> = wb.iter().map(|&i| [p1.x[i], p1.y[i]]).collect();
+        assert!(w1 == d1, "round {round}: member 1 watched positions differ from its download");
+    }
+    // particles that are not the watched list come from the download
+    let other = [1usize, 2, 3];
+    let p = solo.system().particles.clone();
+    assert_eq!(solo.positions_of(&other), other.iter().map(|&i| [p.x[i], p.y[i]]).collect::<Vec<_>>());
+}
+
 // ---------------------------------------------------------------- precision
 
 /// A free particle at x = 3e-2 m moving 1e-10 m per step for 20,000 steps: plain f32 positions

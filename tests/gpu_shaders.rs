@@ -63,6 +63,10 @@ fn shader_integrate() {
 fn shader_walls() {
     compile("walls");
 }
+#[test]
+fn shader_watch() {
+    compile("watch");
+}
 /// laws.wgsl (prepended to every kernel) with its probe entry point.
 #[test]
 fn shader_laws() {

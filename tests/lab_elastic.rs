@@ -76,7 +76,7 @@ fn hex_beam_bending_modulus_matches_timoshenko() {
         s.advance(25_000).unwrap();
         depth = target;
         let f = probe.force(s.wall_forces()[bending::LOAD_ROLLER]);
-        let d = probe.displacement(&mut s, depth);
+        let d = probe.displacement_in(s.system(), depth);
         pts.push((d, f));
     }
     let slope = (pts[1].1 - pts[0].1) / (pts[1].0 - pts[0].0);

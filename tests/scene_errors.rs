@@ -218,3 +218,12 @@ fn fails_writing_nothing(tag: &str, args: &[&str]) -> String {
     assert!(!out.exists(), "output written despite the error");
     String::from_utf8_lossy(&st.stderr).to_string()
 }
+
+#[test]
+fn zero_ensemble_is_refused() {
+    let err = fails_writing_nothing(
+        "ensemble",
+        &["calibrate", "--measured", "data/chen2018-measured.csv", "--ensemble", "0", "--quiet"],
+    );
+    assert!(err.contains("--ensemble must be at least 1"), "{err}");
+}

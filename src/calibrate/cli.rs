@@ -5,8 +5,10 @@ use super::eval::{EvalSettings, Evaluator};
 use super::optim::OptOptions;
 use super::params::{Param, ParamSet};
 use super::{report, CalibrationConfig, Optimizer, Strategy, PAPER_HOLD_OUT};
+use crate::cli::BackendChoice;
 use crate::measured::{self, Property, SimulatedRow};
 use crate::scene::{load_materials, load_scene, LoadedScene, Resolution};
+use crate::solver::gpu;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -40,6 +42,14 @@ pub struct EvalArgs {
     /// Worker threads, one simulation each (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Where the simulations run (default auto: GPU ensembles on a hardware GPU when present,
+    /// else the CPU path on --threads workers; gpu: any wgpu adapter, lavapipe included).
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendChoice>,
+    /// On the GPU: at most this many specimens per ensemble (the uncached jobs of one test in
+    /// one evaluation advance together in the same dispatches). Default 256.
+    #[arg(long)]
+    pub ensemble: Option<usize>,
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
@@ -293,11 +303,19 @@ pub(crate) fn eval_settings(a: &EvalArgs, resolution: Option<Resolution>, seeds:
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
         .max(1);
-    Ok(EvalSettings {
-        resolution: a.resolution.or(resolution).unwrap_or(Resolution::Coarse),
-        seeds,
-        compression_seeds,
-        threads,
+    let ensemble = a.ensemble.unwrap_or(256);
+    anyhow::ensure!(ensemble >= 1, "--ensemble must be at least 1");
+    let mut settings = EvalSettings::new(a.resolution.or(resolution).unwrap_or(Resolution::Coarse), seeds, threads);
+    settings.compression_seeds = compression_seeds;
+    let gpu = match a.backend.unwrap_or(BackendChoice::Auto) {
+        BackendChoice::Cpu => None,
+        BackendChoice::Gpu => Some(gpu::open_device(false).map_err(|e| anyhow::anyhow!("--backend gpu: {e}"))?),
+        BackendChoice::Auto if gpu::hardware_gpu_available() => Some(gpu::open_device(true).map_err(|e| anyhow::anyhow!("--backend auto: {e}"))?),
+        BackendChoice::Auto => None,
+    };
+    Ok(match gpu {
+        Some(ctx) => settings.on_gpu(std::sync::Arc::new(ctx), ensemble),
+        None => settings,
     })
 }
 
@@ -380,14 +398,14 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
     let ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;
     if !a.eval.quiet {
         eprintln!(
-            "calibrate ({:?}, {:?}): {} rows of {}, resolution {}, {}, {} threads",
+            "calibrate ({:?}, {:?}): {} rows of {}, resolution {}, {}, {}",
             cfg.strategy,
             cfg.optimizer,
             measured.rows.len(),
             measured.file,
             r.settings.resolution.name(),
             r.settings.seeds_text(),
-            r.settings.threads
+            r.settings.runs_on()
         );
     }
     let mut cal = super::calibrate(&ev, &ParamSet::new(start), &measured, &reference, &cfg)?;

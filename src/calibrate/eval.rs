@@ -11,7 +11,8 @@
 //!   present in the composition, the overrides, composition, test, seed), so re-evaluating a
 //!   composition whose materials did not change costs nothing.
 //! * Jobs (point x composition x test x seed) run on a rayon pool, each on a single-threaded
-//!   `CpuSolver`.
+//!   `CpuSolver`; or, with `EvalSettings::on_gpu`, as GPU ensembles: all uncached jobs of an
+//!   evaluation of one test advance together in the same dispatches.
 
 use super::params::ParamSet;
 use crate::lab::job::{self, Test};
@@ -19,6 +20,7 @@ use crate::material::{Composition, Kind, Materials, PAIR_NAMES};
 use crate::measured::Property;
 use crate::scene::{apply_overrides, LoadedScene, Resolution};
 use crate::solver::cpu::CpuSolver;
+use crate::solver::gpu::GpuContext;
 use crate::specimen::{self, Specimen, SpecimenShape};
 use crate::state::{bond_params, BondScale, System};
 use serde::Serialize;
@@ -67,6 +69,26 @@ pub struct EvalSettings {
     pub compression_seeds: Vec<u64>,
     /// Worker threads (jobs in parallel).
     pub threads: usize,
+    /// What runs the simulations: "cpu" (a single-threaded `CpuSolver` per job on `threads`
+    /// workers) or the GPU adapter's name with the ensemble size.
+    pub backend: String,
+    /// GPU ensembles, when the simulations run there.
+    #[serde(skip)]
+    pub gpu: Option<GpuEval>,
+}
+
+/// Simulations on the GPU: the uncached jobs of one evaluation, grouped by test, run as
+/// ensembles of at most `max_members` specimens advancing in the same dispatches.
+#[derive(Clone)]
+pub struct GpuEval {
+    pub ctx: Arc<GpuContext>,
+    pub max_members: usize,
+}
+
+impl std::fmt::Debug for GpuEval {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "GpuEval({}, {} members)", self.ctx.describe(), self.max_members)
+    }
 }
 
 impl EvalSettings {
@@ -77,6 +99,22 @@ impl EvalSettings {
             seeds,
             compression_seeds: Vec::new(),
             threads,
+            backend: "cpu".into(),
+            gpu: None,
+        }
+    }
+    /// The same settings with the simulations on GPU ensembles of at most `max_members`.
+    pub fn on_gpu(mut self, ctx: Arc<GpuContext>, max_members: usize) -> EvalSettings {
+        let max_members = max_members.max(1);
+        self.backend = format!("{} (ensembles of up to {max_members})", ctx.describe());
+        self.gpu = Some(GpuEval { ctx, max_members });
+        self
+    }
+    /// "cpu, 2 threads" or the GPU adapter with the ensemble size.
+    pub fn runs_on(&self) -> String {
+        match &self.gpu {
+            Some(_) => self.backend.clone(),
+            None => format!("{}, {} threads", self.backend, self.threads),
         }
     }
     /// The seeds of `test`'s specimens.
@@ -157,6 +195,8 @@ struct JobValues {
 
 type SpecimenCell = Arc<OnceLock<Result<Arc<Specimen>, String>>>;
 type ResultCell = Arc<OnceLock<Result<JobValues, String>>>;
+/// Uncached jobs of one test and sampling interval: scene, test, seed and the cell to fill.
+type GpuGroup<'a> = Vec<(&'a LoadedScene, Test, u64, ResultCell)>;
 
 /// Runs simulations for the calibration.
 pub struct Evaluator {
@@ -310,35 +350,119 @@ impl Evaluator {
         .clone()
     }
 
-    fn run_one(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<JobValues, String> {
+    fn result_cell(&self, ls: &LoadedScene, test: Test, seed: u64) -> ResultCell {
         let key = serde_json::json!({
             "materials": relevant_materials(&ls.materials, &ls.scene.composition),
             "scene": ls.scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
         })
         .to_string();
-        let cell = self.results.lock().unwrap().entry(key).or_default().clone();
+        self.results.lock().unwrap().entry(key).or_default().clone()
+    }
+
+    /// A job's specimen with the point's materials, walls and loading.
+    fn prepared(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<job::PreparedJob, String> {
+        let sp = self.specimen(ls, test, seed)?;
+        let mut sys = sp.system.clone();
+        apply_materials(&mut sys, ls);
+        job::prepare(ls, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))
+    }
+
+    fn values_of(ls: &LoadedScene, test: Test, seed: u64, out: Result<job::JobOutput, job::JobError>) -> Result<JobValues, String> {
+        let out = out.map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))?;
+        let v = JobValues {
+            strength_mpa: out.measured.strength_mpa(),
+            e_gpa: out.measured.e_gpa(),
+        };
+        if !(v.strength_mpa.is_finite() && v.strength_mpa > 0.0) {
+            return Err(format!("{} of {} (seed {seed}): no finite strength", test_name(test), ls.scene.name));
+        }
+        Ok(v)
+    }
+
+    fn run_one(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<JobValues, String> {
+        let cell = self.result_cell(ls, test, seed);
         cell.get_or_init(|| {
             let t0 = std::time::Instant::now();
-            let sp = self.specimen(ls, test, seed)?;
-            let mut sys = sp.system.clone();
-            apply_materials(&mut sys, ls);
             let factory =
                 |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> { Ok(Box::new(CpuSolver::with_threads(sys, Some(1)))) };
-            let out = job::run_on_specimen(ls, test, sys, sp.stats.clone(), &factory, true, 0.0)
-                .map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name));
+            let out = self.prepared(ls, test, seed).and_then(|j| Self::values_of(ls, test, seed, j.run(&factory)));
             self.sims.fetch_add(1, Ordering::Relaxed);
             *self.sim_seconds.lock().unwrap() += t0.elapsed().as_secs_f64();
-            let out = out?;
-            let v = JobValues {
-                strength_mpa: out.measured.strength_mpa(),
-                e_gpa: out.measured.e_gpa(),
-            };
-            if !(v.strength_mpa.is_finite() && v.strength_mpa > 0.0) {
-                return Err(format!("{} of {} (seed {seed}): no finite strength", test_name(test), ls.scene.name));
-            }
-            Ok(v)
+            out
         })
         .clone()
+    }
+
+    /// Runs the jobs whose results are not cached on GPU ensembles and caches them: one ensemble
+    /// per test and sampling interval, split into ensembles of at most `max_members`. A member
+    /// whose ensemble failed as a whole (the device reports a blow-up without naming the member)
+    /// is re-run alone, so each job gets its own result or error, the same it would get alone
+    /// (a member advances bit for bit as its solo run).
+    fn run_on_gpu(&self, g: &GpuEval, jobs: &[(&LoadedScene, Test, u64)]) {
+        let mut groups: BTreeMap<(u8, u64), GpuGroup> = BTreeMap::new();
+        let mut seen = std::collections::HashSet::new();
+        for &(ls, t, s) in jobs {
+            let cell = self.result_cell(ls, t, s);
+            if cell.get().is_some() || !seen.insert(Arc::as_ptr(&cell) as usize) {
+                continue;
+            }
+            let every = match t {
+                Test::Bending => ls.scene.bending.sample_every,
+                Test::Compression => ls.scene.compression.sample_every,
+            };
+            groups
+                .entry((if t == Test::Bending { 0 } else { 1 }, every))
+                .or_default()
+                .push((ls, t, s, cell));
+        }
+        for group in groups.values() {
+            for chunk in group.chunks(g.max_members) {
+                let t0 = std::time::Instant::now();
+                let mut prepared = Vec::new();
+                let mut members = Vec::new();
+                for (k, &(ls, t, s, ref cell)) in chunk.iter().enumerate() {
+                    match self.prepared(ls, t, s) {
+                        Ok(j) => {
+                            prepared.push(j);
+                            members.push(k);
+                        }
+                        Err(e) => {
+                            let _ = cell.set(Err(e));
+                        }
+                    }
+                }
+                let n = prepared.len();
+                let outs: Vec<Result<job::JobOutput, job::JobError>> = match job::run_prepared_ensemble(g.ctx.clone(), prepared) {
+                    Ok(v) => v,
+                    Err(e) => (0..n)
+                        .map(|_| Err(job::JobError::Solver(crate::solver::SolverError::Gpu(e.to_string()))))
+                        .collect(),
+                };
+                for (k, out) in members.into_iter().zip(outs) {
+                    let (ls, t, s, cell) = &chunk[k];
+                    let out = match out {
+                        Err(_) if n > 1 => {
+                            let ctx = g.ctx.clone();
+                            let f = move |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
+                                Ok(Box::new(crate::solver::gpu::GpuSolver::with_context(ctx.clone(), sys, Default::default())?))
+                            };
+                            self.sims.fetch_add(1, Ordering::Relaxed);
+                            match self.prepared(ls, *t, *s) {
+                                Ok(j) => j.run(&f),
+                                Err(e) => {
+                                    let _ = cell.set(Err(e));
+                                    continue;
+                                }
+                            }
+                        }
+                        o => o,
+                    };
+                    let _ = cell.set(Self::values_of(ls, *t, *s, out));
+                }
+                self.sims.fetch_add(n, Ordering::Relaxed);
+                *self.sim_seconds.lock().unwrap() += t0.elapsed().as_secs_f64();
+            }
+        }
     }
 
     /// Evaluates every case at every point; `out[point][case]`.
@@ -372,6 +496,13 @@ impl Evaluator {
             if let Ok(ls) = &scenes[pi][ci] {
                 let _ = self.specimen(ls, t, s);
             }
+        }
+        if let Some(g) = &self.settings.gpu {
+            let todo: Vec<(&LoadedScene, Test, u64)> = jobs
+                .iter()
+                .filter_map(|&(pi, ci, t, s)| scenes[pi][ci].as_ref().ok().map(|ls| (ls, t, s)))
+                .collect();
+            self.run_on_gpu(g, &todo);
         }
         let results: Vec<Result<JobValues, String>> = self.pool.install(|| {
             jobs.par_iter()

@@ -149,10 +149,10 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
     );
     s += &format!("- fitted on: {}\n", c.fit_compositions.join(", "));
     s += &format!(
-        "- resolution {}, {} (common random numbers), {} worker threads\n",
+        "- resolution {}, {} (common random numbers), on {}\n",
         c.settings.resolution.name(),
         c.settings.seeds_text(),
-        c.settings.threads
+        c.settings.runs_on()
     );
     s += &format!(
         "- base scene `{}`; scene overrides: {}\n",
@@ -319,13 +319,14 @@ pub fn write_validation(v: &Validation, out: &Path) -> anyhow::Result<Vec<PathBu
 /// Text lines of a prediction.
 pub fn prediction_text(p: &Prediction) -> String {
     let mut s = format!(
-        "{} (CoX {} / WC {} / Ni {} wt%), {} resolution, {}:\n",
+        "{} (CoX {} / WC {} / Ni {} wt%), {} resolution, {}, on {}:\n",
         p.composition,
         p.cox_wt,
         p.wc_wt,
         p.ni_wt,
         p.settings.resolution.name(),
-        p.settings.seeds_text()
+        p.settings.seeds_text(),
+        p.settings.runs_on()
     );
     for v in &p.properties {
         let d = if v.property == Property::E { 2 } else { 0 };

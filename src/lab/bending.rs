@@ -105,11 +105,13 @@ impl BendingProbe {
 }
 
 impl Probe for BendingProbe {
-    fn displacement(&mut self, solver: &mut dyn Solver, _travel: f64) -> f64 {
-        let sys = solver.system();
-        let p = &sys.particles;
-        let mean = |v: &[usize]| v.iter().map(|&i| p.y[i]).sum::<f64>() / v.len().max(1) as f64;
-        (self.y0_mid - mean(&self.mid)) - (self.y0_sup - mean(&self.supports))
+    fn particles(&self) -> Vec<usize> {
+        self.mid.iter().chain(&self.supports).copied().collect()
+    }
+    fn displacement(&mut self, pos: &[[f64; 2]], _travel: f64) -> f64 {
+        let (mid, sup) = pos.split_at(self.mid.len());
+        let mean = |v: &[[f64; 2]]| v.iter().map(|q| q[1]).sum::<f64>() / v.len().max(1) as f64;
+        (self.y0_mid - mean(mid)) - (self.y0_sup - mean(sup))
     }
     fn force(&self, wf: [f64; 2]) -> f64 {
         wf[1]
@@ -172,7 +174,7 @@ pub fn run(
     quiet: bool,
     label: &str,
 ) -> Result<LoadingRun, SolverError> {
-    let mut probe = BendingProbe::new(solver.system(), g);
+    let probe = BendingProbe::new(solver.system(), g);
     let lp = LoadingParams::downward(LOAD_ROLLER, speed_m_s, sample_every, stop_fraction, max_travel_m, quiet, label);
-    run_loading(solver, &lp, &mut probe)
+    run_loading(solver, lp, Box::new(probe))
 }

@@ -78,8 +78,13 @@ impl GaugeProbe {
 }
 
 impl Probe for GaugeProbe {
-    fn displacement(&mut self, solver: &mut dyn Solver, _travel: f64) -> f64 {
-        (self.gauge0 - self.gauge(solver.system())) * self.height / self.gauge0
+    fn particles(&self) -> Vec<usize> {
+        self.top.iter().chain(&self.bottom).copied().collect()
+    }
+    fn displacement(&mut self, pos: &[[f64; 2]], _travel: f64) -> f64 {
+        let (top, bottom) = pos.split_at(self.top.len());
+        let mean = |v: &[[f64; 2]]| v.iter().map(|q| q[1]).sum::<f64>() / v.len().max(1) as f64;
+        (self.gauge0 - (mean(top) - mean(bottom))) * self.height / self.gauge0
     }
     fn force(&self, wf: [f64; 2]) -> f64 {
         wf[1]
@@ -122,6 +127,6 @@ pub fn run(
     label: &str,
 ) -> Result<LoadingRun, SolverError> {
     let lp = LoadingParams::downward(TOP_PLATEN, speed_m_s, sample_every, stop_fraction, max_travel_m, quiet, label);
-    let mut probe = GaugeProbe::new(solver.system(), g);
-    run_loading(solver, &lp, &mut probe)
+    let probe = GaugeProbe::new(solver.system(), g);
+    run_loading(solver, lp, Box::new(probe))
 }

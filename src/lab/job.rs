@@ -1,9 +1,10 @@
 //! A lab test as one call: scene -> specimen -> solver -> loading -> measurements. Used by the
 //! command line and by calibration (which runs thousands of these without writing files).
 
-use super::{bending, compression, LoadingRun};
+use super::{bending, compression, run_loading, run_loading_ensemble, LoadingParams, LoadingRun, Probe};
 use crate::scene::{LoadedScene, Resolution};
 use crate::solver::cpu::CpuSolver;
+use crate::solver::gpu::{GpuContext, GpuEnsemble, GpuOptions};
 use crate::solver::Solver;
 use crate::specimen::{self, SpecimenShape, SpecimenStats};
 use serde::Serialize;
@@ -100,72 +101,169 @@ pub fn run_job(ls: &LoadedScene, test: Test, resolution: Resolution, seed: u64, 
     run_on_specimen(ls, test, sp.system, sp.stats, factory, quiet, genesis_seconds)
 }
 
-/// Runs a test on an already built specimen (calibration reuses specimens).
-pub fn run_on_specimen(
+/// The geometry a test measures with.
+enum Geometry {
+    Bending(bending::BendingGeometry),
+    Compression(compression::CompressionGeometry),
+}
+
+/// A specimen with its test's walls and time step, loading parameters and probe: ready for a
+/// solver ([`PreparedJob::run`]) or for a GPU ensemble ([`run_prepared_ensemble`]).
+pub struct PreparedJob {
+    pub test: Test,
+    pub system: crate::state::System,
+    pub loading: LoadingParams,
+    pub probe: Box<dyn Probe>,
+    geometry: Geometry,
+    compliance_per_gpa: f64,
+    specimen: SpecimenStats,
+    genesis_seconds: f64,
+}
+
+/// Adds the test's walls to a built specimen, sets the time step and makes its loading.
+pub fn prepare(
     ls: &LoadedScene,
     test: Test,
     mut sys: crate::state::System,
     stats: SpecimenStats,
-    factory: &SolverFactory,
     quiet: bool,
     genesis_seconds: f64,
-) -> Result<JobOutput, JobError> {
+) -> Result<PreparedJob, JobError> {
     let s = &ls.scene;
-    let compliance = s.extensions.machine_compliance_per_gpa;
-    match test {
+    let (geometry, loading, probe): (Geometry, LoadingParams, Box<dyn Probe>) = match test {
         Test::Bending => {
             let g = bending::add_rollers(&mut sys, s.bending.span_m, s.bending.roller_radius_m, s.bending.roller_friction);
             prepare_time_step(ls, &mut sys)?;
-            let dt = sys.settings.dt_s;
-            let mut solver = factory(sys)?;
-            let run = bending::run(
-                solver.as_mut(),
-                &g,
+            let lp = LoadingParams::downward(
+                bending::LOAD_ROLLER,
                 s.bending.speed_m_s,
                 s.bending.sample_every,
                 s.bending.stop_force_fraction,
                 s.bending.max_deflection_m,
                 quiet,
                 &format!("bending {}", s.name),
-            )?;
-            let m = bending::evaluate(&run, &g, compliance);
-            Ok(JobOutput {
-                test,
-                measured: Measured::Bending(m),
-                run,
-                specimen: stats,
-                backend_name: solver.backend_name(),
-                dt_s: dt,
-                genesis_seconds,
-            })
+            );
+            let probe = Box::new(bending::BendingProbe::new(&sys, &g));
+            (Geometry::Bending(g), lp, probe)
         }
         Test::Compression => {
             let g = compression::add_platens(&mut sys, s.compression.platen_friction);
             prepare_time_step(ls, &mut sys)?;
-            let dt = sys.settings.dt_s;
-            let mut solver = factory(sys)?;
-            let run = compression::run(
-                solver.as_mut(),
-                &g,
+            let lp = LoadingParams::downward(
+                compression::TOP_PLATEN,
                 s.compression.speed_m_s,
                 s.compression.sample_every,
                 s.compression.stop_force_fraction,
                 s.compression.max_strain * g.height_m,
                 quiet,
                 &format!("compression {}", s.name),
-            )?;
-            let m = compression::evaluate(&run, &g, compliance);
-            Ok(JobOutput {
-                test,
-                measured: Measured::Compression(m),
-                run,
-                specimen: stats,
-                backend_name: solver.backend_name(),
-                dt_s: dt,
-                genesis_seconds,
-            })
+            );
+            let probe = Box::new(compression::GaugeProbe::new(&sys, &g));
+            (Geometry::Compression(g), lp, probe)
+        }
+    };
+    Ok(PreparedJob {
+        test,
+        system: sys,
+        loading,
+        probe,
+        geometry,
+        compliance_per_gpa: s.extensions.machine_compliance_per_gpa,
+        specimen: stats,
+        genesis_seconds,
+    })
+}
+
+/// A prepared job's measurements once its loading has run.
+struct Finisher {
+    test: Test,
+    geometry: Geometry,
+    compliance_per_gpa: f64,
+    specimen: SpecimenStats,
+    genesis_seconds: f64,
+    dt_s: f64,
+}
+
+impl Finisher {
+    fn finish(self, run: LoadingRun, backend_name: String) -> JobOutput {
+        let measured = match &self.geometry {
+            Geometry::Bending(g) => Measured::Bending(bending::evaluate(&run, g, self.compliance_per_gpa)),
+            Geometry::Compression(g) => Measured::Compression(compression::evaluate(&run, g, self.compliance_per_gpa)),
+        };
+        JobOutput {
+            test: self.test,
+            measured,
+            run,
+            specimen: self.specimen,
+            backend_name,
+            dt_s: self.dt_s,
+            genesis_seconds: self.genesis_seconds,
         }
     }
+}
+
+impl PreparedJob {
+    fn split(self) -> (crate::state::System, LoadingParams, Box<dyn Probe>, Finisher) {
+        let dt_s = self.system.settings.dt_s;
+        (
+            self.system,
+            self.loading,
+            self.probe,
+            Finisher {
+                test: self.test,
+                geometry: self.geometry,
+                compliance_per_gpa: self.compliance_per_gpa,
+                specimen: self.specimen,
+                genesis_seconds: self.genesis_seconds,
+                dt_s,
+            },
+        )
+    }
+
+    /// Runs the loading on a solver made by `factory` and measures the curve.
+    pub fn run(self, factory: &SolverFactory) -> Result<JobOutput, JobError> {
+        let (sys, lp, probe, fin) = self.split();
+        let mut solver = factory(sys)?;
+        let run = run_loading(solver.as_mut(), lp, probe)?;
+        Ok(fin.finish(run, solver.backend_name()))
+    }
+}
+
+/// Runs prepared jobs as the members of one GPU ensemble (all must sample at the same interval:
+/// the same test of scenes that agree on its `sample_every`). One result per job, in order; see
+/// [`crate::lab::run_loading_ensemble`] for how errors are attributed. Each result's
+/// `run.wall_seconds` is the ensemble's wall time.
+pub fn run_prepared_ensemble(ctx: std::sync::Arc<GpuContext>, jobs: Vec<PreparedJob>) -> Result<Vec<Result<JobOutput, JobError>>, JobError> {
+    let mut systems = Vec::new();
+    let mut loadings = Vec::new();
+    let mut finishers = Vec::new();
+    for j in jobs {
+        let (sys, lp, probe, fin) = j.split();
+        systems.push(sys);
+        loadings.push((lp, probe));
+        finishers.push(fin);
+    }
+    let mut ens = GpuEnsemble::with_context(ctx, systems, GpuOptions::default())?;
+    let name = format!("{} (ensemble of {})", ens.backend_name(), ens.len());
+    let runs = run_loading_ensemble(&mut ens, loadings);
+    Ok(runs
+        .into_iter()
+        .zip(finishers)
+        .map(|(r, fin)| r.map(|run| fin.finish(run, name.clone())).map_err(JobError::from))
+        .collect())
+}
+
+/// Runs a test on an already built specimen (calibration reuses specimens).
+pub fn run_on_specimen(
+    ls: &LoadedScene,
+    test: Test,
+    sys: crate::state::System,
+    stats: SpecimenStats,
+    factory: &SolverFactory,
+    quiet: bool,
+    genesis_seconds: f64,
+) -> Result<JobOutput, JobError> {
+    prepare(ls, test, sys, stats, quiet, genesis_seconds)?.run(factory)
 }
 
 /// Time step from the scene: fixed `solver.dt_s`, or safety x critical (with density scaling).

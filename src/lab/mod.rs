@@ -1,13 +1,16 @@
 //! The virtual laboratory: three-point bending and uniaxial compression as reusable procedures.
 //!
-//! Both tests share one loop ([`run_loading`]): advance K steps, read back the driven wall's force
-//! and a few positions, record a curve sample, keep a snapshot at the peak, stop on failure.
+//! Both tests share one loop ([`Loading`], driven by [`run_loading`] for one solver and by
+//! [`run_loading_ensemble`] for many GPU ensemble members): advance K steps, read back the driven
+//! wall's force and a few positions, record a curve sample, keep a snapshot at the peak, stop on
+//! failure.
 
 pub mod bending;
 pub mod compression;
 pub mod job;
 pub mod measure;
 
+use crate::solver::gpu::GpuEnsemble;
 use crate::solver::{Solver, SolverError};
 use crate::state::{BreakEvent, System};
 use serde::Serialize;
@@ -105,98 +108,255 @@ impl LoadingParams {
     }
 }
 
-/// Reads the test's displacement measure from a system (called at each sample).
+/// Reads the test's displacement measure from the positions of a few particles (called at each
+/// sample; the GPU path reads back only those, with the walls).
 pub trait Probe {
-    fn displacement(&mut self, solver: &mut dyn Solver, travel_m: f64) -> f64;
+    /// The particles the measure needs.
+    fn particles(&self) -> Vec<usize>;
+    /// The displacement from the positions of [`Probe::particles`], in that order.
+    fn displacement(&mut self, positions: &[[f64; 2]], travel_m: f64) -> f64;
     /// Force along the loading direction from the driven wall's force vector.
     fn force(&self, wall_force: [f64; 2]) -> f64;
+    /// The displacement read from a full state.
+    fn displacement_in(&mut self, sys: &System, travel_m: f64) -> f64 {
+        let p = &sys.particles;
+        let pos: Vec<[f64; 2]> = self.particles().iter().map(|&i| [p.x[i], p.y[i]]).collect();
+        self.displacement(&pos, travel_m)
+    }
 }
 
-/// Runs a displacement-controlled loading to failure.
-pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn Probe) -> Result<LoadingRun, SolverError> {
-    let t0 = std::time::Instant::now();
-    let start = solver.wall_positions()[lp.driven_wall];
-    let speed = (lp.velocity[0].powi(2) + lp.velocity[1].powi(2)).sqrt();
-    // linear ramp: v(t) = v t / T, travel during the ramp = v T / 2 = ramp_travel
-    let t_start = solver.system_time();
-    let ramp_time = if speed > 0.0 { 2.0 * lp.ramp_travel_m / speed } else { 0.0 };
-    let ramp = |t: f64| -> f64 {
-        if ramp_time > 0.0 {
-            ((t - t_start) / ramp_time).clamp(0.0, 1.0)
+/// What the loading loop needs of a running specimen between two advances: a whole [`Solver`]
+/// ([`SolverRig`]) or one member of a GPU ensemble ([`MemberRig`]), which the caller advances.
+pub trait Rig {
+    fn wall_forces(&mut self) -> Vec<[f64; 2]>;
+    fn wall_positions(&mut self) -> Vec<[f64; 2]>;
+    fn set_wall_velocity(&mut self, wall: usize, v: [f64; 2]);
+    fn take_break_events(&mut self) -> Vec<BreakEvent>;
+    fn system(&mut self) -> Result<&System, SolverError>;
+    fn watch(&mut self, particles: &[usize]);
+    fn positions_of(&mut self, particles: &[usize]) -> Result<Vec<[f64; 2]>, SolverError>;
+    fn steps(&self) -> u64;
+    fn system_time(&self) -> f64;
+}
+
+/// A [`Solver`] as a [`Rig`].
+pub struct SolverRig<'a>(pub &'a mut dyn Solver);
+
+impl Rig for SolverRig<'_> {
+    fn wall_forces(&mut self) -> Vec<[f64; 2]> {
+        self.0.wall_forces()
+    }
+    fn wall_positions(&mut self) -> Vec<[f64; 2]> {
+        self.0.wall_positions()
+    }
+    fn set_wall_velocity(&mut self, wall: usize, v: [f64; 2]) {
+        self.0.set_wall_velocity(wall, v)
+    }
+    fn take_break_events(&mut self) -> Vec<BreakEvent> {
+        self.0.take_break_events()
+    }
+    fn system(&mut self) -> Result<&System, SolverError> {
+        Ok(self.0.system())
+    }
+    fn watch(&mut self, particles: &[usize]) {
+        self.0.watch(particles)
+    }
+    fn positions_of(&mut self, particles: &[usize]) -> Result<Vec<[f64; 2]>, SolverError> {
+        Ok(self.0.positions_of(particles))
+    }
+    fn steps(&self) -> u64 {
+        self.0.steps()
+    }
+    fn system_time(&self) -> f64 {
+        self.0.system_time()
+    }
+}
+
+/// Member `m` of a [`GpuEnsemble`] as a [`Rig`] (its state downloads once per sample for all
+/// members).
+pub struct MemberRig<'a> {
+    pub ensemble: &'a mut GpuEnsemble,
+    pub m: usize,
+}
+
+impl Rig for MemberRig<'_> {
+    fn wall_forces(&mut self) -> Vec<[f64; 2]> {
+        self.ensemble.wall_forces(self.m)
+    }
+    fn wall_positions(&mut self) -> Vec<[f64; 2]> {
+        self.ensemble.wall_positions(self.m)
+    }
+    fn set_wall_velocity(&mut self, wall: usize, v: [f64; 2]) {
+        self.ensemble.set_wall_velocity(self.m, wall, v)
+    }
+    fn take_break_events(&mut self) -> Vec<BreakEvent> {
+        self.ensemble.take_break_events(self.m)
+    }
+    fn system(&mut self) -> Result<&System, SolverError> {
+        self.ensemble.system(self.m)
+    }
+    fn watch(&mut self, particles: &[usize]) {
+        self.ensemble.watch(self.m, particles)
+    }
+    fn positions_of(&mut self, particles: &[usize]) -> Result<Vec<[f64; 2]>, SolverError> {
+        self.ensemble.positions_of(self.m, particles)
+    }
+    fn steps(&self) -> u64 {
+        self.ensemble.engine.members[self.m].sys.step
+    }
+    fn system_time(&self) -> f64 {
+        self.ensemble.engine.members[self.m].sys.time_s
+    }
+}
+
+/// The loading loop of one specimen as a state machine: [`Loading::begin`], then after each
+/// advance of `sample_every` steps [`Loading::sample`] until it returns a stop, then
+/// [`Loading::finish`]. [`run_loading`] drives one solver with it, [`run_loading_ensemble`] many
+/// ensemble members in the same dispatches.
+pub struct Loading {
+    lp: LoadingParams,
+    probe: Box<dyn Probe>,
+    watched: Vec<usize>,
+    t0: std::time::Instant,
+    start: [f64; 2],
+    speed: f64,
+    t_start: f64,
+    ramp_time: f64,
+    dt_guess: f64,
+    last_fr: f64,
+    curve: Vec<Sample>,
+    events: Vec<BreakEvent>,
+    peak_index: usize,
+    peak_system: System,
+    min_events: usize,
+    initial_bounds: [f64; 4],
+    last_snapshot: usize,
+    pending_snapshot: bool,
+    step0: u64,
+    bar: indicatif::ProgressBar,
+    stop: Option<StopReason>,
+}
+
+impl Loading {
+    fn ramp(&self, t: f64) -> f64 {
+        // linear ramp: v(t) = v t / T, travel during the ramp = v T / 2 = ramp_travel
+        if self.ramp_time > 0.0 {
+            ((t - self.t_start) / self.ramp_time).clamp(0.0, 1.0)
         } else {
             1.0
         }
-    };
-    let dt_guess = solver.system().settings.dt_s;
-    let mut last_fr = ramp(t_start + 0.5 * dt_guess * lp.sample_every as f64);
-    solver.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * last_fr, lp.velocity[1] * last_fr]);
-    let mut curve = vec![Sample {
-        step: solver.steps(),
-        time_s: 0.0,
-        travel_m: 0.0,
-        displacement_m: 0.0,
-        force_n: 0.0,
-        broken: 0,
-    }];
-    let mut events: Vec<BreakEvent> = Vec::new();
-    let mut peak_index = 0usize;
-    let mut peak_system = solver.system().clone();
-    let min_events = lp.min_broken.max((lp.min_broken_fraction * peak_system.bonds.len() as f64).ceil() as usize);
-    let initial_bounds = crate::render::scene_bounds(&peak_system);
-    let mut last_snapshot = 0usize;
-    let mut pending_snapshot = false;
-    let step0 = solver.steps();
-    let bar = if lp.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let b = indicatif::ProgressBar::new(1000);
-        b.set_style(indicatif::ProgressStyle::with_template("{spinner} {prefix} [{elapsed_precise}] {bar:30} {msg}").unwrap());
-        b.set_prefix(lp.label.clone());
-        b
-    };
-    let stop;
-    loop {
-        solver.advance(lp.sample_every)?;
-        events.extend(solver.take_break_events());
-        let pos = solver.wall_positions()[lp.driven_wall];
-        let travel = ((pos[0] - start[0]).powi(2) + (pos[1] - start[1]).powi(2)).sqrt();
-        let f = probe.force(solver.wall_forces()[lp.driven_wall]);
-        let disp = probe.displacement(solver, travel);
-        let steps = solver.steps() - step0;
-        let sys_time = solver.system_time();
-        let fr = ramp(sys_time + 0.5 * dt_guess * lp.sample_every as f64);
-        if fr != last_fr {
-            solver.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * fr, lp.velocity[1] * fr]);
-            last_fr = fr;
+    }
+
+    /// Starts the driven wall (at the first point of its speed ramp) and records sample 0.
+    pub fn begin(rig: &mut dyn Rig, lp: LoadingParams, probe: Box<dyn Probe>) -> Result<Loading, SolverError> {
+        let t0 = std::time::Instant::now();
+        let start = rig.wall_positions()[lp.driven_wall];
+        let speed = (lp.velocity[0].powi(2) + lp.velocity[1].powi(2)).sqrt();
+        let t_start = rig.system_time();
+        let ramp_time = if speed > 0.0 { 2.0 * lp.ramp_travel_m / speed } else { 0.0 };
+        let peak_system = rig.system()?.clone();
+        let dt_guess = peak_system.settings.dt_s;
+        let min_events = lp.min_broken.max((lp.min_broken_fraction * peak_system.bonds.len() as f64).ceil() as usize);
+        let initial_bounds = crate::render::scene_bounds(&peak_system);
+        let watched = probe.particles();
+        rig.watch(&watched);
+        let bar = if lp.quiet {
+            indicatif::ProgressBar::hidden()
+        } else {
+            let b = indicatif::ProgressBar::new(1000);
+            b.set_style(indicatif::ProgressStyle::with_template("{spinner} {prefix} [{elapsed_precise}] {bar:30} {msg}").unwrap());
+            b.set_prefix(lp.label.clone());
+            b
+        };
+        let mut l = Loading {
+            t0,
+            start,
+            speed,
+            t_start,
+            ramp_time,
+            dt_guess,
+            last_fr: 0.0,
+            curve: vec![Sample {
+                step: rig.steps(),
+                time_s: 0.0,
+                travel_m: 0.0,
+                displacement_m: 0.0,
+                force_n: 0.0,
+                broken: 0,
+            }],
+            events: Vec::new(),
+            peak_index: 0,
+            peak_system,
+            min_events,
+            initial_bounds,
+            last_snapshot: 0,
+            pending_snapshot: false,
+            step0: rig.steps(),
+            bar,
+            stop: None,
+            probe,
+            watched,
+            lp,
+        };
+        l.last_fr = l.ramp(t_start + 0.5 * dt_guess * l.lp.sample_every as f64);
+        rig.set_wall_velocity(l.lp.driven_wall, [l.lp.velocity[0] * l.last_fr, l.lp.velocity[1] * l.last_fr]);
+        Ok(l)
+    }
+
+    /// Steps between samples.
+    pub fn sample_every(&self) -> u64 {
+        self.lp.sample_every
+    }
+
+    /// The stop, once reached.
+    pub fn stopped(&self) -> Option<StopReason> {
+        self.stop
+    }
+
+    /// Reads one sample after an advance; returns the stop once the run is over (force drop after
+    /// the peak, or the displacement cap), and errors on a blow-up.
+    pub fn sample(&mut self, rig: &mut dyn Rig) -> Result<Option<StopReason>, SolverError> {
+        let lp = &self.lp;
+        self.events.extend(rig.take_break_events());
+        let pos = rig.wall_positions()[lp.driven_wall];
+        let travel = ((pos[0] - self.start[0]).powi(2) + (pos[1] - self.start[1]).powi(2)).sqrt();
+        let f = self.probe.force(rig.wall_forces()[lp.driven_wall]);
+        let disp = self.probe.displacement(&rig.positions_of(&self.watched)?, travel);
+        let steps = rig.steps() - self.step0;
+        let sys_time = rig.system_time();
+        let fr = self.ramp(sys_time + 0.5 * self.dt_guess * lp.sample_every as f64);
+        if fr != self.last_fr {
+            rig.set_wall_velocity(lp.driven_wall, [lp.velocity[0] * fr, lp.velocity[1] * fr]);
+            self.last_fr = fr;
         }
-        curve.push(Sample {
-            step: solver.steps(),
+        self.curve.push(Sample {
+            step: rig.steps(),
             time_s: sys_time,
             travel_m: travel,
             displacement_m: disp,
             force_n: f,
-            broken: events.len(),
+            broken: self.events.len(),
         });
-        let k = curve.len() - 1;
+        let k = self.curve.len() - 1;
         if !f.is_finite() {
             return Err(SolverError::BlowUp {
-                step: solver.steps(),
+                step: rig.steps(),
                 what: "the wall force is not finite".into(),
                 cause: crate::solver::BLOW_UP_CAUSE.into(),
             });
         }
-        if f > curve[peak_index].force_n {
-            peak_index = k;
-            pending_snapshot = true;
+        if f > self.curve[self.peak_index].force_n {
+            self.peak_index = k;
+            self.pending_snapshot = true;
         }
         // snapshot at the peak, at most every 10 samples while the force rises
-        if pending_snapshot && (k - last_snapshot >= 10 || f < curve[peak_index].force_n) {
-            peak_system = solver.system().clone();
-            last_snapshot = k;
-            pending_snapshot = false;
+        if self.pending_snapshot && (k - self.last_snapshot >= 10 || f < self.curve[self.peak_index].force_n) {
+            self.peak_system = rig.system()?.clone();
+            self.last_snapshot = k;
+            self.pending_snapshot = false;
         }
-        if k % 200 == 0 {
-            let sys = solver.system();
+        if k.is_multiple_of(200) {
+            let sys = rig.system()?;
             let p = &sys.particles;
             let vmax = (0..p.len()).map(|i| p.vx[i].hypot(p.vy[i])).fold(0.0, f64::max);
             if vmax > lp.max_particle_speed_m_s {
@@ -210,33 +370,120 @@ pub fn run_loading(solver: &mut dyn Solver, lp: &LoadingParams, probe: &mut dyn 
                 });
             }
         }
-        let peak = curve[peak_index].force_n;
-        bar.set_position(((travel / lp.max_travel_m) * 1000.0) as u64);
-        bar.set_message(format!("F {:.3e} N  peak {:.3e} N  broken {}  steps {}", f, peak, events.len(), steps));
-        if peak > 0.0 && k > peak_index && f < lp.stop_force_fraction * peak && events.len() >= min_events {
-            stop = StopReason::ForceDrop;
-            break;
+        let peak = self.curve[self.peak_index].force_n;
+        self.bar.set_position(((travel / lp.max_travel_m) * 1000.0) as u64);
+        self.bar
+            .set_message(format!("F {:.3e} N  peak {:.3e} N  broken {}  steps {}", f, peak, self.events.len(), steps));
+        if peak > 0.0 && k > self.peak_index && f < lp.stop_force_fraction * peak && self.events.len() >= self.min_events {
+            self.stop = Some(StopReason::ForceDrop);
+        } else if travel >= lp.max_travel_m || self.speed == 0.0 {
+            self.stop = Some(StopReason::DisplacementCap);
         }
-        if travel >= lp.max_travel_m || speed == 0.0 {
-            stop = StopReason::DisplacementCap;
+        Ok(self.stop)
+    }
+
+    /// Stops the driven wall and returns the run (call after [`Loading::sample`] returned a stop).
+    pub fn finish(mut self, rig: &mut dyn Rig) -> Result<LoadingRun, SolverError> {
+        self.bar.finish_and_clear();
+        rig.set_wall_velocity(self.lp.driven_wall, [0.0, 0.0]);
+        let end_system = rig.system()?.clone();
+        if self.peak_system.step < self.curve[self.peak_index].step && self.pending_snapshot {
+            self.peak_system = end_system.clone();
+        }
+        Ok(LoadingRun {
+            curve: self.curve,
+            events: self.events,
+            peak_index: self.peak_index,
+            peak_system: self.peak_system,
+            end_system,
+            stop: self.stop.unwrap_or(StopReason::DisplacementCap),
+            initial_bounds: self.initial_bounds,
+            steps: rig.steps() - self.step0,
+            wall_seconds: self.t0.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// Runs a displacement-controlled loading to failure.
+pub fn run_loading(solver: &mut dyn Solver, lp: LoadingParams, probe: Box<dyn Probe>) -> Result<LoadingRun, SolverError> {
+    let mut l = Loading::begin(&mut SolverRig(solver), lp, probe)?;
+    loop {
+        solver.advance(l.sample_every())?;
+        if l.sample(&mut SolverRig(solver))?.is_some() {
             break;
         }
     }
-    bar.finish_and_clear();
-    solver.set_wall_velocity(lp.driven_wall, [0.0, 0.0]);
-    let end_system = solver.system().clone();
-    if peak_system.step < curve[peak_index].step && pending_snapshot {
-        peak_system = end_system.clone();
+    l.finish(&mut SolverRig(solver))
+}
+
+/// Runs the loadings of all members of an ensemble together: every member advances in the same
+/// dispatches, each with its own loop state, walls and stop. A member that has stopped rests (its
+/// driven wall halted) while the others go on. All loadings must sample at the same interval.
+/// Returns one result per member; a blow-up of one member's loop is that member's error, while an
+/// error of the ensemble's advance (a blow-up the device detects, which it does not attribute to
+/// a member) ends all members still running with it. `wall_seconds` of each run is the whole
+/// ensemble's wall time.
+pub fn run_loading_ensemble(ensemble: &mut GpuEnsemble, loadings: Vec<(LoadingParams, Box<dyn Probe>)>) -> Vec<Result<LoadingRun, SolverError>> {
+    assert_eq!(loadings.len(), ensemble.len(), "one loading per ensemble member");
+    let Some(every) = loadings.first().map(|l| l.0.sample_every) else {
+        return Vec::new();
+    };
+    assert!(loadings.iter().all(|l| l.0.sample_every == every), "ensemble loadings must share sample_every");
+    let t0 = std::time::Instant::now();
+    let mut states: Vec<Option<Result<Loading, SolverError>>> = Vec::new();
+    for (m, (lp, probe)) in loadings.into_iter().enumerate() {
+        states.push(Some(Loading::begin(&mut MemberRig { ensemble: &mut *ensemble, m }, lp, probe)));
     }
-    Ok(LoadingRun {
-        curve,
-        events,
-        peak_index,
-        peak_system,
-        end_system,
-        stop,
-        initial_bounds,
-        steps: solver.steps() - step0,
-        wall_seconds: t0.elapsed().as_secs_f64(),
-    })
+    let mut done: Vec<Option<Result<LoadingRun, SolverError>>> = (0..states.len()).map(|_| None).collect();
+    // a member whose begin failed ends at once
+    for (m, st) in states.iter_mut().enumerate() {
+        if matches!(st, Some(Err(_))) {
+            if let Some(Err(e)) = st.take() {
+                done[m] = Some(Err(e));
+            }
+        }
+    }
+    while states.iter().any(|s| s.is_some()) {
+        if let Err(e) = ensemble.advance(every) {
+            let text = e.to_string();
+            for (m, st) in states.iter_mut().enumerate() {
+                if st.take().is_some() {
+                    done[m] = Some(Err(match &e {
+                        SolverError::BlowUp { step, what, cause } => SolverError::BlowUp {
+                            step: *step,
+                            what: format!("in an ensemble of {} members: {what}", done.len()),
+                            cause: cause.clone(),
+                        },
+                        _ => SolverError::Gpu(text.clone()),
+                    }));
+                }
+            }
+            break;
+        }
+        for m in 0..states.len() {
+            let Some(Ok(l)) = states[m].as_mut() else { continue };
+            let wall = l.lp.driven_wall;
+            match l.sample(&mut MemberRig { ensemble: &mut *ensemble, m }) {
+                Ok(None) => {}
+                Ok(Some(_)) => {
+                    let Some(Ok(l)) = states[m].take() else { unreachable!() };
+                    done[m] = Some(l.finish(&mut MemberRig { ensemble: &mut *ensemble, m }));
+                }
+                Err(e) => {
+                    states[m] = None;
+                    ensemble.set_wall_velocity(m, wall, [0.0, 0.0]);
+                    done[m] = Some(Err(e));
+                }
+            }
+        }
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    done.into_iter()
+        .map(|d| {
+            d.expect("every member ends").map(|mut r| {
+                r.wall_seconds = wall;
+                r
+            })
+        })
+        .collect()
 }

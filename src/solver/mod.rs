@@ -33,6 +33,16 @@ pub trait Solver {
     fn take_break_events(&mut self) -> Vec<BreakEvent>;
     /// The full state (downloaded from the device where needed).
     fn system(&mut self) -> &System;
+    /// Asks for the positions of `particles` after every advance (a lab probe's particles): the
+    /// GPU path then gathers and reads back only those with the walls. Call it while the state
+    /// is current (before the first advance, or right after [`Solver::system`]).
+    fn watch(&mut self, _particles: &[usize]) {}
+    /// Positions of `particles`, m: read back with the walls when they are the watched ones,
+    /// otherwise from the full state.
+    fn positions_of(&mut self, particles: &[usize]) -> Vec<[f64; 2]> {
+        let p = &self.system().particles;
+        particles.iter().map(|&i| [p.x[i], p.y[i]]).collect()
+    }
     /// Steps taken so far.
     fn steps(&self) -> u64;
     /// Simulated time so far, s.

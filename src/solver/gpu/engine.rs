@@ -8,7 +8,7 @@
 
 use super::layout::*;
 use super::scan::ScanPass;
-use super::{bonds, contacts, decide, grid, groups, integrate, scan, walls, GpuContext, Kernel};
+use super::{bonds, contacts, decide, grid, groups, integrate, scan, walls, watch, GpuContext, Kernel};
 use crate::material::PAIR_NAMES;
 use crate::physics::BreakMode;
 use crate::solver::grid::CellGrid;
@@ -67,6 +67,11 @@ pub struct MemberHost {
     pub wall_pos: Vec<[f64; 2]>,
     pub events: Vec<BreakEvent>,
     pub fresh: bool,
+    /// Watched particles (member-local indices): their positions are gathered on the device
+    /// and read back with the walls after every advance (`watch.wgsl`).
+    pub watch: Vec<usize>,
+    /// Positions of the watched particles after the last advance, m (world frame).
+    pub watch_pos: Vec<[f64; 2]>,
 }
 
 fn split(v: f64) -> (f32, f32) {
@@ -98,6 +103,10 @@ pub struct Engine {
     k_bonds: Kernel,
     k_integrate: Kernel,
     k_walls: Kernel,
+    k_watch: Kernel,
+    /// Gather list (global indices), output rows and bind group of the watched particles.
+    watch: Option<(wgpu::Buffer, wgpu::Buffer, wgpu::BindGroup, usize)>,
+    watch_dirty: bool,
     scan: ScanPass,
     bg_decide: wgpu::BindGroup,
     bg_grid: wgpu::BindGroup,
@@ -387,6 +396,8 @@ impl Engine {
                 wall_pos: sys.walls.iter().map(|w| w.position()).collect(),
                 events: Vec::new(),
                 fresh: true,
+                watch: Vec::new(),
+                watch_pos: Vec::new(),
                 sys,
             });
             p0 += n;
@@ -446,6 +457,7 @@ impl Engine {
         let k_bonds = bonds::kernel(&ctx)?;
         let k_integrate = integrate::kernel(&ctx)?;
         let k_walls = walls::kernel(&ctx)?;
+        let k_watch = watch::kernel(&ctx)?;
         // buffers
         let (bond_off, bond_ent, bond_partner) = bond_csr(n, &pairs);
         let scan_dispatches = {
@@ -562,6 +574,9 @@ impl Engine {
             k_bonds,
             k_integrate,
             k_walls,
+            k_watch,
+            watch: None,
+            watch_dirty: false,
             scan,
             bg_decide,
             bg_grid,
@@ -651,8 +666,22 @@ impl Engine {
                     self.encode_step(&mut pass);
                 }
             }
-            self.ctx.queue.submit([enc.finish()]);
             left -= c;
+            if left == 0 {
+                if self.watch_dirty {
+                    self.rebuild_watch();
+                }
+                if let Some((_, _, bg, nwatch)) = &self.watch {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("watch"),
+                        timestamp_writes: None,
+                    });
+                    pass.set_pipeline(self.k_watch.pipeline("gather_watch"));
+                    pass.set_bind_group(0, bg, &[]);
+                    pass.dispatch_workgroups(groups(*nwatch, 64), 1, 1);
+                }
+            }
+            self.ctx.queue.submit([enc.finish()]);
         }
         let start = self.steps;
         self.steps += n;
@@ -662,11 +691,52 @@ impl Engine {
         self.read_back(start)
     }
 
+    /// Watches particles `idx` (local indices) of member `m`: after every advance their
+    /// positions are in `members[m].watch_pos`. Set while the host copy is current (before the
+    /// first advance or after a download): the positions start from it.
+    pub fn set_watch(&mut self, m: usize, idx: &[usize]) {
+        let mh = &mut self.members[m];
+        mh.watch = idx.to_vec();
+        mh.watch_pos = idx.iter().map(|&i| [mh.sys.particles.x[i], mh.sys.particles.y[i]]).collect();
+        self.watch_dirty = true;
+    }
+
+    fn rebuild_watch(&mut self) {
+        self.watch_dirty = false;
+        let idx: Vec<u32> = self.members.iter().flat_map(|m| m.watch.iter().map(move |&i| (m.p0 + i) as u32)).collect();
+        self.watch = if idx.is_empty() {
+            None
+        } else {
+            // the index buffer is padded to at least 4 entries (index 0), the output has as many rows
+            let b_idx = self.ctx.storage("watch_idx", &idx);
+            let rows = (b_idx.size() / 4) as usize;
+            let b_out = self.ctx.storage_zeroed("watch_out", rows as u64 * 64);
+            let bg = self.k_watch.bind(&self.ctx, &[&self.b_ps, &b_idx, &b_out]);
+            Some((b_idx, b_out, bg, rows))
+        };
+    }
+
     fn read_back(&mut self, start: u64) -> Result<(), SolverError> {
         let nctl = (CTL_MAXD + self.members.len()) as u64 * 4;
-        let r = self.ctx.read_many(&[(&self.b_ctl, 0, nctl), (&self.b_walls, 0, self.nw as u64 * 80)])?;
+        let nwatch: usize = self.members.iter().map(|m| m.watch.len()).sum();
+        let mut ranges = vec![(&self.b_ctl, 0, nctl), (&self.b_walls, 0, self.nw as u64 * 80)];
+        if let Some((_, b_out, _, _)) = &self.watch {
+            ranges.push((b_out, 0, nwatch as u64 * 64));
+        }
+        let r = self.ctx.read_many(&ranges)?;
         let ctl: Vec<u32> = bytemuck::pod_collect_to_vec(&r[0]);
         let gw: Vec<Wall> = bytemuck::pod_collect_to_vec(&r[1]);
+        if r.len() > 2 {
+            let rows: Vec<PState> = bytemuck::pod_collect_to_vec(&r[2]);
+            let mut k = 0;
+            for m in &mut self.members {
+                for (q, _) in m.watch.iter().enumerate() {
+                    let s = &rows[k + q];
+                    m.watch_pos[q] = [s.hx as f64 + s.lx as f64 + m.off[0], s.hy as f64 + s.ly as f64 + m.off[1]];
+                }
+                k += m.watch.len();
+            }
+        }
         for m in &mut self.members {
             for k in 0..m.nw {
                 let w = &gw[m.w0 + k];

@@ -14,6 +14,7 @@ pub mod laws;
 pub mod layout;
 pub mod scan;
 pub mod walls;
+pub mod watch;
 
 mod solver;
 pub use solver::{GpuEnsemble, GpuOptions, GpuSolver};
@@ -41,6 +42,7 @@ pub fn all_kernels() -> Vec<(&'static str, &'static str, &'static [&'static str]
         ("bonds", bonds::SOURCE, bonds::ENTRIES, bonds::BINDINGS),
         ("integrate", integrate::SOURCE, integrate::ENTRIES, integrate::BINDINGS),
         ("walls", walls::SOURCE, walls::ENTRIES, walls::BINDINGS),
+        ("watch", watch::SOURCE, watch::ENTRIES, watch::BINDINGS),
         ("laws", laws::SOURCE, laws::ENTRIES, laws::BINDINGS),
     ]
 }

@@ -56,6 +56,16 @@ impl Solver for GpuSolver {
         }
         &self.engine.members[0].sys
     }
+    fn watch(&mut self, particles: &[usize]) {
+        self.engine.set_watch(0, particles);
+    }
+    fn positions_of(&mut self, particles: &[usize]) -> Vec<[f64; 2]> {
+        if self.engine.members[0].watch == particles {
+            return self.engine.members[0].watch_pos.clone();
+        }
+        let p = &self.system().particles;
+        particles.iter().map(|&i| [p.x[i], p.y[i]]).collect()
+    }
     fn steps(&self) -> u64 {
         self.engine.members[0].sys.step
     }
@@ -109,6 +119,19 @@ impl GpuEnsemble {
     /// Break events of member `m` since the last call (bond and particle indices are the member's own).
     pub fn take_break_events(&mut self, m: usize) -> Vec<BreakEvent> {
         std::mem::take(&mut self.engine.members[m].events)
+    }
+    /// Watches particles of member `m` (see [`Solver::watch`]).
+    pub fn watch(&mut self, m: usize, particles: &[usize]) {
+        self.engine.set_watch(m, particles);
+    }
+    /// Positions of particles of member `m`: read back with the walls when they are its watched
+    /// ones, otherwise from a download.
+    pub fn positions_of(&mut self, m: usize, particles: &[usize]) -> Result<Vec<[f64; 2]>, SolverError> {
+        if self.engine.members[m].watch == particles {
+            return Ok(self.engine.members[m].watch_pos.clone());
+        }
+        let p = &self.system(m)?.particles;
+        Ok(particles.iter().map(|&i| [p.x[i], p.y[i]]).collect())
     }
     /// Member `m`'s state, downloaded.
     pub fn system(&mut self, m: usize) -> Result<&System, SolverError> {
