@@ -6,7 +6,8 @@
 //! 3. one GPU ensemble: all M specimens advance in the same dispatches (`run_prepared_ensemble`).
 //!
 //! Prints wall seconds, the ratios, and the ensemble's useful share of member-steps (members that
-//! stopped rest until the last one stops). Specimens are built before the timing. On a machine
+//! stopped rest until the last one stops). Specimens are built before the timing; the jobs keep no
+//! peak and end snapshots, as the calibration's. On a machine
 //! without a GPU the adapter is lavapipe (Vulkan on the CPU): figures there are correctness
 //! figures, not GPU performance.
 //!
@@ -43,7 +44,10 @@ fn main() {
         .collect();
     let prepared = |k: usize| -> PreparedJob {
         let sp = &specimens[k];
-        job::prepare(&ls, test, sp.system.clone(), sp.stats.clone(), true, 0.0).expect("prepare")
+        let mut j = job::prepare(&ls, test, sp.system.clone(), sp.stats.clone(), true, 0.0).expect("prepare");
+        // as the calibration's jobs: the values come from the curve, no peak and end snapshots
+        j.loading.snapshots = false;
+        j
     };
     let particles: usize = specimens.iter().map(|s| s.system.particles.len()).sum();
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);

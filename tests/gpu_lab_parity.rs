@@ -164,6 +164,32 @@ fn ensemble_lab_members_equal_solo_gpu_runs() {
         steps[0], steps[1],
         "the members should stop at different steps for this test to exercise resting"
     );
+    // without snapshots (the calibration's jobs): the same curves, and the ensemble downloads the
+    // state only for the particle-speed check (every 200 samples), not for peaks and ends
+    let mut systems = Vec::new();
+    let mut loadings = Vec::new();
+    for &seed in &seeds {
+        let job::PreparedJob {
+            system, mut loading, probe, ..
+        } = prepared(seed);
+        loading.snapshots = false;
+        systems.push(system);
+        loadings.push((loading, probe));
+    }
+    let mut plain = gpu_dem::solver::gpu::GpuEnsemble::with_context(ctx.clone(), systems, GpuOptions::default()).unwrap();
+    let runs = gpu_dem::lab::run_loading_ensemble(&mut plain, loadings);
+    let mut samples = 0;
+    for (k, (r, s)) in runs.iter().zip(&solo).enumerate() {
+        let r = r.as_ref().unwrap();
+        assert!(r.curve == s.run.curve, "member {k} without snapshots: load curve differs from its solo run");
+        samples = samples.max(r.curve.len() - 1);
+    }
+    eprintln!("without snapshots: {} downloads in {samples} samples", plain.engine.downloads);
+    assert!(
+        plain.engine.downloads <= samples / 200,
+        "{} downloads in {samples} samples",
+        plain.engine.downloads
+    );
     // the evaluator on GPU ensembles
     let ev = Evaluator::new(
         ls.clone(),

@@ -364,7 +364,11 @@ impl Evaluator {
         let sp = self.specimen(ls, test, seed)?;
         let mut sys = sp.system.clone();
         apply_materials(&mut sys, ls);
-        job::prepare(ls, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))
+        let mut j =
+            job::prepare(ls, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))?;
+        // the values come from the curve alone
+        j.loading.snapshots = false;
+        Ok(j)
     }
 
     fn values_of(ls: &LoadedScene, test: Test, seed: u64, out: Result<job::JobOutput, job::JobError>) -> Result<JobValues, String> {

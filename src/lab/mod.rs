@@ -46,6 +46,8 @@ pub struct LoadingRun {
     pub curve: Vec<Sample>,
     pub events: Vec<BreakEvent>,
     pub peak_index: usize,
+    /// The state at the peak and at the end (the state before loading when
+    /// [`LoadingParams::snapshots`] is off).
     pub peak_system: System,
     pub end_system: System,
     pub stop: StopReason,
@@ -74,6 +76,11 @@ pub struct LoadingParams {
     pub min_broken_fraction: f64,
     /// Speeds above this (m/s) mean particles are flying off.
     pub max_particle_speed_m_s: f64,
+    /// Keep the state at the peak and at the end (for crack images and VTK). Off, the run's
+    /// `peak_system` and `end_system` are the state before loading and no sample downloads the
+    /// state for them: the calibration's jobs need only the curve, and a GPU ensemble then
+    /// downloads the state only for the particle-speed check.
+    pub snapshots: bool,
     pub quiet: bool,
     pub label: String,
 }
@@ -102,6 +109,7 @@ impl LoadingParams {
             min_broken: 10,
             min_broken_fraction: 0.05,
             max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
+            snapshots: true,
             quiet,
             label: label.into(),
         }
@@ -350,7 +358,7 @@ impl Loading {
             self.pending_snapshot = true;
         }
         // snapshot at the peak, at most every 10 samples while the force rises
-        if self.pending_snapshot && (k - self.last_snapshot >= 10 || f < self.curve[self.peak_index].force_n) {
+        if lp.snapshots && self.pending_snapshot && (k - self.last_snapshot >= 10 || f < self.curve[self.peak_index].force_n) {
             self.peak_system = rig.system()?.clone();
             self.last_snapshot = k;
             self.pending_snapshot = false;
@@ -386,8 +394,8 @@ impl Loading {
     pub fn finish(mut self, rig: &mut dyn Rig) -> Result<LoadingRun, SolverError> {
         self.bar.finish_and_clear();
         rig.set_wall_velocity(self.lp.driven_wall, [0.0, 0.0]);
-        let end_system = rig.system()?.clone();
-        if self.peak_system.step < self.curve[self.peak_index].step && self.pending_snapshot {
+        let end_system = if self.lp.snapshots { rig.system()?.clone() } else { self.peak_system.clone() };
+        if self.lp.snapshots && self.peak_system.step < self.curve[self.peak_index].step && self.pending_snapshot {
             self.peak_system = end_system.clone();
         }
         Ok(LoadingRun {

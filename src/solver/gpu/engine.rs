@@ -131,6 +131,8 @@ pub struct Engine {
     pub b_slot_out: wgpu::Buffer,
     pub b_wstate: wgpu::Buffer,
     wall_vel: Vec<[f32; 2]>,
+    /// Full-state downloads so far ([`Engine::download`]).
+    pub downloads: usize,
     _keep: Vec<wgpu::Buffer>,
 }
 
@@ -601,6 +603,7 @@ impl Engine {
             b_slot_out,
             b_wstate,
             wall_vel,
+            downloads: 0,
             _keep: vec![b_params, b_members, b_pp, b_args_full, b_fill, b_bond_off, b_bond_ent, b_bond_partner, b_bp],
         })
     }
@@ -819,6 +822,7 @@ impl Engine {
 
     /// Downloads particles, bonds and walls into each member's host System.
     pub fn download(&mut self) -> Result<(), SolverError> {
+        self.downloads += 1;
         let r = self
             .ctx
             .read_many(&[(&self.b_ps, 0, self.n as u64 * 64), (&self.b_bs, 0, self.nb as u64 * 32)])?;
