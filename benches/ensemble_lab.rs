@@ -17,7 +17,7 @@
 use gpu_dem::lab::job::{self, PreparedJob, Test};
 use gpu_dem::scene::{load_scene, LoadedScene, Resolution};
 use gpu_dem::solver::cpu::CpuSolver;
-use gpu_dem::solver::gpu::{open_device, GpuOptions, GpuSolver};
+use gpu_dem::solver::gpu::open_device;
 use gpu_dem::specimen::{self, SpecimenShape};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -77,11 +77,8 @@ fn main() {
     };
     println!("adapter: {}", ctx.describe());
     let t = Instant::now();
-    let c = ctx.clone();
-    let gpu = move |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-        Ok(Box::new(GpuSolver::with_context(c.clone(), sys, GpuOptions::default())?))
-    };
-    let solo: Vec<job::JobOutput> = (0..m).map(|k| prepared(k).run(&gpu).expect("gpu run")).collect();
+    let gpu = job::gpu_factory(ctx.clone());
+    let solo: Vec<job::JobOutput> = (0..m).map(|k| prepared(k).run(gpu.as_ref()).expect("gpu run")).collect();
     let t_solo = t.elapsed().as_secs_f64();
     println!("gpu, one specimen at a time: {t_solo:.1} s");
 

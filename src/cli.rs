@@ -151,30 +151,33 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
     Ok(())
 }
 
-/// Chooses the solver factory for `--backend`; returns it with a line saying what was chosen.
-/// `auto` takes a hardware GPU when one is present and the CPU path otherwise; `gpu` takes any
-/// wgpu adapter, software ones (lavapipe) included.
-pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>, String)> {
+/// The GPU device `--backend` asks for: `gpu` any wgpu adapter, software ones (lavapipe)
+/// included; `auto` a hardware GPU when one is present; `None` for the CPU path.
+pub fn gpu_device(choice: BackendChoice) -> Result<Option<std::sync::Arc<crate::solver::gpu::GpuContext>>> {
     use crate::solver::gpu;
-    let gpu_factory = |require_hardware: bool| -> Result<(Box<job::SolverFactory>, String)> {
-        let ctx = std::sync::Arc::new(gpu::open_device(require_hardware).map_err(|e| anyhow::anyhow!("--backend gpu: {e}"))?);
-        let name = ctx.describe();
-        let f = move |sys: crate::state::System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
-            Ok(Box::new(gpu::GpuSolver::with_context(ctx.clone(), sys, gpu::GpuOptions::default())?))
-        };
-        Ok((Box::new(f), name))
+    let open = |require_hardware: bool| -> Result<Option<std::sync::Arc<gpu::GpuContext>>> {
+        let ctx = gpu::open_device(require_hardware).map_err(|e| anyhow::anyhow!("--backend gpu: {e}"))?;
+        Ok(Some(std::sync::Arc::new(ctx)))
     };
     match choice {
-        BackendChoice::Cpu => Ok((Box::new(job::cpu_factory), "cpu (reference path)".into())),
-        BackendChoice::Gpu => gpu_factory(false),
-        BackendChoice::Auto => {
-            if gpu::hardware_gpu_available() {
-                gpu_factory(true)
-            } else {
-                Ok((Box::new(job::cpu_factory), "cpu (auto: no hardware GPU found)".into()))
-            }
-        }
+        BackendChoice::Cpu => Ok(None),
+        BackendChoice::Gpu => open(false),
+        BackendChoice::Auto if gpu::hardware_gpu_available() => open(true),
+        BackendChoice::Auto => Ok(None),
     }
+}
+
+/// Chooses the solver factory for `--backend` ([`gpu_device`]); returns it with a line saying
+/// what was chosen.
+pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>, String)> {
+    Ok(match gpu_device(choice)? {
+        Some(ctx) => {
+            let name = ctx.describe();
+            (job::gpu_factory(ctx), name)
+        }
+        None if choice == BackendChoice::Cpu => (Box::new(job::cpu_factory), "cpu (reference path)".into()),
+        None => (Box::new(job::cpu_factory), "cpu (auto: no hardware GPU found)".into()),
+    })
 }
 
 fn curve_csv(run: &crate::lab::LoadingRun) -> String {

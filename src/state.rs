@@ -39,6 +39,10 @@ impl Particles {
     pub fn is_empty(&self) -> bool {
         self.x.is_empty()
     }
+    /// Positions `[x, y]` of particles `idx`, in that order, m.
+    pub fn positions_of(&self, idx: &[usize]) -> Vec<[f64; 2]> {
+        idx.iter().map(|&i| [self.x[i], self.y[i]]).collect()
+    }
     /// Appends a particle at rest with physical mass `rho pi R^2 t` and inertia `m R^2 / 2`.
     pub fn push(&mut self, x: f64, y: f64, r: f64, kind: Kind, table: &MaterialTable) {
         let pm = &table.particle[kind as usize];

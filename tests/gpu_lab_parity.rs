@@ -9,15 +9,12 @@
 
 use gpu_dem::lab::job::{self, Test};
 use gpu_dem::scene::{load_scene, Resolution};
-use gpu_dem::solver::gpu::{open_device_for_tests, GpuOptions, GpuSolver};
+use gpu_dem::solver::gpu::{open_device_for_tests, GpuOptions};
 
 fn both(test: Test, sets: &[String], seed: u64, ctx: &std::sync::Arc<gpu_dem::solver::gpu::GpuContext>) -> (job::JobOutput, job::JobOutput) {
     let ls = load_scene("coX100", sets, None).unwrap();
-    let c = ctx.clone();
-    let gpu = move |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-        Ok(Box::new(GpuSolver::with_context(c.clone(), sys, GpuOptions::default())?))
-    };
-    let g = job::run_job(&ls, test, Resolution::Coarse, seed, &gpu, true).unwrap();
+    let gpu = job::gpu_factory(ctx.clone());
+    let g = job::run_job(&ls, test, Resolution::Coarse, seed, gpu.as_ref(), true).unwrap();
     let c = job::run_job(&ls, test, Resolution::Coarse, seed, &job::cpu_factory, true).unwrap();
     (c, g)
 }
@@ -135,12 +132,9 @@ fn ensemble_lab_members_equal_solo_gpu_runs() {
         let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, seed).unwrap();
         job::prepare(&ls, Test::Compression, sp.system, sp.stats, true, 0.0).unwrap()
     };
-    let c = ctx.clone();
-    let gpu = move |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-        Ok(Box::new(GpuSolver::with_context(c.clone(), sys, GpuOptions::default())?))
-    };
+    let gpu = job::gpu_factory(ctx.clone());
     let seeds = [1u64, 2];
-    let solo: Vec<job::JobOutput> = seeds.iter().map(|&s| prepared(s).run(&gpu).unwrap()).collect();
+    let solo: Vec<job::JobOutput> = seeds.iter().map(|&s| prepared(s).run(gpu.as_ref()).unwrap()).collect();
     let ens = job::run_prepared_ensemble(ctx.clone(), seeds.iter().map(|&s| prepared(s)).collect()).unwrap();
     for (k, (e, s)) in ens.iter().zip(&solo).enumerate() {
         let e = e.as_ref().unwrap();

@@ -8,7 +8,6 @@ use super::{report, CalibrationConfig, Optimizer, Strategy, PAPER_HOLD_OUT};
 use crate::cli::BackendChoice;
 use crate::measured::{self, Property, SimulatedRow};
 use crate::scene::{load_materials, load_scene, LoadedScene, Resolution};
-use crate::solver::gpu;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -307,14 +306,8 @@ pub(crate) fn eval_settings(a: &EvalArgs, resolution: Option<Resolution>, seeds:
     anyhow::ensure!(ensemble >= 1, "--ensemble must be at least 1");
     let mut settings = EvalSettings::new(a.resolution.or(resolution).unwrap_or(Resolution::Coarse), seeds, threads);
     settings.compression_seeds = compression_seeds;
-    let gpu = match a.backend.unwrap_or(BackendChoice::Auto) {
-        BackendChoice::Cpu => None,
-        BackendChoice::Gpu => Some(gpu::open_device(false).map_err(|e| anyhow::anyhow!("--backend gpu: {e}"))?),
-        BackendChoice::Auto if gpu::hardware_gpu_available() => Some(gpu::open_device(true).map_err(|e| anyhow::anyhow!("--backend auto: {e}"))?),
-        BackendChoice::Auto => None,
-    };
-    Ok(match gpu {
-        Some(ctx) => settings.on_gpu(std::sync::Arc::new(ctx), ensemble),
+    Ok(match crate::cli::gpu_device(a.backend.unwrap_or(BackendChoice::Auto))? {
+        Some(ctx) => settings.on_gpu(ctx, ensemble),
         None => settings,
     })
 }

@@ -446,13 +446,9 @@ impl Evaluator {
                     let (ls, t, s, cell) = &chunk[k];
                     let out = match out {
                         Err(_) if n > 1 => {
-                            let ctx = g.ctx.clone();
-                            let f = move |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
-                                Ok(Box::new(crate::solver::gpu::GpuSolver::with_context(ctx.clone(), sys, Default::default())?))
-                            };
                             self.sims.fetch_add(1, Ordering::Relaxed);
                             match self.prepared(ls, *t, *s) {
-                                Ok(j) => j.run(&f),
+                                Ok(j) => j.run(job::gpu_factory(g.ctx.clone()).as_ref()),
                                 Err(e) => {
                                     let _ = cell.set(Err(e));
                                     continue;

@@ -6,8 +6,7 @@
 //! supports, so that indentation at the rollers does not enter the modulus. Roller travel is
 //! recorded beside it in the curve.
 
-use super::{measure, run_loading, LoadingParams, LoadingRun, Probe};
-use crate::solver::{Solver, SolverError};
+use super::{measure, LoadingRun, Probe};
 use crate::state::{System, Wall, WallShape};
 use serde::Serialize;
 
@@ -161,20 +160,4 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) 
         deflection_definition: "mid-span bottom-fibre deflection relative to the bottom fibre above the supports (mean of particles within 2.5 mean radii)"
             .into(),
     }
-}
-
-/// Runs the bending test on a solver whose system already has the rollers.
-pub fn run(
-    solver: &mut dyn Solver,
-    g: &BendingGeometry,
-    speed_m_s: f64,
-    sample_every: u64,
-    stop_fraction: f64,
-    max_travel_m: f64,
-    quiet: bool,
-    label: &str,
-) -> Result<LoadingRun, SolverError> {
-    let probe = BendingProbe::new(solver.system(), g);
-    let lp = LoadingParams::downward(LOAD_ROLLER, speed_m_s, sample_every, stop_fraction, max_travel_m, quiet, label);
-    run_loading(solver, lp, Box::new(probe))
 }

@@ -4,7 +4,7 @@
 use super::{bending, compression, run_loading, run_loading_ensemble, LoadingParams, LoadingRun, Probe};
 use crate::scene::{LoadedScene, Resolution};
 use crate::solver::cpu::CpuSolver;
-use crate::solver::gpu::{GpuContext, GpuEnsemble, GpuOptions};
+use crate::solver::gpu::{GpuContext, GpuEnsemble, GpuOptions, GpuSolver};
 use crate::solver::Solver;
 use crate::specimen::{self, SpecimenShape, SpecimenStats};
 use serde::Serialize;
@@ -87,6 +87,13 @@ pub type SolverFactory = dyn Fn(crate::state::System) -> Result<Box<dyn Solver>,
 /// The CPU factory.
 pub fn cpu_factory(sys: crate::state::System) -> Result<Box<dyn Solver>, crate::solver::SolverError> {
     Ok(Box::new(CpuSolver::new(sys)))
+}
+
+/// A factory of GPU solvers on an open device.
+pub fn gpu_factory(ctx: std::sync::Arc<GpuContext>) -> Box<SolverFactory> {
+    Box::new(move |sys: crate::state::System| -> Result<Box<dyn Solver>, crate::solver::SolverError> {
+        Ok(Box::new(GpuSolver::with_context(ctx.clone(), sys, GpuOptions::default())?))
+    })
 }
 
 /// Runs one test of a scene at a resolution with a seed.

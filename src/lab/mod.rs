@@ -127,8 +127,7 @@ pub trait Probe {
     fn force(&self, wall_force: [f64; 2]) -> f64;
     /// The displacement read from a full state.
     fn displacement_in(&mut self, sys: &System, travel_m: f64) -> f64 {
-        let p = &sys.particles;
-        let pos: Vec<[f64; 2]> = self.particles().iter().map(|&i| [p.x[i], p.y[i]]).collect();
+        let pos = sys.particles.positions_of(&self.particles());
         self.displacement(&pos, travel_m)
     }
 }

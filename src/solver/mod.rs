@@ -40,8 +40,7 @@ pub trait Solver {
     /// Positions of `particles`, m: read back with the walls when they are the watched ones,
     /// otherwise from the full state.
     fn positions_of(&mut self, particles: &[usize]) -> Vec<[f64; 2]> {
-        let p = &self.system().particles;
-        particles.iter().map(|&i| [p.x[i], p.y[i]]).collect()
+        self.system().particles.positions_of(particles)
     }
     /// Steps taken so far.
     fn steps(&self) -> u64;

@@ -74,6 +74,11 @@ pub struct MemberHost {
     pub watch_pos: Vec<[f64; 2]>,
 }
 
+/// World position of a particle's double-single frame position, m.
+fn world_position(s: &PState, off: [f64; 2]) -> [f64; 2] {
+    [s.hx as f64 + s.lx as f64 + off[0], s.hy as f64 + s.ly as f64 + off[1]]
+}
+
 fn split(v: f64) -> (f32, f32) {
     let h = v as f32;
     (h, (v - h as f64) as f32)
@@ -700,7 +705,7 @@ impl Engine {
     pub fn set_watch(&mut self, m: usize, idx: &[usize]) {
         let mh = &mut self.members[m];
         mh.watch = idx.to_vec();
-        mh.watch_pos = idx.iter().map(|&i| [mh.sys.particles.x[i], mh.sys.particles.y[i]]).collect();
+        mh.watch_pos = mh.sys.particles.positions_of(idx);
         self.watch_dirty = true;
     }
 
@@ -734,8 +739,7 @@ impl Engine {
             let mut k = 0;
             for m in &mut self.members {
                 for (q, _) in m.watch.iter().enumerate() {
-                    let s = &rows[k + q];
-                    m.watch_pos[q] = [s.hx as f64 + s.lx as f64 + m.off[0], s.hy as f64 + s.ly as f64 + m.off[1]];
+                    m.watch_pos[q] = world_position(&rows[k + q], m.off);
                 }
                 k += m.watch.len();
             }
@@ -832,8 +836,7 @@ impl Engine {
             let p = &mut m.sys.particles;
             for i in 0..m.n {
                 let s = &ps[m.p0 + i];
-                p.x[i] = s.hx as f64 + s.lx as f64 + m.off[0];
-                p.y[i] = s.hy as f64 + s.ly as f64 + m.off[1];
+                [p.x[i], p.y[i]] = world_position(s, m.off);
                 p.vx[i] = s.vx as f64;
                 p.vy[i] = s.vy as f64;
                 p.w[i] = s.w as f64;

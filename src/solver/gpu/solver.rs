@@ -63,8 +63,7 @@ impl Solver for GpuSolver {
         if self.engine.members[0].watch == particles {
             return self.engine.members[0].watch_pos.clone();
         }
-        let p = &self.system().particles;
-        particles.iter().map(|&i| [p.x[i], p.y[i]]).collect()
+        self.system().particles.positions_of(particles)
     }
     fn steps(&self) -> u64 {
         self.engine.members[0].sys.step
@@ -130,8 +129,7 @@ impl GpuEnsemble {
         if self.engine.members[m].watch == particles {
             return Ok(self.engine.members[m].watch_pos.clone());
         }
-        let p = &self.system(m)?.particles;
-        Ok(particles.iter().map(|&i| [p.x[i], p.y[i]]).collect())
+        Ok(self.system(m)?.particles.positions_of(particles))
     }
     /// Member `m`'s state, downloaded.
     pub fn system(&mut self, m: usize) -> Result<&System, SolverError> {
