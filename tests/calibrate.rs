@@ -123,6 +123,8 @@ fn nothing_is_written_on_a_bad_file() {
         std_fallback: 0.05,
         no_baseline: true,
         reference: None,
+        via: None,
+        via_rounds: 1,
         eval: Default::default(),
     };
     let e = gpu_dem::calibrate::cli::run_calibrate(&a).unwrap_err().to_string();
@@ -143,6 +145,15 @@ fn nothing_is_written_on_a_bad_file() {
         assert!(e.contains(msg), "{e}");
         assert!(!dir.join("out").exists());
     }
+    // --via must be cheaper than --resolution (default coarse)
+    let b = gpu_dem::calibrate::cli::CalibrateArgs {
+        measured: "data/chen2018-measured.csv".into(),
+        via: Some(Resolution::Quick),
+        ..a.clone()
+    };
+    let e = gpu_dem::calibrate::cli::run_calibrate(&b).unwrap_err().to_string();
+    assert!(e.contains("--via quick: must be a cheaper resolution than --resolution coarse"), "{e}");
+    assert!(!dir.join("out").exists());
     // validate too
     let v = gpu_dem::calibrate::cli::ValidateArgs {
         materials: "scenes/materials.ron".into(),
@@ -450,6 +461,30 @@ fn synthetic_set(rows: &[(Composition, Property, f64)], rel_std: f64) -> Measure
     parse_measured(&text, "synthetic.csv").unwrap()
 }
 
+/// CoX100 with its three properties.
+fn cox100_case() -> (Composition, Case) {
+    let c100 = Composition {
+        cox_wt: 100.0,
+        wc_wt: 0.0,
+        ni_wt: 0.0,
+    };
+    let case = Case {
+        name: "CoX100".into(),
+        composition: c100,
+        properties: vec![Property::Trs, Property::Ucs, Property::E],
+    };
+    (c100, case)
+}
+
+/// Measured rows made by `ev` at `truth` (3% standard deviations).
+fn synthetic_data(ev: &Evaluator, truth: &ParamSet, c: Composition, case: &Case) -> (Vec<(Composition, Property, f64)>, MeasuredSet) {
+    let r = ev.evaluate(std::slice::from_ref(truth), std::slice::from_ref(case)).remove(0).remove(0);
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let rows: Vec<_> = Property::ALL.iter().map(|p| (c, *p, r.properties[p].mean)).collect();
+    let data = synthetic_set(&rows, 0.03);
+    (rows, data)
+}
+
 #[test]
 fn recovers_known_parameters_from_synthetic_data() {
     let t0 = std::time::Instant::now();
@@ -465,20 +500,8 @@ fn recovers_known_parameters_from_synthetic_data() {
     truth.set(&co, 0.8 * paper.get(&co));
     let settings = EvalSettings::new(Resolution::Coarse, vec![1, 2], 2);
     let ev = Evaluator::new(ls.clone(), paper.materials.clone(), settings).unwrap();
-    let c100 = Composition {
-        cox_wt: 100.0,
-        wc_wt: 0.0,
-        ni_wt: 0.0,
-    };
-    let case = Case {
-        name: "CoX100".into(),
-        composition: c100,
-        properties: vec![Property::Trs, Property::Ucs, Property::E],
-    };
-    let r = ev.evaluate(&[truth.clone()], &[case]).remove(0).remove(0);
-    assert!(r.error.is_none(), "{:?}", r.error);
-    let rows: Vec<_> = Property::ALL.iter().map(|p| (c100, *p, r.properties[p].mean)).collect();
-    let data = synthetic_set(&rows, 0.03);
+    let (c100, case) = cox100_case();
+    let (_, data) = synthetic_data(&ev, &truth, c100, &case);
     // calibrate from the paper's values (the truth perturbed by 1/1.4, 1/1.25, 1/0.8)
     let cfg = CalibrationConfig {
         baseline: false,
@@ -693,4 +716,81 @@ fn seed_noise_is_noted() {
     let n = calibrate::seed_noise_note(&[ucs.clone(), trs.clone(), one]).expect("a note");
     assert!(n.contains("CoX97-WC3 ucs_mpa") && !n.contains("trs_mpa") && !n.contains("e_gpa"), "{n}");
     assert!(calibrate::seed_noise_note(&[trs]).is_none());
+}
+
+/// Multi-fidelity (`--via`): synthetic data made at the quick resolution, the optimiser on coarse
+/// specimens of the same seeds, each fit checked at quick. The reported values are the quick
+/// ones at the result, the round-0 ratios are quick / coarse at the first fit's point, and the
+/// corrected fit meets data (within the paper's 10%) that the coarse fit alone misses by 15% or more.
+#[test]
+fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
+    let t0 = std::time::Instant::now();
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let paper = ParamSet::new(ls.materials.clone());
+    let co = Param::ParticleModulus(Kind::Co);
+    let pb = Param::ParallelBondStrength;
+    let mut truth = paper.clone();
+    truth.set(&pb, 1.25 * paper.get(&pb));
+    truth.set(&co, 0.8 * paper.get(&co));
+    let fine = Evaluator::new(ls.clone(), paper.materials.clone(), EvalSettings::new(Resolution::Quick, vec![1, 2], 2)).unwrap();
+    let cheap = Evaluator::new(ls.clone(), paper.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![1, 2], 2)).unwrap();
+    let (c100, case) = cox100_case();
+    let (rows, data) = synthetic_data(&fine, &truth, c100, &case);
+    let sims_truth = fine.simulations();
+    let cfg = CalibrationConfig {
+        baseline: false,
+        opt: OptOptions {
+            z_tol: 0.5,
+            max_iter: 4,
+            max_evals: 12,
+            fd_step: 0.1,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let cal = calibrate::fidelity::calibrate_via(&fine, &cheap, &paper, &data, &[], &cfg, 2).unwrap();
+    eprintln!("{}", report::calibration_markdown(&cal, Path::new("synthetic.ron")));
+    let fl = cal.fidelity.as_ref().expect("a multi-fidelity log");
+    assert_eq!(cal.settings.resolution, Resolution::Quick);
+    assert_eq!((fl.fine_resolution.as_str(), fl.cheap_resolution.as_str()), ("quick", "coarse"));
+    // the reported values are the quick model's at the result (a cache hit, bit for bit)
+    let again = fine
+        .evaluate(std::slice::from_ref(&cal.result), std::slice::from_ref(&case))
+        .remove(0)
+        .remove(0);
+    for t in &cal.targets {
+        assert_eq!(t.simulated, again.properties[&t.property].mean, "{}", t.property.key());
+    }
+    // round 0's ratios are quick / coarse at the first coarse fit's point
+    let r0 = &fl.rounds[0];
+    assert_eq!(r0.factors.len(), 3);
+    for x in &r0.factors {
+        assert_eq!(x.factor, x.fine / x.cheap);
+    }
+    // quick evaluations: the truth, then one per round
+    assert_eq!(fl.fine_simulations - sims_truth, 4 * fl.rounds.len(), "two beams and two blocks per check");
+    assert_eq!(cal.simulations, fine.simulations() + cheap.simulations());
+    // the resolution bias is real: the coarse fit alone misses the quick data, the correction meets it
+    let worst0 = r0
+        .factors
+        .iter()
+        .map(|x| (x.fine / rows.iter().find(|r| r.1 == x.property).unwrap().2 - 1.0).abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "coarse fit alone: worst quick error {:.1}%; rounds {:?}",
+        100.0 * worst0,
+        fl.rounds.iter().map(|r| r.fine_objective).collect::<Vec<_>>()
+    );
+    // (measured: the coarse fit alone 31% off in E, quick objective 122; after two corrections
+    // every quick value within 9%, objective 8.9: the quick / coarse TRS ratio of these small
+    // beams moves with the parameters, 1.007, 0.916, 0.857 at the three points)
+    assert!(worst0 > 0.15, "the coarse fit alone was already within 15%: {worst0}");
+    assert!(fl.chosen_round >= 1);
+    assert!(fl.rounds[fl.chosen_round].fine_objective < fl.rounds[0].fine_objective / 5.0);
+    for t in &cal.targets {
+        assert!(t.error_pct.abs() <= 10.0, "{} {}: {:.2}%", t.composition, t.property.key(), t.error_pct);
+    }
+    let e = cal.result.get(&co) / truth.get(&co);
+    assert!((e - 1.0).abs() <= 0.1, "Co modulus {e:.3} of the truth");
+    eprintln!("multi-fidelity: {} simulations, {:.1} s", cal.simulations, t0.elapsed().as_secs_f64());
 }

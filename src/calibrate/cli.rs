@@ -115,6 +115,14 @@ pub struct CalibrateArgs {
     /// X-measured.csv, when it exists).
     #[arg(long)]
     pub reference: Option<PathBuf>,
+    /// Multi-fidelity: the optimiser runs on this cheaper resolution's specimens, corrected by
+    /// the ratio of --resolution to it measured at each fitted point (one --resolution
+    /// evaluation per round); every reported value is at --resolution.
+    #[arg(long, value_enum)]
+    pub via: Option<Resolution>,
+    /// With --via: the most corrections (each one cheap fit and one check at --resolution).
+    #[arg(long, default_value_t = 1)]
+    pub via_rounds: usize,
     #[command(flatten)]
     pub eval: EvalArgs,
 }
@@ -387,6 +395,21 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         bound_factor: a.bound_factor,
         bounds,
     };
+    let cheap = match a.via {
+        Some(v) => {
+            let fine = r.settings.resolution;
+            anyhow::ensure!(
+                v.radius_scale() > fine.radius_scale(),
+                "--via {}: must be a cheaper resolution than --resolution {} (coarse < quick < full)",
+                v.name(),
+                fine.name()
+            );
+            let mut s = r.settings.clone();
+            s.resolution = v;
+            Some(s)
+        }
+        None => None,
+    };
     let out = a.out.clone().unwrap_or_else(|| crate::report::new_run_dir("calibrate").join("materials.ron"));
     let ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;
     if !a.eval.quiet {
@@ -400,8 +423,21 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
             r.settings.seeds_text(),
             r.settings.runs_on()
         );
+        if let Some(c) = &cheap {
+            eprintln!(
+                "multi-fidelity: fitted on {} specimens, at most {} corrections",
+                c.resolution.name(),
+                a.via_rounds
+            );
+        }
     }
-    let mut cal = super::calibrate(&ev, &ParamSet::new(start), &measured, &reference, &cfg)?;
+    let mut cal = match cheap {
+        Some(c) => {
+            let cev = Evaluator::new(r.base.clone(), start.clone(), c)?;
+            super::fidelity::calibrate_via(&ev, &cev, &ParamSet::new(start), &measured, &reference, &cfg, a.via_rounds)?
+        }
+        None => super::calibrate(&ev, &ParamSet::new(start), &measured, &reference, &cfg)?,
+    };
     cal.scene_sets = r.sets.clone();
     let written = report::write_calibration(&cal, &out)?;
     if !a.eval.quiet {

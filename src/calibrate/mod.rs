@@ -10,6 +10,7 @@
 
 pub mod cli;
 pub mod eval;
+pub mod fidelity;
 pub mod optim;
 pub mod params;
 pub mod report;
@@ -468,6 +469,9 @@ pub struct Calibration {
     pub simulated_seconds: f64,
     pub wall_seconds: f64,
     pub notes: Vec<String>,
+    /// A multi-fidelity calibration's rounds (`--via`); absent for a single-resolution one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fidelity: Option<fidelity::FidelityLog>,
     #[serde(skip)]
     pub start: ParamSet,
     #[serde(skip)]
@@ -857,13 +861,8 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             }
         })
         .collect();
-    let fitted_sets: Vec<String> = cur.overrides.iter().map(|(p, v)| format!("{p}={v}")).collect();
-    if !fitted_sets.is_empty() {
-        notes.push(format!(
-            "fitted scene values, not in the materials file: validate and predict apply them from this report; lab commands need `--set {}`",
-            fitted_sets.join(" --set ")
-        ));
-    }
+    let fitted_sets = fitted_sets_of(&cur);
+    notes.extend(fitted_sets_note(&fitted_sets));
     let mut fit_compositions: Vec<String> = Vec::new();
     for c in &all_cases {
         fit_compositions.push(c.name.clone());
@@ -885,10 +884,30 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         simulated_seconds: ev.simulated_seconds(),
         wall_seconds: t0.elapsed().as_secs_f64(),
         notes,
+        fidelity: None,
         start,
         result: cur,
     })
 }
+
+/// The fitted scene values of a point (`path=value`).
+fn fitted_sets_of(ps: &ParamSet) -> Vec<String> {
+    ps.overrides.iter().map(|(p, v)| format!("{p}={v}")).collect()
+}
+
+pub(crate) const FITTED_SETS_NOTE: &str = "fitted scene values, not in the materials file";
+
+/// The note that tells where fitted scene values go (None without any).
+fn fitted_sets_note(sets: &[String]) -> Option<String> {
+    (!sets.is_empty()).then(|| {
+        format!(
+            "{FITTED_SETS_NOTE}: validate and predict apply them from this report; lab commands need `--set {}`",
+            sets.join(" --set ")
+        )
+    })
+}
+
+pub(crate) const SEED_NOISE_NOTE: &str = "the seed standard error exceeds half the measurement sigma";
 
 /// Targets whose seed standard error (seed sd / sqrt(seeds)) exceeds half their sigma: there the
 /// simulated mean carries as much packing noise as the measurement allows error, and a fit follows
@@ -906,7 +925,7 @@ pub fn seed_noise_note(targets: &[Comparison]) -> Option<String> {
         None
     } else {
         Some(format!(
-            "the seed standard error exceeds half the measurement sigma for {}: the fit follows these specimens as much as the material; use more seeds (`--compression-seeds N` for UCS and E: blocks are cheap) or a finer resolution",
+            "{SEED_NOISE_NOTE} for {}: the fit follows these specimens as much as the material; use more seeds (`--compression-seeds N` for UCS and E: blocks are cheap) or a finer resolution",
             noisy.join(", ")
         ))
     }

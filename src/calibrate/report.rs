@@ -183,6 +183,9 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
             p.status
         );
     }
+    if let Some(fl) = &c.fidelity {
+        s += &fidelity_markdown(fl);
+    }
     s += "\n## Steps\n\n";
     for st in &c.steps {
         s += &format!("### {}: {}\n\n", st.name, st.description);
@@ -235,6 +238,46 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
         s += "## Notes\n\n";
         for n in &c.notes {
             s += &format!("- {n}\n");
+        }
+    }
+    s
+}
+
+/// The multi-fidelity rounds: objectives and the measured resolution ratios.
+fn fidelity_markdown(fl: &super::fidelity::FidelityLog) -> String {
+    let mut s = format!(
+        "\n## Multi-fidelity\n\nFitted on {} specimens, checked at {}: {} {} and {} {} simulations. Result: round {}.\n\n",
+        fl.cheap_resolution, fl.fine_resolution, fl.cheap_simulations, fl.cheap_resolution, fl.fine_simulations, fl.fine_resolution, fl.chosen_round
+    );
+    s += &format!(
+        "| round | {} fit objective | {} objective | simulations | wall (s) |\n|---|---:|---:|---:|---:|\n",
+        fl.cheap_resolution, fl.fine_resolution
+    );
+    for r in &fl.rounds {
+        s += &format!(
+            "| {} | {} | {} | {} | {:.0} |\n",
+            r.round,
+            f(r.cheap_objective, 3),
+            f(r.fine_objective, 3),
+            r.simulations,
+            r.wall_seconds
+        );
+    }
+    s += &format!(
+        "\nRatios {} / {} at each round's point (the next fit's correction):\n\n| round | composition | property | {} | {} | ratio |\n|---|---|---|---:|---:|---:|\n",
+        fl.fine_resolution, fl.cheap_resolution, fl.fine_resolution, fl.cheap_resolution
+    );
+    for r in &fl.rounds {
+        for x in &r.factors {
+            s += &format!(
+                "| {} | {} | {} | {} | {} | {} |\n",
+                r.round,
+                x.composition,
+                x.property.key(),
+                f(x.fine, 2),
+                f(x.cheap, 2),
+                f(x.factor, 4)
+            );
         }
     }
     s

@@ -1,0 +1,254 @@
+//! Multi-fidelity calibration (`gpu-dem calibrate --via coarse`): the optimiser runs on a cheaper
+//! resolution's specimens and the target resolution only corrects them.
+//!
+//! Output space mapping: at the cheap model's optimum the fine model (the resolution asked for)
+//! is run once on every calibration target; the ratio fine / cheap of each simulated value is
+//! the resolution's bias there. The cheap model is then fitted again against the measured values
+//! divided by those ratios (their sigmas likewise, so every z-score is the corrected one), which
+//! is the same as fitting `cheap x ratio` to the measurements, and the fine model checks the new
+//! point. Each round costs one fine evaluation; the cheap fits start from the previous point. The
+//! fine point with the lowest objective is the result, and every reported value is a fine one.
+
+use super::eval::{CaseResult, Evaluator};
+use super::params::{Param, ParamSet};
+use super::{calibrate, cases_for, compare, is_held_out, lookup, optim, reference_value, residuals};
+use super::{Calibration, CalibrationConfig, ParamChange, Strategy, Target};
+use crate::measured::{same_composition, MeasuredSet, Property, SimulatedRow};
+use serde::Serialize;
+
+/// The bias of the cheap model at one point for one target.
+#[derive(Debug, Clone, Serialize)]
+pub struct FidelityFactor {
+    pub composition: String,
+    pub property: Property,
+    /// Fine (target-resolution) mean over the seeds.
+    pub fine: f64,
+    /// Cheap-resolution mean over the same seeds.
+    pub cheap: f64,
+    /// fine / cheap: the factor the next cheap fit applies.
+    pub factor: f64,
+}
+
+/// One fine check of a point fitted on the cheap model.
+#[derive(Debug, Clone, Serialize)]
+pub struct FidelityRound {
+    pub round: usize,
+    /// Sum of z^2 of the fine values at the point.
+    pub fine_objective: f64,
+    /// Sum of z^2 the cheap fit reached (against the measurements it was given).
+    pub cheap_objective: f64,
+    pub factors: Vec<FidelityFactor>,
+    /// Simulations of both models and wall time of this round (its cheap fit and fine check).
+    pub simulations: usize,
+    pub wall_seconds: f64,
+}
+
+/// What a multi-fidelity calibration did.
+#[derive(Debug, Clone, Serialize)]
+pub struct FidelityLog {
+    pub cheap_resolution: String,
+    pub fine_resolution: String,
+    pub rounds: Vec<FidelityRound>,
+    /// The round whose point is the result (lowest fine objective).
+    pub chosen_round: usize,
+    pub fine_simulations: usize,
+    pub cheap_simulations: usize,
+}
+
+/// A fine-checked point: its fine objective, round, parameters, fine results and the statuses of
+/// the cheap fit that found it.
+type Checked = (f64, usize, ParamSet, Vec<CaseResult>, Vec<ParamChange>);
+
+fn targets_of(measured: &MeasuredSet, cfg: &CalibrationConfig) -> Vec<Target> {
+    measured
+        .rows
+        .iter()
+        .filter(|r| !is_held_out(&cfg.hold_out, &r.composition_name, &r.composition))
+        .map(|r| Target::from_row(r, cfg.std_fallback_rel))
+        .collect()
+}
+
+/// The measured set with each fitted row divided by its factor (mean and std): what the cheap
+/// model must reproduce for `cheap x factor` to meet the measurement.
+fn mapped(measured: &MeasuredSet, factors: &[FidelityFactor], targets: &[Target]) -> MeasuredSet {
+    let mut m = measured.clone();
+    for r in &mut m.rows {
+        let hit = factors
+            .iter()
+            .zip(targets)
+            .find(|(_, t)| t.property == r.property && same_composition(&t.composition, &r.composition));
+        if let Some((f, _)) = hit {
+            r.mean /= f.factor;
+            r.std = r.std.map(|s| s / f.factor);
+        }
+    }
+    m
+}
+
+fn factors_at(targets: &[Target], fine: &[CaseResult], cheap: &[CaseResult]) -> Option<Vec<FidelityFactor>> {
+    targets
+        .iter()
+        .map(|t| {
+            let (f, c) = (lookup(fine, &t.composition, t.property)?, lookup(cheap, &t.composition, t.property)?);
+            let factor = f.mean / c.mean;
+            (factor.is_finite() && factor > 0.0).then(|| FidelityFactor {
+                composition: t.composition_name.clone(),
+                property: t.property,
+                fine: f.mean,
+                cheap: c.mean,
+                factor,
+            })
+        })
+        .collect()
+}
+
+/// Calibrates the fine evaluator's model by fitting the cheap one, corrected by fine runs:
+/// `rounds` corrections at most (each one cheap fit and one fine check after the first cheap
+/// fit's check), fewer when every fine |z| is within `cfg.opt.z_tol`. Both evaluators must use
+/// the same scene, seeds and start table; only the resolution (or another cost setting) differs.
+pub fn calibrate_via(
+    fine: &Evaluator,
+    cheap: &Evaluator,
+    start: &ParamSet,
+    measured: &MeasuredSet,
+    reference: &[SimulatedRow],
+    cfg: &CalibrationConfig,
+    rounds: usize,
+) -> anyhow::Result<Calibration> {
+    let t0 = std::time::Instant::now();
+    let targets = targets_of(measured, cfg);
+    let cases = cases_for(&targets);
+    let baseline = if cfg.baseline {
+        Some(fine.evaluate(std::slice::from_ref(start), &cases).remove(0))
+    } else {
+        None
+    };
+    let cheap_cfg = CalibrationConfig {
+        baseline: false,
+        ..cfg.clone()
+    };
+    let (fine_name, cheap_name) = (fine.settings.resolution.name(), cheap.settings.resolution.name());
+    let mut cal = calibrate(cheap, start, measured, reference, &cheap_cfg)?;
+    let mut steps = Vec::new();
+    // the notes on fitted scene values and seed noise are made again for the result (fine values)
+    let own = |n: &String| !n.starts_with(super::FITTED_SETS_NOTE) && !n.starts_with(super::SEED_NOISE_NOTE);
+    let mut notes: Vec<String> = cal.notes.iter().filter(|n| own(n)).cloned().collect();
+    let mut log: Vec<FidelityRound> = Vec::new();
+    let mut best: Option<Checked> = None;
+    let sims = || fine.simulations() + cheap.simulations();
+    let (mut round_t, mut round_sims) = (t0, 0);
+    for k in 0..=rounds {
+        let tag = if k == 0 {
+            cheap_name.to_string()
+        } else {
+            format!("{cheap_name}, correction {k}")
+        };
+        steps.extend(cal.steps.iter().cloned().map(|mut s| {
+            s.name = format!("{} ({tag})", s.name);
+            s
+        }));
+        let p = cal.result.clone();
+        let fr = fine.evaluate(std::slice::from_ref(&p), &cases).remove(0);
+        let cr = cheap.evaluate(std::slice::from_ref(&p), &cases).remove(0);
+        let objective = optim::objective(&residuals(&targets, &fr));
+        let cheap_objective = cal.steps.iter().filter(|s| s.fitted).map(|s| s.objective_end).sum::<f64>();
+        let factors = factors_at(&targets, &fr, &cr);
+        if cfg.progress {
+            eprintln!(
+                "{fine_name} check of the {tag} fit: objective {objective:.3} (the {cheap_name} fit's {cheap_objective:.3}), {:.0} s",
+                t0.elapsed().as_secs_f64()
+            );
+        }
+        log.push(FidelityRound {
+            round: k,
+            fine_objective: objective,
+            cheap_objective,
+            factors: factors.clone().unwrap_or_default(),
+            simulations: sims() - round_sims,
+            wall_seconds: round_t.elapsed().as_secs_f64(),
+        });
+        (round_t, round_sims) = (std::time::Instant::now(), sims());
+        if best.as_ref().is_none_or(|b| objective < b.0) {
+            best = Some((objective, k, p.clone(), fr.clone(), cal.parameters.clone()));
+        }
+        let converged = residuals(&targets, &fr).is_some_and(|z| z.iter().all(|z| z.abs() <= cfg.opt.z_tol));
+        if converged || k == rounds {
+            break;
+        }
+        let Some(factors) = factors else {
+            notes.push(format!(
+                "a {fine_name} or {cheap_name} simulation failed at the round {k} point: no correction was made from it"
+            ));
+            break;
+        };
+        cal = calibrate(cheap, &p, &mapped(measured, &factors, &targets), reference, &cheap_cfg)?;
+        for n in &cal.notes {
+            if !notes.contains(n) && own(n) {
+                notes.push(n.clone());
+            }
+        }
+    }
+    let (objective, chosen, result, fin, statuses) = best.expect("round 0 ran");
+    if let Some(e) = fin.iter().find_map(|r| r.error.clone()) {
+        notes.push(format!("a simulation at the calibrated parameters failed: {e}"));
+    }
+    notes.insert(
+        0,
+        format!(
+            "multi-fidelity: the optimiser ran on {cheap_name} specimens, each of its fits checked by one {fine_name} evaluation; \
+             the {cheap_name} values were corrected by the {fine_name}/{cheap_name} ratio measured at the previous point; \
+             the result is the point of round {chosen} (the {fine_name} objective {objective:.3}); every value reported is {fine_name}"
+        ),
+    );
+    let rows = targets
+        .iter()
+        .map(|t| {
+            let step = match cfg.strategy {
+                Strategy::Joint => "joint".to_string(),
+                Strategy::Stepwise => cal.steps.get(super::step_of(&t.composition)).map(|s| s.name.clone()).unwrap_or_default(),
+            };
+            compare(
+                t,
+                lookup(&fin, &t.composition, t.property),
+                baseline.as_ref().and_then(|b| lookup(b, &t.composition, t.property)).map(|s| s.mean),
+                reference_value(reference, &t.composition, t.property),
+                &step,
+            )
+        })
+        .collect::<Vec<_>>();
+    notes.extend(super::seed_noise_note(&rows));
+    let fitted_sets = super::fitted_sets_of(&result);
+    notes.extend(super::fitted_sets_note(&fitted_sets));
+    let parameters = statuses
+        .into_iter()
+        .map(|mut c| {
+            if let Ok(p) = Param::parse(&c.parameter) {
+                (c.before, c.after) = (start.get(&p), result.get(&p));
+                c.ratio = c.after / c.before;
+            }
+            c
+        })
+        .collect();
+    Ok(Calibration {
+        settings: fine.settings.clone(),
+        fitted_sets,
+        steps,
+        targets: rows,
+        parameters,
+        simulations: sims(),
+        simulated_seconds: fine.simulated_seconds() + cheap.simulated_seconds(),
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        notes,
+        fidelity: Some(FidelityLog {
+            cheap_resolution: cheap_name.into(),
+            fine_resolution: fine_name.into(),
+            rounds: log,
+            chosen_round: chosen,
+            fine_simulations: fine.simulations(),
+            cheap_simulations: cheap.simulations(),
+        }),
+        start: start.clone(),
+        result,
+        ..cal
+    })
+}
