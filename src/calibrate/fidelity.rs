@@ -11,8 +11,8 @@
 
 use super::eval::{CaseResult, Evaluator};
 use super::params::{Param, ParamSet};
-use super::{calibrate, cases_for, compare, is_held_out, lookup, optim, reference_value, residuals};
-use super::{Calibration, CalibrationConfig, ParamChange, Strategy, Target};
+use super::{calibrate, cases_for, lookup, optim, residuals};
+use super::{Calibration, CalibrationConfig, ParamChange, Target};
 use crate::measured::{same_composition, MeasuredSet, Property, SimulatedRow};
 use serde::Serialize;
 
@@ -58,15 +58,6 @@ pub struct FidelityLog {
 /// A fine-checked point: its fine objective, round, parameters, fine results and the statuses of
 /// the cheap fit that found it.
 type Checked = (f64, usize, ParamSet, Vec<CaseResult>, Vec<ParamChange>);
-
-fn targets_of(measured: &MeasuredSet, cfg: &CalibrationConfig) -> Vec<Target> {
-    measured
-        .rows
-        .iter()
-        .filter(|r| !is_held_out(&cfg.hold_out, &r.composition_name, &r.composition))
-        .map(|r| Target::from_row(r, cfg.std_fallback_rel))
-        .collect()
-}
 
 /// The measured set with each fitted row divided by its factor (mean and std): what the cheap
 /// model must reproduce for `cheap x factor` to meet the measurement.
@@ -116,7 +107,10 @@ pub fn calibrate_via(
     rounds: usize,
 ) -> anyhow::Result<Calibration> {
     let t0 = std::time::Instant::now();
-    let targets = targets_of(measured, cfg);
+    let targets: Vec<Target> = super::kept_rows(measured, &cfg.hold_out)
+        .into_iter()
+        .map(|r| Target::from_row(r, cfg.std_fallback_rel))
+        .collect();
     let cases = cases_for(&targets);
     let baseline = if cfg.baseline {
         Some(fine.evaluate(std::slice::from_ref(start), &cases).remove(0))
@@ -150,7 +144,8 @@ pub fn calibrate_via(
         let p = cal.result.clone();
         let fr = fine.evaluate(std::slice::from_ref(&p), &cases).remove(0);
         let cr = cheap.evaluate(std::slice::from_ref(&p), &cases).remove(0);
-        let objective = optim::objective(&residuals(&targets, &fr));
+        let z = residuals(&targets, &fr);
+        let objective = optim::objective(&z);
         let cheap_objective = cal.steps.iter().filter(|s| s.fitted).map(|s| s.objective_end).sum::<f64>();
         let factors = factors_at(&targets, &fr, &cr);
         if cfg.progress {
@@ -171,7 +166,7 @@ pub fn calibrate_via(
         if best.as_ref().is_none_or(|b| objective < b.0) {
             best = Some((objective, k, p.clone(), fr.clone(), cal.parameters.clone()));
         }
-        let converged = residuals(&targets, &fr).is_some_and(|z| z.iter().all(|z| z.abs() <= cfg.opt.z_tol));
+        let converged = z.is_some_and(|z| z.iter().all(|z| z.abs() <= cfg.opt.z_tol));
         if converged || k == rounds {
             break;
         }
@@ -200,22 +195,8 @@ pub fn calibrate_via(
              the result is the point of round {chosen} (the {fine_name} objective {objective:.3}); every value reported is {fine_name}"
         ),
     );
-    let rows = targets
-        .iter()
-        .map(|t| {
-            let step = match cfg.strategy {
-                Strategy::Joint => "joint".to_string(),
-                Strategy::Stepwise => cal.steps.get(super::step_of(&t.composition)).map(|s| s.name.clone()).unwrap_or_default(),
-            };
-            compare(
-                t,
-                lookup(&fin, &t.composition, t.property),
-                baseline.as_ref().and_then(|b| lookup(b, &t.composition, t.property)).map(|s| s.mean),
-                reference_value(reference, &t.composition, t.property),
-                &step,
-            )
-        })
-        .collect::<Vec<_>>();
+    let step_names: Vec<String> = cal.steps.iter().map(|s| s.name.clone()).collect();
+    let rows = super::comparisons(&targets, &fin, baseline.as_deref(), reference, cfg.strategy, &step_names);
     notes.extend(super::seed_noise_note(&rows));
     let fitted_sets = super::fitted_sets_of(&result);
     notes.extend(super::fitted_sets_note(&fitted_sets));

@@ -535,6 +535,44 @@ fn all_params() -> Vec<Param> {
     v
 }
 
+/// The rows of a measured set whose compositions are not in `exclude` (hold-out or fitted).
+fn kept_rows<'a>(measured: &'a MeasuredSet, exclude: &[String]) -> Vec<&'a MeasuredRow> {
+    measured
+        .rows
+        .iter()
+        .filter(|r| !is_held_out(exclude, &r.composition_name, &r.composition))
+        .collect()
+}
+
+/// The comparison rows of a calibration's targets at its result (`fin`), with the start values
+/// (`baseline`) and published values beside; each row names its step (`step_names` in plan
+/// order for the stepwise strategy).
+fn comparisons(
+    targets: &[Target],
+    fin: &[CaseResult],
+    baseline: Option<&[CaseResult]>,
+    reference: &[SimulatedRow],
+    strategy: Strategy,
+    step_names: &[String],
+) -> Vec<Comparison> {
+    targets
+        .iter()
+        .map(|t| {
+            let step = match strategy {
+                Strategy::Joint => "joint".to_string(),
+                Strategy::Stepwise => step_names.get(step_of(&t.composition)).cloned().unwrap_or_default(),
+            };
+            compare(
+                t,
+                lookup(fin, &t.composition, t.property),
+                baseline.and_then(|b| lookup(b, &t.composition, t.property)).map(|s| s.mean),
+                reference_value(reference, &t.composition, t.property),
+                &step,
+            )
+        })
+        .collect()
+}
+
 /// Builds one comparison row.
 pub fn compare(t: &Target, sim: Option<&eval::PropStats>, start: Option<f64>, reference: Option<f64>, step: &str) -> Comparison {
     let (simulated, seed_std, seed_values) = match sim {
@@ -666,11 +704,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
     for h in unmatched_hold_outs(&cfg.hold_out, measured) {
         notes.push(format!("hold-out `{h}` matches no composition of {}", measured.file));
     }
-    let rows: Vec<&MeasuredRow> = measured
-        .rows
-        .iter()
-        .filter(|r| !is_held_out(&cfg.hold_out, &r.composition_name, &r.composition))
-        .collect();
+    let rows = kept_rows(measured, &cfg.hold_out);
     anyhow::ensure!(
         !rows.is_empty(),
         "{}: every row is held out (hold-out: {}), nothing to calibrate on",
@@ -825,22 +859,8 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
     if let Some(e) = fin.iter().find_map(|r| r.error.clone()) {
         notes.push(format!("a simulation at the calibrated parameters failed: {e}"));
     }
-    let targets: Vec<Comparison> = all_targets
-        .iter()
-        .map(|t| {
-            let step = match cfg.strategy {
-                Strategy::Joint => "joint".to_string(),
-                Strategy::Stepwise => steps[step_of(&t.composition)].name.clone(),
-            };
-            compare(
-                t,
-                lookup(&fin, &t.composition, t.property),
-                baseline.as_ref().and_then(|b| lookup(b, &t.composition, t.property)).map(|s| s.mean),
-                reference_value(reference, &t.composition, t.property),
-                &step,
-            )
-        })
-        .collect();
+    let step_names: Vec<String> = steps.iter().map(|s| s.name.clone()).collect();
+    let targets = comparisons(&all_targets, &fin, baseline.as_deref(), reference, cfg.strategy, &step_names);
     if let Some(n) = seed_noise_note(&targets) {
         notes.push(n);
     }
@@ -958,11 +978,7 @@ pub struct Validation {
 /// Predicts every row of `measured` whose composition is not in `exclude` (the fitted ones).
 pub fn validate(ev: &Evaluator, ps: &ParamSet, measured: &MeasuredSet, exclude: &[String], reference: &[SimulatedRow], fallback: f64) -> Validation {
     let t0 = std::time::Instant::now();
-    let rows: Vec<&MeasuredRow> = measured
-        .rows
-        .iter()
-        .filter(|r| !is_held_out(exclude, &r.composition_name, &r.composition))
-        .collect();
+    let rows = kept_rows(measured, exclude);
     let targets: Vec<Target> = rows.iter().map(|r| Target::from_row(r, fallback)).collect();
     let cases = cases_for(&targets);
     let res = if cases.is_empty() {
