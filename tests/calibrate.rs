@@ -3,7 +3,7 @@
 //! small, fast configuration: 12 x 3 mm beams and 3 x 3 mm blocks at coarse resolution).
 
 use gpu_dem::calibrate::eval::{apply_materials, Case, EvalSettings, Evaluator};
-use gpu_dem::calibrate::optim::{levenberg_marquardt, nelder_mead, OptOptions};
+use gpu_dem::calibrate::optim::{levenberg_marquardt, levenberg_marquardt_from, nelder_mead, OptOptions};
 use gpu_dem::calibrate::params::{Param, ParamSet, Tie};
 use gpu_dem::calibrate::{self, report, CalibrationConfig, Strategy};
 use gpu_dem::lab::job::{self, Test};
@@ -125,6 +125,7 @@ fn nothing_is_written_on_a_bad_file() {
         reference: None,
         via: None,
         via_rounds: 1,
+        via_jacobian: gpu_dem::calibrate::cli::ViaJacobian::Fresh,
         eval: Default::default(),
     };
     let e = gpu_dem::calibrate::cli::run_calibrate(&a).unwrap_err().to_string();
@@ -292,6 +293,47 @@ fn levenberg_marquardt_keeps_a_better_jacobian_point() {
     assert_eq!(r.x, vec![0.15], "{r:?}");
     assert!((r.objective - 0.49).abs() < 1e-12, "{r:?}");
     assert!(r.stop_reason.contains("Jacobian point"), "{}", r.stop_reason);
+}
+
+/// A fit given its first Jacobian spends no evaluations on differences: on linear residuals
+/// r = A x - b with the exact A it converges in the two damped Gauss-Newton steps the Levenberg
+/// term leaves (the start and two steps), and the returned Jacobian is A (the Broyden update of
+/// an exact secant is zero). Without it the fit takes n difference points; a Jacobian of the
+/// wrong shape is not used.
+#[test]
+fn levenberg_marquardt_starts_from_a_given_jacobian() {
+    let a = vec![vec![2.0, 0.5, 0.0], vec![0.0, 1.0, -1.0], vec![1.0, 1.0, 1.0], vec![0.3, 0.0, 4.0]];
+    let xs = [0.3f64, -0.2, 0.1];
+    let b: Vec<f64> = a.iter().map(|row| row.iter().zip(&xs).map(|(p, q)| p * q).sum()).collect();
+    let model = |x: &[f64]| -> Vec<f64> {
+        a.iter()
+            .zip(&b)
+            .map(|(row, bi)| row.iter().zip(x).map(|(p, q)| p * q).sum::<f64>() - bi)
+            .collect()
+    };
+    let mut batch = |pts: &[Vec<f64>]| pts.iter().map(|p| Some(model(p))).collect::<Vec<_>>();
+    let o = OptOptions {
+        z_tol: 1e-6,
+        max_iter: 5,
+        max_evals: 20,
+        ..Default::default()
+    };
+    let warm = levenberg_marquardt_from(&mut batch, &[0.0; 3], Some(&a), &o);
+    assert_eq!(warm.evaluations, 3, "{warm:?}");
+    assert!(warm.trace.iter().all(|t| t.role != "jacobian"), "{warm:?}");
+    assert!(warm.residuals.iter().all(|z| z.abs() <= 1e-6), "{warm:?}");
+    assert!(warm.stop_reason.contains("carried over"), "{}", warm.stop_reason);
+    for (row, want) in warm.jacobian.iter().zip(&a) {
+        for (v, w) in row.iter().zip(want) {
+            assert!((v - w).abs() < 1e-9, "{:?}", warm.jacobian);
+        }
+    }
+    let cold = levenberg_marquardt(&mut batch, &[0.0; 3], &o);
+    assert_eq!(cold.trace.iter().filter(|t| t.role == "jacobian").count(), 3, "{cold:?}");
+    let wrong = vec![vec![1.0; 2]; 4];
+    let r = levenberg_marquardt_from(&mut batch, &[0.0; 3], Some(&wrong), &o);
+    assert_eq!(r.trace.iter().filter(|t| t.role == "jacobian").count(), 3, "{r:?}");
+    assert!(!r.stop_reason.contains("carried over"), "{}", r.stop_reason);
 }
 
 #[test]
@@ -718,27 +760,34 @@ fn seed_noise_is_noted() {
     assert!(calibrate::seed_noise_note(&[trs]).is_none());
 }
 
-/// Multi-fidelity (`--via`): synthetic data made at the quick resolution, the optimiser on coarse
-/// specimens of the same seeds, each fit checked at quick. The reported values are the quick
-/// ones at the result, the round-0 ratios are quick / coarse at the first fit's point, and the
-/// corrected fit meets data (within the paper's 10%) that the coarse fit alone misses by 15% or more.
-#[test]
-fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
-    let t0 = std::time::Instant::now();
+/// The multi-fidelity tests' problem: CoX100 data made by the quick model (small specimens, two
+/// seeds) at Co modulus x0.8 and parallel-bond strength x1.25, quick and coarse evaluators, and
+/// the fits' settings (`carry`: `carry_jacobians`).
+struct FidelityCase {
+    paper: ParamSet,
+    truth: ParamSet,
+    fine: Evaluator,
+    cheap: Evaluator,
+    case: Case,
+    rows: Vec<(Composition, Property, f64)>,
+    data: MeasuredSet,
+    cfg: CalibrationConfig,
+}
+
+fn fidelity_case(carry: bool) -> FidelityCase {
     let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
     let paper = ParamSet::new(ls.materials.clone());
-    let co = Param::ParticleModulus(Kind::Co);
-    let pb = Param::ParallelBondStrength;
     let mut truth = paper.clone();
+    let (co, pb) = (Param::ParticleModulus(Kind::Co), Param::ParallelBondStrength);
     truth.set(&pb, 1.25 * paper.get(&pb));
     truth.set(&co, 0.8 * paper.get(&co));
     let fine = Evaluator::new(ls.clone(), paper.materials.clone(), EvalSettings::new(Resolution::Quick, vec![1, 2], 2)).unwrap();
     let cheap = Evaluator::new(ls.clone(), paper.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![1, 2], 2)).unwrap();
     let (c100, case) = cox100_case();
     let (rows, data) = synthetic_data(&fine, &truth, c100, &case);
-    let sims_truth = fine.simulations();
     let cfg = CalibrationConfig {
         baseline: false,
+        carry_jacobians: carry,
         opt: OptOptions {
             z_tol: 0.5,
             max_iter: 4,
@@ -748,14 +797,37 @@ fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
         },
         ..Default::default()
     };
-    let cal = calibrate::fidelity::calibrate_via(&fine, &cheap, &paper, &data, &[], &cfg, 2).unwrap();
+    FidelityCase {
+        paper,
+        truth,
+        fine,
+        cheap,
+        case,
+        rows,
+        data,
+        cfg,
+    }
+}
+
+/// Multi-fidelity (`--via`): synthetic data made at the quick resolution, the optimiser on coarse
+/// specimens of the same seeds, each fit checked at quick. The reported values are the quick
+/// ones at the result, the round-0 ratios are quick / coarse at the first fit's point, and the
+/// corrected fit meets data (within the paper's 10%) that the coarse fit alone misses by 15% or more.
+#[test]
+fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
+    let t0 = std::time::Instant::now();
+    let fc = fidelity_case(false);
+    let co = Param::ParticleModulus(Kind::Co);
+    let sims_truth = fc.fine.simulations();
+    let cal = calibrate::fidelity::calibrate_via(&fc.fine, &fc.cheap, &fc.paper, &fc.data, &[], &fc.cfg, 2).unwrap();
     eprintln!("{}", report::calibration_markdown(&cal, Path::new("synthetic.ron")));
     let fl = cal.fidelity.as_ref().expect("a multi-fidelity log");
     assert_eq!(cal.settings.resolution, Resolution::Quick);
     assert_eq!((fl.fine_resolution.as_str(), fl.cheap_resolution.as_str()), ("quick", "coarse"));
     // the reported values are the quick model's at the result (a cache hit, bit for bit)
-    let again = fine
-        .evaluate(std::slice::from_ref(&cal.result), std::slice::from_ref(&case))
+    let again = fc
+        .fine
+        .evaluate(std::slice::from_ref(&cal.result), std::slice::from_ref(&fc.case))
         .remove(0)
         .remove(0);
     for t in &cal.targets {
@@ -769,12 +841,20 @@ fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
     }
     // quick evaluations: the truth, then one per round
     assert_eq!(fl.fine_simulations - sims_truth, 4 * fl.rounds.len(), "two beams and two blocks per check");
-    assert_eq!(cal.simulations, fine.simulations() + cheap.simulations());
+    assert_eq!(cal.simulations, fc.fine.simulations() + fc.cheap.simulations());
+    // by default every corrected fit takes finite differences at its start
+    assert!(!fl.carried_jacobians);
+    let corrected: Vec<_> = cal.steps.iter().filter(|s| s.fitted && s.name.contains("correction")).collect();
+    assert_eq!(corrected.len(), fl.rounds.len() - 1, "one corrected R1 per round after the first");
+    for s in &corrected {
+        assert!(!s.stop_reason.contains("carried over"), "{}: {}", s.name, s.stop_reason);
+        assert_eq!(s.trace.get(1).map(|t| t.role.as_str()), Some("jacobian"), "{}", s.name);
+    }
     // the resolution bias is real: the coarse fit alone misses the quick data, the correction meets it
     let worst0 = r0
         .factors
         .iter()
-        .map(|x| (x.fine / rows.iter().find(|r| r.1 == x.property).unwrap().2 - 1.0).abs())
+        .map(|x| (x.fine / fc.rows.iter().find(|r| r.1 == x.property).unwrap().2 - 1.0).abs())
         .fold(0.0, f64::max);
     eprintln!(
         "coarse fit alone: worst quick error {:.1}%; rounds {:?}",
@@ -790,7 +870,35 @@ fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
     for t in &cal.targets {
         assert!(t.error_pct.abs() <= 10.0, "{} {}: {:.2}%", t.composition, t.property.key(), t.error_pct);
     }
-    let e = cal.result.get(&co) / truth.get(&co);
+    let e = cal.result.get(&co) / fc.truth.get(&co);
     assert!((e - 1.0).abs() <= 0.1, "Co modulus {e:.3} of the truth");
     eprintln!("multi-fidelity: {} simulations, {:.1} s", cal.simulations, t0.elapsed().as_secs_f64());
+}
+
+/// `carry_jacobians`: the corrected fit starts from the first fit's last Jacobian, its rows
+/// rescaled by the quick / coarse ratios, and spends no simulations on differences at its start;
+/// the correction still meets the quick data (one round, the data and start of the test above).
+#[test]
+fn multi_fidelity_carries_the_jacobian_into_the_corrected_fit() {
+    let FidelityCase {
+        paper, fine, cheap, data, cfg, ..
+    } = fidelity_case(true);
+    let cal = calibrate::fidelity::calibrate_via(&fine, &cheap, &paper, &data, &[], &cfg, 1).unwrap();
+    let fl = cal.fidelity.as_ref().expect("a multi-fidelity log");
+    let first = cal.steps.iter().find(|s| s.fitted).expect("a first fit");
+    let corrected = cal.steps.iter().find(|s| s.fitted && s.name.contains("correction")).expect("a corrected fit");
+    assert_eq!(first.trace.get(1).map(|t| t.role.as_str()), Some("jacobian"), "{:?}", first.trace);
+    assert!(corrected.stop_reason.contains("carried over"), "{}", corrected.stop_reason);
+    assert_eq!(corrected.trace.get(1).map(|t| t.role.as_str()), Some("step"), "{:?}", corrected.trace);
+    assert!(cal.notes[0].contains("previous fit's Jacobians"), "{}", cal.notes[0]);
+    assert!(fl.carried_jacobians);
+    let md = report::calibration_markdown(&cal, Path::new("synthetic.ron"));
+    assert!(md.contains("--via-jacobian carry"), "{md}");
+    eprintln!(
+        "carry: rounds {:?}, points {} then {}",
+        fl.rounds.iter().map(|r| r.fine_objective).collect::<Vec<_>>(),
+        first.evaluations,
+        corrected.evaluations
+    );
+    assert!(fl.rounds[1].fine_objective < fl.rounds[0].fine_objective / 5.0, "{:?}", fl.rounds);
 }

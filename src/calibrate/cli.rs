@@ -123,8 +123,20 @@ pub struct CalibrateArgs {
     /// With --via: the most corrections (each one cheap fit and one check at --resolution).
     #[arg(long, default_value_t = 1)]
     pub via_rounds: usize,
+    /// With --via: the corrected fits' first Jacobians. `fresh`: finite differences at their
+    /// start, as any fit; `carry`: the previous fit's last Jacobians rescaled by the ratios (no
+    /// differences until two steps in a row fail).
+    #[arg(long, value_enum, default_value_t = ViaJacobian::Fresh)]
+    pub via_jacobian: ViaJacobian,
     #[command(flatten)]
     pub eval: EvalArgs,
+}
+
+/// Where a multi-fidelity calibration's corrected fits take their first Jacobian.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ViaJacobian {
+    Fresh,
+    Carry,
 }
 
 /// Finite-difference scheme of the Jacobian.
@@ -394,6 +406,8 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         progress: !a.eval.quiet,
         bound_factor: a.bound_factor,
         bounds,
+        warm_jacobians: Vec::new(),
+        carry_jacobians: a.via_jacobian == ViaJacobian::Carry,
     };
     let cheap = match a.via {
         Some(v) => {

@@ -6,13 +6,16 @@
 //! the resolution's bias there. The cheap model is then fitted again against the measured values
 //! divided by those ratios (their sigmas likewise, so every z-score is the corrected one), which
 //! is the same as fitting `cheap x ratio` to the measurements, and the fine model checks the new
-//! point. Each round costs one fine evaluation; the cheap fits start from the previous point. The
-//! fine point with the lowest objective is the result, and every reported value is a fine one.
+//! point. Each round costs one fine evaluation; the cheap fits start from the previous point, and
+//! with `carry_jacobians` from the previous fit's Jacobians (a row of the corrected z-scores is the
+//! old row times the ratio, so only the change of the ratio is applied), which spares their
+//! finite differences. The fine point with the lowest objective is the result, and every
+//! reported value is a fine one.
 
 use super::eval::{CaseResult, Evaluator};
 use super::params::{Param, ParamSet};
 use super::{calibrate, cases_for, lookup, optim, residuals};
-use super::{Calibration, CalibrationConfig, ParamChange, Target};
+use super::{Calibration, CalibrationConfig, ParamChange, StepJacobian, Target};
 use crate::measured::{same_composition, MeasuredSet, Property, SimulatedRow};
 use serde::Serialize;
 
@@ -53,6 +56,8 @@ pub struct FidelityLog {
     pub chosen_round: usize,
     pub fine_simulations: usize,
     pub cheap_simulations: usize,
+    /// The corrected fits started from the previous fit's Jacobians (`--via-jacobian carry`).
+    pub carried_jacobians: bool,
 }
 
 /// A fine-checked point: its fine objective, round, parameters, fine results and the statuses of
@@ -89,6 +94,28 @@ fn factors_at(targets: &[Target], fine: &[CaseResult], cheap: &[CaseResult]) -> 
                 cheap: c.mean,
                 factor,
             })
+        })
+        .collect()
+}
+
+/// The last Jacobians of `cal`'s fits, rescaled for the next fit: under the factor c a target's
+/// z-score is (c f - m) / s, so its row of the Jacobian scales with c, here by the next fit's
+/// factor over the one `cal` was fitted with (`applied`, in the order of `targets`).
+fn carried_jacobians(cal: &Calibration, targets: &[Target], applied: &[f64], next: &[FidelityFactor]) -> Vec<StepJacobian> {
+    cal.steps
+        .iter()
+        .filter_map(|s| s.jacobian.clone())
+        .map(|mut j| {
+            for (row, t) in j.rows.iter_mut().zip(&j.targets) {
+                let k = targets
+                    .iter()
+                    .position(|u| u.composition_name == t.composition_name && u.property == t.property);
+                if let Some(k) = k {
+                    let scale = next[k].factor / applied[k];
+                    row.iter_mut().for_each(|v| *v *= scale);
+                }
+            }
+            j
         })
         .collect()
 }
@@ -131,6 +158,8 @@ pub fn calibrate_via(
     let mut best: Option<Checked> = None;
     let sims = || fine.simulations() + cheap.simulations();
     let (mut round_t, mut round_sims) = (t0, 0);
+    // the factors the current cheap fit was made with (none for the first)
+    let mut applied = vec![1.0; targets.len()];
     for k in 0..=rounds {
         let tag = if k == 0 {
             cheap_name.to_string()
@@ -176,7 +205,18 @@ pub fn calibrate_via(
             ));
             break;
         };
-        cal = calibrate(cheap, &p, &mapped(measured, &factors, &targets), reference, &cheap_cfg)?;
+        // the corrected fit starts where this one ended, and with `carry_jacobians` from its
+        // Jacobians (rescaled): no finite differences at its start
+        let next_cfg = CalibrationConfig {
+            warm_jacobians: if cfg.carry_jacobians {
+                carried_jacobians(&cal, &targets, &applied, &factors)
+            } else {
+                Vec::new()
+            },
+            ..cheap_cfg.clone()
+        };
+        applied = factors.iter().map(|f| f.factor).collect();
+        cal = calibrate(cheap, &p, &mapped(measured, &factors, &targets), reference, &next_cfg)?;
         for n in &cal.notes {
             if !notes.contains(n) && own(n) {
                 notes.push(n.clone());
@@ -187,11 +227,16 @@ pub fn calibrate_via(
     if let Some(e) = fin.iter().find_map(|r| r.error.clone()) {
         notes.push(format!("a simulation at the calibrated parameters failed: {e}"));
     }
+    let carry = if cfg.carry_jacobians {
+        " (each corrected fit starting from the previous fit's Jacobians, rescaled by the ratios)"
+    } else {
+        ""
+    };
     notes.insert(
         0,
         format!(
             "multi-fidelity: the optimiser ran on {cheap_name} specimens, each of its fits checked by one {fine_name} evaluation; \
-             the {cheap_name} values were corrected by the {fine_name}/{cheap_name} ratio measured at the previous point; \
+             the {cheap_name} values were corrected by the {fine_name}/{cheap_name} ratio measured at the previous point{carry}; \
              the result is the point of round {chosen} (the {fine_name} objective {objective:.3}); every value reported is {fine_name}"
         ),
     );
@@ -227,6 +272,7 @@ pub fn calibrate_via(
             chosen_round: chosen,
             fine_simulations: fine.simulations(),
             cheap_simulations: cheap.simulations(),
+            carried_jacobians: cfg.carry_jacobians,
         }),
         start: start.clone(),
         result,

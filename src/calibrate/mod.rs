@@ -89,6 +89,25 @@ pub struct CalibrationConfig {
     pub bound_factor: f64,
     /// Explicit bounds (absolute values) that replace the defaults of their parameters.
     pub bounds: Vec<(Param, f64, f64)>,
+    /// First Jacobians for the Levenberg-Marquardt fits of the steps they name (a step whose
+    /// free parameters and targets match uses it instead of finite differences): the corrected
+    /// fits of a multi-fidelity calibration start from the previous fit's Jacobians.
+    pub warm_jacobians: Vec<StepJacobian>,
+    /// Multi-fidelity: each corrected fit starts from the previous fit's Jacobians (rescaled by
+    /// the ratios) instead of finite differences.
+    pub carry_jacobians: bool,
+}
+
+/// A step's Jacobian of the z-scores with respect to the optimiser coordinates of its free
+/// parameters (log-ratios, or the change itself for a friction coefficient): rows in the order
+/// of `targets`, columns in the order of `free`. The coordinates are offsets from the step's
+/// start, so a Jacobian carries over to a fit that starts elsewhere.
+#[derive(Debug, Clone)]
+pub struct StepJacobian {
+    pub step: String,
+    pub free: Vec<String>,
+    pub targets: Vec<Target>,
+    pub rows: Vec<Vec<f64>>,
 }
 
 impl Default for CalibrationConfig {
@@ -104,6 +123,8 @@ impl Default for CalibrationConfig {
             progress: false,
             bound_factor: DEFAULT_BOUND_FACTOR,
             bounds: Vec::new(),
+            warm_jacobians: Vec::new(),
+            carry_jacobians: false,
         }
     }
 }
@@ -405,6 +426,9 @@ pub struct StepOutcome {
     /// Every evaluated point: the optimiser coordinates (log-ratios to the step's start; for a
     /// friction coefficient the change itself) and the z-scores.
     pub trace: Vec<optim::TracePoint>,
+    /// The fit's last Jacobian (Levenberg-Marquardt only), for a following fit to start from.
+    #[serde(skip)]
+    pub jacobian: Option<StepJacobian>,
 }
 
 /// One composition and property: measured against simulated.
@@ -611,6 +635,15 @@ pub fn reference_value(refs: &[SimulatedRow], c: &Composition, p: Property) -> O
         .map(|r| r.simulated)
 }
 
+/// The same compositions and properties in the same order (their measured values may differ:
+/// a multi-fidelity correction divides them by the resolution ratios).
+fn same_rows(a: &[Target], b: &[Target]) -> bool {
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(a, b)| a.composition_name == b.composition_name && a.property == b.property)
+}
+
 /// Fits the free parameters of one step; returns the best point and the optimiser's result.
 fn fit_step(
     ev: &Evaluator,
@@ -620,6 +653,7 @@ fn fit_step(
     ties: &[Tie],
     targets: &[Target],
     cfg: &CalibrationConfig,
+    warm: Option<&[Vec<f64>]>,
 ) -> (ParamSet, OptResult, Vec<ParamBound>) {
     let cases = cases_for(targets);
     let v0: Vec<f64> = free.iter().map(|p| cur.get(p)).collect();
@@ -669,7 +703,7 @@ fn fit_step(
         .unzip();
     let x0 = vec![0.0; free.len()];
     let r = match cfg.optimizer {
-        Optimizer::Lm => optim::levenberg_marquardt(&mut f, &x0, &opt),
+        Optimizer::Lm => optim::levenberg_marquardt_from(&mut f, &x0, warm, &opt),
         Optimizer::NelderMead => optim::nelder_mead(&mut f, &x0, 0.2, &opt),
     };
     let bounds = free
@@ -809,6 +843,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             wall_seconds: 0.0,
             bounds: Vec::new(),
             trace: Vec::new(),
+            jacobian: None,
         };
         if cfg.progress {
             eprintln!(
@@ -834,8 +869,22 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             for t in &s.ties {
                 status.insert(t.target.name(), format!("tied ({}): {}", s.name, t.describe()));
             }
-            let (best, r, bounds) = fit_step(ev, &cur, &start, &s.free, &s.ties, &s.targets, cfg);
+            let free_names: Vec<String> = s.free.iter().map(|p| p.name()).collect();
+            let warm = cfg
+                .warm_jacobians
+                .iter()
+                .find(|w| w.step == s.name && w.free == free_names && same_rows(&w.targets, &s.targets))
+                .map(|w| &w.rows[..]);
+            let (best, r, bounds) = fit_step(ev, &cur, &start, &s.free, &s.ties, &s.targets, cfg, warm);
             cur = best;
+            if !r.jacobian.is_empty() {
+                out.jacobian = Some(StepJacobian {
+                    step: s.name.clone(),
+                    free: free_names,
+                    targets: s.targets.clone(),
+                    rows: r.jacobian.clone(),
+                });
+            }
             for b in &bounds {
                 if !b.at.is_empty() {
                     status.insert(b.parameter.clone(), format!("fitted ({}), at its {} bound", s.name, b.at));

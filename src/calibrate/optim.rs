@@ -74,6 +74,10 @@ pub struct OptResult {
     pub evaluations: usize,
     pub stop_reason: String,
     pub trace: Vec<TracePoint>,
+    /// Levenberg-Marquardt's last Jacobian of the residuals (rows: residuals, columns: `x`), with
+    /// the Broyden updates of the accepted and rejected steps after it; empty for Nelder-Mead.
+    #[serde(skip)]
+    pub jacobian: Vec<Vec<f64>>,
 }
 
 /// Sum of squared residuals (infinite for a failed evaluation).
@@ -280,6 +284,15 @@ fn adopt_best(trace: &[TracePoint], x: &mut Vec<f64>, r: &mut Vec<f64>, obj: &mu
 /// Levenberg-Marquardt over `x` (log-parameters) from `x0`. The result is the best point it
 /// evaluated (Jacobian points included).
 pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptResult {
+    levenberg_marquardt_from(f, x0, None, o)
+}
+
+/// [`levenberg_marquardt`] whose first Jacobian is `jac0` (rows: residuals, columns: `x`) instead
+/// of a finite-difference one, when its shape fits: a fit that starts where an earlier fit of a
+/// closely related objective ended reuses that fit's Jacobian and spends no evaluations on
+/// differences. Steps are still judged by real evaluations, and two failed steps in a row take a
+/// fresh finite-difference Jacobian as usual.
+pub fn levenberg_marquardt_from(f: &mut BatchFn, x0: &[f64], jac0: Option<&[Vec<f64>]>, o: &OptOptions) -> OptResult {
     let x0 = &o.project(x0)[..];
     let n = x0.len();
     let mut rec = Recorder { f, trace: Vec::new() };
@@ -293,6 +306,7 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
             evaluations: 1,
             stop_reason: "the start point failed to evaluate".into(),
             trace: rec.trace,
+            jacobian: Vec::new(),
         };
     };
     let mut x = x0.to_vec();
@@ -307,11 +321,18 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
             evaluations: 1,
             stop_reason: reason.into(),
             trace: rec.trace,
+            jacobian: Vec::new(),
         };
     }
     let m = r.len();
-    let mut jac = jacobian(&mut rec, &x, &r, o);
-    let mut adopted = usize::from(adopt_best(&rec.trace, &mut x, &mut r, &mut obj));
+    let warm = jac0.filter(|j| j.len() == m && j.iter().all(|row| row.len() == n && row.iter().all(|v| v.is_finite())));
+    let (mut jac, mut adopted) = match warm {
+        Some(j) => (j.to_vec(), 0),
+        None => {
+            let j = jacobian(&mut rec, &x, &r, o);
+            (j, usize::from(adopt_best(&rec.trace, &mut x, &mut r, &mut obj)))
+        }
+    };
     let mut lambda = 1e-3;
     let mut fails = 0usize;
     let mut it = 0usize;
@@ -387,6 +408,9 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
             }
         }
     }
+    if warm.is_some() {
+        stop_reason += "; first Jacobian carried over from the previous fit";
+    }
     if adopted > 0 {
         stop_reason += &format!("; {adopted} Jacobian point(s) taken as better than the point they were computed at");
     }
@@ -399,6 +423,7 @@ pub fn levenberg_marquardt(f: &mut BatchFn, x0: &[f64], o: &OptOptions) -> OptRe
         evaluations,
         stop_reason,
         trace: rec.trace,
+        jacobian: jac,
     }
 }
 
@@ -505,5 +530,6 @@ pub fn nelder_mead(f: &mut BatchFn, x0: &[f64], step: f64, o: &OptOptions) -> Op
         evaluations,
         stop_reason,
         trace: rec.trace,
+        jacobian: Vec::new(),
     }
 }

@@ -246,8 +246,19 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
 /// The multi-fidelity rounds: objectives and the measured resolution ratios.
 fn fidelity_markdown(fl: &super::fidelity::FidelityLog) -> String {
     let mut s = format!(
-        "\n## Multi-fidelity\n\nFitted on {} specimens, checked at {}: {} {} and {} {} simulations. Result: round {}.\n\n",
-        fl.cheap_resolution, fl.fine_resolution, fl.cheap_simulations, fl.cheap_resolution, fl.fine_simulations, fl.fine_resolution, fl.chosen_round
+        "\n## Multi-fidelity\n\nFitted on {} specimens, checked at {}: {} {} and {} {} simulations. Result: round {}. {}\n\n",
+        fl.cheap_resolution,
+        fl.fine_resolution,
+        fl.cheap_simulations,
+        fl.cheap_resolution,
+        fl.fine_simulations,
+        fl.fine_resolution,
+        fl.chosen_round,
+        if fl.carried_jacobians {
+            "The corrected fits started from the previous fit's Jacobians, rescaled by the ratios (`--via-jacobian carry`)."
+        } else {
+            "The corrected fits took finite differences at their start (`--via-jacobian fresh`)."
+        }
     );
     s += &format!(
         "| round | {} fit objective | {} objective | simulations | wall (s) |\n|---|---:|---:|---:|---:|\n",
