@@ -107,9 +107,7 @@ fn carried_jacobians(cal: &Calibration, targets: &[Target], applied: &[f64], nex
         .filter_map(|s| s.jacobian.clone())
         .map(|mut j| {
             for (row, t) in j.rows.iter_mut().zip(&j.targets) {
-                let k = targets
-                    .iter()
-                    .position(|u| u.composition_name == t.composition_name && u.property == t.property);
+                let k = targets.iter().position(|u| u.same_row(t));
                 if let Some(k) = k {
                     let scale = next[k].factor / applied[k];
                     row.iter_mut().for_each(|v| *v *= scale);

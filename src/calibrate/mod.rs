@@ -142,6 +142,11 @@ pub struct Target {
 }
 
 impl Target {
+    /// The same composition (by name) and property; the measured values may differ.
+    pub fn same_row(&self, other: &Target) -> bool {
+        self.composition_name == other.composition_name && self.property == other.property
+    }
+
     fn from_row(r: &MeasuredRow, fallback: f64) -> Target {
         let sigma = match r.std {
             Some(s) if s > 0.0 => s,
@@ -638,10 +643,7 @@ pub fn reference_value(refs: &[SimulatedRow], c: &Composition, p: Property) -> O
 /// The same compositions and properties in the same order (their measured values may differ:
 /// a multi-fidelity correction divides them by the resolution ratios).
 fn same_rows(a: &[Target], b: &[Target]) -> bool {
-    a.len() == b.len()
-        && a.iter()
-            .zip(b)
-            .all(|(a, b)| a.composition_name == b.composition_name && a.property == b.property)
+    a.len() == b.len() && a.iter().zip(b).all(|(a, b)| a.same_row(b))
 }
 
 /// Fits the free parameters of one step; returns the best point and the optimiser's result.
