@@ -78,6 +78,9 @@ pub const BREAK_UNKNOWN: [u8; 3] = [90, 90, 90];
 pub const BREAK_LINE_WIDTH_PX: f64 = 3.0;
 /// Broken-bond segments shorter than this on screen are lengthened about their midpoint, px.
 pub const BREAK_MIN_SEGMENT_PX: f64 = 6.0;
+/// A broken bond whose particles are now farther apart than this many times the sum of their
+/// radii (a fragment thrown off) is drawn as a stub, not across the picture: see [`crack_png_in_view`].
+pub const BREAK_MAX_STRETCH: f64 = 2.0;
 /// Radius of a broken-contact-bond dot, px (at least; grows with the particle size on screen;
 /// always larger than half the segment width so it stays visible under a segment).
 pub const BREAK_DOT_RADIUS_PX: f64 = 3.5;
@@ -673,19 +676,37 @@ pub fn crack_png(sys: &System, events: &[BreakEvent], path: &Path, title: &str) 
 /// ([`BREAK_PB_TENSILE`], [`BREAK_PB_SHEAR`]), contact-bond breaks dots at the segment midpoint
 /// ([`BREAK_CB_TENSILE`], [`BREAK_CB_SHEAR`]) drawn under the segments; bonds broken in `sys` without an event are drawn in
 /// [`BREAK_UNKNOWN`]. Events whose particle indices are out of range are counted, not drawn.
+/// Where the two particles have moved apart by more than [`BREAK_MAX_STRETCH`] times the sum of
+/// their radii (a fragment thrown off, maybe out of the view), the segment is a stub of that
+/// sum's length from the particle nearer to where the bond broke (for a bond without an event,
+/// from particle i), pointing at the other one: the picture shows where the bond was, not a line
+/// to wherever the fragment flew.
 pub fn crack_png_in_view(sys: &System, events: &[BreakEvent], view: &View, path: &Path, title: &str) -> std::io::Result<()> {
     let mut cv = draw_scene(sys, view, &KIND_COLOURS_MUTED);
     let p = &sys.particles;
     let rpx = mean_radius_px(sys, view);
     let line_w = BREAK_LINE_WIDTH_PX.max(0.3 * rpx).min(12.0);
     let dot_r = BREAK_DOT_RADIUS_PX.max(0.4 * rpx).min(14.0).max(line_w);
-    let seg = |i: u32, j: u32| -> Option<(f64, f64, f64, f64)> {
+    // `at`: where the bond broke (m), if known
+    let seg = |i: u32, j: u32, at: Option<(f64, f64)>| -> Option<(f64, f64, f64, f64)> {
         let (i, j) = (i as usize, j as usize);
         if i >= p.len() || j >= p.len() {
             return None;
         }
-        let (x0, y0) = view.to_px(p.x[i], p.y[i]);
-        let (x1, y1) = view.to_px(p.x[j], p.y[j]);
+        let (mut xa, mut ya, mut xb, mut yb) = (p.x[i], p.y[i], p.x[j], p.y[j]);
+        let rest = p.radius[i] + p.radius[j];
+        let d = ((xb - xa).powi(2) + (yb - ya).powi(2)).sqrt();
+        if d > BREAK_MAX_STRETCH * rest {
+            let d2 = |x: f64, y: f64| at.map_or(0.0, |(bx, by)| (x - bx).powi(2) + (y - by).powi(2));
+            if d2(xb, yb) < d2(xa, ya) {
+                std::mem::swap(&mut xa, &mut xb);
+                std::mem::swap(&mut ya, &mut yb);
+            }
+            let f = rest / d;
+            (xb, yb) = (xa + f * (xb - xa), ya + f * (yb - ya));
+        }
+        let (x0, y0) = view.to_px(xa, ya);
+        let (x1, y1) = view.to_px(xb, yb);
         let (mx, my) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
         let len = ((x1 - x0).powi(2) + (y1 - y0).powi(2)).sqrt();
         if !(len.is_finite() && mx.is_finite() && my.is_finite()) {
@@ -710,18 +731,18 @@ pub fn crack_png_in_view(sys: &System, events: &[BreakEvent], view: &View, path:
     // pair broke the dot shows on either side of the segment
     for (b, s) in sys.bonds.iter().zip(&seen) {
         if (!b.pb_intact && !s[0]) || (!b.cb_intact && !s[1]) {
-            if let Some((x0, y0, x1, y1)) = seg(b.i, b.j) {
+            if let Some((x0, y0, x1, y1)) = seg(b.i, b.j, None) {
                 cv.thick_line(x0, y0, x1, y1, line_w, BREAK_UNKNOWN);
             }
         }
     }
     for e in events.iter().filter(|e| e.part == BondPart::Contact) {
-        if let Some((x0, y0, x1, y1)) = seg(e.i, e.j) {
+        if let Some((x0, y0, x1, y1)) = seg(e.i, e.j, Some((e.x_m, e.y_m))) {
             cv.fill_disk(0.5 * (x0 + x1), 0.5 * (y0 + y1), dot_r, break_colour(e.mode, e.part));
         }
     }
     for e in events.iter().filter(|e| e.part == BondPart::Parallel) {
-        if let Some((x0, y0, x1, y1)) = seg(e.i, e.j) {
+        if let Some((x0, y0, x1, y1)) = seg(e.i, e.j, Some((e.x_m, e.y_m))) {
             cv.thick_line(x0, y0, x1, y1, line_w, break_colour(e.mode, e.part));
         }
     }

@@ -313,6 +313,66 @@ fn crack_png_draws_broken_bonds_along_the_crack_only() {
     assert!(count(&img2, render::BREAK_PB_TENSILE) > 100);
 }
 
+/// A particle thrown off the specimen (as corner fragments are in compression) keeps its broken
+/// bonds where they were: stubs at the specimen, no streaks across the picture to where it flew.
+#[test]
+fn crack_png_draws_bonds_of_a_thrown_fragment_as_stubs() {
+    let r = 5e-5;
+    let mut sys = system(30, 8, r);
+    let view = View::fit_size(&sys, 1200, 1000);
+    let b = sys.bounds();
+    // the particle nearest the top-right corner, and every bond it has
+    let p = &sys.particles;
+    let k = (0..p.len()).max_by(|&a, &c| (p.x[a] + p.y[a]).total_cmp(&(p.x[c] + p.y[c]))).unwrap();
+    let (x0, y0) = (p.x[k], p.y[k]);
+    let mut events = Vec::new();
+    for (bi, bond) in sys.bonds.iter_mut().enumerate() {
+        if bond.i as usize != k && bond.j as usize != k {
+            continue;
+        }
+        bond.pb_intact = false;
+        bond.cb_intact = false;
+        let (i, j) = (bond.i as usize, bond.j as usize);
+        let ev = |part, mode| BreakEvent {
+            step: 1000,
+            time_s: 1e-6,
+            bond: bi as u32,
+            i: bond.i,
+            j: bond.j,
+            pair: gpu_dem::material::PAIR_NAMES[bond.pair as usize],
+            part,
+            mode,
+            x_m: 0.5 * (p.x[i] + p.x[j]),
+            y_m: 0.5 * (p.y[i] + p.y[j]),
+        };
+        events.push(ev(BondPart::Parallel, BreakMode::Tensile));
+        events.push(ev(BondPart::Contact, BreakMode::Shear));
+    }
+    assert!(events.len() >= 4, "{} events", events.len());
+    // thrown across the specimen, far to the left and down, out of the view
+    sys.particles.x[k] = b[0] - 2.0 * (b[2] - b[0]);
+    sys.particles.y[k] = b[1] - 0.5 * (b[3] - b[1]);
+    let path = out_dir("thrown").join("crack.png");
+    render::crack_png_in_view(&sys, &events, &view, &path, "a thrown fragment").unwrap();
+    let img = load(&path);
+    let (cx, cy) = view.to_px(x0, y0);
+    // a stub starts at a neighbour (2 r from the fragment's place) and is 2 r long; plus the dot
+    let reach = 4.0 * r * view.px_per_m + render::BREAK_DOT_RADIUS_PX.max(0.4 * r * view.px_per_m) + 6.0;
+    let mut hits = 0;
+    for (x, y, px) in img.enumerate_pixels() {
+        if y >= view.legend_top_px() || ![render::BREAK_PB_TENSILE, render::BREAK_CB_SHEAR].contains(&px.0) {
+            continue;
+        }
+        let dist = ((x as f64 + 0.5 - cx).powi(2) + (y as f64 + 0.5 - cy).powi(2)).sqrt();
+        assert!(
+            dist <= reach,
+            "break colour at ({x}, {y}), {dist:.1} px from the fragment's place (reach {reach:.1})"
+        );
+        hits += 1;
+    }
+    assert!(hits > 20, "stubs drawn: {hits} px");
+}
+
 #[test]
 fn crack_png_marks_bonds_broken_without_events() {
     let mut sys = system(30, 8, 5e-5);
