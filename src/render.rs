@@ -80,7 +80,9 @@ pub const BREAK_LINE_WIDTH_PX: f64 = 3.0;
 pub const BREAK_MIN_SEGMENT_PX: f64 = 6.0;
 /// A broken bond whose particles are now farther apart than this many times the sum of their
 /// radii (a fragment thrown off) is drawn as a stub, not across the picture: see [`crack_png_in_view`].
-pub const BREAK_MAX_STRETCH: f64 = 2.0;
+/// Large enough that the bonds across an opening crack (a gap of a few particles in a broken
+/// bending beam) still bridge it.
+pub const BREAK_MAX_STRETCH: f64 = 8.0;
 /// Radius of a broken-contact-bond dot, px (at least; grows with the particle size on screen;
 /// always larger than half the segment width so it stays visible under a segment).
 pub const BREAK_DOT_RADIUS_PX: f64 = 3.5;

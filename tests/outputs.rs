@@ -313,6 +313,32 @@ fn crack_png_draws_broken_bonds_along_the_crack_only() {
     assert!(count(&img2, render::BREAK_PB_TENSILE) > 100);
 }
 
+/// Bonds across a crack opened by three particle diameters still bridge it (the stub rule of
+/// thrown fragments does not apply to an opening crack).
+#[test]
+fn crack_png_bridges_an_open_crack() {
+    let r = 5e-5;
+    let mut sys = system(60, 12, r);
+    let b = sys.bounds();
+    let xc = b[0] + 0.3 * (b[2] - b[0]) + 0.37 * r;
+    let view = View::fit_size(&sys, 1200, 1000);
+    let events = crack(&mut sys, |_| xc, f64::INFINITY, b[1], 6.0 * r);
+    let path = out_dir("open-crack").join("crack.png");
+    render::crack_png_in_view(&sys, &events, &view, &path, "an open crack").unwrap();
+    let img = load(&path);
+    // the middle of the gap: 3 r right of the crack line
+    let (xg, _) = view.to_px(xc + 3.0 * r, 0.0);
+    let (yt, yb) = (view.to_px(0.0, b[3]).1, view.to_px(0.0, b[1]).1);
+    let rows_hit = (yt as u32..yb as u32)
+        .filter(|&y| (xg as u32 - 1..=xg as u32 + 1).any(|x| img.get_pixel(x, y).0 == render::BREAK_PB_TENSILE))
+        .count();
+    assert!(
+        rows_hit as f64 > 0.3 * (yb - yt),
+        "segments across the gap in {rows_hit} of {:.0} rows",
+        yb - yt
+    );
+}
+
 /// A particle thrown off the specimen (as corner fragments are in compression) keeps its broken
 /// bonds where they were: stubs at the specimen, no streaks across the picture to where it flew.
 #[test]
