@@ -5,7 +5,8 @@
 //! * [`specimen_png`]: particles as filled disks coloured by material, walls, legend with the
 //!   particle counts per kind, title and a scale bar in mm.
 //! * [`crack_png`]: the "crack-pattern image": particles in muted material colours and every broken
-//!   bond drawn between the two particle centres at their current positions; colour by break mode
+//!   bond drawn between the two particle centres at their current positions (a stub where a fragment
+//!   has been thrown far off, [`BREAK_MAX_STRETCH`]); colour by break mode
 //!   (red = tensile, blue = shear), shape and shade by bond part (parallel bond = thick segment in
 //!   the bright shade, contact bond = a larger dot at the midpoint in the dark shade, drawn under
 //!   the segments so a pair with both bonds broken shows a bright bar on a dark dot).
