@@ -102,14 +102,37 @@ fn system(cols: usize, rows: usize, r: f64) -> System {
     System { walls, ..sys0 }
 }
 
+/// Breaks both bonds of pair `k` and returns its events, logged at the pair's midpoint: a
+/// parallel-bond tensile break and a contact-bond break in `contact_mode`.
+fn break_pair(sys: &mut System, k: usize, contact_mode: BreakMode) -> [BreakEvent; 2] {
+    let p = &sys.particles;
+    let b = &mut sys.bonds[k];
+    b.cb_intact = false;
+    b.pb_intact = false;
+    let (i, j) = (b.i as usize, b.j as usize);
+    let ev = |part, mode| BreakEvent {
+        step: 1000,
+        time_s: 1e-6,
+        bond: k as u32,
+        i: b.i,
+        j: b.j,
+        pair: gpu_dem::material::PAIR_NAMES[b.pair as usize],
+        part,
+        mode,
+        x_m: 0.5 * (p.x[i] + p.x[j]),
+        y_m: 0.5 * (p.y[i] + p.y[j]),
+    };
+    [ev(BondPart::Parallel, BreakMode::Tensile), ev(BondPart::Contact, contact_mode)]
+}
+
 /// Breaks every bond that crosses the curve x = `xc(y)` (both bonds of the pair), logs a parallel
 /// tensile event and a contact event (tensile below `y_split`, shear above) for each, and moves
 /// the particles right of the curve by `open` (the crack opens). Returns the events.
 fn crack(sys: &mut System, xc: impl Fn(f64) -> f64, y_top: f64, y_split: f64, open: f64) -> Vec<BreakEvent> {
-    let p = &sys.particles;
     let mut events = Vec::new();
-    for (k, b) in sys.bonds.iter_mut().enumerate() {
-        let (i, j) = (b.i as usize, b.j as usize);
+    for k in 0..sys.bonds.len() {
+        let p = &sys.particles;
+        let (i, j) = (sys.bonds[k].i as usize, sys.bonds[k].j as usize);
         let ym = 0.5 * (p.y[i] + p.y[j]);
         if ym > y_top {
             continue;
@@ -118,23 +141,8 @@ fn crack(sys: &mut System, xc: impl Fn(f64) -> f64, y_top: f64, y_split: f64, op
         if (p.x[i] - c) * (p.x[j] - c) >= 0.0 {
             continue;
         }
-        b.cb_intact = false;
-        b.pb_intact = false;
-        let xm = 0.5 * (p.x[i] + p.x[j]);
-        let ev = |part, mode| BreakEvent {
-            step: 1000,
-            time_s: 1e-6,
-            bond: k as u32,
-            i: b.i,
-            j: b.j,
-            pair: gpu_dem::material::PAIR_NAMES[b.pair as usize],
-            part,
-            mode,
-            x_m: xm,
-            y_m: ym,
-        };
-        events.push(ev(BondPart::Parallel, BreakMode::Tensile));
-        events.push(ev(BondPart::Contact, if ym < y_split { BreakMode::Tensile } else { BreakMode::Shear }));
+        let mode = if ym < y_split { BreakMode::Tensile } else { BreakMode::Shear };
+        events.extend(break_pair(sys, k, mode));
     }
     let p = &mut sys.particles;
     for i in 0..p.len() {
@@ -352,27 +360,10 @@ fn crack_png_draws_bonds_of_a_thrown_fragment_as_stubs() {
     let k = (0..p.len()).max_by(|&a, &c| (p.x[a] + p.y[a]).total_cmp(&(p.x[c] + p.y[c]))).unwrap();
     let (x0, y0) = (p.x[k], p.y[k]);
     let mut events = Vec::new();
-    for (bi, bond) in sys.bonds.iter_mut().enumerate() {
-        if bond.i as usize != k && bond.j as usize != k {
-            continue;
+    for bi in 0..sys.bonds.len() {
+        if sys.bonds[bi].i as usize == k || sys.bonds[bi].j as usize == k {
+            events.extend(break_pair(&mut sys, bi, BreakMode::Shear));
         }
-        bond.pb_intact = false;
-        bond.cb_intact = false;
-        let (i, j) = (bond.i as usize, bond.j as usize);
-        let ev = |part, mode| BreakEvent {
-            step: 1000,
-            time_s: 1e-6,
-            bond: bi as u32,
-            i: bond.i,
-            j: bond.j,
-            pair: gpu_dem::material::PAIR_NAMES[bond.pair as usize],
-            part,
-            mode,
-            x_m: 0.5 * (p.x[i] + p.x[j]),
-            y_m: 0.5 * (p.y[i] + p.y[j]),
-        };
-        events.push(ev(BondPart::Parallel, BreakMode::Tensile));
-        events.push(ev(BondPart::Contact, BreakMode::Shear));
     }
     assert!(events.len() >= 4, "{} events", events.len());
     // thrown across the specimen, far to the left and down, out of the view
