@@ -54,6 +54,10 @@ pub struct Common {
     /// Also write VTK files of particles and bonds at the snapshot times.
     #[arg(long)]
     pub vtk: bool,
+    /// Crack-pattern images: which broken bonds to draw (`parallel`: the macro-cracks alone, for
+    /// specimens where nearly every contact bond breaks). The legend counts all of them.
+    #[arg(long, value_enum, default_value = "both")]
+    pub crack_bonds: crate::render::CrackBonds,
 }
 
 impl Common {
@@ -301,7 +305,7 @@ fn cmd_lab(c: &Common, test: Test) -> Result<()> {
     std::fs::create_dir_all(&out)?;
     report::write_atomic(&out.join("curve.csv"), curve_csv(run).as_bytes())?;
     report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
-    write_pictures(&out, &ls, test, &jo, c.vtk)?;
+    write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds)?;
     report::write_json(&out.join("result.json"), &v)?;
     if !c.quiet {
         print_summary(&v, &out);
@@ -361,7 +365,7 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
 }
 
 /// Crack-pattern images at the peak and the end (same view), the load-curve plot, and VTK files.
-fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job::JobOutput, vtk: bool) -> Result<()> {
+fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job::JobOutput, vtk: bool, bonds: crate::render::CrackBonds) -> Result<()> {
     use crate::{plot, render, vtk as vtkio};
     let run = &jo.run;
     // frame the specimen as it was before loading: ejected fragments must not shrink the picture
@@ -375,19 +379,26 @@ fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job:
         Test::Bending => "three-point bending",
         Test::Compression => "compression",
     };
-    render::crack_png_in_view(
+    let which = match bonds {
+        render::CrackBonds::Both => "broken bonds",
+        render::CrackBonds::Parallel => "broken parallel bonds",
+        render::CrackBonds::Contact => "broken contact bonds",
+    };
+    render::crack_png_of(
         &run.peak_system,
         &at_peak,
         &view,
         &out.join("crack_peak.png"),
-        &format!("{name} {tname}: broken bonds at the peak (step {peak_step})"),
+        &format!("{name} {tname}: {which} at the peak (step {peak_step})"),
+        bonds,
     )?;
-    render::crack_png_in_view(
+    render::crack_png_of(
         &run.end_system,
         &run.events,
         &view,
         &out.join("crack_end.png"),
-        &format!("{name} {tname}: broken bonds at the end (step {})", run.end_system.step),
+        &format!("{name} {tname}: {which} at the end (step {})", run.end_system.step),
+        bonds,
     )?;
     let pk = &run.curve[run.peak_index];
     match &jo.measured {

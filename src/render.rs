@@ -685,6 +685,37 @@ pub fn crack_png(sys: &System, events: &[BreakEvent], path: &Path, title: &str) 
 /// from particle i), pointing at the other one: the picture shows where the bond was, not a line
 /// to wherever the fragment flew.
 pub fn crack_png_in_view(sys: &System, events: &[BreakEvent], view: &View, path: &Path, title: &str) -> std::io::Result<()> {
+    crack_png_of(sys, events, view, path, title, CrackBonds::Both)
+}
+
+/// Which broken bonds a crack-pattern image draws. Where nearly every contact bond breaks (the
+/// full-size compression blocks: contact bonds of 60-120 MPa against parallel bonds of 300 MPa),
+/// their dots cover the specimen and `parallel` shows the macro-cracks alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum CrackBonds {
+    /// Parallel-bond segments and contact-bond dots.
+    #[default]
+    Both,
+    /// Parallel-bond breaks only (the macro-cracks).
+    Parallel,
+    /// Contact-bond breaks only.
+    Contact,
+}
+
+impl CrackBonds {
+    /// Whether breaks of `part` are drawn.
+    pub fn draws(self, part: BondPart) -> bool {
+        match self {
+            CrackBonds::Both => true,
+            CrackBonds::Parallel => part == BondPart::Parallel,
+            CrackBonds::Contact => part == BondPart::Contact,
+        }
+    }
+}
+
+/// [`crack_png_in_view`] drawing the broken bonds of the parts `bonds` selects; the legend keeps
+/// the counts of every part and marks the parts left out "not drawn".
+pub fn crack_png_of(sys: &System, events: &[BreakEvent], view: &View, path: &Path, title: &str, bonds: CrackBonds) -> std::io::Result<()> {
     let mut cv = draw_scene(sys, view, &KIND_COLOURS_MUTED);
     let p = &sys.particles;
     let rpx = mean_radius_px(sys, view);
@@ -732,29 +763,32 @@ pub fn crack_png_in_view(sys: &System, events: &[BreakEvent], view: &View, path:
     // bonds broken without an event first (underneath), then contact-bond dots, then the
     // parallel-bond segments on top: a dot is wider than a segment, so where both bonds of a
     // pair broke the dot shows on either side of the segment
+    let (draw_pb, draw_cb) = (bonds.draws(BondPart::Parallel), bonds.draws(BondPart::Contact));
     for (b, s) in sys.bonds.iter().zip(&seen) {
-        if (!b.pb_intact && !s[0]) || (!b.cb_intact && !s[1]) {
+        if (draw_pb && !b.pb_intact && !s[0]) || (draw_cb && !b.cb_intact && !s[1]) {
             if let Some((x0, y0, x1, y1)) = seg(b.i, b.j, None) {
                 cv.thick_line(x0, y0, x1, y1, line_w, BREAK_UNKNOWN);
             }
         }
     }
-    for e in events.iter().filter(|e| e.part == BondPart::Contact) {
+    for e in events.iter().filter(|e| draw_cb && e.part == BondPart::Contact) {
         if let Some((x0, y0, x1, y1)) = seg(e.i, e.j, Some((e.x_m, e.y_m))) {
             cv.fill_disk(0.5 * (x0 + x1), 0.5 * (y0 + y1), dot_r, break_colour(e.mode, e.part));
         }
     }
-    for e in events.iter().filter(|e| e.part == BondPart::Parallel) {
+    for e in events.iter().filter(|e| draw_pb && e.part == BondPart::Parallel) {
         if let Some((x0, y0, x1, y1)) = seg(e.i, e.j, Some((e.x_m, e.y_m))) {
             cv.thick_line(x0, y0, x1, y1, line_w, break_colour(e.mode, e.part));
         }
     }
     let bm = counts.by_mode_part;
+    let shown = |part| if bonds.draws(part) { "" } else { " (not drawn)" };
+    let (pb, cb) = (shown(BondPart::Parallel), shown(BondPart::Contact));
     let mut breaks = vec![
-        (Swatch::Line(BREAK_PB_TENSILE), format!("parallel bond, tensile: {}", bm[0][0])),
-        (Swatch::Dot(BREAK_CB_TENSILE), format!("contact bond, tensile: {}", bm[0][1])),
-        (Swatch::Line(BREAK_PB_SHEAR), format!("parallel bond, shear: {}", bm[1][0])),
-        (Swatch::Dot(BREAK_CB_SHEAR), format!("contact bond, shear: {}", bm[1][1])),
+        (Swatch::Line(BREAK_PB_TENSILE), format!("parallel bond, tensile: {}{pb}", bm[0][0])),
+        (Swatch::Dot(BREAK_CB_TENSILE), format!("contact bond, tensile: {}{cb}", bm[0][1])),
+        (Swatch::Line(BREAK_PB_SHEAR), format!("parallel bond, shear: {}{pb}", bm[1][0])),
+        (Swatch::Dot(BREAK_CB_SHEAR), format!("contact bond, shear: {}{cb}", bm[1][1])),
     ];
     let nw = counts.without_event;
     if nw[0] + nw[1] > 0 {

@@ -230,14 +230,21 @@ fn specimen_png_shows_materials_walls_and_legend() {
     assert!(title_dark > 200, "title: {title_dark} dark px");
 }
 
-#[test]
-fn crack_png_draws_broken_bonds_along_the_crack_only() {
-    let mut sys = system(60, 12, 5e-5);
+/// A 60 x 12 specimen of radius-`r` particles (r = 50 um), its bounds, a vertical crack line x = xc
+/// at 30% of its width (between two particle columns) and the view of the intact specimen.
+fn crack_setup() -> (System, f64, [f64; 4], f64, View) {
     let r = 5e-5;
+    let sys = system(60, 12, r);
     let b = sys.bounds();
     let xc = b[0] + 0.3 * (b[2] - b[0]) + 0.37 * r;
+    let view = View::fit_size(&sys, 1200, 1000);
+    (sys, r, b, xc, view)
+}
+
+#[test]
+fn crack_png_draws_broken_bonds_along_the_crack_only() {
+    let (mut sys, r, b, xc, view) = crack_setup(); // the view of the intact specimen, kept
     let y_split = 0.5 * (b[1] + b[3]);
-    let view = View::fit_size(&sys, 1200, 1000); // the view of the intact specimen, kept
     let events = crack(&mut sys, |_| xc, f64::INFINITY, y_split, 0.4 * r);
     assert!(events.len() >= 2 * 12, "{} events", events.len());
     let dir = out_dir("crack");
@@ -325,11 +332,7 @@ fn crack_png_draws_broken_bonds_along_the_crack_only() {
 /// thrown fragments does not apply to an opening crack).
 #[test]
 fn crack_png_bridges_an_open_crack() {
-    let r = 5e-5;
-    let mut sys = system(60, 12, r);
-    let b = sys.bounds();
-    let xc = b[0] + 0.3 * (b[2] - b[0]) + 0.37 * r;
-    let view = View::fit_size(&sys, 1200, 1000);
+    let (mut sys, r, b, xc, view) = crack_setup();
     let events = crack(&mut sys, |_| xc, f64::INFINITY, b[1], 6.0 * r);
     let path = out_dir("open-crack").join("crack.png");
     render::crack_png_in_view(&sys, &events, &view, &path, "an open crack").unwrap();
@@ -345,6 +348,41 @@ fn crack_png_bridges_an_open_crack() {
         "segments across the gap in {rows_hit} of {:.0} rows",
         yb - yt
     );
+}
+
+/// `--crack-bonds parallel` / `contact`: the image draws the chosen part's breaks only (no pixel of
+/// the other part's colours in the plot area), the legend still counts both.
+#[test]
+fn crack_png_draws_only_the_chosen_bond_part() {
+    let (mut sys, r, b, xc, view) = crack_setup();
+    let events = crack(&mut sys, |_| xc, f64::INFINITY, 0.5 * (b[1] + b[3]), 0.4 * r);
+    let dir = out_dir("crack-parts");
+    let pb = [render::BREAK_PB_TENSILE];
+    let cb = [render::BREAK_CB_TENSILE, render::BREAK_CB_SHEAR];
+    let in_plot = |img: &image::RgbImage, cs: &[[u8; 3]]| {
+        (0..view.legend_top_px())
+            .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| cs.contains(&img.get_pixel(x, y).0))
+            .count()
+    };
+    let mut seen = Vec::new();
+    for (bonds, name, want_pb, want_cb) in [
+        (render::CrackBonds::Both, "both", true, true),
+        (render::CrackBonds::Parallel, "parallel", true, false),
+        (render::CrackBonds::Contact, "contact", false, true),
+    ] {
+        let path = dir.join(format!("crack-{name}.png"));
+        render::crack_png_of(&sys, &events, &view, &path, name, bonds).unwrap();
+        let img = load(&path);
+        let (npb, ncb) = (in_plot(&img, &pb), in_plot(&img, &cb));
+        eprintln!("{name}: parallel-bond colour {npb} px, contact-bond colours {ncb} px");
+        assert_eq!(npb > 0, want_pb, "{name}: {npb} parallel-bond pixels");
+        assert_eq!(ncb > 0, want_cb, "{name}: {ncb} contact-bond pixels");
+        assert_eq!((bonds.draws(BondPart::Parallel), bonds.draws(BondPart::Contact)), (want_pb, want_cb));
+        seen.push((npb, ncb));
+    }
+    // drawn alone, a part covers at least what it shows under or over the other one
+    assert!(seen[1].0 >= seen[0].0 && seen[2].1 >= seen[0].1, "{seen:?}");
 }
 
 /// A particle thrown off the specimen (as corner fragments are in compression) keeps its broken
