@@ -474,6 +474,21 @@ fn reused_specimen_matches_a_fresh_run() {
     assert_eq!(r[0][0].properties[&Property::Ucs].mean, b.measured.strength_mpa());
     assert_eq!(r[0][0].properties[&Property::E].mean, b.measured.e_gpa());
     assert_eq!(ev.simulations(), 1);
+    // one batch of items with their own cases: the same job three times (the same point twice, and
+    // a point that differs only in the Ni modulus, which CoX95-WC5 does not use) runs once and every
+    // item gets its values; an item with no cases gets none
+    let ev2 = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![3], 2)).unwrap();
+    let p0 = ParamSet::new(ls.materials.clone());
+    let mut pn = p0.clone();
+    pn.set(&Param::ParticleModulus(Kind::Ni), 1e10);
+    let cs = std::slice::from_ref(&case);
+    let r = ev2.evaluate_each(&[(&p0, cs), (&p0, &[]), (&pn, cs), (&p0, cs)]);
+    assert_eq!(ev2.simulations(), 1);
+    assert_eq!(r.iter().map(Vec::len).collect::<Vec<_>>(), [1, 0, 1, 1]);
+    for k in [0, 2, 3] {
+        assert_eq!(r[k][0].properties[&Property::Ucs].mean, b.measured.strength_mpa());
+        assert_eq!(r[k][0].properties[&Property::E].mean, b.measured.e_gpa());
+    }
     // a second evaluation of the same point is a cache hit; a changed WC modulus is not
     ev.evaluate(&[ParamSet::new(ls.materials.clone())], std::slice::from_ref(&case));
     assert_eq!(ev.simulations(), 1);

@@ -25,6 +25,8 @@ fn diagnoser() -> &'static Diagnoser {
 const COMPS: [&str; 3] = ["CoX100", "CoX95-WC5", "CoX90-WC10"];
 /// A wider range of WC content (the held-out test gets more compositions, E a wider range).
 const WIDE: [&str; 5] = ["CoX100", "CoX97-WC3", "CoX95-WC5", "CoX90-WC10", "CoX80-WC20"];
+/// The Ni side of the library: Co-Ni compositions up to 20 wt% Ni.
+const NI: [&str; 5] = ["CoX100", "CoX97-Ni3", "CoX95-Ni5", "CoX90-Ni10", "CoX80-Ni20"];
 
 /// Synthetic data with `hide` (noise 5% of the mean, 10 specimens), then the diagnosis.
 fn scenario(hide: &str, noise_seed: u64, direct: bool) -> Diagnosis {
@@ -181,6 +183,17 @@ fn finds_additive_porosity() {
     assert_eq!(r.cause, "additive-porosity");
     let c = param(&r, "extensions.additive_porosity_per_wt.wc");
     assert!((c - 0.005).abs() <= 0.0015, "recovered porosity per wt% {c}");
+}
+
+/// A weak Ni interface (bonds touching Ni at 0.6 of their strength) in Co-Ni data: the library's
+/// Ni parameters are found as the WC ones are (measured: factor 0.590 +- 0.019, held-out gain 70%
+/// against a threshold of 23%; docs/DIAGNOSIS.md).
+#[test]
+fn finds_a_weak_ni_interface() {
+    let r = scenario_on("extensions.interface_strength_factor.ni=0.6", 21, true, &NI);
+    assert_cause(&r, "weak-interface");
+    let f = param(&r, "extensions.interface_strength_factor.ni");
+    assert!((f - 0.6).abs() <= 0.1, "recovered Ni factor {f}");
 }
 
 #[test]

@@ -467,14 +467,22 @@ impl Evaluator {
 
     /// Evaluates every case at every point; `out[point][case]`.
     pub fn evaluate(&self, points: &[ParamSet], cases: &[Case]) -> Vec<Vec<CaseResult>> {
+        let items: Vec<(&ParamSet, &[Case])> = points.iter().map(|p| (p, cases)).collect();
+        self.evaluate_each(&items)
+    }
+
+    /// Evaluates each point at its own cases, all in one parallel batch (one tail for the whole
+    /// batch instead of one per call); `out[item][case]`. A job that another item of the batch
+    /// shares (same result key) runs once.
+    pub fn evaluate_each(&self, items: &[(&ParamSet, &[Case])]) -> Vec<Vec<CaseResult>> {
         use rayon::prelude::*;
         // scenes per (point, case)
-        let scenes: Vec<Vec<Result<LoadedScene, String>>> = points
+        let scenes: Vec<Vec<Result<LoadedScene, String>>> = items
             .iter()
-            .map(|ps| cases.iter().map(|c| self.scene_for(ps, &c.name, &c.composition)).collect())
+            .map(|(ps, cases)| cases.iter().map(|c| self.scene_for(ps, &c.name, &c.composition)).collect())
             .collect();
         let mut jobs: Vec<(usize, usize, Test, u64)> = Vec::new();
-        for (pi, _) in points.iter().enumerate() {
+        for (pi, (_, cases)) in items.iter().enumerate() {
             for (ci, c) in cases.iter().enumerate() {
                 let tests: Vec<Test> = [Test::Bending, Test::Compression]
                     .into_iter()
@@ -504,17 +512,43 @@ impl Evaluator {
                 .collect();
             self.run_on_gpu(g, &todo);
         }
-        let results: Vec<Result<JobValues, String>> = self.pool.install(|| {
-            jobs.par_iter()
+        // one run per result key: two workers on the same key would leave one waiting on the other
+        let mut first_of: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+        let mut unique: Vec<usize> = Vec::new();
+        let owner: Vec<usize> = jobs
+            .iter()
+            .enumerate()
+            .map(|(k, &(pi, ci, t, s))| match &scenes[pi][ci] {
+                Ok(ls) => {
+                    let cell = self.result_cell(ls, t, s);
+                    *first_of.entry(Arc::as_ptr(&cell) as usize).or_insert_with(|| {
+                        unique.push(k);
+                        k
+                    })
+                }
+                Err(_) => {
+                    unique.push(k);
+                    k
+                }
+            })
+            .collect();
+        let ran: Vec<Result<JobValues, String>> = self.pool.install(|| {
+            unique
+                .par_iter()
                 .with_max_len(1)
-                .map(|&(pi, ci, t, s)| match &scenes[pi][ci] {
-                    Ok(ls) => self.run_one(ls, t, s),
-                    Err(e) => Err(e.clone()),
+                .map(|&k| {
+                    let (pi, ci, t, s) = jobs[k];
+                    match &scenes[pi][ci] {
+                        Ok(ls) => self.run_one(ls, t, s),
+                        Err(e) => Err(e.clone()),
+                    }
                 })
                 .collect()
         });
+        let slot: std::collections::HashMap<usize, usize> = unique.iter().enumerate().map(|(u, &k)| (k, u)).collect();
+        let results: Vec<&Result<JobValues, String>> = owner.iter().map(|k| &ran[slot[k]]).collect();
         let mut out = Vec::new();
-        for (pi, _) in points.iter().enumerate() {
+        for (pi, (_, cases)) in items.iter().enumerate() {
             let mut row = Vec::new();
             for (ci, c) in cases.iter().enumerate() {
                 let mut error = None;
@@ -524,7 +558,7 @@ impl Evaluator {
                     let mut vals = Vec::new();
                     for (k, j) in jobs.iter().enumerate() {
                         if j.0 == pi && j.1 == ci && j.2 == t {
-                            match &results[k] {
+                            match results[k] {
                                 Ok(v) => vals.push(match p {
                                     Property::Trs | Property::Ucs => v.strength_mpa,
                                     Property::E => v.e_gpa,

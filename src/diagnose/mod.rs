@@ -634,33 +634,48 @@ impl Diagnoser {
         let is_pure = |c: &Composition| c.wc_wt == 0.0 && c.ni_wt == 0.0;
         let add_cases: Vec<Case> = cases.iter().filter(|c| !is_pure(&c.composition)).cloned().collect();
         let pure_cases: Vec<Case> = cases.iter().filter(|c| is_pure(&c.composition)).cloned().collect();
-        // results per set: composition results gathered from several evaluate calls
+        // results per set: composition results gathered from several groups: (evaluator, split)
+        // groups, then the pure compositions of the split sets. The groups of one evaluator run
+        // as one parallel batch, the two evaluators side by side: one tail per batch, not per group.
         let mut got: Vec<Vec<crate::calibrate::eval::CaseResult>> = vec![Vec::new(); sets.len()];
-        // (evaluator, split) groups
+        // (set index, point, cases) per evaluator, in the order the results are gathered
+        let mut plan: [Vec<(usize, &ParamSet, &[Case])>; 2] = [Vec::new(), Vec::new()];
         for vol in [false, true] {
             for split in [false, true] {
-                let idx: Vec<usize> = (0..sets.len()).filter(|&i| sets[i].1 == vol && sets[i].2.is_some() == split).collect();
-                if idx.is_empty() {
-                    continue;
-                }
-                let cs = if split { &add_cases } else { &cases };
+                let cs: &[Case] = if split { &add_cases } else { &cases };
                 if cs.is_empty() {
                     continue;
                 }
-                let ev = if vol { &self.ev_volume } else { &self.ev };
-                for (k, r) in evaluate_unique(ev, idx.iter().map(|&i| sets[i].0.clone()).collect(), cs)
-                    .into_iter()
-                    .enumerate()
-                {
-                    got[idx[k]].extend(r);
+                for (i, set) in sets.iter().enumerate() {
+                    if set.1 == vol && set.2.is_some() == split {
+                        plan[vol as usize].push((i, &set.0, cs));
+                    }
                 }
             }
         }
-        let idx: Vec<usize> = (0..sets.len()).filter(|&i| sets[i].2.is_some()).collect();
-        if !idx.is_empty() && !pure_cases.is_empty() {
-            let pts: Vec<ParamSet> = idx.iter().map(|&i| sets[i].2.clone().unwrap()).collect();
-            for (k, r) in evaluate_unique(&self.ev, pts, &pure_cases).into_iter().enumerate() {
-                got[idx[k]].extend(r);
+        if !pure_cases.is_empty() {
+            for (i, set) in sets.iter().enumerate() {
+                if let Some(p) = &set.2 {
+                    plan[0].push((i, p, &pure_cases));
+                }
+            }
+        }
+        let run_plan = |ev: &Evaluator, pl: &[(usize, &ParamSet, &[Case])]| {
+            let items: Vec<(&ParamSet, &[Case])> = pl.iter().map(|&(_, p, c)| (p, c)).collect();
+            if items.is_empty() {
+                Vec::new()
+            } else {
+                ev.evaluate_each(&items)
+            }
+        };
+        let (r_base, r_vol) = std::thread::scope(|sc| {
+            let h = sc.spawn(|| run_plan(&self.ev_volume, &plan[1]));
+            let r = run_plan(&self.ev, &plan[0]);
+            (r, h.join().expect("volume-count evaluations"))
+        });
+        for (pl, res) in [(&plan[0], r_base), (&plan[1], r_vol)] {
+            for (&(i, _, _), r) in pl.iter().zip(res) {
+                got[i].extend(r);
             }
         }
         got.into_iter()
@@ -1345,24 +1360,6 @@ fn model_point(nb: usize, mi: usize, x: &[f64]) -> Point {
         cand: if mi == 0 { None } else { Some(mi - 1) },
         cx: x[nb..].to_vec(),
     }
-}
-
-/// Evaluates points with duplicates removed (the same job twice in one parallel batch could wait
-/// on its own result cell).
-fn evaluate_unique(ev: &Evaluator, pts: Vec<ParamSet>, cases: &[Case]) -> Vec<Vec<crate::calibrate::eval::CaseResult>> {
-    let mut uniq: Vec<ParamSet> = Vec::new();
-    let map: Vec<usize> = pts
-        .iter()
-        .map(|p| match uniq.iter().position(|q| q == p) {
-            Some(k) => k,
-            None => {
-                uniq.push(p.clone());
-                uniq.len() - 1
-            }
-        })
-        .collect();
-    let res = ev.evaluate(&uniq, cases);
-    map.into_iter().map(|k| res[k].clone()).collect()
 }
 
 /// Fits a linear model on the rows `on`: y - s0 - offset = A x (+ prior), with bounds on x
