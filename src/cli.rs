@@ -379,11 +379,7 @@ fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job:
         Test::Bending => "three-point bending",
         Test::Compression => "compression",
     };
-    let which = match bonds {
-        render::CrackBonds::Both => "broken bonds",
-        render::CrackBonds::Parallel => "broken parallel bonds",
-        render::CrackBonds::Contact => "broken contact bonds",
-    };
+    let which = bonds.title();
     render::crack_png_of(
         &run.peak_system,
         &at_peak,

@@ -703,6 +703,15 @@ pub enum CrackBonds {
 }
 
 impl CrackBonds {
+    /// What the image's title calls the bonds drawn.
+    pub fn title(self) -> &'static str {
+        match self {
+            CrackBonds::Both => "broken bonds",
+            CrackBonds::Parallel => "broken parallel bonds",
+            CrackBonds::Contact => "broken contact bonds",
+        }
+    }
+
     /// Whether breaks of `part` are drawn.
     pub fn draws(self, part: BondPart) -> bool {
         match self {

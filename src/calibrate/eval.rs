@@ -383,8 +383,8 @@ impl Evaluator {
         Ok(v)
     }
 
-    fn run_one(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<JobValues, String> {
-        let cell = self.result_cell(ls, test, seed);
+    /// The job's values from its result cell ([`Evaluator::result_cell`]), simulated if not cached.
+    fn run_one(&self, cell: &ResultCell, ls: &LoadedScene, test: Test, seed: u64) -> Result<JobValues, String> {
         cell.get_or_init(|| {
             let t0 = std::time::Instant::now();
             let factory =
@@ -512,41 +512,41 @@ impl Evaluator {
                 .collect();
             self.run_on_gpu(g, &todo);
         }
-        // one run per result key: two workers on the same key would leave one waiting on the other
-        let mut first_of: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
-        let mut unique: Vec<usize> = Vec::new();
-        let owner: Vec<usize> = jobs
+        // one run per result key: two workers on the same key would leave one waiting on the other.
+        // `unique`: the job that runs and its scene with its result cell; `slot[k]`: job k's run
+        type Run<'a> = (usize, Result<(&'a LoadedScene, ResultCell), String>);
+        let mut slot_of_cell: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+        let mut unique: Vec<Run> = Vec::new();
+        let slot: Vec<usize> = jobs
             .iter()
             .enumerate()
-            .map(|(k, &(pi, ci, t, s))| match &scenes[pi][ci] {
-                Ok(ls) => {
-                    let cell = self.result_cell(ls, t, s);
-                    *first_of.entry(Arc::as_ptr(&cell) as usize).or_insert_with(|| {
-                        unique.push(k);
-                        k
-                    })
+            .map(|(k, &(pi, ci, t, s))| {
+                let run = scenes[pi][ci].as_ref().map(|ls| (ls, self.result_cell(ls, t, s))).map_err(Clone::clone);
+                let fresh = unique.len();
+                let u = match &run {
+                    Ok((_, cell)) => *slot_of_cell.entry(Arc::as_ptr(cell) as usize).or_insert(fresh),
+                    Err(_) => fresh,
+                };
+                if u == fresh {
+                    unique.push((k, run));
                 }
-                Err(_) => {
-                    unique.push(k);
-                    k
-                }
+                u
             })
             .collect();
         let ran: Vec<Result<JobValues, String>> = self.pool.install(|| {
             unique
                 .par_iter()
                 .with_max_len(1)
-                .map(|&k| {
-                    let (pi, ci, t, s) = jobs[k];
-                    match &scenes[pi][ci] {
-                        Ok(ls) => self.run_one(ls, t, s),
+                .map(|(k, run)| {
+                    let (_, _, t, s) = jobs[*k];
+                    match run {
+                        Ok((ls, cell)) => self.run_one(cell, ls, t, s),
                         Err(e) => Err(e.clone()),
                     }
                 })
                 .collect()
         });
-        let slot: std::collections::HashMap<usize, usize> = unique.iter().enumerate().map(|(u, &k)| (k, u)).collect();
-        let results: Vec<&Result<JobValues, String>> = owner.iter().map(|k| &ran[slot[k]]).collect();
+        let results: Vec<&Result<JobValues, String>> = slot.iter().map(|&u| &ran[u]).collect();
         let mut out = Vec::new();
         for (pi, (_, cases)) in items.iter().enumerate() {
             let mut row = Vec::new();

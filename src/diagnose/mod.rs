@@ -662,11 +662,7 @@ impl Diagnoser {
         }
         let run_plan = |ev: &Evaluator, pl: &[(usize, &ParamSet, &[Case])]| {
             let items: Vec<(&ParamSet, &[Case])> = pl.iter().map(|&(_, p, c)| (p, c)).collect();
-            if items.is_empty() {
-                Vec::new()
-            } else {
-                ev.evaluate_each(&items)
-            }
+            ev.evaluate_each(&items)
         };
         let (r_base, r_vol) = std::thread::scope(|sc| {
             let h = sc.spawn(|| run_plan(&self.ev_volume, &plan[1]));
