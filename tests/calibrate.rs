@@ -497,8 +497,27 @@ fn reused_specimen_matches_a_fresh_run() {
     ev.evaluate(&[p.clone()], std::slice::from_ref(&case));
     assert_eq!(ev.simulations(), 1);
     p.set(&Param::ParticleModulus(Kind::WC), 4e11);
-    ev.evaluate(&[p], &[case]);
+    ev.evaluate(&[p], std::slice::from_ref(&case));
     assert_eq!(ev.simulations(), 2);
+    // a load-train compliance changes no run, only the modulus read from it: a point that differs
+    // in it alone is a cache hit with 1/E_app = 1/E + c, and equals a lab run with the compliance
+    let c = 0.04;
+    let mut pc = ParamSet::new(ls.materials.clone());
+    pc.set(&Param::Scene("extensions.machine_compliance_per_gpa".into()), c);
+    let r = ev.evaluate(&[pc], std::slice::from_ref(&case));
+    assert_eq!(ev.simulations(), 2);
+    assert_eq!(r[0][0].properties[&Property::Ucs].mean, b.measured.strength_mpa());
+    let e_app = r[0][0].properties[&Property::E].mean;
+    assert_eq!(e_app, 1.0 / (1.0 / b.measured.e_gpa() + c));
+    let lc = load_scene(
+        "coX95wc5.ron",
+        &[small_sets(), vec![format!("extensions.machine_compliance_per_gpa={c}")]].concat(),
+        None,
+    )
+    .unwrap();
+    let bc = job::run_job(&lc, Test::Compression, Resolution::Coarse, 3, &job::cpu_factory, true).unwrap();
+    assert_eq!(e_app, bc.measured.e_gpa());
+    assert_eq!(bc.measured.strength_mpa(), b.measured.strength_mpa());
 }
 
 fn synthetic_set(rows: &[(Composition, Property, f64)], rel_std: f64) -> MeasuredSet {
@@ -777,7 +796,7 @@ fn seed_noise_is_noted() {
 
 /// The multi-fidelity tests' problem: CoX100 data made by the quick model (small specimens, two
 /// seeds) at Co modulus x0.8 and parallel-bond strength x1.25, quick and coarse evaluators, and
-/// the fits' settings (`carry`: `carry_jacobians`).
+/// the fits' settings.
 struct FidelityCase {
     paper: ParamSet,
     truth: ParamSet,
@@ -789,7 +808,7 @@ struct FidelityCase {
     cfg: CalibrationConfig,
 }
 
-fn fidelity_case(carry: bool) -> FidelityCase {
+fn fidelity_case() -> FidelityCase {
     let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
     let paper = ParamSet::new(ls.materials.clone());
     let mut truth = paper.clone();
@@ -802,7 +821,6 @@ fn fidelity_case(carry: bool) -> FidelityCase {
     let (rows, data) = synthetic_data(&fine, &truth, c100, &case);
     let cfg = CalibrationConfig {
         baseline: false,
-        carry_jacobians: carry,
         opt: OptOptions {
             z_tol: 0.5,
             max_iter: 4,
@@ -831,7 +849,7 @@ fn fidelity_case(carry: bool) -> FidelityCase {
 #[test]
 fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
     let t0 = std::time::Instant::now();
-    let fc = fidelity_case(false);
+    let fc = fidelity_case();
     let co = Param::ParticleModulus(Kind::Co);
     let sims_truth = fc.fine.simulations();
     let cal = calibrate::fidelity::calibrate_via(&fc.fine, &fc.cheap, &fc.paper, &fc.data, &[], &fc.cfg, 2).unwrap();
@@ -888,17 +906,19 @@ fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
     let e = cal.result.get(&co) / fc.truth.get(&co);
     assert!((e - 1.0).abs() <= 0.1, "Co modulus {e:.3} of the truth");
     eprintln!("multi-fidelity: {} simulations, {:.1} s", cal.simulations, t0.elapsed().as_secs_f64());
+    carried_jacobian_correction_meets_the_data(&fc);
 }
 
 /// `carry_jacobians`: the corrected fit starts from the first fit's last Jacobian, its rows
 /// rescaled by the quick / coarse ratios, and spends no simulations on differences at its start;
-/// the correction still meets the quick data (one round, the data and start of the test above).
-#[test]
-fn multi_fidelity_carries_the_jacobian_into_the_corrected_fit() {
-    let FidelityCase {
-        paper, fine, cheap, data, cfg, ..
-    } = fidelity_case(true);
-    let cal = calibrate::fidelity::calibrate_via(&fine, &cheap, &paper, &data, &[], &cfg, 1).unwrap();
+/// the correction still meets the quick data (one round, the data and start of the test above,
+/// on its evaluators: the truth, the first fit and its quick check are cache hits).
+fn carried_jacobian_correction_meets_the_data(fc: &FidelityCase) {
+    let cfg = CalibrationConfig {
+        carry_jacobians: true,
+        ..fc.cfg.clone()
+    };
+    let cal = calibrate::fidelity::calibrate_via(&fc.fine, &fc.cheap, &fc.paper, &fc.data, &[], &cfg, 1).unwrap();
     let fl = cal.fidelity.as_ref().expect("a multi-fidelity log");
     let first = cal.steps.iter().find(|s| s.fitted).expect("a first fit");
     let corrected = cal.steps.iter().find(|s| s.fitted && s.name.contains("correction")).expect("a corrected fit");

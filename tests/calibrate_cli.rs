@@ -2,7 +2,7 @@
 //! ignored runner drives the commands from an environment variable (used for the real
 //! calibration recorded in docs/CALIBRATION.md):
 //!
-//! `GPU_DEM_CAL="calibrate --measured data/chen2018-measured.csv ..." cargo test --release --test calibrate_cli -- --ignored --nocapture`
+//! `GPU_DEM_CAL="calibrate --measured data/chen2018-measured.csv ..." cargo test --release --test suite calibrate_cli:: -- --ignored --nocapture`
 
 use clap::{Parser, Subcommand};
 use gpu_dem::calibrate::cli::{run_calibrate, run_predict, run_validate, CalibrateArgs, PredictArgs, ValidateArgs};

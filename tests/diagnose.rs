@@ -28,18 +28,22 @@ const WIDE: [&str; 5] = ["CoX100", "CoX97-WC3", "CoX95-WC5", "CoX90-WC10", "CoX8
 /// The Ni side of the library: Co-Ni compositions up to 20 wt% Ni.
 const NI: [&str; 5] = ["CoX100", "CoX97-Ni3", "CoX95-Ni5", "CoX90-Ni10", "CoX80-Ni20"];
 
-/// Synthetic data with `hide` (noise 5% of the mean, 10 specimens), then the diagnosis.
-fn scenario(hide: &str, noise_seed: u64, direct: bool) -> Diagnosis {
-    scenario_on(hide, noise_seed, direct, &COMPS)
+/// Synthetic data with `hide` (noise 5% of the mean, 10 specimens), then the diagnosis with
+/// direct runs at the baseline and best-candidate fits and `refine` chord refinements of them
+/// (the command's default is 1; the scenarios but one use 0: the refinement moves the reported
+/// values a little and costs two more points of every composition, and the budget of the CI is
+/// better spent on the scenarios).
+fn scenario(hide: &str, noise_seed: u64, refine: usize) -> Diagnosis {
+    scenario_on(hide, noise_seed, refine, &COMPS)
 }
 
-fn scenario_on(hide: &str, noise_seed: u64, direct: bool, comps: &[&str]) -> Diagnosis {
-    scenario_held(hide, noise_seed, direct, comps, &[])
+fn scenario_on(hide: &str, noise_seed: u64, refine: usize, comps: &[&str]) -> Diagnosis {
+    scenario_held(hide, noise_seed, refine, comps, &[])
 }
 
 /// [`scenario_on`] with compositions `held` in the data but never fitted (the synthetic rows of
 /// `comps` come first, so their noise is that of `scenario_on` on `comps` alone).
-fn scenario_held(hide: &str, noise_seed: u64, direct: bool, comps: &[&str], held: &[&str]) -> Diagnosis {
+fn scenario_held(hide: &str, noise_seed: u64, refine: usize, comps: &[&str], held: &[&str]) -> Diagnosis {
     // one scenario at a time: the tests share one evaluator (and its result cells)
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
@@ -49,8 +53,8 @@ fn scenario_held(hide: &str, noise_seed: u64, direct: bool, comps: &[&str], held
     let text = diagnose::synth(d, &comps, &parse_hidden(hide).unwrap(), 5.0, 10, noise_seed).unwrap();
     let data = parse_measured(&text, &format!("synthetic[{hide}]")).unwrap();
     let cfg = DiagnoseConfig {
-        direct,
-        refine: 1,
+        direct: true,
+        refine,
         hold_out: held.iter().map(|h| h.to_string()).collect(),
         ..Default::default()
     };
@@ -130,7 +134,7 @@ fn statistics_helpers() {
 
 #[test]
 fn no_hidden_effect_gives_none() {
-    let r = scenario("", 11, true);
+    let r = scenario("", 11, 0);
     assert_cause(&r, "none");
     assert!(r.parameters.is_empty());
 }
@@ -138,7 +142,7 @@ fn no_hidden_effect_gives_none() {
 /// The false-alarm check for the five-composition scenarios (their null threshold is lower).
 #[test]
 fn no_hidden_effect_gives_none_with_five_compositions() {
-    let r = scenario_on("", 17, true, &WIDE);
+    let r = scenario_on("", 17, 0, &WIDE);
     assert_cause(&r, "none");
 }
 
@@ -147,7 +151,7 @@ fn no_hidden_effect_gives_none_with_five_compositions() {
 /// than the base model.
 #[test]
 fn finds_a_weak_wc_interface() {
-    let r = scenario_held("weak-interface=0.6", 12, true, &COMPS, &["CoX80-WC20"]);
+    let r = scenario_held("weak-interface=0.6", 12, 0, &COMPS, &["CoX80-WC20"]);
     assert_eq!(r.cause, "weak-interface");
     let f = param(&r, "extensions.interface_strength_factor.wc");
     assert!((f - 0.6).abs() <= 0.1, "recovered factor {f}");
@@ -167,7 +171,7 @@ fn finds_a_weak_wc_interface() {
 /// (docs/DIAGNOSIS.md).
 #[test]
 fn finds_machine_compliance() {
-    let r = scenario_on("machine-compliance=0.04", 13, true, &WIDE);
+    let r = scenario_on("machine-compliance=0.04", 13, 0, &WIDE);
     assert_eq!(r.cause, "machine-compliance");
     let c = param(&r, "extensions.machine_compliance_per_gpa");
     assert!((c - 0.04).abs() <= 0.01, "recovered compliance {c}");
@@ -179,7 +183,7 @@ fn finds_machine_compliance() {
 fn finds_additive_porosity() {
     // 0.005 is not a node of the surrogate (its step is 0.004): the data's specimens are not the
     // model's Jacobian specimens
-    let r = scenario_on("additive-porosity=0.005", 14, true, &WIDE);
+    let r = scenario_on("additive-porosity=0.005", 14, 0, &WIDE);
     assert_eq!(r.cause, "additive-porosity");
     let c = param(&r, "extensions.additive_porosity_per_wt.wc");
     assert!((c - 0.005).abs() <= 0.0015, "recovered porosity per wt% {c}");
@@ -190,7 +194,7 @@ fn finds_additive_porosity() {
 /// against a threshold of 23%; docs/DIAGNOSIS.md).
 #[test]
 fn finds_a_weak_ni_interface() {
-    let r = scenario_on("extensions.interface_strength_factor.ni=0.6", 21, true, &NI);
+    let r = scenario_on("extensions.interface_strength_factor.ni=0.6", 21, 0, &NI);
     assert_cause(&r, "weak-interface");
     let f = param(&r, "extensions.interface_strength_factor.ni");
     assert!((f - 0.6).abs() <= 0.1, "recovered Ni factor {f}");
@@ -199,7 +203,7 @@ fn finds_a_weak_ni_interface() {
 #[test]
 #[ignore = "additive clustering has no systematic signature with the Table 6 strengths (WC-WC within 20% of Co-WC); named with the size wrong (3.6 for 8): docs/DIAGNOSIS.md"]
 fn finds_additive_clustering() {
-    let r = scenario("additive-clustering=8", 15, true);
+    let r = scenario("additive-clustering=8", 15, 1);
     assert_eq!(r.cause, "additive-clustering");
     let c = param(&r, "extensions.additive_cluster_size");
     assert!(c > 4.0 && c < 16.0, "recovered cluster size {c}");
@@ -207,8 +211,12 @@ fn finds_additive_clustering() {
 
 #[test]
 fn finds_volume_fraction_counts() {
-    let r = scenario("volume-fraction=1", 16, true);
+    let r = scenario("volume-fraction=1", 16, 1);
     assert_eq!(r.cause, "volume-fraction");
+    // the one scenario with a chord refinement of the direct runs
+    let sc = r.surrogate_check.as_ref().expect("a surrogate check at the named cause's fit");
+    assert_eq!(sc.refinements, 1);
+    assert!(sc.direct_chi2.is_finite() && sc.direct_chi2_before_refinement.is_finite(), "{sc:?}");
     // the report folder holds the fitted models, loadable by every command
     let dir = std::env::temp_dir().join(format!("gpu-dem-diagnose-{}", std::process::id()));
     let files = diagnose::report::write_report(&r, &dir).unwrap();
@@ -234,7 +242,7 @@ fn finds_volume_fraction_counts() {
 /// hidden over five compositions up to 20 wt% WC (friction x1.8 at 10 wt%, x2.6 at 20 wt%).
 #[test]
 fn finds_matrix_friction() {
-    let r = scenario_on("matrix-friction=0.08", 18, true, &WIDE);
+    let r = scenario_on("matrix-friction=0.08", 18, 0, &WIDE);
     assert_cause(&r, "matrix-friction");
     let c = param(&r, "extensions.matrix_friction_per_wt.wc");
     assert!((c - 0.08).abs() <= 0.03, "recovered friction rise per wt% {c}");
@@ -245,7 +253,7 @@ fn finds_matrix_friction() {
 /// 0.003 per wt% (0.005 made the 20 wt% blocks so porous that their UCS hid the friction).
 #[test]
 fn finds_porosity_and_hardening() {
-    let r = scenario_on("additive-porosity=0.003,matrix-friction=0.08", 19, true, &WIDE);
+    let r = scenario_on("additive-porosity=0.003,matrix-friction=0.08", 19, 0, &WIDE);
     assert_cause(&r, "porosity-and-hardening");
     // the porosity within 0.001; the friction's UCS response is far from linear and the porous
     // 126-particle blocks scatter, so its size comes back biased low (0.031 +- 0.022 for 0.08,

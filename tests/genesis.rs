@@ -1,7 +1,7 @@
 //! Specimen genesis: Table 1 counts under the paper convention, porosity, no floaters, bond
 //! fractions of random replacement, determinism.
 
-mod common;
+use crate::common;
 use common::*;
 use gpu_dem::material::{Composition, CountConvention};
 use gpu_dem::scene::{load_scene, Resolution};

@@ -55,11 +55,12 @@ fn coarse_compression_gpu_matches_cpu() {
     check(Test::Compression, &["compression.speed_m_s=0.4".into()], &[1, 2], 0.01);
 }
 
-/// Bending of a half-size coarse beam (15 x 3 mm, span 12.5 mm, 635 particles) at the
-/// quasi-static default speed. E (read before the first break) agrees within 1%; the peak comes
+/// Bending of a half-size coarse beam (15 x 3 mm, span 12.5 mm, 635 particles) at 0.4 m/s (like
+/// the compression above: the two backends on the same problem; a quarter of the steps of the
+/// quasi-static 0.1 m/s). E (read before the first break) agrees within 1%; the peak comes
 /// after some 500 bond breaks whose order the rounding differences reshuffle, so single-specimen
-/// TRS agrees only within a few percent (measured +4.1% for seed 1; 1.5% and 7.5% on the full
-/// coarse beam at 0.8 m/s). The CPU path moves by +7.2% and +14.2% against itself when one particle
+/// TRS agrees only within a few percent (measured -1.2% for seed 1 at 0.4 m/s, +4.1% at 0.1 m/s;
+/// 1.5% and 7.5% on the full coarse beam at 0.8 m/s). The CPU path moves by +7.2% and +14.2% against itself when one particle
 /// is shifted by one ulp (the ignored test below), so the bound here is 6%, and the 1% TRS
 /// criterion stays open (docs/GPU.md).
 #[test]
@@ -69,13 +70,14 @@ fn coarse_bending_gpu_matches_cpu() {
         "bending.height_m=0.003",
         "bending.span_m=0.0125",
         "bending.roller_radius_m=0.0005",
+        "bending.speed_m_s=0.4",
     ];
     check(Test::Bending, &sets.map(String::from), &[1], 0.06);
 }
 
 /// How far the CPU path drifts from itself when one particle's position is moved by one ulp: the
 /// yardstick for the bending-strength differences above. Run on demand:
-/// `cargo test --release --test gpu_lab_parity -- --ignored --nocapture`.
+/// `cargo test --release --test suite gpu_lab_parity:: -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn cpu_bending_strength_under_a_one_ulp_perturbation() {

@@ -3,7 +3,7 @@
 //! - compression between frictionless platens gives E;
 //! - three-point bending gives E after the Timoshenko shear-deflection correction for L/h = 25/6.
 
-mod common;
+use crate::common;
 use common::*;
 use gpu_dem::lab::{bending, compression, Probe};
 use gpu_dem::material::MaterialTable;

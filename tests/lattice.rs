@@ -2,7 +2,7 @@
 //! ratio 1/3 (a triangular lattice of central springs), measured by quasi-static compression
 //! between frictionless platens with a strain gauge on the specimen.
 
-mod common;
+use crate::common;
 use common::*;
 use gpu_dem::lab::compression;
 use gpu_dem::solver::cpu::CpuSolver;

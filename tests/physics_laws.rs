@@ -1,7 +1,7 @@
 //! The laws against closed forms: bonded pair in tension and bending, energy conservation,
 //! Coulomb slip.
 
-mod common;
+use crate::common;
 use common::*;
 use gpu_dem::physics::{contact, parallel_bond, BreakMode};
 use gpu_dem::solver::cpu::CpuSolver;

@@ -9,7 +9,9 @@
 //!   `extensions.additive_*`) are part of the cache key, so they are free parameters too.
 //! * Results are cached by the inputs that can change them (the material entries of the kinds
 //!   present in the composition, the overrides, composition, test, seed), so re-evaluating a
-//!   composition whose materials did not change costs nothing.
+//!   composition whose materials did not change costs nothing. The load-train compliance
+//!   (`extensions.machine_compliance_per_gpa`) changes no run, only the modulus read from it, so
+//!   it is applied to the cached value and is not part of the key.
 //! * Jobs (point x composition x test x seed) run on a rayon pool, each on a single-threaded
 //!   `CpuSolver`; or, with `EvalSettings::on_gpu`, as GPU ensembles: all uncached jobs of an
 //!   evaluation of one test advance together in the same dispatches.
@@ -350,22 +352,31 @@ impl Evaluator {
         .clone()
     }
 
+    /// The result cell of a job. The load-train compliance is not part of the key: it changes no
+    /// simulation, only the modulus read from it (`measure::apparent_modulus_gpa`), which
+    /// [`Evaluator::evaluate_each`] applies to the cached value; points that differ in it alone
+    /// share their runs.
     fn result_cell(&self, ls: &LoadedScene, test: Test, seed: u64) -> ResultCell {
+        let mut scene = ls.scene.clone();
+        scene.extensions.machine_compliance_per_gpa = 0.0;
         let key = serde_json::json!({
             "materials": relevant_materials(&ls.materials, &ls.scene.composition),
-            "scene": ls.scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
+            "scene": scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
         })
         .to_string();
         self.results.lock().unwrap().entry(key).or_default().clone()
     }
 
-    /// A job's specimen with the point's materials, walls and loading.
+    /// A job's specimen with the point's materials, walls and loading; its modulus is the
+    /// specimen's own (no load-train compliance: see [`Evaluator::result_cell`]).
     fn prepared(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<job::PreparedJob, String> {
         let sp = self.specimen(ls, test, seed)?;
         let mut sys = sp.system.clone();
         apply_materials(&mut sys, ls);
+        let mut raw = ls.clone();
+        raw.scene.extensions.machine_compliance_per_gpa = 0.0;
         let mut j =
-            job::prepare(ls, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))?;
+            job::prepare(&raw, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))?;
         // the values come from the curve alone
         j.loading.snapshots = false;
         Ok(j)
@@ -553,6 +564,7 @@ impl Evaluator {
             for (ci, c) in cases.iter().enumerate() {
                 let mut error = None;
                 let mut props = BTreeMap::new();
+                let compliance = scenes[pi][ci].as_ref().map_or(0.0, |ls| ls.scene.extensions.machine_compliance_per_gpa);
                 for p in &c.properties {
                     let t = test_of(*p);
                     let mut vals = Vec::new();
@@ -561,7 +573,7 @@ impl Evaluator {
                             match results[k] {
                                 Ok(v) => vals.push(match p {
                                     Property::Trs | Property::Ucs => v.strength_mpa,
-                                    Property::E => v.e_gpa,
+                                    Property::E => crate::lab::measure::apparent_modulus_gpa(v.e_gpa, compliance),
                                 }),
                                 Err(e) => error = Some(e.clone()),
                             }

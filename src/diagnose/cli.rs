@@ -46,6 +46,10 @@ pub struct DiagnoseArgs {
     /// decides.
     #[arg(long, default_value_t = 2)]
     pub relinearise: usize,
+    /// Rounds after the first re-linearise only the candidates within this AICc of the best one
+    /// (and those nested with them); `inf`: every candidate every round.
+    #[arg(long, default_value_t = 100.0)]
+    pub relinearise_keep_aicc: f64,
     /// Forward-difference step of the base parameters (log units).
     #[arg(long, default_value_t = 0.15)]
     pub fd_step: f64,
@@ -96,6 +100,11 @@ pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Di
 
 /// Runs `gpu-dem diagnose`.
 pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.relinearise_keep_aicc >= 0.0,
+        "--relinearise-keep-aicc must be >= 0 (inf: every candidate every round), got {}",
+        a.relinearise_keep_aicc
+    );
     let data = measured::load_measured(&a.measured).map_err(|e| anyhow::anyhow!("{e}"))?;
     let hold_out: Vec<String> = match a.hold_out.as_deref() {
         Some(list) => {
@@ -117,6 +126,7 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         bootstrap: a.bootstrap,
         refine: a.refine,
         relinearise: a.relinearise,
+        relinearise_keep_aicc: a.relinearise_keep_aicc,
         only: a.candidates.clone(),
         hold_out,
         progress: !a.eval.quiet,

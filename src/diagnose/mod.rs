@@ -249,6 +249,10 @@ pub struct DiagnoseConfig {
     /// Rounds of re-linearisation of the baseline and of the candidates that pass the AICc screen
     /// (direct runs at their fits; 0: the start surrogate decides).
     pub relinearise: usize,
+    /// After a round of re-linearisation, the next rounds keep only the baseline, the candidates
+    /// whose AICc is within this much of the best re-linearised candidate's, and the candidates
+    /// nested with those (infinite: every candidate gets every round).
+    pub relinearise_keep_aicc: f64,
     /// Direct runs at the baseline and best-candidate fits (false: the surrogate alone).
     pub direct: bool,
     /// Only these candidates (empty: the whole library).
@@ -272,6 +276,7 @@ impl Default for DiagnoseConfig {
             bootstrap: 400,
             refine: 1,
             relinearise: 2,
+            relinearise_keep_aicc: 100.0,
             direct: true,
             only: Vec::new(),
             hold_out: Vec::new(),
@@ -969,7 +974,36 @@ impl Diagnoser {
                     relin.push(mi);
                 }
             }
-            for _ in 0..cfg.relinearise {
+            let mut pruned: Vec<usize> = Vec::new();
+            for round in 0..cfg.relinearise {
+                if round > 0 {
+                    // far behind after a round: its later rounds cannot bring it back into the
+                    // decision (every model is fitted on its own local model, so dropping one
+                    // changes no other model's numbers)
+                    let best = relin
+                        .iter()
+                        .copied()
+                        .filter(|&mi| mi > 0)
+                        .map(|mi| fits[mi].1.aicc)
+                        .fold(f64::INFINITY, f64::min);
+                    let near: Vec<usize> = relin
+                        .iter()
+                        .copied()
+                        .filter(|&mi| mi == 0 || fits[mi].1.aicc <= best + cfg.relinearise_keep_aicc)
+                        .collect();
+                    let keep: Vec<usize> = relin
+                        .iter()
+                        .copied()
+                        .filter(|&mi| {
+                            near.contains(&mi)
+                                || near
+                                    .iter()
+                                    .any(|&k| k > 0 && mi > 0 && (nested(&cands[mi - 1], &cands[k - 1]) || nested(&cands[k - 1], &cands[mi - 1])))
+                        })
+                        .collect();
+                    pruned.extend(relin.iter().copied().filter(|mi| !keep.contains(mi)));
+                    relin = keep;
+                }
                 // (model, k, point): k = None the anchor, Some(j) the anchor without candidate coordinate j
                 let mut jobs: Vec<RelinJob> = Vec::new();
                 for &mi in &relin {
@@ -1022,6 +1056,15 @@ impl Diagnoser {
                 cfg.relinearise,
                 relin.iter().map(|&mi| models[mi].name.clone()).collect::<Vec<_>>().join(", ")
             ));
+            if !pruned.is_empty() {
+                notes.push(format!(
+                    "re-linearised once only (AICc more than {} behind the best candidate after the first round): {}",
+                    cfg.relinearise_keep_aicc,
+                    pruned.iter().map(|&mi| models[mi].name.clone()).collect::<Vec<_>>().join(", ")
+                ));
+                relin.extend(pruned);
+                relin.sort_unstable();
+            }
         }
         // --- candidate rows and the decision
         let base_s = fits[0].1.clone();
