@@ -227,3 +227,14 @@ fn zero_ensemble_is_refused() {
     );
     assert!(err.contains("--ensemble must be at least 1"), "{err}");
 }
+
+/// `diagnose --relinearise-keep-aicc` below zero is refused by name before any simulation, and
+/// nothing is written.
+#[test]
+fn negative_relinearise_keep_aicc_is_refused() {
+    let err = fails_writing_nothing(
+        "relinkeep",
+        &["diagnose", "--measured", "data/chen2018-measured.csv", "--relinearise-keep-aicc=-1", "--quiet"],
+    );
+    assert!(err.contains("--relinearise-keep-aicc must be >= 0"), "{err}");
+}
