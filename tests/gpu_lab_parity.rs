@@ -60,9 +60,9 @@ fn coarse_compression_gpu_matches_cpu() {
 /// quasi-static 0.1 m/s). E (read before the first break) agrees within 1%; the peak comes
 /// after some 500 bond breaks whose order the rounding differences reshuffle, so single-specimen
 /// TRS agrees only within a few percent (measured -1.2% for seed 1 at 0.4 m/s, +4.1% at 0.1 m/s;
-/// 1.5% and 7.5% on the full coarse beam at 0.8 m/s). The CPU path moves by +7.2% and +14.2% against itself when one particle
-/// is shifted by one ulp (the ignored test below), so the bound here is 6%, and the 1% TRS
-/// criterion stays open (docs/GPU.md).
+/// 1.5% and 7.5% on the full coarse beam at 0.8 m/s). The CPU path moves by +7.2% and +14.2%
+/// against itself when one particle is shifted by one ulp (the ignored test below), so the bound
+/// here is 6%, and the 1% TRS criterion stays open (docs/GPU.md).
 #[test]
 fn coarse_bending_gpu_matches_cpu() {
     let sets = [

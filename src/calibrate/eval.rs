@@ -20,7 +20,7 @@ use super::params::ParamSet;
 use crate::lab::job::{self, Test};
 use crate::material::{Composition, Kind, Materials, PAIR_NAMES};
 use crate::measured::Property;
-use crate::scene::{apply_overrides, LoadedScene, Resolution};
+use crate::scene::{apply_overrides, LoadedScene, Resolution, Scene};
 use crate::solver::cpu::CpuSolver;
 use crate::solver::gpu::GpuContext;
 use crate::specimen::{self, Specimen, SpecimenShape};
@@ -352,29 +352,36 @@ impl Evaluator {
         .clone()
     }
 
-    /// The result cell of a job. The load-train compliance is not part of the key: it changes no
-    /// simulation, only the modulus read from it (`measure::apparent_modulus_gpa`), which
-    /// [`Evaluator::evaluate_each`] applies to the cached value; points that differ in it alone
-    /// share their runs.
+    /// The scene a job simulates: the point's, without load-train compliance. The compliance
+    /// changes no simulation, only the modulus read from it (`measure::apparent_modulus_gpa`),
+    /// which [`Evaluator::evaluate_each`] applies to the cached value, so points that differ in it
+    /// alone share their runs.
+    fn run_scene(scene: &Scene) -> Scene {
+        let mut s = scene.clone();
+        s.extensions.machine_compliance_per_gpa = 0.0;
+        s
+    }
+
+    /// The result cell of a job, keyed by its [`Evaluator::run_scene`].
     fn result_cell(&self, ls: &LoadedScene, test: Test, seed: u64) -> ResultCell {
-        let mut scene = ls.scene.clone();
-        scene.extensions.machine_compliance_per_gpa = 0.0;
         let key = serde_json::json!({
             "materials": relevant_materials(&ls.materials, &ls.scene.composition),
-            "scene": scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
+            "scene": Self::run_scene(&ls.scene), "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
         })
         .to_string();
         self.results.lock().unwrap().entry(key).or_default().clone()
     }
 
-    /// A job's specimen with the point's materials, walls and loading; its modulus is the
-    /// specimen's own (no load-train compliance: see [`Evaluator::result_cell`]).
+    /// A job's specimen with the point's materials, walls and loading, for its
+    /// [`Evaluator::run_scene`] (the modulus is the specimen's own).
     fn prepared(&self, ls: &LoadedScene, test: Test, seed: u64) -> Result<job::PreparedJob, String> {
         let sp = self.specimen(ls, test, seed)?;
         let mut sys = sp.system.clone();
         apply_materials(&mut sys, ls);
-        let mut raw = ls.clone();
-        raw.scene.extensions.machine_compliance_per_gpa = 0.0;
+        let raw = LoadedScene {
+            scene: Self::run_scene(&ls.scene),
+            ..ls.clone()
+        };
         let mut j =
             job::prepare(&raw, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))?;
         // the values come from the curve alone
