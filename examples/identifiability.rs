@@ -3,10 +3,13 @@
 //! rate on effect-free data.
 //!
 //! ```text
-//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md] [compositions] [effects]
+//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md] [compositions] [effects] [wc|ni]
 //! ```
 //!
-//! `effects`: comma-separated effect names to run (`none` included), default all.
+//! `effects`: comma-separated effect names to run (`none` included), default all. The last
+//! argument names the additive whose parameter the weak interface, the porosity and the matrix
+//! friction hide (default `wc`; with `ni` they hide `extensions.*.ni` by its scene path, and the
+//! study runs only the effects with a Ni parameter).
 //!
 //! * `crn`: the synthetic data are simulated on the same specimens (seed 1) as the diagnosis
 //!   (common random numbers: packing noise cancels, only measurement noise is left);
@@ -36,17 +39,29 @@ fn diagnoser(seeds: Vec<u64>) -> Diagnoser {
     .expect("diagnoser")
 }
 
-/// (effect name, hidden sizes, scene path of the recovered size or "" for the switch)
-fn effects() -> Vec<(&'static str, Vec<f64>, &'static str)> {
-    vec![
-        ("none", vec![0.0], ""),
-        ("weak-interface", vec![0.9, 0.8, 0.6], "extensions.interface_strength_factor.wc"),
-        ("additive-porosity", vec![0.002, 0.005, 0.01], "extensions.additive_porosity_per_wt.wc"),
-        ("machine-compliance", vec![0.01, 0.02, 0.04], "extensions.machine_compliance_per_gpa"),
-        ("additive-clustering", vec![4.0, 8.0, 20.0], "extensions.additive_cluster_size"),
-        ("volume-fraction", vec![1.0], ""),
-        ("matrix-friction", vec![0.02, 0.04, 0.08], "extensions.matrix_friction_per_wt.wc"),
-    ]
+/// (effect name, hidden sizes, scene path of the recovered size or "" for the switch) with the
+/// per-additive parameters of `additive` (`wc` or `ni`); for `ni` only the effects that have a Ni
+/// parameter.
+fn effects(additive: &str) -> Vec<(&'static str, Vec<f64>, String)> {
+    let per = |field: &str| format!("extensions.{field}.{additive}");
+    let all = vec![
+        ("none", vec![0.0], String::new()),
+        ("weak-interface", vec![0.9, 0.8, 0.6], per("interface_strength_factor")),
+        ("additive-porosity", vec![0.002, 0.005, 0.01], per("additive_porosity_per_wt")),
+        (
+            "machine-compliance",
+            vec![0.01, 0.02, 0.04],
+            "extensions.machine_compliance_per_gpa".to_string(),
+        ),
+        ("additive-clustering", vec![4.0, 8.0, 20.0], "extensions.additive_cluster_size".to_string()),
+        ("volume-fraction", vec![1.0], String::new()),
+        ("matrix-friction", vec![0.02, 0.04, 0.08], per("matrix_friction_per_wt")),
+    ];
+    match additive {
+        "wc" => all,
+        "ni" => all.into_iter().filter(|e| e.0 == "none" || e.2.ends_with(".ni")).collect(),
+        a => panic!("additive `{a}`: expected wc or ni"),
+    }
 }
 
 fn main() {
@@ -80,11 +95,18 @@ fn main() {
     let mut rows: Vec<(String, f64, u64, String, f64, f64, f64)> = Vec::new();
     let only: Option<Vec<String>> = args.get(4).map(|s| s.split(',').map(|e| e.trim().to_string()).collect());
     let chosen = |e: &str| only.as_ref().is_none_or(|o| o.iter().any(|x| x == e));
+    let additive = args.get(5).cloned().unwrap_or_else(|| "wc".into());
+    let effects = || effects(&additive);
     for (eff, sizes, path) in effects().into_iter().filter(|e| chosen(e.0)) {
         let reps_here = if eff == "none" { reps * 3 } else { reps };
         for &size in &sizes {
             for rep in 0..reps_here {
-                let hide = if eff == "none" { String::new() } else { format!("{eff}={size}") };
+                // the WC parameters by the candidate's name (its default additive), others by path
+                let hide = match eff {
+                    "none" => String::new(),
+                    _ if path.ends_with(".ni") => format!("{path}={size}"),
+                    _ => format!("{eff}={size}"),
+                };
                 let hidden = parse_hidden(&hide).unwrap();
                 let noise_seed = 1000 + rep;
                 let text = diagnose::synth(dd.as_ref().unwrap_or(&d), &comps, &hidden, 5.0, 10, noise_seed).expect("synth");
@@ -101,13 +123,29 @@ fn main() {
                         .unwrap_or(f64::NAN)
                 };
                 let best = r.candidates.iter().find(|c| c.name == r.best_candidate);
+                // every parameter of the hidden effect's candidate (with WC and Ni in the data, both)
+                let fitted: Vec<String> = r
+                    .candidates
+                    .iter()
+                    .find(|c| c.name == eff)
+                    .map(|c| c.parameters.iter().map(|p| format!("{} {:.4}", p.name, p.value)).collect())
+                    .unwrap_or_default();
                 eprintln!(
-                    "[{:6.0} s] {eff}={size} rep {rep}: named {} (best {} dAICc {:.1} gain {:.0}%), recovered {rec:.4}",
+                    "[{:6.0} s] {eff}={size} rep {rep}: named {} (best {} dAICc {:.1} gain {:.0}%), recovered {rec:.4} [{}]",
                     t0.elapsed().as_secs_f64(),
                     r.cause,
                     r.best_candidate,
                     best.map(|c| c.delta_aicc).unwrap_or(f64::NAN),
-                    100.0 * r.best_gain
+                    100.0 * r.best_gain,
+                    fitted.join(", ")
+                );
+                eprintln!(
+                    "           candidates (delta AICc, gain): {}",
+                    r.candidates
+                        .iter()
+                        .map(|c| format!("{} {:.1} {:.0}%", c.name, c.delta_aicc, 100.0 * c.gain))
+                        .collect::<Vec<_>>()
+                        .join("; ")
                 );
                 rows.push((
                     eff.to_string(),
@@ -126,10 +164,11 @@ fn main() {
     let _ = writeln!(md, "# Identifiability study: regime `{regime}`\n");
     let _ = writeln!(
         md,
-        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}` in {:.0} s on {} threads; {} simulations.\n",
+        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; hidden additive parameters: {additive}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}{}` in {:.0} s on {} threads; {} simulations.\n",
         data_seeds.as_ref().map(|s| format!("{s:?}")).unwrap_or_else(|| "the same (common random numbers)".into()),
         reps * 3,
         args.get(4).map(|e| format!(" {e}")).unwrap_or_default(),
+        args.get(5).map(|e| format!(" {e}")).unwrap_or_default(),
         t0.elapsed().as_secs_f64(),
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
         d.simulations() + dd.as_ref().map(|x| x.simulations()).unwrap_or(0)
