@@ -96,38 +96,32 @@ fn main() {
     let only: Option<Vec<String>> = args.get(4).map(|s| s.split(',').map(|e| e.trim().to_string()).collect());
     let chosen = |e: &str| only.as_ref().is_none_or(|o| o.iter().any(|x| x == e));
     let additive = args.get(5).cloned().unwrap_or_else(|| "wc".into());
-    let effects = || effects(&additive);
-    for (eff, sizes, path) in effects().into_iter().filter(|e| chosen(e.0)) {
+    let effects: Vec<_> = effects(&additive).into_iter().filter(|e| chosen(e.0)).collect();
+    for (eff, sizes, path) in &effects {
+        let eff = *eff;
         let reps_here = if eff == "none" { reps * 3 } else { reps };
-        for &size in &sizes {
+        for &size in sizes {
             for rep in 0..reps_here {
-                // the WC parameters by the candidate's name (its default additive), others by path
+                // by the scene path of the table (the volume switch, which has none, by its name)
                 let hide = match eff {
                     "none" => String::new(),
-                    _ if path.ends_with(".ni") => format!("{path}={size}"),
-                    _ => format!("{eff}={size}"),
+                    _ if path.is_empty() => format!("{eff}={size}"),
+                    _ => format!("{path}={size}"),
                 };
                 let hidden = parse_hidden(&hide).unwrap();
                 let noise_seed = 1000 + rep;
                 let text = diagnose::synth(dd.as_ref().unwrap_or(&d), &comps, &hidden, 5.0, 10, noise_seed).expect("synth");
                 let data = parse_measured(&text, &format!("synthetic[{hide}]")).unwrap();
                 let r = d.diagnose(&data, &cfg).expect("diagnose");
-                let rec = if path.is_empty() {
-                    f64::NAN
-                } else {
-                    r.candidates
-                        .iter()
-                        .find(|c| c.name == eff)
-                        .and_then(|c| c.parameters.iter().find(|p| p.name == path))
-                        .map(|p| p.value)
-                        .unwrap_or(f64::NAN)
-                };
+                // the hidden effect's own candidate: the recovered size and every fitted parameter
+                // (with WC and Ni in the data, both)
+                let own = r.candidates.iter().find(|c| c.name == eff);
+                let rec = own
+                    .and_then(|c| c.parameters.iter().find(|p| !path.is_empty() && p.name == *path))
+                    .map(|p| p.value)
+                    .unwrap_or(f64::NAN);
                 let best = r.candidates.iter().find(|c| c.name == r.best_candidate);
-                // every parameter of the hidden effect's candidate (with WC and Ni in the data, both)
-                let fitted: Vec<String> = r
-                    .candidates
-                    .iter()
-                    .find(|c| c.name == eff)
+                let fitted: Vec<String> = own
                     .map(|c| c.parameters.iter().map(|p| format!("{} {:.4}", p.name, p.value)).collect())
                     .unwrap_or_default();
                 eprintln!(
@@ -176,8 +170,9 @@ fn main() {
     let _ = writeln!(md, "## Confusion matrix (rows: hidden effect and size; columns: named cause, counts)\n");
     let _ = writeln!(md, "| hidden | size | {} | recovered size (mean, min-max) |", names.join(" | "));
     let _ = writeln!(md, "|---|---|{}---|", "---|".repeat(names.len()));
-    for (eff, sizes, _) in effects().into_iter().filter(|e| chosen(e.0)) {
-        for &size in &sizes {
+    for (eff, sizes, _) in &effects {
+        let eff = *eff;
+        for &size in sizes {
             let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == size).collect();
             let counts: Vec<String> = names.iter().map(|n| sel.iter().filter(|r| r.3 == *n).count().to_string()).collect();
             let rec: Vec<f64> = sel.iter().filter(|r| r.3 == eff).map(|r| r.4).filter(|v| v.is_finite()).collect();
@@ -205,7 +200,8 @@ fn main() {
         md,
         "The weakest size such that it and every stronger size tried were named correctly in every replicate.\n"
     );
-    for (eff, sizes, _) in effects().into_iter().filter(|e| e.0 != "none" && chosen(e.0)) {
+    for (eff, sizes, _) in effects.iter().filter(|e| e.0 != "none") {
+        let eff = *eff;
         let all_found = |s: f64| {
             let sel: Vec<_> = rows.iter().filter(|r| r.0 == eff && r.1 == s).collect();
             !sel.is_empty() && sel.iter().all(|r| r.3 == eff)
