@@ -3,7 +3,7 @@
 //! rate on effect-free data.
 //!
 //! ```text
-//! cargo run --release --example identifiability -- [crn|independent] [replicates] [out.md] [compositions] [effects] [wc|ni]
+//! cargo run --release --example identifiability -- [crn|independent|lab] [replicates] [out.md] [compositions] [effects] [wc|ni]
 //! ```
 //!
 //! `effects`: comma-separated effect names to run (`none` included), default all. The last
@@ -15,7 +15,11 @@
 //!   (common random numbers: packing noise cancels, only measurement noise is left);
 //! * `independent`: the data come from other specimens (seeds 101, 102, 103) than the diagnosis
 //!   (seeds 1, 2, 3), as real measurements would: packing noise enters the residuals and the
-//!   diagnosis learns its size from its own seed spread.
+//!   diagnosis learns its size from its own seed spread. One seed's packing is shared by every
+//!   composition (only the particle kinds differ), so the data's packing error is common to the
+//!   compositions;
+//! * `lab`: each composition's data from its own specimens (seeds 101 + 10 k, 102 + 10 k,
+//!   103 + 10 k for the k-th), independent across compositions as a laboratory's specimens are.
 //!
 //! Specimens: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse, 0.4 m/s, noise 5% of the
 //! mean with 10 specimens per row. Compositions (comma-separated labels): by default the five of
@@ -71,8 +75,8 @@ fn main() {
     let out = args.get(2).cloned().unwrap_or_else(|| format!("identifiability-{regime}.md"));
     let (model_seeds, data_seeds) = match regime.as_str() {
         "crn" => (vec![1], None),
-        "independent" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
-        r => panic!("regime `{r}`: expected crn or independent"),
+        "independent" | "lab" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
+        r => panic!("regime `{r}`: expected crn, independent or lab"),
     };
     let t0 = std::time::Instant::now();
     let d = diagnoser(model_seeds.clone());
@@ -85,6 +89,15 @@ fn main() {
         .split(',')
         .map(|c| parse_label(c.trim()).unwrap_or_else(|e| panic!("composition `{c}`: {e}")))
         .collect();
+    // `lab`: every composition's data from its own specimens (seeds 101 + 10 k, 102 + 10 k,
+    // 103 + 10 k for the k-th composition), as a laboratory's are
+    let lab: Vec<Diagnoser> = if regime == "lab" {
+        (0..comps.len() as u64)
+            .map(|k| diagnoser(vec![101 + 10 * k, 102 + 10 * k, 103 + 10 * k]))
+            .collect()
+    } else {
+        Vec::new()
+    };
     let cfg = DiagnoseConfig {
         direct: true,
         refine: 1,
@@ -110,7 +123,18 @@ fn main() {
                 };
                 let hidden = parse_hidden(&hide).unwrap();
                 let noise_seed = 1000 + rep;
-                let text = diagnose::synth(dd.as_ref().unwrap_or(&d), &comps, &hidden, 5.0, 10, noise_seed).expect("synth");
+                let text = if lab.is_empty() {
+                    diagnose::synth(dd.as_ref().unwrap_or(&d), &comps, &hidden, 5.0, 10, noise_seed).expect("synth")
+                } else {
+                    // one file: the header once, then each composition's rows from its own specimens
+                    let mut t = String::new();
+                    for (k, (c, dk)) in comps.iter().zip(&lab).enumerate() {
+                        let part = diagnose::synth(dk, std::slice::from_ref(c), &hidden, 5.0, 10, noise_seed + 7919 * k as u64).expect("synth");
+                        let skip = if k == 0 { 0 } else { part.find('\n').map(|i| i + 1).unwrap_or(0) };
+                        t.push_str(&part[skip..]);
+                    }
+                    t
+                };
                 let data = parse_measured(&text, &format!("synthetic[{hide}]")).unwrap();
                 let r = d.diagnose(&data, &cfg).expect("diagnose");
                 // the hidden effect's own candidate: the recovered size and every fitted parameter
@@ -159,13 +183,17 @@ fn main() {
     let _ = writeln!(
         md,
         "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; hidden additive parameters: {additive}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}{}` in {:.0} s on {} threads; {} simulations.\n",
-        data_seeds.as_ref().map(|s| format!("{s:?}")).unwrap_or_else(|| "the same (common random numbers)".into()),
+        match (&data_seeds, lab.is_empty()) {
+            (Some(s), true) => format!("{s:?}"),
+            (Some(_), false) => "101 + 10 k, 102 + 10 k, 103 + 10 k for the k-th composition (each composition its own specimens)".into(),
+            (None, _) => "the same (common random numbers)".into(),
+        },
         reps * 3,
         args.get(4).map(|e| format!(" {e}")).unwrap_or_default(),
         args.get(5).map(|e| format!(" {e}")).unwrap_or_default(),
         t0.elapsed().as_secs_f64(),
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
-        d.simulations() + dd.as_ref().map(|x| x.simulations()).unwrap_or(0)
+        d.simulations() + dd.as_ref().map(|x| x.simulations()).unwrap_or(0) + lab.iter().map(|x| x.simulations()).sum::<usize>()
     );
     let _ = writeln!(md, "## Confusion matrix (rows: hidden effect and size; columns: named cause, counts)\n");
     let _ = writeln!(md, "| hidden | size | {} | recovered size (mean, min-max) |", names.join(" | "));

@@ -130,6 +130,23 @@ fn statistics_helpers() {
     assert!(parse_hidden("bogus=1").is_err());
     assert_eq!(parse_label("CoX90-WC5-Ni5").unwrap().ni_wt, 5.0);
     assert!(parse_label("CoX90-WC5").is_err());
+    // the std synthetic data report: its standard error is the whole error of the data's mean
+    // (measurement noise over 10 specimens plus the packing scatter of 3 simulated specimens),
+    // checked by Monte Carlo; the noise alone would claim 1/4 of the variance here
+    let (noise, sd, spec, n): (f64, f64, f64, f64) = (5.0, 10.0, 10.0, 3.0);
+    let mut g = stats::Normal::new(7);
+    let trials = 40_000;
+    let obs: Vec<f64> = (0..trials)
+        .map(|_| {
+            let packing = (0..n as usize).map(|_| sd * g.sample()).sum::<f64>() / n;
+            packing + noise / spec.sqrt() * g.sample()
+        })
+        .collect();
+    let m = obs.iter().sum::<f64>() / trials as f64;
+    let var = obs.iter().map(|o| (o - m).powi(2)).sum::<f64>() / (trials - 1) as f64;
+    let claimed = diagnose::reported_std(noise, sd, spec, n).powi(2) / spec;
+    assert!((var / claimed - 1.0).abs() < 0.03, "variance {var:.3}, claimed {claimed:.3}");
+    assert_eq!(diagnose::reported_std(noise, 0.0, spec, 1.0), noise);
 }
 
 #[test]

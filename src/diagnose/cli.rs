@@ -70,10 +70,12 @@ pub struct SynthArgs {
     /// Compositions (labels, comma-separated). Default: CoX100,CoX95-WC5,CoX90-WC10.
     #[arg(long, value_delimiter = ',')]
     pub compositions: Vec<String>,
-    /// Specimen-to-specimen scatter, % of the mean (the file's std).
+    /// Measurement noise per specimen, % of the mean. The file's std is this noise together
+    /// with the packing scatter of the simulated specimens (with several seeds), the scatter a
+    /// laboratory reports.
     #[arg(long, default_value_t = 5.0)]
     pub noise_pct: f64,
-    /// Specimens per row (the mean carries noise of std / sqrt(specimens)).
+    /// Specimens per row (the mean carries measurement noise of noise / sqrt(specimens)).
     #[arg(long, default_value_t = 10)]
     pub specimens: u32,
     /// Seed of the measurement noise.

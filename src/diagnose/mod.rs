@@ -1501,10 +1501,22 @@ pub fn parse_label(s: &str) -> Result<Composition, String> {
     Ok(c)
 }
 
+/// The std synthetic data report for `specimens` specimens whose mean carries measurement noise
+/// `noise` / sqrt(specimens) and the packing error `seed_sd` / sqrt(`n_seeds`) of the simulated
+/// mean: the std whose standard error std / sqrt(specimens) is that mean's whole error.
+pub fn reported_std(noise: f64, seed_sd: f64, specimens: f64, n_seeds: f64) -> f64 {
+    (noise * noise + seed_sd * seed_sd * specimens / n_seeds).sqrt()
+}
+
 /// Synthetic measured data: the engine at the start materials with the hidden effect, every
-/// property of every composition, plus Gaussian measurement noise. The reported std is
-/// `noise_pct` % of the mean (the specimen-to-specimen scatter); the mean carries noise of
-/// std / sqrt(specimens) (seeded). Returns the CSV text.
+/// property of every composition, plus Gaussian measurement noise of `noise_pct` % of the mean
+/// per specimen; the mean carries noise of noise / sqrt(specimens) (seeded). The reported std is
+/// the specimen-to-specimen scatter a laboratory would report, so it holds both parts: the
+/// measurement noise and the packing scatter of the evaluator's specimen seeds. With n seeds the
+/// simulated mean carries packing error sd / sqrt(n), so the reported std is
+/// sqrt(noise^2 + sd^2 specimens / n): its standard error std / sqrt(specimens) is then the
+/// error the data point really carries (with one seed, sd = 0 and std is the noise alone).
+/// Returns the CSV text.
 pub fn synth(d: &Diagnoser, comps: &[Composition], hidden: &Hidden, noise_pct: f64, specimens: u32, seed: u64) -> anyhow::Result<String> {
     let rows: Vec<Row> = comps
         .iter()
@@ -1528,9 +1540,12 @@ pub fn synth(d: &Diagnoser, comps: &[Composition], hidden: &Hidden, noise_pct: f
         .map_err(|e| anyhow::anyhow!("synthetic data: {e}"))?;
     let mut rng = stats::Normal::new(seed);
     let mut text = String::from("composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimens,source\n");
-    for (row, (mean, _)) in rows.iter().zip(r) {
-        let std = noise_pct / 100.0 * mean;
-        let obs = mean + std / (specimens.max(1) as f64).sqrt() * rng.sample();
+    let n_spec = specimens.max(1) as f64;
+    for (row, (mean, seed_sd)) in rows.iter().zip(r) {
+        let noise = noise_pct / 100.0 * mean;
+        let n_seeds = d.ev.settings.seeds_of_property(row.property).len().max(1) as f64;
+        let std = reported_std(noise, seed_sd, n_spec, n_seeds);
+        let obs = mean + noise / n_spec.sqrt() * rng.sample();
         let c = &row.comp;
         text += &format!(
             "{},{},{},{},{},{},{},{},synthetic\n",
