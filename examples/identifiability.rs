@@ -89,14 +89,11 @@ fn main() {
         .split(',')
         .map(|c| parse_label(c.trim()).unwrap_or_else(|e| panic!("composition `{c}`: {e}")))
         .collect();
-    // `lab`: every composition's data from its own specimens (seeds 101 + 10 k, 102 + 10 k,
-    // 103 + 10 k for the k-th composition), as a laboratory's are
-    let lab: Vec<Diagnoser> = if regime == "lab" {
-        (0..comps.len() as u64)
-            .map(|k| diagnoser(vec![101 + 10 * k, 102 + 10 * k, 103 + 10 * k]))
-            .collect()
-    } else {
-        Vec::new()
+    // `lab`: every composition's data from its own specimens (the data seeds + 10 k for the k-th
+    // composition), as a laboratory's are
+    let lab: Vec<Diagnoser> = match (&data_seeds, regime == "lab") {
+        (Some(s), true) => (0..comps.len() as u64).map(|k| diagnoser(s.iter().map(|x| x + 10 * k).collect())).collect(),
+        _ => Vec::new(),
     };
     let cfg = DiagnoseConfig {
         direct: true,

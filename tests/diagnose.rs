@@ -3,7 +3,7 @@
 //! common random numbers), diagnosed without being told anything. One evaluator is shared by the tests, so the
 //! Jacobian at the start point is simulated once.
 
-use gpu_dem::calibrate::eval::EvalSettings;
+use gpu_dem::calibrate::eval::{EvalSettings, PropStats};
 use gpu_dem::diagnose::{self, parse_hidden, parse_label, stats, DiagnoseConfig, Diagnoser, Diagnosis};
 use gpu_dem::measured::parse_measured;
 use gpu_dem::scene::{load_scene, Resolution};
@@ -132,7 +132,7 @@ fn statistics_helpers() {
     assert!(parse_label("CoX90-WC5").is_err());
     // the std synthetic data report: its standard error is the whole error of the data's mean
     // (measurement noise over 10 specimens plus the packing scatter of 3 simulated specimens),
-    // checked by Monte Carlo; the noise alone would claim 1/4 of the variance here
+    // checked by Monte Carlo; the noise alone would claim about 1/14 of the variance here
     let (noise, sd, spec, n): (f64, f64, f64, f64) = (5.0, 10.0, 10.0, 3.0);
     let mut g = stats::Normal::new(7);
     let trials = 40_000;
@@ -142,8 +142,7 @@ fn statistics_helpers() {
             packing + noise / spec.sqrt() * g.sample()
         })
         .collect();
-    let m = obs.iter().sum::<f64>() / trials as f64;
-    let var = obs.iter().map(|o| (o - m).powi(2)).sum::<f64>() / (trials - 1) as f64;
+    let var = PropStats::from_values(obs).seed_std.powi(2);
     let claimed = diagnose::reported_std(noise, sd, spec, n).powi(2) / spec;
     assert!((var / claimed - 1.0).abs() < 0.03, "variance {var:.3}, claimed {claimed:.3}");
     assert_eq!(diagnose::reported_std(noise, 0.0, spec, 1.0), noise);
