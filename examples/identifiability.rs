@@ -3,7 +3,7 @@
 //! rate on effect-free data.
 //!
 //! ```text
-//! cargo run --release --example identifiability -- [crn|independent|lab] [replicates] [out.md] [compositions] [effects] [wc|ni]
+//! cargo run --release --example identifiability -- [crn|independent|lab|lab-own] [replicates] [out.md] [compositions] [effects] [wc|ni]
 //! ```
 //!
 //! `effects`: comma-separated effect names to run (`none` included), default all. The last
@@ -20,6 +20,10 @@
 //!   compositions;
 //! * `lab`: each composition's data from its own specimens (seeds 101 + 10 k, 102 + 10 k,
 //!   103 + 10 k for the k-th), independent across compositions as a laboratory's specimens are.
+//!   The model's seeds 1, 2, 3 serve every composition (its packing error is common to them);
+//! * `lab-own`: the data of `lab`, and the model's specimens per composition too
+//!   (`EvalSettings::per_composition_seeds`; `--seed-scheme per-composition`), so that the
+//!   model's packing errors are as independent across rows as the diagnosis's statistics assume.
 //!
 //! Specimens: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse, 0.4 m/s, noise 5% of the
 //! mean with 10 specimens per row. Compositions (comma-separated labels): by default the five of
@@ -32,15 +36,12 @@ use gpu_dem::measured::parse_measured;
 use gpu_dem::scene::{load_scene, Resolution};
 use std::fmt::Write;
 
-fn diagnoser(seeds: Vec<u64>) -> Diagnoser {
+fn diagnoser(seeds: Vec<u64>, per_composition: bool) -> Diagnoser {
     let ls = load_scene("coX100.ron", &small_specimen_sets(), None).expect("scene");
     let m = ls.materials.clone();
-    Diagnoser::new(
-        ls,
-        m,
-        EvalSettings::new(Resolution::Coarse, seeds, std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2)),
-    )
-    .expect("diagnoser")
+    let mut settings = EvalSettings::new(Resolution::Coarse, seeds, std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2));
+    settings.per_composition_seeds = per_composition;
+    Diagnoser::new(ls, m, settings).expect("diagnoser")
 }
 
 /// (effect name, hidden sizes, scene path of the recovered size or "" for the switch) with the
@@ -75,12 +76,13 @@ fn main() {
     let out = args.get(2).cloned().unwrap_or_else(|| format!("identifiability-{regime}.md"));
     let (model_seeds, data_seeds) = match regime.as_str() {
         "crn" => (vec![1], None),
-        "independent" | "lab" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
-        r => panic!("regime `{r}`: expected crn, independent or lab"),
+        "independent" | "lab" | "lab-own" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
+        r => panic!("regime `{r}`: expected crn, independent, lab or lab-own"),
     };
+    let lab_data = regime.starts_with("lab");
     let t0 = std::time::Instant::now();
-    let d = diagnoser(model_seeds.clone());
-    let dd = data_seeds.clone().map(diagnoser);
+    let d = diagnoser(model_seeds.clone(), regime == "lab-own");
+    let dd = data_seeds.clone().map(|s| diagnoser(s, false));
     let labels = args
         .get(3)
         .cloned()
@@ -91,8 +93,10 @@ fn main() {
         .collect();
     // `lab`: every composition's data from its own specimens (the data seeds + 10 k for the k-th
     // composition), as a laboratory's are
-    let lab: Vec<Diagnoser> = match (&data_seeds, regime == "lab") {
-        (Some(s), true) => (0..comps.len() as u64).map(|k| diagnoser(s.iter().map(|x| x + 10 * k).collect())).collect(),
+    let lab: Vec<Diagnoser> = match (&data_seeds, lab_data) {
+        (Some(s), true) => (0..comps.len() as u64)
+            .map(|k| diagnoser(s.iter().map(|x| x + 10 * k).collect(), false))
+            .collect(),
         _ => Vec::new(),
     };
     let cfg = DiagnoseConfig {
@@ -179,7 +183,12 @@ fn main() {
     let _ = writeln!(md, "# Identifiability study: regime `{regime}`\n");
     let _ = writeln!(
         md,
-        "Model specimen seeds {model_seeds:?}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; hidden additive parameters: {additive}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}{}` in {:.0} s on {} threads; {} simulations.\n",
+        "Model specimen seeds {model_seeds:?}{}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; hidden additive parameters: {additive}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}{}` in {:.0} s on {} threads; {} simulations.\n",
+        if d.ev.settings.per_composition_seeds {
+            " per composition (`composition_seed`: each composition its own specimens)"
+        } else {
+            ""
+        },
         match (&data_seeds, lab.is_empty()) {
             (Some(s), true) => format!("{s:?}"),
             (Some(_), false) => "101 + 10 k, 102 + 10 k, 103 + 10 k for the k-th composition (each composition its own specimens)".into(),

@@ -714,6 +714,35 @@ fn fitted_scene_values_of_a_report_are_applied() {
     assert_eq!(e_of("fitted", &flags), plain);
 }
 
+/// `gpu-dem predict` of the CoX100 UCS with the paper's materials and a calibration report holding
+/// `settings` (small specimens), in the folder `name`; its JSON output.
+fn predict_cox100_ucs_with_report(name: &str, settings: serde_json::Value) -> serde_json::Value {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy("scenes/materials.ron", dir.join("m.ron")).unwrap();
+    let rep = serde_json::json!({
+        "settings": settings,
+        "scene": "coX100.ron",
+        "scene_sets": calibrate::eval::small_specimen_sets(),
+        "fit_compositions": ["CoX100"],
+    });
+    std::fs::write(dir.join("m.report.json"), rep.to_string()).unwrap();
+    let out = dir.join("p.json");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .arg("predict")
+        .arg("--materials")
+        .arg(dir.join("m.ron"))
+        .args(["--composition", "cox=100", "--properties", "ucs", "--quiet", "--out"])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    v
+}
+
 /// Compression specimens can have their own seeds (`--compression-seeds`): the blocks of a
 /// property come from those seeds, the beams from `seeds`, each seed the same specimen as in any
 /// other evaluator (common random numbers), and a report's compression seeds reach predict.
@@ -742,32 +771,70 @@ fn compression_seeds_are_their_own() {
     let r4 = ev4.evaluate(&point, &[case(vec![Property::Ucs])]);
     assert_eq!(r4[0][0].properties[&Property::Ucs].values, props[&Property::Ucs].values);
     // predict takes them from a calibration report
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("compression-seeds");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::copy("scenes/materials.ron", dir.join("m.ron")).unwrap();
-    let rep = serde_json::json!({
-        "settings": {"resolution": "coarse", "seeds": [1, 2], "compression_seeds": [1, 2, 3, 4], "threads": 2},
-        "scene": "coX100.ron",
-        "scene_sets": calibrate::eval::small_specimen_sets(),
-        "fit_compositions": ["CoX100"],
-    });
-    std::fs::write(dir.join("m.report.json"), rep.to_string()).unwrap();
-    let out = dir.join("p.json");
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
-        .arg("predict")
-        .arg("--materials")
-        .arg(dir.join("m.ron"))
-        .args(["--composition", "cox=100", "--properties", "ucs", "--quiet", "--out"])
-        .arg(&out)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let v = predict_cox100_ucs_with_report(
+        "compression-seeds",
+        serde_json::json!({"resolution": "coarse", "seeds": [1, 2], "compression_seeds": [1, 2, 3, 4], "threads": 2}),
+    );
     assert_eq!(v["settings"]["compression_seeds"], serde_json::json!([1, 2, 3, 4]));
     let mean = v["properties"][0]["mean"].as_f64().unwrap();
     let want = props[&Property::Ucs].mean;
+    assert!((mean - want).abs() <= 1e-9 * want, "predicted UCS {mean}, evaluator {want}");
+}
+
+/// `--seed-scheme per-composition`: each composition's specimens come from seeds of its own
+/// (`composition_seed`, a hash of the seed and the wt%), the same specimen as a shared-seed
+/// evaluator's on the mapped seed, different for two compositions; a report's setting reaches
+/// predict.
+#[test]
+fn seeds_per_composition_give_each_composition_its_specimens() {
+    use gpu_dem::calibrate::eval::composition_seed;
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let co = Composition {
+        cox_wt: 100.0,
+        wc_wt: 0.0,
+        ni_wt: 0.0,
+    };
+    let wc = Composition {
+        cox_wt: 90.0,
+        wc_wt: 10.0,
+        ni_wt: 0.0,
+    };
+    let co_noisy = Composition {
+        cox_wt: 100.0 - 1e-10,
+        wc_wt: 1e-10,
+        ni_wt: 0.0,
+    };
+    assert_eq!(composition_seed(1, &co), composition_seed(1, &co_noisy));
+    let mapped = [1, 2].map(|s| composition_seed(s, &co));
+    assert_ne!(mapped[0], mapped[1]);
+    assert_ne!(composition_seed(1, &co), composition_seed(1, &wc));
+    assert!(!mapped.contains(&1) && !mapped.contains(&2));
+    let mut settings = EvalSettings::new(Resolution::Coarse, vec![1, 2], 2);
+    settings.per_composition_seeds = true;
+    assert!(settings.seeds_text().ends_with("per composition"), "{}", settings.seeds_text());
+    assert_eq!(settings.specimen_seeds(Test::Compression, &co), mapped.to_vec());
+    let case = |composition: Composition| Case {
+        name: "c".into(),
+        composition,
+        properties: vec![Property::Ucs],
+    };
+    let point = [ParamSet::new(ls.materials.clone())];
+    let ev = Evaluator::new(ls.clone(), ls.materials.clone(), settings).unwrap();
+    let own = ev.evaluate(&point, &[case(co)])[0][0].properties[&Property::Ucs].values.clone();
+    // the same blocks as a shared-seed evaluator on the mapped seeds; others than on seeds 1, 2
+    let on_mapped = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, mapped.to_vec(), 2)).unwrap();
+    assert_eq!(on_mapped.evaluate(&point, &[case(co)])[0][0].properties[&Property::Ucs].values, own);
+    let shared = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![1, 2], 2)).unwrap();
+    let v12 = shared.evaluate(&point, &[case(co)])[0][0].properties[&Property::Ucs].values.clone();
+    assert!(v12.iter().zip(&own).all(|(a, b)| a != b), "seeds 1, 2 {v12:?}, per composition {own:?}");
+    // predict takes the setting from a calibration report
+    let v = predict_cox100_ucs_with_report(
+        "seeds-per-composition",
+        serde_json::json!({"resolution": "coarse", "seeds": [1, 2], "per_composition_seeds": true, "threads": 2}),
+    );
+    assert_eq!(v["settings"]["per_composition_seeds"], serde_json::json!(true));
+    let mean = v["properties"][0]["mean"].as_f64().unwrap();
+    let want = own.iter().sum::<f64>() / own.len() as f64;
     assert!((mean - want).abs() <= 1e-9 * want, "predicted UCS {mean}, evaluator {want}");
 }
 

@@ -34,6 +34,15 @@ pub struct EvalArgs {
     /// strength than beams: at coarse resolution 8 blocks cost about as much as one beam.
     #[arg(long)]
     pub compression_seeds: Option<usize>,
+    /// Specimens of the compositions: `per-composition` gives each composition specimens of its
+    /// own (seeds derived from the seed and the wt%), so that the simulation's packing error is
+    /// independent across compositions, as a laboratory's specimens are; `shared` uses the same
+    /// seeds for every composition (genesis packs first and assigns the kinds after, so the
+    /// compositions share their packings: common random numbers across compositions, so that
+    /// differences between compositions carry less packing noise, but correlated seed errors).
+    /// Default: shared (validate, predict: the calibration's). docs/DIAGNOSIS.md compares the two.
+    #[arg(long, value_enum)]
+    pub seed_scheme: Option<SeedScheme>,
     /// Override a scene value for every composition: --set path=value (repeatable), e.g.
     /// --set bending.speed_m_s=0.4 (validate: the calibration's when none is given).
     #[arg(long = "set", value_name = "PATH=VALUE")]
@@ -52,6 +61,15 @@ pub struct EvalArgs {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// How the compositions' specimens are seeded (`--seed-scheme`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SeedScheme {
+    /// The same seeds, hence the same packings, for every composition.
+    Shared,
+    /// Seeds of its own for every composition (`eval::composition_seed`).
+    PerComposition,
 }
 
 /// `gpu-dem calibrate`.
@@ -223,6 +241,7 @@ struct ReportSettings {
     resolution: Option<Resolution>,
     seeds: Vec<u64>,
     compression_seeds: Vec<u64>,
+    per_composition_seeds: bool,
     sets: Vec<String>,
     /// The calibration's fitted scene values (`path=value`): part of the model.
     fitted_sets: Vec<String>,
@@ -262,7 +281,9 @@ fn read_report(explicit: Option<&Path>, materials: &Path) -> Result<ReportSettin
             .unwrap_or_default()
     };
     let (seeds, compression_seeds) = (seed_array("/settings/seeds"), seed_array("/settings/compression_seeds"));
+    let per_composition_seeds = v.pointer("/settings/per_composition_seeds").and_then(|x| x.as_bool()).unwrap_or(false);
     Ok(ReportSettings {
+        per_composition_seeds,
         scene: v.get("scene").and_then(|x| x.as_str()).map(String::from),
         resolution,
         seeds,
@@ -291,7 +312,7 @@ fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Resu
     let base = load_scene(&scene, &sets, materials)?;
     Ok(Resolved {
         base,
-        settings: eval_settings(a, rep.resolution, &rep.seeds, &rep.compression_seeds)?,
+        settings: eval_settings(a, rep.resolution, &rep.seeds, &rep.compression_seeds, rep.per_composition_seeds)?,
         sets,
     })
 }
@@ -300,7 +321,14 @@ fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Resu
 /// `compression_seeds` as it recorded them; none and empty without one), else the defaults
 /// (coarse, seeds 1-3, compression as bending, all cores). A bending seed flag without
 /// `--compression-seeds` also drops the recorded compression seeds (both tests then share it).
-pub(crate) fn eval_settings(a: &EvalArgs, resolution: Option<Resolution>, seeds: &[u64], compression_seeds: &[u64]) -> Result<EvalSettings> {
+/// `per_composition`: the seed scheme without `--seed-scheme` (the report's, or the command's).
+pub(crate) fn eval_settings(
+    a: &EvalArgs,
+    resolution: Option<Resolution>,
+    seeds: &[u64],
+    compression_seeds: &[u64],
+    per_composition: bool,
+) -> Result<EvalSettings> {
     let seed_flag = a.seeds.is_some() || !a.seed_list.is_empty();
     let seeds: Vec<u64> = if !a.seed_list.is_empty() {
         a.seed_list.clone()
@@ -326,6 +354,11 @@ pub(crate) fn eval_settings(a: &EvalArgs, resolution: Option<Resolution>, seeds:
     anyhow::ensure!(ensemble >= 1, "--ensemble must be at least 1");
     let mut settings = EvalSettings::new(a.resolution.or(resolution).unwrap_or(Resolution::Coarse), seeds, threads);
     settings.compression_seeds = compression_seeds;
+    settings.per_composition_seeds = match a.seed_scheme {
+        Some(SeedScheme::Shared) => false,
+        Some(SeedScheme::PerComposition) => true,
+        None => per_composition,
+    };
     Ok(match crate::cli::gpu_device(a.backend.unwrap_or(BackendChoice::Auto))? {
         Some(ctx) => settings.on_gpu(ctx, ensemble),
         None => settings,

@@ -69,6 +69,15 @@ pub struct EvalSettings {
     /// 8-17% against TRS 3-6%), so more blocks than beams buy the same precision cheaply.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub compression_seeds: Vec<u64>,
+    /// Each composition on specimens of its own: seed s of composition c becomes
+    /// [`composition_seed`]`(s, c)`, so that the packing error of the simulated values is
+    /// independent across compositions, as a laboratory's specimens are. Off (the default), one
+    /// set of seeds serves every composition: genesis packs first and assigns the kinds after,
+    /// so the compositions share their packings (common random numbers across compositions too)
+    /// and their seed errors are correlated. Every parameter point uses the same specimens in
+    /// both cases.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub per_composition_seeds: bool,
     /// Worker threads (jobs in parallel).
     pub threads: usize,
     /// What runs the simulations: "cpu" (a single-threaded `CpuSolver` per job on `threads`
@@ -100,6 +109,7 @@ impl EvalSettings {
             resolution,
             seeds,
             compression_seeds: Vec::new(),
+            per_composition_seeds: false,
             threads,
             backend: "cpu".into(),
             gpu: None,
@@ -126,18 +136,55 @@ impl EvalSettings {
             _ => &self.seeds,
         }
     }
-    /// "seeds [1, 2, 3]" or "bending seeds [1, 2, 3], compression seeds [1, ..., 8]".
+    /// "seeds [1, 2, 3]" or "bending seeds [1, 2, 3], compression seeds [1, ..., 8]", with
+    /// ", per composition" when each composition has specimens of its own.
     pub fn seeds_text(&self) -> String {
-        if self.compression_seeds.is_empty() || self.compression_seeds == self.seeds {
+        let t = if self.compression_seeds.is_empty() || self.compression_seeds == self.seeds {
             format!("seeds {:?}", self.seeds)
         } else {
             format!("bending seeds {:?}, compression seeds {:?}", self.seeds, self.compression_seeds)
+        };
+        if self.per_composition_seeds {
+            t + ", per composition"
+        } else {
+            t
+        }
+    }
+    /// The specimen seeds of `test` for composition `c`: [`EvalSettings::seeds_of`], mapped by
+    /// [`composition_seed`] when [`EvalSettings::per_composition_seeds`] is on.
+    pub fn specimen_seeds(&self, test: Test, c: &Composition) -> Vec<u64> {
+        let s = self.seeds_of(test);
+        if self.per_composition_seeds {
+            s.iter().map(|&x| composition_seed(x, c)).collect()
+        } else {
+            s.to_vec()
         }
     }
     /// The seeds of the specimens that give `p`.
     pub fn seeds_of_property(&self, p: Property) -> &[u64] {
         self.seeds_of(test_of(p))
     }
+}
+
+/// SplitMix64's finaliser: a bijection of u64 that mixes every input bit into every output bit.
+fn mix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The specimen seed of seed `seed` for composition `c` (with
+/// [`EvalSettings::per_composition_seeds`]): a hash of the seed and the composition's wt% (to
+/// 1e-6 wt%), so that it depends on the composition alone, not on its place in a file, and two
+/// compositions or two seeds get unrelated packings.
+pub fn composition_seed(seed: u64, c: &Composition) -> u64 {
+    let q = |w: f64| (w * 1e6).round() as i64 as u64;
+    let mut h = mix64(seed);
+    for w in [c.cox_wt, c.wc_wt, c.ni_wt] {
+        h = mix64(h ^ q(w));
+    }
+    h
 }
 
 /// A composition to evaluate and the properties wanted.
@@ -507,7 +554,7 @@ impl Evaluator {
                     .filter(|t| c.properties.iter().any(|p| test_of(*p) == *t))
                     .collect();
                 for t in tests {
-                    for &s in self.settings.seeds_of(t) {
+                    for s in self.settings.specimen_seeds(t, &c.composition) {
                         jobs.push((pi, ci, t, s));
                     }
                 }

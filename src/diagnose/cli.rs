@@ -95,7 +95,7 @@ pub struct SynthArgs {
 pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Diagnoser> {
     let scene = e.scene.clone().unwrap_or_else(|| "coX100.ron".into());
     let ls = load_scene(&scene, &e.sets, materials).map_err(|x| anyhow::anyhow!("{x}"))?;
-    let settings = crate::calibrate::cli::eval_settings(e, None, &[], &[])?;
+    let settings = crate::calibrate::cli::eval_settings(e, None, &[], &[], false)?;
     let reference = ls.materials.clone();
     Diagnoser::new(ls, reference, settings)
 }
