@@ -820,7 +820,8 @@ fn seeds_per_composition_give_each_composition_its_specimens() {
     };
     let point = [ParamSet::new(ls.materials.clone())];
     let ev = Evaluator::new(ls.clone(), ls.materials.clone(), settings).unwrap();
-    let own = ev.evaluate(&point, &[case(co)])[0][0].properties[&Property::Ucs].values.clone();
+    let own_stats = ev.evaluate(&point, &[case(co)])[0][0].properties[&Property::Ucs].clone();
+    let own = own_stats.values.clone();
     // the same blocks as a shared-seed evaluator on the mapped seeds; others than on seeds 1, 2
     let on_mapped = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, mapped.to_vec(), 2)).unwrap();
     assert_eq!(on_mapped.evaluate(&point, &[case(co)])[0][0].properties[&Property::Ucs].values, own);
@@ -834,7 +835,7 @@ fn seeds_per_composition_give_each_composition_its_specimens() {
     );
     assert_eq!(v["settings"]["per_composition_seeds"], serde_json::json!(true));
     let mean = v["properties"][0]["mean"].as_f64().unwrap();
-    let want = own.iter().sum::<f64>() / own.len() as f64;
+    let want = own_stats.mean;
     assert!((mean - want).abs() <= 1e-9 * want, "predicted UCS {mean}, evaluator {want}");
 }
 
