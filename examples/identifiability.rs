@@ -3,13 +3,16 @@
 //! rate on effect-free data.
 //!
 //! ```text
-//! cargo run --release --example identifiability -- [crn|independent|lab|lab-own] [replicates] [out.md] [compositions] [effects] [wc|ni]
+//! cargo run --release --example identifiability -- [crn|independent|lab|lab-own] [replicates] [out.md] [compositions] [effects] [wc|ni] [draw]
 //! ```
 //!
 //! `effects`: comma-separated effect names to run (`none` included), default all. The last
 //! argument names the additive whose parameter the weak interface, the porosity and the matrix
 //! friction hide (default `wc`; with `ni` they hide `extensions.*.ni` by its scene path, and the
-//! study runs only the effects with a Ni parameter).
+//! study runs only the effects with a Ni parameter). `draw` (default 1) picks another independent
+//! draw of every random input: draw d shifts the model's seeds by 3 (d - 1), the data's specimen
+//! seeds by 100 (d - 1) and the noise seeds by 100 (d - 1), so draws 1, 2, ... of a regime are
+//! independent repetitions of the whole study (draw 1 is the documented one).
 //!
 //! * `crn`: the synthetic data are simulated on the same specimens (seed 1) as the diagnosis
 //!   (common random numbers: packing noise cancels, only measurement noise is left);
@@ -74,11 +77,21 @@ fn main() {
     let regime = args.first().cloned().unwrap_or_else(|| "crn".into());
     let reps: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(3);
     let out = args.get(2).cloned().unwrap_or_else(|| format!("identifiability-{regime}.md"));
+    let draw: u64 = match args.get(6) {
+        None => 1,
+        Some(s) => s
+            .parse()
+            .ok()
+            .filter(|&d| d >= 1)
+            .unwrap_or_else(|| panic!("draw `{s}`: expected a whole number from 1")),
+    };
     let (model_seeds, data_seeds) = match regime.as_str() {
         "crn" => (vec![1], None),
         "independent" | "lab" | "lab-own" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
         r => panic!("regime `{r}`: expected crn, independent, lab or lab-own"),
     };
+    let model_seeds: Vec<u64> = model_seeds.iter().map(|s| s + 3 * (draw - 1)).collect();
+    let data_seeds: Option<Vec<u64>> = data_seeds.map(|v| v.iter().map(|s| s + 100 * (draw - 1)).collect());
     let lab_data = regime.starts_with("lab");
     let t0 = std::time::Instant::now();
     let d = diagnoser(model_seeds.clone(), regime == "lab-own");
@@ -123,7 +136,7 @@ fn main() {
                     _ => format!("{path}={size}"),
                 };
                 let hidden = parse_hidden(&hide).unwrap();
-                let noise_seed = 1000 + rep;
+                let noise_seed = 1000 + 100 * (draw - 1) + rep;
                 let text = if lab.is_empty() {
                     diagnose::synth(dd.as_ref().unwrap_or(&d), &comps, &hidden, 5.0, 10, noise_seed).expect("synth")
                 } else {
@@ -183,7 +196,7 @@ fn main() {
     let _ = writeln!(md, "# Identifiability study: regime `{regime}`\n");
     let _ = writeln!(
         md,
-        "Model specimen seeds {model_seeds:?}{}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; hidden additive parameters: {additive}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}{}` in {:.0} s on {} threads; {} simulations.\n",
+        "Model specimen seeds {model_seeds:?}{}; data specimen seeds {}; {reps} noise replicates per effect size ({} without effect); 12 x 3 mm beams, 3 x 3 mm blocks, coarse, 0.4 m/s; {labels}; hidden additive parameters: {additive}; noise 5% of the mean, 10 specimens per row. Made by `cargo run --release --example identifiability -- {regime} {reps} {out} {labels}{}{}{}` in {:.0} s on {} threads; {} simulations.\n",
         if d.ev.settings.per_composition_seeds {
             " per composition (`composition_seed`: each composition its own specimens)"
         } else {
@@ -191,12 +204,16 @@ fn main() {
         },
         match (&data_seeds, lab.is_empty()) {
             (Some(s), true) => format!("{s:?}"),
-            (Some(_), false) => "101 + 10 k, 102 + 10 k, 103 + 10 k for the k-th composition (each composition its own specimens)".into(),
+            (Some(s), false) => format!(
+                "{} + 10 k, {} + 10 k, {} + 10 k for the k-th composition (each composition its own specimens)",
+                s[0], s[1], s[2]
+            ),
             (None, _) => "the same (common random numbers)".into(),
         },
         reps * 3,
         args.get(4).map(|e| format!(" {e}")).unwrap_or_default(),
         args.get(5).map(|e| format!(" {e}")).unwrap_or_default(),
+        args.get(6).map(|e| format!(" {e}")).unwrap_or_default(),
         t0.elapsed().as_secs_f64(),
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2),
         d.simulations() + dd.as_ref().map(|x| x.simulations()).unwrap_or(0) + lab.iter().map(|x| x.simulations()).sum::<usize>()

@@ -741,6 +741,16 @@ impl Diagnoser {
         }
         let mut notes = Vec::new();
         let comps = cases_of(&rows);
+        // a progress line on stderr: the stage just finished, simulations so far, wall time so far
+        let say = |what: &str| {
+            if cfg.progress {
+                eprintln!(
+                    "diagnose: {what} ({} simulations, {:.0} s)",
+                    self.simulations() - sims0,
+                    t0.elapsed().as_secs_f64()
+                );
+            }
+        };
         // --- the Jacobian: start, base steps, candidate steps (one batch)
         let nb = base.len();
         let mut pts: Vec<Point> = vec![Point {
@@ -794,6 +804,7 @@ impl Diagnoser {
         // evaluator's OnceLock, a waiting worker may steal the other job and wait on itself.)
         let _ = self.simulate_sets(&sets[..1], &rows);
         let res = self.simulate_sets(&sets, &rows);
+        say("Jacobian simulated");
         let s0 = match &res[0] {
             Ok(s) => s.clone(),
             Err(e) => anyhow::bail!("simulation at the start point failed: {e}"),
@@ -976,6 +987,12 @@ impl Diagnoser {
             }
             let mut pruned: Vec<usize> = Vec::new();
             for round in 0..cfg.relinearise {
+                say(&format!(
+                    "re-linearisation round {} of {}: {}",
+                    round + 1,
+                    cfg.relinearise,
+                    relin.iter().map(|&mi| models[mi].name.clone()).collect::<Vec<_>>().join(", ")
+                ));
                 if round > 0 {
                     // far behind after a round: its later rounds cannot bring it back into the
                     // decision (every model is fitted on its own local model, so dropping one
@@ -1051,6 +1068,7 @@ impl Diagnoser {
                     fits[mi] = summarise(&models[mi], &locals[mi], &m);
                 }
             }
+            say("re-linearisation done");
             notes.push(format!(
                 "re-linearised ({} round(s) of direct runs) at their fits: {}",
                 cfg.relinearise,
@@ -1153,9 +1171,12 @@ impl Diagnoser {
         }
         let chi2_direct = |s: &[f64]| -> f64 { (0..n).map(|i| ((s[i] - m[i]) / u[i]).powi(2)).sum() };
         let mut cur: Vec<Option<Vec<f64>>> = if cfg.direct { run(&direct_pts) } else { vec![None; direct_pts.len()] };
+        if cfg.direct {
+            say("direct runs at the fits");
+        }
         let first_chi2: Vec<f64> = cur.iter().map(|s| s.as_ref().map(|s| chi2_direct(s)).unwrap_or(f64::NAN)).collect();
         let first = cur.clone();
-        for _ in 0..if cfg.direct { cfg.refine } else { 0 } {
+        for step in 0..if cfg.direct { cfg.refine } else { 0 } {
             // chord step: solve the linear model for the remaining direct residual
             let mut trial = Vec::new();
             for (k, (mi, x)) in direct_pts.iter().enumerate() {
@@ -1189,6 +1210,7 @@ impl Diagnoser {
                     cur[k] = tr[k].clone();
                 }
             }
+            say(&format!("chord refinement {} of {}", step + 1, cfg.refine));
         }
         let base_direct = cur[0].clone().unwrap_or_else(|| fits[0].0.pred.clone());
         let mut baseline = base_s.clone();
@@ -1296,7 +1318,11 @@ impl Diagnoser {
             None => ("none".to_string(), weight(base_s.aicc), 0.0),
         };
         let held_out = match (&baseline_set, &extended_set, best) {
-            (Some(bs), Some((es, vol)), Some(b)) if !held.is_empty() => Some(self.predict_held_out(&held, bs, (es, *vol), &rows_out[b].name, &mut notes)),
+            (Some(bs), Some((es, vol)), Some(b)) if !held.is_empty() => {
+                let h = self.predict_held_out(&held, bs, (es, *vol), &rows_out[b].name, &mut notes);
+                say("held-out compositions predicted");
+                Some(h)
+            }
             _ => {
                 if !held.is_empty() {
                     notes.push("no extended model: the held-out compositions were not predicted".into());
