@@ -987,12 +987,6 @@ impl Diagnoser {
             }
             let mut pruned: Vec<usize> = Vec::new();
             for round in 0..cfg.relinearise {
-                say(&format!(
-                    "re-linearisation round {} of {}: {}",
-                    round + 1,
-                    cfg.relinearise,
-                    relin.iter().map(|&mi| models[mi].name.clone()).collect::<Vec<_>>().join(", ")
-                ));
                 if round > 0 {
                     // far behind after a round: its later rounds cannot bring it back into the
                     // decision (every model is fitted on its own local model, so dropping one
@@ -1021,6 +1015,13 @@ impl Diagnoser {
                     pruned.extend(relin.iter().copied().filter(|mi| !keep.contains(mi)));
                     relin = keep;
                 }
+                // the models this round runs, after the pruning
+                say(&format!(
+                    "re-linearisation round {} of {} starts: {}",
+                    round + 1,
+                    cfg.relinearise,
+                    relin.iter().map(|&mi| models[mi].name.clone()).collect::<Vec<_>>().join(", ")
+                ));
                 // (model, k, point): k = None the anchor, Some(j) the anchor without candidate coordinate j
                 let mut jobs: Vec<RelinJob> = Vec::new();
                 for &mi in &relin {
