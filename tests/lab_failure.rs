@@ -1,5 +1,6 @@
 //! The bending and compression tests to failure at coarse resolution, at the default loading
-//! speeds and at half of them (run side by side, one thread each):
+//! speeds and at half of them (run side by side, one thread each; the half-speed beam, the longest
+//! run, on two, so that it does not finish alone on one core after the others):
 //! - quasi-static: halving the speed changes TRS and UCS by less than 2%;
 //! - the coX100 beam peaks, breaks near mid-span with a crack that starts on the tensile (bottom)
 //!   side, tensile breaks dominate, and the crack-pattern image is not blank.
@@ -14,9 +15,19 @@ fn one_thread(sys: gpu_dem::state::System) -> Result<Box<dyn gpu_dem::solver::So
     Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
 }
 
+fn two_threads(sys: gpu_dem::state::System) -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+    Ok(Box::new(CpuSolver::with_threads(sys, Some(2))))
+}
+
 fn run(test: Test, sets: &[String]) -> job::JobOutput {
     let ls = load_scene("coX100", sets, None).unwrap();
     job::run_job(&ls, test, Resolution::Coarse, 1, &one_thread, true).unwrap()
+}
+
+/// [`run`] on two threads (the results do not depend on the thread count: tests/determinism.rs).
+fn run2(test: Test, sets: &[String]) -> job::JobOutput {
+    let ls = load_scene("coX100", sets, None).unwrap();
+    job::run_job(&ls, test, Resolution::Coarse, 1, &two_threads, true).unwrap()
 }
 
 #[test]
@@ -26,7 +37,7 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
     let vc = ls.scene.compression.speed_m_s;
     let (b1, b2, c1, c2) = std::thread::scope(|s| {
         let h1 = s.spawn(|| run(Test::Bending, &[]));
-        let h2 = s.spawn(|| run(Test::Bending, &[format!("bending.speed_m_s={}", vb / 2.0)]));
+        let h2 = s.spawn(|| run2(Test::Bending, &[format!("bending.speed_m_s={}", vb / 2.0)]));
         let c1 = run(Test::Compression, &[]);
         let c2 = run(Test::Compression, &[format!("compression.speed_m_s={}", vc / 2.0)]);
         (h1.join().unwrap(), h2.join().unwrap(), c1, c2)

@@ -11,7 +11,6 @@ use gpu_dem::specimen::hexagonal::{fit_box, hexagonal_particles};
 use gpu_dem::state::{BondPart, BondScale, BreakEvent, Settings, System, Wall, WallShape};
 use gpu_dem::vtk;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 fn out_dir(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("outputs-test").join(name);
@@ -649,10 +648,11 @@ fn vtk_files_parse_back() {
     assert_eq!(lines.len(), lines.iter().rposition(|l| !l.is_empty()).unwrap() + 1);
 }
 
-/// ~88k particles, the size of the paper's 30 x 6 mm beam: timing of both pictures.
+/// ~88k particles, the size of the paper's 30 x 6 mm beam: both pictures and the VTK files are
+/// written and the crack is drawn at this size (their speed is measured by `benches/render.rs`,
+/// not here).
 #[test]
-#[cfg_attr(debug_assertions, ignore = "timing test: run with --release")]
-fn render_88k_particles_is_fast() {
+fn render_88k_particles_draws_the_crack() {
     let r = 24.3e-6;
     let (cols, rows) = fit_box(30e-3, 6e-3, r);
     let mut sys = system(cols, rows, r);
@@ -661,23 +661,21 @@ fn render_88k_particles_is_fast() {
     let b = sys.bounds();
     let view = View::fit(&sys);
     let dir = out_dir("88k");
-    let t = Instant::now();
     render::specimen_png_in_view(&sys, &view, &dir.join("specimen.png"), &format!("specimen, {n} particles")).unwrap();
-    let t_spec = t.elapsed().as_secs_f64();
     // a wavy crack from the bottom to 70 % of the height, slightly left of the loading roller
     let (x0, h) = (b[0] + 0.47 * (b[2] - b[0]), b[3] - b[1]);
     let events = crack(&mut sys, |y| x0 + 0.04 * h * (y / (0.1 * h)).sin(), b[1] + 0.7 * h, b[1] + 0.4 * h, 0.5 * r);
-    let t = Instant::now();
     render::crack_png_in_view(&sys, &events, &view, &dir.join("crack.png"), &format!("crack pattern, {} breaks", events.len())).unwrap();
-    let t_crack = t.elapsed().as_secs_f64();
-    let t = Instant::now();
     vtk::write_particles_vtk(&sys, &dir.join("particles.vtk")).unwrap();
     vtk::write_bonds_vtk(&sys, &events, &dir.join("bonds.vtk")).unwrap();
-    let t_vtk = t.elapsed().as_secs_f64();
-    println!(
-        "88k render: {n} particles, {} bonds, {} events: specimen {t_spec:.3} s, crack {t_crack:.3} s, vtk (both) {t_vtk:.3} s",
-        sys.bonds.len(),
-        events.len()
+    // every particle and every bond is in the VTK files
+    let text = std::fs::read_to_string(dir.join("particles.vtk")).unwrap();
+    assert!(text.contains(&format!("POINTS {n} ")), "particles.vtk lacks its {n} points");
+    let text = std::fs::read_to_string(dir.join("bonds.vtk")).unwrap();
+    assert!(
+        text.contains(&format!("LINES {} ", sys.bonds.len())),
+        "bonds.vtk lacks its {} bonds",
+        sys.bonds.len()
     );
     let img = load(&dir.join("crack.png"));
     assert_eq!(img.width(), render::DEFAULT_WIDTH_PX);
@@ -688,5 +686,4 @@ fn render_88k_particles_is_fast() {
         .save(dir.join("crack_crop_x4.png"))
         .unwrap();
     assert!(count(&img, render::BREAK_PB_TENSILE) > 1000);
-    assert!(t_spec < 3.0 && t_crack < 3.0, "specimen {t_spec:.2} s, crack {t_crack:.2} s");
 }
