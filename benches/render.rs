@@ -48,18 +48,7 @@ fn crack(sys: &mut System, xc: f64, y_bottom: f64, y_top: f64) -> Vec<BreakEvent
         }
         b.cb_intact = false;
         b.pb_intact = false;
-        let ev = |part, mode| BreakEvent {
-            step: 1,
-            time_s: 0.0,
-            bond: k as u32,
-            i: b.i,
-            j: b.j,
-            pair: gpu_dem::material::PAIR_NAMES[b.pair as usize],
-            part,
-            mode,
-            x_m: xm,
-            y_m: ym,
-        };
+        let ev = |part, mode| BreakEvent::of_bond(k, b, part, mode, 1, 0.0, [xm, ym]);
         let contact_mode = if ym < y_split { BreakMode::Tensile } else { BreakMode::Shear };
         events.push(ev(BondPart::Parallel, BreakMode::Tensile));
         events.push(ev(BondPart::Contact, contact_mode));
@@ -75,13 +64,9 @@ fn main() {
     let sp = specimen::build(&ls, SpecimenShape::Bending, Resolution::Full, 1).expect("specimen");
     let mut sys = sp.system;
     bending::add_rollers(&mut sys, ls.scene.bending.span_m, ls.scene.bending.roller_radius_m, 0.0);
-    let b = render::scene_bounds(&sys);
-    let ys = &sys.particles.y;
-    let (lo, hi) = (
-        ys.iter().copied().fold(f64::INFINITY, f64::min),
-        ys.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-    );
-    let events = crack(&mut sys, 0.5 * (b[0] + b[2]), lo, lo + 0.7 * (hi - lo));
+    // the specimen's extent (particles only, the rollers are walls)
+    let b = sys.bounds();
+    let events = crack(&mut sys, 0.5 * (b[0] + b[2]), b[1], b[1] + 0.7 * (b[3] - b[1]));
     println!(
         "full-size bending specimen coX90-WC10: {} particles, {} bonds, {} break events (genesis {:.1} s)",
         sys.particles.len(),

@@ -164,6 +164,25 @@ pub struct BreakEvent {
     pub y_m: f64,
 }
 
+impl BreakEvent {
+    /// The event of bond `k` (`b`), broken in `part` and `mode` at step `step`, time `time_s`, at
+    /// the point `at` (m).
+    pub fn of_bond(k: usize, b: &Bond, part: BondPart, mode: BreakMode, step: u64, time_s: f64, at: [f64; 2]) -> BreakEvent {
+        BreakEvent {
+            step,
+            time_s,
+            bond: k as u32,
+            i: b.i,
+            j: b.j,
+            pair: crate::material::PAIR_NAMES[b.pair as usize],
+            part,
+            mode,
+            x_m: at[0],
+            y_m: at[1],
+        }
+    }
+}
+
 /// Bond parameters of pair (i, j) from the material table.
 pub fn bond_params(p: &Particles, i: usize, j: usize, table: &MaterialTable, extension: &BondScale) -> BondParams {
     let (ki, kj) = (Kind::from_index(p.kind[i]), Kind::from_index(p.kind[j]));

@@ -11,23 +11,14 @@ use gpu_dem::scene::{load_scene, Resolution};
 use gpu_dem::solver::cpu::CpuSolver;
 use gpu_dem::state::BondPart;
 
-fn one_thread(sys: gpu_dem::state::System) -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-    Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
-}
-
-fn two_threads(sys: gpu_dem::state::System) -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-    Ok(Box::new(CpuSolver::with_threads(sys, Some(2))))
-}
-
-fn run(test: Test, sets: &[String]) -> job::JobOutput {
+/// The coX100 job on `threads` CPU threads (the results do not depend on the thread count:
+/// tests/determinism.rs).
+fn run(test: Test, sets: &[String], threads: usize) -> job::JobOutput {
     let ls = load_scene("coX100", sets, None).unwrap();
-    job::run_job(&ls, test, Resolution::Coarse, 1, &one_thread, true).unwrap()
-}
-
-/// [`run`] on two threads (the results do not depend on the thread count: tests/determinism.rs).
-fn run2(test: Test, sets: &[String]) -> job::JobOutput {
-    let ls = load_scene("coX100", sets, None).unwrap();
-    job::run_job(&ls, test, Resolution::Coarse, 1, &two_threads, true).unwrap()
+    let solver = move |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+        Ok(Box::new(CpuSolver::with_threads(sys, Some(threads))))
+    };
+    job::run_job(&ls, test, Resolution::Coarse, 1, &solver, true).unwrap()
 }
 
 #[test]
@@ -36,10 +27,10 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
     let vb = ls.scene.bending.speed_m_s;
     let vc = ls.scene.compression.speed_m_s;
     let (b1, b2, c1, c2) = std::thread::scope(|s| {
-        let h1 = s.spawn(|| run(Test::Bending, &[]));
-        let h2 = s.spawn(|| run2(Test::Bending, &[format!("bending.speed_m_s={}", vb / 2.0)]));
-        let c1 = run(Test::Compression, &[]);
-        let c2 = run(Test::Compression, &[format!("compression.speed_m_s={}", vc / 2.0)]);
+        let h1 = s.spawn(|| run(Test::Bending, &[], 1));
+        let h2 = s.spawn(|| run(Test::Bending, &[format!("bending.speed_m_s={}", vb / 2.0)], 2));
+        let c1 = run(Test::Compression, &[], 1);
+        let c2 = run(Test::Compression, &[format!("compression.speed_m_s={}", vc / 2.0)], 1);
         (h1.join().unwrap(), h2.join().unwrap(), c1, c2)
     });
     let (t1, t2) = (b1.measured.strength_mpa(), b2.measured.strength_mpa());

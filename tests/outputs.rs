@@ -109,18 +109,8 @@ fn break_pair(sys: &mut System, k: usize, contact_mode: BreakMode) -> [BreakEven
     b.cb_intact = false;
     b.pb_intact = false;
     let (i, j) = (b.i as usize, b.j as usize);
-    let ev = |part, mode| BreakEvent {
-        step: 1000,
-        time_s: 1e-6,
-        bond: k as u32,
-        i: b.i,
-        j: b.j,
-        pair: gpu_dem::material::PAIR_NAMES[b.pair as usize],
-        part,
-        mode,
-        x_m: 0.5 * (p.x[i] + p.x[j]),
-        y_m: 0.5 * (p.y[i] + p.y[j]),
-    };
+    let at = [0.5 * (p.x[i] + p.x[j]), 0.5 * (p.y[i] + p.y[j])];
+    let ev = |part, mode| BreakEvent::of_bond(k, b, part, mode, 1000, 1e-6, at);
     [ev(BondPart::Parallel, BreakMode::Tensile), ev(BondPart::Contact, contact_mode)]
 }
 

@@ -4,7 +4,6 @@
 
 use super::grid::CellGrid;
 use super::{Solver, SolverError};
-use crate::material::PAIR_NAMES;
 use crate::physics::{self, contact, contact_bond, damping, parallel_bond, rolling, BreakMode, PairResultant};
 use crate::state::{Bond, BondParams, BondPart, BreakEvent, System, Wall};
 use rayon::prelude::*;
@@ -848,18 +847,7 @@ impl CpuSolver {
                     (BROKE_PB_S, BondPart::Parallel, BreakMode::Shear),
                 ] {
                     if fl & bit != 0 {
-                        self.events.push(BreakEvent {
-                            step: step_no,
-                            time_s: time,
-                            bond: bi as u32,
-                            i: b.i,
-                            j: b.j,
-                            pair: PAIR_NAMES[b.pair as usize],
-                            part,
-                            mode,
-                            x_m: cx,
-                            y_m: cy,
-                        });
+                        self.events.push(BreakEvent::of_bond(bi, b, part, mode, step_no, time, [cx, cy]));
                     }
                 }
             }

@@ -9,7 +9,6 @@
 use super::layout::*;
 use super::scan::ScanPass;
 use super::{bonds, contacts, decide, grid, groups, integrate, scan, walls, watch, GpuContext, Kernel};
-use crate::material::PAIR_NAMES;
 use crate::physics::BreakMode;
 use crate::solver::grid::CellGrid;
 use crate::solver::SolverError;
@@ -773,18 +772,16 @@ impl Engine {
                     _ => (BondPart::Parallel, BreakMode::Shear),
                 };
                 let k = e.step as u64;
-                m.events.push(BreakEvent {
-                    step: m.step0 + k,
-                    time_s: m.sys.time_s + (k as f64 - (start as f64)) * m.sys.settings.dt_s,
-                    bond: lb as u32,
-                    i: bond.i,
-                    j: bond.j,
-                    pair: PAIR_NAMES[bond.pair as usize],
+                let time_s = m.sys.time_s + (k as f64 - (start as f64)) * m.sys.settings.dt_s;
+                m.events.push(BreakEvent::of_bond(
+                    lb,
+                    bond,
                     part,
                     mode,
-                    x_m: e.x as f64 + m.off[0],
-                    y_m: e.y as f64 + m.off[1],
-                });
+                    m.step0 + k,
+                    time_s,
+                    [e.x as f64 + m.off[0], e.y as f64 + m.off[1]],
+                ));
             }
         }
         // host-side step and time (same accumulation as the CPU)
