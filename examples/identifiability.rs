@@ -3,7 +3,7 @@
 //! rate on effect-free data.
 //!
 //! ```text
-//! cargo run --release --example identifiability -- [crn|independent|lab|lab-own] [replicates] [out.md] [compositions] [effects] [wc|ni] [draw]
+//! cargo run --release --example identifiability -- [crn|independent|lab|lab-own|lab-cov] [replicates] [out.md] [compositions] [effects] [wc|ni] [draw]
 //! ```
 //!
 //! `effects`: comma-separated effect names to run (`none` included), default all. The last
@@ -26,7 +26,10 @@
 //!   The model's seeds 1, 2, 3 serve every composition (its packing error is common to them);
 //! * `lab-own`: the data of `lab`, and the model's specimens per composition too
 //!   (`EvalSettings::per_composition_seeds`; `--seed-scheme per-composition`), so that the
-//!   model's packing errors are as independent across rows as the diagnosis's statistics assume.
+//!   model's packing errors are as independent across rows as the diagnosis's statistics assume;
+//! * `lab-cov`: the data and model specimens of `lab` (shared model seeds), diagnosed with the seed
+//!   covariance across rows (`--seed-covariance`): the statistics allow for the model's packings
+//!   being common to the compositions instead of assuming independent rows.
 //!
 //! Specimens: 12 x 3 mm beams (span 10 mm), 3 x 3 mm blocks, coarse, 0.4 m/s, noise 5% of the
 //! mean with 10 specimens per row. Compositions (comma-separated labels): by default the five of
@@ -87,8 +90,8 @@ fn main() {
     };
     let (model_seeds, data_seeds) = match regime.as_str() {
         "crn" => (vec![1], None),
-        "independent" | "lab" | "lab-own" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
-        r => panic!("regime `{r}`: expected crn, independent, lab or lab-own"),
+        "independent" | "lab" | "lab-own" | "lab-cov" => (vec![1, 2, 3], Some(vec![101, 102, 103])),
+        r => panic!("regime `{r}`: expected crn, independent, lab, lab-own or lab-cov"),
     };
     let model_seeds: Vec<u64> = model_seeds.iter().map(|s| s + 3 * (draw - 1)).collect();
     let data_seeds: Option<Vec<u64>> = data_seeds.map(|v| v.iter().map(|s| s + 100 * (draw - 1)).collect());
@@ -115,6 +118,7 @@ fn main() {
     let cfg = DiagnoseConfig {
         direct: true,
         refine: 1,
+        seed_covariance: regime == "lab-cov",
         ..Default::default()
     };
     let names: Vec<&str> = std::iter::once("none").chain(diagnose::CANDIDATES).collect();
@@ -171,6 +175,9 @@ fn main() {
                     100.0 * r.best_gain,
                     fitted.join(", ")
                 );
+                for note in r.notes.iter().filter(|n| n.starts_with("seed covariance")) {
+                    eprintln!("           {note}");
+                }
                 eprintln!(
                     "           candidates (delta AICc, gain): {}",
                     r.candidates

@@ -148,6 +148,135 @@ fn statistics_helpers() {
     assert_eq!(diagnose::reported_std(noise, 0.0, spec, 1.0), noise);
 }
 
+/// Generalised least squares with correlated row errors (`stats::Noise`) against closed forms, and
+/// the pooled seed correlation of rows that share specimens (`diagnose::seed_covariance`).
+#[test]
+fn seed_covariance_and_generalised_least_squares() {
+    use gpu_dem::measured::Property;
+    // without a covariance the noise is the weighted fit, bit for bit
+    let a: Vec<Vec<f64>> = (0..4).map(|i| vec![1.0, i as f64]).collect();
+    let y = [1.0, 2.5, 2.9, 4.2];
+    let u = [0.5, 1.0, 2.0, 1.5];
+    let all = [0, 1, 2, 3];
+    let diag = stats::Noise::diagonal(u.to_vec());
+    assert_eq!(diag.lstsq(&a, &y, &[1e3, 1e3], &all), stats::lstsq(&a, &y, &u, &[1e3, 1e3], &all));
+    let r = [1.0, -2.0, 0.5, 3.0];
+    let chi_d: f64 = (0..4).map(|i| (r[i] / u[i]).powi(2)).sum();
+    assert_eq!(diag.chi2(&r, &all), chi_d);
+    // a full covariance that is diagonal gives the same fit (to rounding)
+    let cov_d: Vec<Vec<f64>> = (0..4).map(|i| (0..4).map(|j| if i == j { u[i] * u[i] } else { 0.0 }).collect()).collect();
+    let full_d = stats::Noise::full(cov_d).unwrap();
+    let (x1, _) = full_d.lstsq(&a, &y, &[1e3, 1e3], &all);
+    let (x0, _) = diag.lstsq(&a, &y, &[1e3, 1e3], &all);
+    assert!((0..2).all(|k| (x1[k] - x0[k]).abs() < 1e-12), "{x1:?} {x0:?}");
+    assert!((full_d.chi2(&r, &all) - chi_d).abs() < 1e-12);
+    // two rows of one mean with sds s1, s2 and correlation rho: the GLS mean weighs them by
+    // (s2^2 - rho s1 s2) and (s1^2 - rho s1 s2), its variance is s1^2 s2^2 (1 - rho^2) /
+    // (s1^2 + s2^2 - 2 rho s1 s2), and chi2 = (r1^2/s1^2 - 2 rho r1 r2/(s1 s2) + r2^2/s2^2) / (1 - rho^2)
+    let (s1, s2, rho) = (1.0, 2.0, 0.8);
+    let c = vec![vec![s1 * s1, rho * s1 * s2], vec![rho * s1 * s2, s2 * s2]];
+    let nz = stats::Noise::full(c.clone()).unwrap();
+    let (y1, y2) = (10.0, 13.0);
+    let (x, v) = nz.lstsq(&[vec![1.0], vec![1.0]], &[y1, y2], &[1e9], &[0, 1]);
+    let (w1, w2) = (s2 * s2 - rho * s1 * s2, s1 * s1 - rho * s1 * s2);
+    let want = (w1 * y1 + w2 * y2) / (w1 + w2);
+    assert!((x[0] - want).abs() < 1e-9, "GLS mean {} against {want}", x[0]);
+    let var = s1 * s1 * s2 * s2 * (1.0 - rho * rho) / (s1 * s1 + s2 * s2 - 2.0 * rho * s1 * s2);
+    assert!((v[0][0] - var).abs() < 1e-9, "GLS variance {} against {var}", v[0][0]);
+    // the weighted (diagonal) mean differs: the correlation matters here
+    let (xd, _) = stats::Noise::diagonal(vec![s1, s2]).lstsq(&[vec![1.0], vec![1.0]], &[y1, y2], &[1e9], &[0, 1]);
+    assert!((xd[0] - want).abs() > 0.5, "{} {want}", xd[0]);
+    let (r1, r2) = (0.7, -1.1);
+    let chi = (r1 * r1 / (s1 * s1) - 2.0 * rho * r1 * r2 / (s1 * s2) + r2 * r2 / (s2 * s2)) / (1.0 - rho * rho);
+    assert!((nz.chi2(&[r1, r2], &[0, 1]) - chi).abs() < 1e-12);
+    // a subset of rows: its own variance only
+    assert!((nz.chi2(&[r1, r2], &[1]) - r2 * r2 / (s2 * s2)).abs() < 1e-12);
+    // row 2 given row 1: mean rho s2 / s1 r1, variance s2^2 (1 - rho^2)
+    let m2 = rho * s2 / s1 * r1;
+    let want = (r2 - m2).powi(2) / (s2 * s2 * (1.0 - rho * rho));
+    assert!((nz.conditional_chi2(&[r1, r2], &[1], &[0]) - want).abs() < 1e-12);
+    assert_eq!(diag.conditional_chi2(&r, &[2], &[0, 1, 3]), (r[2] / u[2]).powi(2));
+    // draws have the covariance (Monte Carlo, 40,000 pairs)
+    let mut g = stats::Normal::new(3);
+    let (mut m11, mut m12, mut m22) = (0.0, 0.0, 0.0);
+    let trials = 40_000;
+    for _ in 0..trials {
+        let e = nz.sample(&mut g);
+        m11 += e[0] * e[0];
+        m12 += e[0] * e[1];
+        m22 += e[1] * e[1];
+    }
+    let t = trials as f64;
+    assert!((m11 / t / c[0][0] - 1.0).abs() < 0.03 && (m22 / t / c[1][1] - 1.0).abs() < 0.03);
+    assert!((m12 / t / c[0][1] - 1.0).abs() < 0.04, "covariance {} against {}", m12 / t, c[0][1]);
+    assert!(stats::Noise::full(vec![vec![1.0, 1.5], vec![1.5, 1.0]]).is_none(), "not positive definite");
+
+    // seed correlation: three TRS rows on shared beams whose seed deviations are common (rho 0.99,
+    // the clamp), a UCS and an E row of one composition on the same blocks with opposite
+    // deviations, and rows that share no specimens
+    let row = |label: &str, p: Property| diagnose::Row {
+        composition: label.into(),
+        comp: parse_label(label).unwrap(),
+        property: p,
+        measured: 100.0,
+        meas_se: 1.0,
+    };
+    let rows = vec![
+        row("CoX100", Property::Trs),
+        row("CoX95-WC5", Property::Trs),
+        row("CoX90-WC10", Property::Trs),
+        row("CoX100", Property::Ucs),
+        row("CoX100", Property::E),
+    ];
+    let seeds = |m: f64, d: [f64; 3]| (m, 0.0, d.iter().map(|x| m * (1.0 + x)).collect::<Vec<f64>>());
+    let common = [0.05, -0.02, -0.03];
+    let s0 = vec![
+        seeds(1000.0, common),
+        seeds(900.0, common),
+        seeds(800.0, common),
+        seeds(500.0, [0.1, 0.0, -0.1]),
+        seeds(20.0, [-0.1, 0.0, 0.1]),
+    ];
+    let seed_se = [30.0, 27.0, 24.0, 30.0, 1.2];
+    let uu: Vec<f64> = (0..5).map(|i| (1.0f64 + seed_se[i] * seed_se[i]).sqrt()).collect();
+    let test_of = |p: Property| if p == Property::Trs { 0 } else { 1 };
+    let mut notes = Vec::new();
+    let (noise, corr) = diagnose::seed_covariance(
+        &rows,
+        &s0,
+        &seed_se,
+        &uu,
+        |i, j| test_of(rows[i].property) == test_of(rows[j].property),
+        &mut notes,
+    );
+    let trs = corr.iter().find(|c| c.properties == [Property::Trs, Property::Trs]).unwrap();
+    assert_eq!((trs.pairs, trs.same_composition), (3, false));
+    let ue = corr.iter().find(|c| c.properties == [Property::Ucs, Property::E]).unwrap();
+    assert!(ue.same_composition && ue.pairs == 1);
+    assert!(
+        corr.iter()
+            .all(|c| c.properties[0] == c.properties[1] || c.properties == [Property::Ucs, Property::E]),
+        "{corr:?}"
+    );
+    let cov = noise.cov.as_ref().unwrap();
+    if notes.iter().any(|n| n.contains("scaled by")) {
+        // the clamped correlations made it singular: halved, still strongly positive
+        assert!(trs.correlation > 0.2 && ue.correlation < -0.2, "{corr:?}");
+    } else {
+        assert!((trs.correlation - 0.99).abs() < 1e-12 && (ue.correlation + 0.99).abs() < 1e-12, "{corr:?}");
+    }
+    assert!((cov[0][1] - trs.correlation * 30.0 * 27.0).abs() < 1e-9);
+    assert!((cov[3][4] - ue.correlation * 30.0 * 1.2).abs() < 1e-9);
+    assert_eq!((cov[0][3], cov[2][4]), (0.0, 0.0), "bending and compression share no specimens");
+    assert!((0..5).all(|i| (cov[i][i] - uu[i] * uu[i]).abs() < 1e-9));
+    assert!(notes.iter().any(|n| n.starts_with("seed covariance across rows")), "{notes:?}");
+    // no shared specimens: independent rows
+    let mut notes = Vec::new();
+    let (n2, c2) = diagnose::seed_covariance(&rows, &s0, &seed_se, &uu, |_, _| false, &mut notes);
+    assert!(c2.is_empty() && n2.cov.is_none() && n2.u == uu);
+    assert!(notes[0].contains("the rows are independent"), "{notes:?}");
+}
+
 #[test]
 fn no_hidden_effect_gives_none() {
     let r = scenario("", 11, 0);

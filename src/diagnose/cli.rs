@@ -50,6 +50,13 @@ pub struct DiagnoseArgs {
     /// (and those nested with them); `inf`: every candidate every round.
     #[arg(long, default_value_t = 100.0)]
     pub relinearise_keep_aicc: f64,
+    /// Uncertainties with the seed covariance across rows: rows simulated on the same specimens
+    /// (the shared seeds' packings serve every composition; UCS and E come from the same blocks)
+    /// get correlated seed errors, estimated from the seed values at the start point, and the
+    /// fits, AICc, held-out error and bootstrap null use it (generalised least squares). Off: the
+    /// rows are independent.
+    #[arg(long)]
+    pub seed_covariance: bool,
     /// Forward-difference step of the base parameters (log units).
     #[arg(long, default_value_t = 0.15)]
     pub fd_step: f64,
@@ -131,6 +138,7 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         relinearise_keep_aicc: a.relinearise_keep_aicc,
         only: a.candidates.clone(),
         hold_out,
+        seed_covariance: a.seed_covariance,
         progress: !a.eval.quiet,
         ..Default::default()
     };

@@ -15,7 +15,7 @@ pub mod cli;
 pub mod report;
 pub mod stats;
 
-use crate::calibrate::eval::{Case, EvalSettings, Evaluator};
+use crate::calibrate::eval::{test_of, Case, EvalSettings, Evaluator};
 use crate::calibrate::params::{apply_ties, Param, ParamSet, Tie};
 use crate::material::{pair_index, Composition, CountConvention, Kind, Materials};
 use crate::measured::{same_composition, MeasuredSet, Property};
@@ -260,6 +260,11 @@ pub struct DiagnoseConfig {
     /// Compositions never fitted (names of the file or labels): the fitted base and extended
     /// models predict them at the end (`Diagnosis::held_out`).
     pub hold_out: Vec<String>,
+    /// Uncertainties with the seed covariance across rows: rows whose simulated means come from
+    /// the same specimens (one packing serving several compositions, UCS and E from the same
+    /// blocks) get correlated seed errors, estimated from the start point's seed values (see
+    /// [`seed_covariance`]); false: independent rows.
+    pub seed_covariance: bool,
     pub progress: bool,
 }
 
@@ -280,6 +285,7 @@ impl Default for DiagnoseConfig {
             direct: true,
             only: Vec::new(),
             hold_out: Vec::new(),
+            seed_covariance: false,
             progress: false,
         }
     }
@@ -312,8 +318,8 @@ pub struct Point {
     pub cx: Vec<f64>,
 }
 
-/// Simulated mean and seed standard deviation per row.
-pub type Sims = Vec<(f64, f64)>;
+/// Simulated mean, seed standard deviation and the values of the seeds, per row.
+pub type Sims = Vec<(f64, f64, Vec<f64>)>;
 
 /// A re-linearisation run: model index, the candidate coordinate zeroed (None: the anchor), and the
 /// model point to simulate.
@@ -506,6 +512,9 @@ pub struct Diagnosis {
     pub base_parameters: Vec<FittedParam>,
     pub base_parameters_extended: Vec<FittedParam>,
     pub thresholds: Thresholds,
+    /// With `seed_covariance`: the pooled correlations of the seed errors of rows that share
+    /// specimens (empty: the rows were taken as independent).
+    pub seed_correlations: Vec<SeedCorrelation>,
     pub residuals: Vec<ResidualRow>,
     pub content_dependence: Vec<ContentSlope>,
     pub surrogate_check: Option<SurrogateCheck>,
@@ -691,7 +700,7 @@ impl Diagnoser {
                         return Err(e.clone());
                     }
                     match c.properties.get(&row.property) {
-                        Some(s) => sims.push((s.mean, s.seed_std)),
+                        Some(s) => sims.push((s.mean, s.seed_std, s.values.clone())),
                         None => return Err(format!("{}: no {}", row.composition, row.property.key())),
                     }
                 }
@@ -844,6 +853,16 @@ impl Diagnoser {
             notes.push("one seed: the seed spread is unknown and not part of the uncertainties".into());
         }
         let u: Vec<f64> = (0..n).map(|i| (rows[i].meas_se.powi(2) + seed_se[i].powi(2)).sqrt().max(1e-12)).collect();
+        let (noise, seed_correlations) = if cfg.seed_covariance {
+            let st = &self.ev.settings;
+            let shares = |i: usize, j: usize| {
+                let (ti, tj) = (test_of(rows[i].property), test_of(rows[j].property));
+                ti == tj && st.specimen_seeds(ti, &rows[i].comp) == st.specimen_seeds(tj, &rows[j].comp)
+            };
+            seed_covariance(&rows, &s0, &seed_se, &u, shares, &mut notes)
+        } else {
+            (stats::Noise::diagonal(u.clone()), Vec::new())
+        };
         let m: Vec<f64> = rows.iter().map(|r| r.measured).collect();
         let sv: Vec<f64> = s0.iter().map(|s| s.0).collect();
         // --- models
@@ -888,8 +907,9 @@ impl Diagnoser {
             s0: sv.clone(),
         };
         let mut locals: Vec<Local> = vec![start_local.clone(); models.len()];
-        let fit_l = |md: &Model, lc: &Local, y: &[f64], on: &[usize]| -> Fit { fit_model(md, &lc.jac, &lc.s0, y, &u, on) };
-        let chi2_of = |pred: &[f64], y: &[f64]| -> f64 { (0..n).map(|i| ((pred[i] - y[i]) / u[i]).powi(2)).sum() };
+        let fit_l = |md: &Model, lc: &Local, y: &[f64], on: &[usize]| -> Fit { fit_model(md, &lc.jac, &lc.s0, y, &noise, on) };
+        let resid = |pred: &[f64], y: &[f64]| -> Vec<f64> { (0..n).map(|i| pred[i] - y[i]).collect() };
+        let chi2_of = |pred: &[f64], y: &[f64]| -> f64 { noise.chi2(&resid(pred, y), &all) };
         let heldout = |md: &Model, lc: &Local, y: &[f64]| -> f64 {
             if folds.len() < 2 {
                 return f64::NAN;
@@ -898,8 +918,14 @@ impl Diagnoser {
             for f in &folds {
                 let on: Vec<usize> = all.iter().copied().filter(|i| !f.contains(i)).collect();
                 let ft = fit_l(md, lc, y, &on);
-                for &i in f {
-                    s += ((ft.pred[i] - y[i]) / u[i]).powi(2);
+                if noise.cov.is_some() {
+                    // the held-out composition's rows together, given the fitted rows: their
+                    // errors are correlated with the held-out ones (shared specimens)
+                    s += noise.conditional_chi2(&resid(&ft.pred, y), f, &on);
+                } else {
+                    for &i in f {
+                        s += ((ft.pred[i] - y[i]) / u[i]).powi(2);
+                    }
                 }
             }
             (s / n as f64).sqrt()
@@ -927,7 +953,8 @@ impl Diagnoser {
         let mut null_gain = Vec::new();
         let mut rng = stats::Normal::new(20180);
         for _ in 0..cfg.bootstrap {
-            let y: Vec<f64> = (0..n).map(|i| screen[0].0.pred[i] + u[i] * rng.sample()).collect();
+            let e = noise.sample(&mut rng);
+            let y: Vec<f64> = (0..n).map(|i| screen[0].0.pred[i] + e[i]).collect();
             let b = summarise(&models[0], &start_local, &y).1;
             let mut best = (f64::NEG_INFINITY, 0.0);
             for md in &models[1..] {
@@ -1170,7 +1197,7 @@ impl Diagnoser {
         if let Some(b) = best {
             direct_pts.push((b + 1, fits[b + 1].0.x.clone()));
         }
-        let chi2_direct = |s: &[f64]| -> f64 { (0..n).map(|i| ((s[i] - m[i]) / u[i]).powi(2)).sum() };
+        let chi2_direct = |s: &[f64]| -> f64 { noise.chi2(&(0..n).map(|i| s[i] - m[i]).collect::<Vec<f64>>(), &all) };
         let mut cur: Vec<Option<Vec<f64>>> = if cfg.direct { run(&direct_pts) } else { vec![None; direct_pts.len()] };
         if cfg.direct {
             say("direct runs at the fits");
@@ -1345,13 +1372,15 @@ impl Diagnoser {
             base_parameters,
             base_parameters_extended,
             thresholds,
+            seed_correlations,
             residuals,
             content_dependence,
             surrogate_check,
             method: format!(
-                "local linear surrogate from one forward-difference Jacobian at the start point ({} simulated points); every candidate's parameters are fitted jointly with the base parameters ({}); held-out error: leave-one-composition-out RMS z; AICc with known uncertainties; thresholds: max(min, 95% quantile of a {}-replicate parametric bootstrap of the null); direct runs at the baseline and best-candidate fits with {} chord refinement(s)",
+                "local linear surrogate from one forward-difference Jacobian at the start point ({} simulated points); every candidate's parameters are fitted jointly with the base parameters ({}); held-out error: leave-one-composition-out RMS z; AICc with known uncertainties{}; thresholds: max(min, 95% quantile of a {}-replicate parametric bootstrap of the null); direct runs at the baseline and best-candidate fits with {} chord refinement(s)",
                 pts.len(),
                 base.iter().map(|p| p.name()).collect::<Vec<_>>().join(", "),
+                if noise.cov.is_some() { " (generalised least squares with the seed covariance across rows)" } else { "" },
                 cfg.bootstrap,
                 cfg.refine
             ),
@@ -1372,7 +1401,7 @@ impl Diagnoser {
         let sims0 = self.simulations();
         let r = self.simulate_sets(&[(base.clone(), false, None), (ext.0.clone(), ext.1, None)], held);
         let nseeds = |p: Property| self.ev.settings.seeds_of_property(p).len().max(1) as f64;
-        let nan = vec![(f64::NAN, f64::NAN); held.len()];
+        let nan = vec![(f64::NAN, f64::NAN, Vec::new()); held.len()];
         let mut get = |k: usize, what: &str| match &r[k] {
             Ok(s) => s.clone(),
             Err(e) => {
@@ -1381,7 +1410,8 @@ impl Diagnoser {
             }
         };
         let (sb, se) = (get(0, "base"), get(1, "extended"));
-        let z = |row: &Row, (m, sd): (f64, f64)| (m - row.measured) / (row.meas_se.powi(2) + sd.powi(2) / nseeds(row.property)).sqrt().max(1e-12);
+        let z =
+            |row: &Row, &(m, sd, _): &(f64, f64, Vec<f64>)| (m - row.measured) / (row.meas_se.powi(2) + sd.powi(2) / nseeds(row.property)).sqrt().max(1e-12);
         let pct = |row: &Row, m: f64| 100.0 * (m - row.measured) / row.measured;
         let rows: Vec<HeldOutRow> = held
             .iter()
@@ -1394,11 +1424,11 @@ impl Diagnoser {
                 baseline: sb[i].0,
                 baseline_sd: sb[i].1,
                 baseline_error_pct: pct(row, sb[i].0),
-                z_baseline: z(row, sb[i]),
+                z_baseline: z(row, &sb[i]),
                 extended: se[i].0,
                 extended_sd: se[i].1,
                 extended_error_pct: pct(row, se[i].0),
-                z_extended: z(row, se[i]),
+                z_extended: z(row, &se[i]),
             })
             .collect();
         let rms = |v: Vec<f64>| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
@@ -1420,6 +1450,137 @@ impl Diagnoser {
 
 /// The point of model `mi` (0 the baseline, else candidate `mi - 1`) at model coordinates `x`
 /// (`nb` base parameters, then the candidate's).
+/// The pooled correlation of the seed errors of one kind of row pair (rows that share specimens).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SeedCorrelation {
+    pub properties: [Property; 2],
+    /// Both rows of the same composition (UCS and E of one set of blocks) or of two.
+    pub same_composition: bool,
+    /// Row pairs pooled.
+    pub pairs: usize,
+    pub correlation: f64,
+}
+
+/// The covariance of the rows' errors when simulated means share specimens. Row i's error is
+/// its measurement SE (independent) plus its seed SE `seed_se`; two rows whose values come from
+/// the same specimens (`shares`) have correlated seed errors. Their correlation is estimated from
+/// the seed values at the start point, pooled over the row pairs of one kind (property pair, same
+/// or different composition): rho = sum d_a d_b / sqrt(sum d_a^2 sum d_b^2), d the relative
+/// deviation of a seed's value from its row's mean, sums over seeds and pairs. Cov_ij = rho
+/// seed_se_i seed_se_j; the diagonal is u_i^2. A covariance that is not positive definite (a
+/// poorly estimated rho) has its correlations halved until it is (said in `notes`).
+pub fn seed_covariance(
+    rows: &[Row],
+    s0: &Sims,
+    seed_se: &[f64],
+    u: &[f64],
+    shares: impl Fn(usize, usize) -> bool,
+    notes: &mut Vec<String>,
+) -> (stats::Noise, Vec<SeedCorrelation>) {
+    let n = rows.len();
+    let dev: Vec<Vec<f64>> = s0
+        .iter()
+        .map(|(mean, _, v)| {
+            if v.len() < 2 || *mean == 0.0 {
+                Vec::new()
+            } else {
+                v.iter().map(|x| x / mean - 1.0).collect()
+            }
+        })
+        .collect();
+    // (property a, property b, same composition) -> (sum d_a d_b, sum d_a^2, sum d_b^2, pairs)
+    type PairKind = (Property, Property, bool);
+    let mut groups: std::collections::BTreeMap<PairKind, (f64, f64, f64, usize)> = Default::default();
+    let mut kind_of = vec![vec![None; n]; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            if dev[i].is_empty() || dev[i].len() != dev[j].len() || !shares(i, j) {
+                continue;
+            }
+            let (a, b) = if rows[i].property <= rows[j].property { (i, j) } else { (j, i) };
+            let key = (rows[a].property, rows[b].property, same_composition(&rows[i].comp, &rows[j].comp));
+            let g = groups.entry(key).or_insert((0.0, 0.0, 0.0, 0));
+            for (da, db) in dev[a].iter().zip(&dev[b]) {
+                g.0 += da * db;
+                g.1 += da * da;
+                g.2 += db * db;
+            }
+            g.3 += 1;
+            kind_of[i][j] = Some(key);
+        }
+    }
+    let rho: std::collections::BTreeMap<_, f64> = groups
+        .iter()
+        .map(|(k, g)| {
+            (
+                *k,
+                if g.1 > 0.0 && g.2 > 0.0 {
+                    (g.0 / (g.1 * g.2).sqrt()).clamp(-0.99, 0.99)
+                } else {
+                    0.0
+                },
+            )
+        })
+        .collect();
+    if groups.is_empty() {
+        notes.push("seed covariance: no two rows share specimens with two or more seeds; the rows are independent".into());
+        return (stats::Noise::diagonal(u.to_vec()), Vec::new());
+    }
+    let correlations: Vec<SeedCorrelation> = groups
+        .iter()
+        .map(|(k, g)| SeedCorrelation {
+            properties: [k.0, k.1],
+            same_composition: k.2,
+            pairs: g.3,
+            correlation: rho[k],
+        })
+        .collect();
+    let mut shrink = 1.0;
+    for _ in 0..12 {
+        let mut c = vec![vec![0.0; n]; n];
+        for i in 0..n {
+            c[i][i] = u[i] * u[i];
+            for j in i + 1..n {
+                if let Some(k) = kind_of[i][j] {
+                    let v = shrink * rho[&k] * seed_se[i] * seed_se[j];
+                    c[i][j] = v;
+                    c[j][i] = v;
+                }
+            }
+        }
+        if let Some(noise) = stats::Noise::full(c) {
+            let list: Vec<String> = correlations
+                .iter()
+                .map(|r| {
+                    let [a, b] = r.properties;
+                    let w = if r.same_composition { "same composition" } else { "across compositions" };
+                    format!("{}-{} {} {:.2} ({} pairs)", a.key(), b.key(), w, shrink * r.correlation, r.pairs)
+                })
+                .collect();
+            notes.push(format!(
+                "seed covariance across rows (pooled correlations of the seed errors): {}",
+                list.join(", ")
+            ));
+            if shrink < 1.0 {
+                notes.push(format!(
+                    "seed covariance: the estimated correlations were scaled by {shrink} to make the covariance positive definite"
+                ));
+            }
+            let correlations = correlations
+                .into_iter()
+                .map(|mut r| {
+                    r.correlation *= shrink;
+                    r
+                })
+                .collect();
+            return (noise, correlations);
+        }
+        shrink *= 0.5;
+    }
+    notes.push("seed covariance: no positive-definite covariance found; the rows are taken as independent".into());
+    (stats::Noise::diagonal(u.to_vec()), Vec::new())
+}
+
 fn model_point(nb: usize, mi: usize, x: &[f64]) -> Point {
     Point {
         base: x[..nb].to_vec(),
@@ -1430,7 +1591,7 @@ fn model_point(nb: usize, mi: usize, x: &[f64]) -> Point {
 
 /// Fits a linear model on the rows `on`: y - s0 - offset = A x (+ prior), with bounds on x
 /// enforced by fixing a violating parameter at its bound and refitting the rest.
-fn fit_model(md: &Model, jac: &[Vec<f64>], s0: &[f64], y: &[f64], u: &[f64], on: &[usize]) -> Fit {
+fn fit_model(md: &Model, jac: &[Vec<f64>], s0: &[f64], y: &[f64], noise: &stats::Noise, on: &[usize]) -> Fit {
     let n = s0.len();
     let k = md.cols.len();
     let mut fixed: Vec<Option<f64>> = vec![None; k];
@@ -1449,7 +1610,7 @@ fn fit_model(md: &Model, jac: &[Vec<f64>], s0: &[f64], y: &[f64], u: &[f64], on:
             })
             .collect();
         let pr: Vec<f64> = free.iter().map(|&j| md.prior[j]).collect();
-        let (xf, covf) = stats::lstsq(&a, &rhs, u, &pr, on);
+        let (xf, covf) = noise.lstsq(&a, &rhs, &pr, on);
         let mut x = vec![0.0; k];
         let mut cov = vec![vec![0.0; k]; k];
         for (a_, &j) in free.iter().enumerate() {
@@ -1568,7 +1729,7 @@ pub fn synth(d: &Diagnoser, comps: &[Composition], hidden: &Hidden, noise_pct: f
     let mut rng = stats::Normal::new(seed);
     let mut text = String::from("composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimens,source\n");
     let n_spec = specimens.max(1) as f64;
-    for (row, (mean, seed_sd)) in rows.iter().zip(r) {
+    for (row, (mean, seed_sd, _)) in rows.iter().zip(r) {
         let noise = noise_pct / 100.0 * mean;
         let n_seeds = d.ev.settings.seeds_of_property(row.property).len().max(1) as f64;
         let std = reported_std(noise, seed_sd, n_spec, n_seeds);

@@ -198,3 +198,163 @@ pub fn weighted_slope(x: &[f64], y: &[f64], u: &[f64]) -> (f64, f64) {
     }
     ((sw * sxy - sx * sy) / d, (sw / d).sqrt())
 }
+
+/// The uncertainty of a set of residuals: the standard deviation of each row and, where the rows'
+/// errors are correlated (simulated means over packings shared by several rows), their full
+/// covariance. Without a covariance every method is the weighted (diagonal) form, with the
+/// arithmetic of [`lstsq`]; with one it is generalised least squares on the rows asked for.
+#[derive(Debug, Clone)]
+pub struct Noise {
+    /// Standard deviation of each row (the square root of the covariance's diagonal).
+    pub u: Vec<f64>,
+    /// Full covariance (rows x rows), None for independent rows.
+    pub cov: Option<Vec<Vec<f64>>>,
+    /// Lower Cholesky factor of `cov` (draws correlated deviates).
+    chol: Option<Vec<Vec<f64>>>,
+}
+
+/// Lower Cholesky factor of a symmetric matrix; None unless it is positive definite.
+pub fn cholesky(a: &[Vec<f64>]) -> Option<Vec<Vec<f64>>> {
+    let n = a.len();
+    let mut l = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for j in 0..=i {
+            let s: f64 = a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            if i == j {
+                if s <= 0.0 || !s.is_finite() {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    Some(l)
+}
+
+impl Noise {
+    /// Independent rows of standard deviations `u`.
+    pub fn diagonal(u: Vec<f64>) -> Noise {
+        Noise { u, cov: None, chol: None }
+    }
+
+    /// Rows with covariance `cov`; None unless it is positive definite.
+    pub fn full(cov: Vec<Vec<f64>>) -> Option<Noise> {
+        let chol = cholesky(&cov)?;
+        let u = (0..cov.len()).map(|i| cov[i][i].sqrt()).collect();
+        Some(Noise {
+            u,
+            cov: Some(cov),
+            chol: Some(chol),
+        })
+    }
+
+    /// The inverse of the covariance restricted to `rows` (indexed like `rows`).
+    fn weight(&self, cov: &[Vec<f64>], rows: &[usize]) -> Vec<Vec<f64>> {
+        let m = rows.len();
+        let sub: Vec<Vec<f64>> = rows.iter().map(|&i| rows.iter().map(|&j| cov[i][j]).collect()).collect();
+        match solve_with_inverse(&sub, &vec![0.0; m]) {
+            Some((_, inv)) => inv,
+            None => (0..m).map(|a| (0..m).map(|b| if a == b { 1.0 / sub[a][a] } else { 0.0 }).collect()).collect(),
+        }
+    }
+
+    /// r^T C^-1 r over `rows` (C the covariance restricted to them); with independent rows the
+    /// sum of (r_i / u_i)^2.
+    pub fn chi2(&self, r: &[f64], rows: &[usize]) -> f64 {
+        match &self.cov {
+            None => rows.iter().map(|&i| (r[i] / self.u[i]).powi(2)).sum(),
+            Some(c) => {
+                let w = self.weight(c, rows);
+                let mut s = 0.0;
+                for (a, &i) in rows.iter().enumerate() {
+                    for (b, &j) in rows.iter().enumerate() {
+                        s += r[i] * w[a][b] * r[j];
+                    }
+                }
+                s
+            }
+        }
+    }
+
+    /// The chi-square of the rows `f` given the rows `t`: (r_f - m)^T V^-1 (r_f - m) with
+    /// m = C_ft C_tt^-1 r_t the conditional mean of the rows' errors and
+    /// V = C_ff - C_ft C_tt^-1 C_tf their conditional covariance (a held-out composition's rows
+    /// judged by what the rows fitted say of their correlated errors). Without a covariance, or
+    /// with no correlation between f and t, the chi-square of f alone.
+    pub fn conditional_chi2(&self, r: &[f64], f: &[usize], t: &[usize]) -> f64 {
+        let c = match &self.cov {
+            None => return self.chi2(r, f),
+            Some(c) => c,
+        };
+        if f.iter().all(|&i| t.iter().all(|&j| c[i][j] == 0.0)) {
+            return self.chi2(r, f);
+        }
+        let wt = self.weight(c, t);
+        let (nf, nt) = (f.len(), t.len());
+        // C_ft W_tt
+        let cw: Vec<Vec<f64>> = f
+            .iter()
+            .map(|&i| (0..nt).map(|b| (0..nt).map(|a| c[i][t[a]] * wt[a][b]).sum()).collect())
+            .collect();
+        let d: Vec<f64> = (0..nf).map(|a| r[f[a]] - (0..nt).map(|b| cw[a][b] * r[t[b]]).sum::<f64>()).collect();
+        let v: Vec<Vec<f64>> = (0..nf)
+            .map(|a| {
+                (0..nf)
+                    .map(|b| c[f[a]][f[b]] - (0..nt).map(|k| cw[a][k] * c[t[k]][f[b]]).sum::<f64>())
+                    .collect()
+            })
+            .collect();
+        match solve_with_inverse(&v, &d) {
+            Some((x, _)) => d.iter().zip(&x).map(|(a, b)| a * b).sum(),
+            None => self.chi2(r, f),
+        }
+    }
+
+    /// [`lstsq`] with this noise: minimises (A x - y)^T C^-1 (A x - y) + sum_j (x_j / prior_j)^2 over
+    /// the rows in `rows`. Returns x and its covariance.
+    pub fn lstsq(&self, a: &[Vec<f64>], y: &[f64], prior: &[f64], rows: &[usize]) -> (Vec<f64>, Vec<Vec<f64>>) {
+        let c = match &self.cov {
+            None => return lstsq(a, y, &self.u, prior, rows),
+            Some(c) => c,
+        };
+        let k = prior.len();
+        if k == 0 {
+            return (Vec::new(), Vec::new());
+        }
+        let w = self.weight(c, rows);
+        // W A and W y over the rows
+        let m = rows.len();
+        let wa: Vec<Vec<f64>> = (0..m)
+            .map(|r| (0..k).map(|p| (0..m).map(|s| w[r][s] * a[rows[s]][p]).sum()).collect())
+            .collect();
+        let wy: Vec<f64> = (0..m).map(|r| (0..m).map(|s| w[r][s] * y[rows[s]]).sum()).collect();
+        let mut n = vec![vec![0.0; k]; k];
+        let mut g = vec![0.0; k];
+        for (r, &i) in rows.iter().enumerate() {
+            for p in 0..k {
+                g[p] += a[i][p] * wy[r];
+                for q in 0..k {
+                    n[p][q] += a[i][p] * wa[r][q];
+                }
+            }
+        }
+        for p in 0..k {
+            n[p][p] += 1.0 / (prior[p] * prior[p]);
+        }
+        solve_with_inverse(&n, &g).unwrap_or_else(|| (vec![0.0; k], vec![vec![0.0; k]; k]))
+    }
+
+    /// One draw of the rows' errors: u_i z_i, or L z with L the Cholesky factor of the covariance.
+    pub fn sample(&self, rng: &mut Normal) -> Vec<f64> {
+        let n = self.u.len();
+        match &self.chol {
+            None => (0..n).map(|i| self.u[i] * rng.sample()).collect(),
+            Some(l) => {
+                let z: Vec<f64> = (0..n).map(|_| rng.sample()).collect();
+                (0..n).map(|i| (0..=i).map(|j| l[i][j] * z[j]).sum()).collect()
+            }
+        }
+    }
+}
