@@ -259,12 +259,9 @@ fn seed_covariance_and_generalised_least_squares() {
         "{corr:?}"
     );
     let cov = noise.cov.as_ref().unwrap();
-    if notes.iter().any(|n| n.contains("scaled by")) {
-        // the clamped correlations made it singular: halved, still strongly positive
-        assert!(trs.correlation > 0.2 && ue.correlation < -0.2, "{corr:?}");
-    } else {
-        assert!((trs.correlation - 0.99).abs() < 1e-12 && (ue.correlation + 0.99).abs() < 1e-12, "{corr:?}");
-    }
+    // clamped at +-0.99, and positive definite as it is (nothing scaled)
+    assert!(!notes.iter().any(|n| n.contains("scaled by")), "{notes:?}");
+    assert!((trs.correlation - 0.99).abs() < 1e-12 && (ue.correlation + 0.99).abs() < 1e-12, "{corr:?}");
     assert!((cov[0][1] - trs.correlation * 30.0 * 27.0).abs() < 1e-9);
     assert!((cov[3][4] - ue.correlation * 30.0 * 1.2).abs() < 1e-9);
     assert_eq!((cov[0][3], cov[2][4]), (0.0, 0.0), "bending and compression share no specimens");

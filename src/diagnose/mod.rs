@@ -1197,7 +1197,7 @@ impl Diagnoser {
         if let Some(b) = best {
             direct_pts.push((b + 1, fits[b + 1].0.x.clone()));
         }
-        let chi2_direct = |s: &[f64]| -> f64 { noise.chi2(&(0..n).map(|i| s[i] - m[i]).collect::<Vec<f64>>(), &all) };
+        let chi2_direct = |s: &[f64]| -> f64 { chi2_of(s, &m) };
         let mut cur: Vec<Option<Vec<f64>>> = if cfg.direct { run(&direct_pts) } else { vec![None; direct_pts.len()] };
         if cfg.direct {
             say("direct runs at the fits");
@@ -1448,8 +1448,6 @@ impl Diagnoser {
     }
 }
 
-/// The point of model `mi` (0 the baseline, else candidate `mi - 1`) at model coordinates `x`
-/// (`nb` base parameters, then the candidate's).
 /// The pooled correlation of the seed errors of one kind of row pair (rows that share specimens).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SeedCorrelation {
@@ -1549,12 +1547,19 @@ pub fn seed_covariance(
             }
         }
         if let Some(noise) = stats::Noise::full(c) {
+            let correlations: Vec<SeedCorrelation> = correlations
+                .into_iter()
+                .map(|mut r| {
+                    r.correlation *= shrink;
+                    r
+                })
+                .collect();
             let list: Vec<String> = correlations
                 .iter()
                 .map(|r| {
                     let [a, b] = r.properties;
                     let w = if r.same_composition { "same composition" } else { "across compositions" };
-                    format!("{}-{} {} {:.2} ({} pairs)", a.key(), b.key(), w, shrink * r.correlation, r.pairs)
+                    format!("{}-{} {} {:.2} ({} pairs)", a.key(), b.key(), w, r.correlation, r.pairs)
                 })
                 .collect();
             notes.push(format!(
@@ -1566,13 +1571,6 @@ pub fn seed_covariance(
                     "seed covariance: the estimated correlations were scaled by {shrink} to make the covariance positive definite"
                 ));
             }
-            let correlations = correlations
-                .into_iter()
-                .map(|mut r| {
-                    r.correlation *= shrink;
-                    r
-                })
-                .collect();
             return (noise, correlations);
         }
         shrink *= 0.5;
@@ -1581,6 +1579,8 @@ pub fn seed_covariance(
     (stats::Noise::diagonal(u.to_vec()), Vec::new())
 }
 
+/// The point of model `mi` (0 the baseline, else candidate `mi - 1`) at model coordinates `x`
+/// (`nb` base parameters, then the candidate's).
 fn model_point(nb: usize, mi: usize, x: &[f64]) -> Point {
     Point {
         base: x[..nb].to_vec(),
