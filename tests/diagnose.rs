@@ -274,51 +274,6 @@ fn seed_covariance_and_generalised_least_squares() {
     assert!(notes[0].contains("the rows are independent"), "{notes:?}");
 }
 
-/// The update that makes a nested candidate's re-anchored local model pass through the
-/// baseline's direct run: exact at the baseline's anchor afterwards, still exact at its own anchor
-/// and along its candidate column, and a no-op when the two anchors share their base coordinates.
-#[test]
-fn candidate_local_model_passes_through_the_base_run() {
-    // three rows, two base columns (0, 1), the candidate's column 3 (column 2 belongs to another
-    // candidate and must not move)
-    let cols = [0usize, 1, 3];
-    let mut jac = vec![vec![1.0, -0.5, 7.0, 2.0], vec![0.3, 2.0, -7.0, -1.0], vec![-1.2, 0.4, 7.0, 0.5]];
-    let xa = [0.2, -0.1, 0.004];
-    let sa = [10.0, 20.0, 30.0];
-    let pred = |jac: &[Vec<f64>], s0: &[f64], x: &[f64]| -> Vec<f64> {
-        (0..3).map(|i| s0[i] + cols.iter().zip(x).map(|(&c, xj)| jac[i][c] * xj).sum::<f64>()).collect()
-    };
-    let mut s0: Vec<f64> = (0..3).map(|i| sa[i] - cols.iter().zip(&xa).map(|(&c, x)| jac[i][c] * x).sum::<f64>()).collect();
-    let x0 = [0.2, -0.1, 0.0];
-    let at_x0 = pred(&jac, &s0, &x0);
-    let before = jac.clone();
-    let xb = [-0.05, 0.3];
-    let sb = [9.0, 21.5, 29.0];
-    assert!(diagnose::through_base_run(&mut jac, &mut s0, &cols, 2, (&xa, &sa), (&xb, &sb)));
-    let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12 * (1.0 + y.abs()));
-    assert!(close(&pred(&jac, &s0, &xa), &sa), "anchor lost");
-    assert!(
-        close(&pred(&jac, &s0, &[xb[0], xb[1], 0.0]), &sb),
-        "{:?} against {sb:?}",
-        pred(&jac, &s0, &[xb[0], xb[1], 0.0])
-    );
-    assert!(close(&pred(&jac, &s0, &x0), &at_x0), "the candidate's secant moved");
-    for i in 0..3 {
-        assert_eq!(jac[i][2], before[i][2]);
-        assert_eq!(jac[i][3], before[i][3]);
-    }
-    // the rank-one change is along the step between the anchors: the base columns' change is r dx / |dx|^2
-    let dx = [xb[0] - xa[0], xb[1] - xa[1]];
-    for i in 0..3 {
-        let (d0, d1) = (jac[i][0] - before[i][0], jac[i][1] - before[i][1]);
-        assert!((d0 * dx[1] - d1 * dx[0]).abs() < 1e-12, "row {i}: change not along dx");
-    }
-    // the same base coordinates: nothing to update
-    let (j2, s2) = (jac.clone(), s0.clone());
-    assert!(!diagnose::through_base_run(&mut jac, &mut s0, &cols, 2, (&xa, &sa), (&xa[..2], &sb)));
-    assert_eq!((jac, s0), (j2, s2));
-}
-
 #[test]
 fn no_hidden_effect_gives_none() {
     let r = scenario("", 11, 0);

@@ -1013,7 +1013,6 @@ impl Diagnoser {
                 }
             }
             let mut pruned: Vec<usize> = Vec::new();
-            let mut through_base = 0usize;
             for round in 0..cfg.relinearise {
                 if round > 0 {
                     // far behind after a round: its later rounds cannot bring it back into the
@@ -1067,12 +1066,6 @@ impl Diagnoser {
                     }
                 }
                 let res = run(&jobs.iter().map(|j| j.2.clone()).collect::<Vec<_>>());
-                // the baseline's direct run of this round, which every nested candidate's local
-                // model is made to pass through ([`through_base_run`])
-                let base_run: Option<(Vec<f64>, Vec<f64>)> = jobs
-                    .iter()
-                    .position(|j| j.0 == 0 && j.1.is_none())
-                    .and_then(|k| res[k].clone().map(|s| (jobs[k].2 .1.clone(), s)));
                 for &mi in &relin {
                     let k_anchor = jobs.iter().position(|j| j.0 == mi && j.1.is_none()).unwrap();
                     let Some(sa) = res[k_anchor].clone() else {
@@ -1099,31 +1092,11 @@ impl Diagnoser {
                         let jx: f64 = models[mi].cols.iter().zip(&x).map(|(&c, xj)| lc.jac[i][c] * xj).sum();
                         lc.s0[i] = sa[i] - jx;
                     }
-                    // a switch's anchor carries the switch, so its local model holds no base model
-                    if mi > 0 && !cands[mi - 1].switch {
-                        if let Some((xb, sb)) = &base_run {
-                            if through_base_run(
-                                &mut lc.jac,
-                                &mut lc.s0,
-                                &models[mi].cols,
-                                nb,
-                                (x.as_slice(), sa.as_slice()),
-                                (&xb[..nb], sb.as_slice()),
-                            ) {
-                                through_base += 1;
-                            }
-                        }
-                    }
                     locals[mi] = lc;
                     fits[mi] = summarise(&models[mi], &locals[mi], &m);
                 }
             }
             say("re-linearisation done");
-            if through_base > 0 {
-                notes.push(format!(
-                    "re-linearised candidates pass through the baseline's direct runs (a rank-one update of their base columns, {through_base} model-round(s))"
-                ));
-            }
             notes.push(format!(
                 "re-linearised ({} round(s) of direct runs) at their fits: {}",
                 cfg.relinearise,
@@ -1604,36 +1577,6 @@ pub fn seed_covariance(
     }
     notes.push("seed covariance: no positive-definite covariance found; the rows are taken as independent".into());
     (stats::Noise::diagonal(u.to_vec()), Vec::new())
-}
-
-/// Makes a candidate's re-anchored local model pass through the baseline's direct run as well:
-/// Broyden's rank-one update of its base-parameter columns along the step between the two
-/// anchors. `jac` / `s0` hold the candidate's local model (`pred = s0 + J x` over `cols`, the
-/// first `nb` of them the base parameters, then the candidate's), already exact at its own anchor
-/// `anchor = (x_a, s_a)` and, along each candidate column, at the anchor without that coordinate.
-/// `base = (x_b, s_b)` is the baseline's anchor (`nb` base coordinates, the candidate's at their
-/// null values). After the update the model predicts `s_b` at `(x_b, 0)`, still `s_a` at `x_a`,
-/// and its candidate columns are unchanged; so the base model contained in the candidate (its
-/// coordinates at the null values) is at least as good as the baseline's own direct run, instead
-/// of resting on the start Jacobian's base columns far from where they were taken. Returns false
-/// (nothing changed) when the two anchors have the same base coordinates.
-pub fn through_base_run(jac: &mut [Vec<f64>], s0: &mut [f64], cols: &[usize], nb: usize, anchor: (&[f64], &[f64]), base: (&[f64], &[f64])) -> bool {
-    let (xa, sa) = anchor;
-    let (xb, sb) = base;
-    let dx: Vec<f64> = (0..nb).map(|j| xb[j] - xa[j]).collect();
-    let dd: f64 = dx.iter().map(|d| d * d).sum();
-    if dd <= 1e-24 {
-        return false;
-    }
-    for i in 0..s0.len() {
-        let at_base = s0[i] + (0..nb).map(|j| jac[i][cols[j]] * xb[j]).sum::<f64>();
-        let r = sb[i] - at_base;
-        for j in 0..nb {
-            jac[i][cols[j]] += r * dx[j] / dd;
-        }
-        s0[i] = sa[i] - cols.iter().zip(xa).map(|(&c, x)| jac[i][c] * x).sum::<f64>();
-    }
-    true
 }
 
 /// The point of model `mi` (0 the baseline, else candidate `mi - 1`) at model coordinates `x`
