@@ -59,6 +59,21 @@ fn scenario_held(hide: &str, noise_seed: u64, refine: usize, comps: &[&str], hel
         ..Default::default()
     };
     let r = d.diagnose(&data, &cfg).unwrap();
+    // every delta and gain is against the reference the row reports
+    for c in &r.candidates {
+        assert!(
+            (c.delta_aicc - (c.reference_aicc - c.fit.aicc)).abs() <= 1e-9 * c.reference_aicc.abs().max(1.0),
+            "{}: delta AICc",
+            c.name
+        );
+        let g = 1.0 - c.fit.heldout_rms_z / c.reference_heldout_rms_z;
+        assert!(
+            (c.gain - g).abs() <= 1e-12 || (c.gain.is_nan() && g.is_nan()),
+            "{}: gain {} against {g}",
+            c.name,
+            c.gain
+        );
+    }
     eprintln!("{}", diagnose::report::markdown(&r));
     eprintln!(
         "base parameters: baseline {:?}\n  extended {:?}",

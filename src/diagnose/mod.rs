@@ -392,6 +392,10 @@ pub struct CandidateRow {
     pub delta_aicc: f64,
     /// 1 - heldout(candidate) / heldout(reference).
     pub gain: f64,
+    /// The reference's AICc and leave-one-composition-out RMS z (the baseline's own are in
+    /// [`Diagnosis::baseline`]; they differ for a re-linearised candidate).
+    pub reference_aicc: f64,
+    pub reference_heldout_rms_z: f64,
     pub akaike_weight: f64,
     /// Passes both thresholds.
     pub passes: bool,
@@ -1160,6 +1164,8 @@ impl Diagnoser {
                 fit: s.clone(),
                 delta_aicc: d,
                 gain: g,
+                reference_aicc: reference.aicc,
+                reference_heldout_rms_z: reference.heldout_rms_z,
                 akaike_weight: weight(s.aicc),
                 passes: d > th_a && g > th_g,
                 basis: c.basis.clone(),

@@ -35,15 +35,17 @@ pub fn markdown(d: &Diagnosis) -> String {
             .iter()
             .map(|p| format!("{} = {} +- {} {}", p.name, f(p.value), f(p.sd), p.unit))
             .collect();
+        let row = d.candidates.iter().find(|c| c.name == d.cause);
         let _ = writeln!(
             s,
-            "**Cause: {}** ({}). Held-out error falls by {:.0}% (RMS z {} -> {}), AICc by {}; Akaike weight {:.2}.{}\n",
+            "**Cause: {}** ({}). Held-out error falls by {:.0}% against the base model on the same local model (RMS z {} -> {}; the baseline's own {}), AICc by {}; Akaike weight {:.2}.{}\n",
             d.cause,
             if ps.is_empty() { "switch".to_string() } else { ps.join(", ") },
             100.0 * d.gain,
-            f(d.baseline.heldout_rms_z),
+            f(row.map(|c| c.reference_heldout_rms_z).unwrap_or(f64::NAN)),
             f(d.extended.as_ref().map(|e| e.heldout_rms_z).unwrap_or(f64::NAN)),
-            f(d.candidates.iter().find(|c| c.name == d.cause).map(|c| c.delta_aicc).unwrap_or(f64::NAN)),
+            f(d.baseline.heldout_rms_z),
+            f(row.map(|c| c.delta_aicc).unwrap_or(f64::NAN)),
             d.confidence,
             if d.indistinguishable.is_empty() {
                 String::new()
@@ -62,8 +64,11 @@ pub fn markdown(d: &Diagnosis) -> String {
         if b.p_value < 0.05 { "exceed" } else { "do not exceed" }
     );
     let _ = writeln!(s, "Method: {}.\n", d.method);
-    let _ = writeln!(s, "## Candidates\n\n| candidate | parameters | chi2 | AICc | delta AICc | held-out RMS z | gain | weight | passes |\n|---|---|---|---|---|---|---|---|---|");
-    let _ = writeln!(s, "| baseline | | {} | {} | 0 | {} | 0 | | |", f(b.chi2), f(b.aicc), f(b.heldout_rms_z));
+    let _ = writeln!(
+        s,
+        "## Candidates\n\nEach candidate's delta AICc and held-out gain are against its reference: the base model on the candidate's own local model (the candidate at its null values), which differs from the baseline's own once the candidate is re-linearised.\n\n| candidate | parameters | chi2 | AICc | reference AICc | delta AICc | held-out RMS z | reference held-out | gain | weight | passes |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    let _ = writeln!(s, "| baseline | | {} | {} | | | {} | | | | |", f(b.chi2), f(b.aicc), f(b.heldout_rms_z));
     for c in &d.candidates {
         let ps: Vec<String> = c
             .parameters
@@ -72,13 +77,15 @@ pub fn markdown(d: &Diagnosis) -> String {
             .collect();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {:.0}% | {:.2} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.0}% | {:.2} | {} |",
             c.name,
             ps.join(" "),
             f(c.fit.chi2),
             f(c.fit.aicc),
+            f(c.reference_aicc),
             f(c.delta_aicc),
             f(c.fit.heldout_rms_z),
+            f(c.reference_heldout_rms_z),
             100.0 * c.gain,
             c.akaike_weight,
             if c.passes { "yes" } else { "no" }
