@@ -165,6 +165,71 @@ fn statistics_helpers() {
 
 /// Generalised least squares with correlated row errors (`stats::Noise`) against closed forms, and
 /// the pooled seed correlation of rows that share specimens (`diagnose::seed_covariance`).
+/// The nesting rule compares the held-out errors themselves: gains taken against different
+/// references (a re-linearised candidate has its own) can rank two candidates the wrong way.
+#[test]
+fn nested_rule_compares_held_out_errors() {
+    let lib = diagnose::library(true, true);
+    let idx = |n: &str| lib.iter().position(|c| c.name == n).unwrap();
+    let row = |name: &str, aicc: f64, z: f64, ref_z: f64, passes: bool| diagnose::CandidateRow {
+        name: name.to_string(),
+        parameters: Vec::new(),
+        fit: diagnose::ModelSummary {
+            model: name.to_string(),
+            k: 4,
+            n: 12,
+            chi2: aicc - 10.0,
+            dof: 8,
+            p_value: 0.0,
+            aicc,
+            heldout_rms_z: z,
+            direct_chi2: f64::NAN,
+        },
+        delta_aicc: 200.0 - aicc,
+        gain: 1.0 - z / ref_z,
+        reference_aicc: 200.0,
+        reference_heldout_rms_z: ref_z,
+        akaike_weight: 0.0,
+        passes,
+        basis: String::new(),
+        signature: String::new(),
+    };
+    let (por, both, weak) = (idx("additive-porosity"), idx("porosity-and-hardening"), idx("weak-interface"));
+    let table = |p: (f64, f64, f64, bool), b: (f64, f64, f64), w: (f64, f64)| -> Vec<diagnose::CandidateRow> {
+        lib.iter()
+            .enumerate()
+            .map(|(k, c)| {
+                if k == por {
+                    row(&c.name, p.0, p.1, p.2, p.3)
+                } else if k == both {
+                    row(&c.name, b.0, b.1, b.2, true)
+                } else if k == weak {
+                    row(&c.name, w.0, w.1, 4.0, true)
+                } else {
+                    row(&c.name, 300.0, 9.0, 4.0, false)
+                }
+            })
+            .collect()
+    };
+    // the compound 20 AICc ahead, with the larger gain (0.30 against 0.10) but the larger held-out
+    // error (2.5 against 2.0): its extra parameter is not earned, porosity is the best
+    let rows = table((100.0, 2.0, 2.222, true), (80.0, 2.5, 3.571), (150.0, 1.0));
+    assert!(rows[both].gain > rows[por].gain);
+    assert_eq!(diagnose::nested_choice(both, &lib, &rows, 4.0), por);
+    // ahead on both counts: the compound stands
+    let rows = table((100.0, 2.0, 2.222, true), (80.0, 1.5, 3.571), (150.0, 1.0));
+    assert_eq!(diagnose::nested_choice(both, &lib, &rows, 4.0), both);
+    // the lower held-out error but within the AICc threshold: porosity
+    let rows = table((83.0, 2.0, 2.222, true), (80.0, 1.5, 3.571), (150.0, 1.0));
+    assert_eq!(diagnose::nested_choice(both, &lib, &rows, 4.0), por);
+    // a simpler candidate that does not pass cannot take over; one that is not nested never does
+    let rows = table((100.0, 2.0, 2.222, false), (80.0, 2.5, 3.571), (75.0, 0.5));
+    assert_eq!(diagnose::nested_choice(both, &lib, &rows, 4.0), both);
+    // porosity is the best already: nothing nests in it
+    let rows = table((70.0, 2.0, 2.222, true), (80.0, 1.5, 3.571), (150.0, 1.0));
+    assert_eq!(diagnose::nested_choice(por, &lib, &rows, 4.0), por);
+}
+
 #[test]
 fn seed_covariance_and_generalised_least_squares() {
     use gpu_dem::measured::Property;

@@ -218,6 +218,25 @@ pub fn library(has_wc: bool, has_ni: bool) -> Vec<Candidate> {
     out
 }
 
+/// The best candidate after the nesting rule: `best` (the lowest AICc) stands against a passing
+/// candidate nested in it (porosity-and-hardening holds additive-porosity's parameter) only if it
+/// beats that simpler one by more than `th_aicc` in AICc and has the lower leave-one-out held-out
+/// RMS z; otherwise its extra parameter is not earned and the simpler one (the lowest AICc among
+/// such) is the best. The held-out errors are compared themselves, not the gains: a re-linearised
+/// candidate's gain is taken against a reference of its own, so two gains need not share a
+/// denominator.
+pub fn nested_choice(best: usize, cands: &[Candidate], rows: &[CandidateRow], th_aicc: f64) -> usize {
+    let by_aicc = |a: &usize, b: &usize| rows[*a].fit.aicc.partial_cmp(&rows[*b].fit.aicc).unwrap_or(std::cmp::Ordering::Equal);
+    (0..cands.len())
+        .filter(|&a| {
+            nested(&cands[a], &cands[best])
+                && rows[a].passes
+                && (rows[a].fit.aicc - rows[best].fit.aicc <= th_aicc || rows[best].fit.heldout_rms_z >= rows[a].fit.heldout_rms_z)
+        })
+        .min_by(by_aicc)
+        .unwrap_or(best)
+}
+
 /// Whether candidate `a` is nested in `b`: `a`'s parameters are a strict subset of `b`'s (by scene
 /// path; switches are never nested).
 pub fn nested(a: &Candidate, b: &Candidate) -> bool {
@@ -1175,19 +1194,7 @@ impl Diagnoser {
         // the best candidate: the lowest AICc (the deltas have different references)
         let by_aicc = |a: &usize, b: &usize| rows_out[*a].fit.aicc.partial_cmp(&rows_out[*b].fit.aicc).unwrap_or(std::cmp::Ordering::Equal);
         let best = (0..cands.len()).min_by(by_aicc);
-        // nested candidates (porosity-and-hardening holds additive-porosity's parameter): the larger
-        // one stands only if it beats a passing simpler one by the AICc threshold and on held-out
-        // error; otherwise its extra parameter is not earned and the simpler one is the best
-        let best = best.map(|b| {
-            (0..cands.len())
-                .filter(|&a| {
-                    nested(&cands[a], &cands[b])
-                        && rows_out[a].passes
-                        && (rows_out[a].fit.aicc - rows_out[b].fit.aicc <= th_a || rows_out[b].gain <= rows_out[a].gain)
-                })
-                .min_by(by_aicc)
-                .unwrap_or(b)
-        });
+        let best = best.map(|b| nested_choice(b, &cands, &rows_out, th_a));
         let named = best.filter(|&b| rows_out[b].passes);
         let indistinguishable: Vec<String> = match named {
             Some(b) => rows_out
