@@ -24,7 +24,7 @@ pub enum BreakMode {
 }
 
 /// Relative kinematics of a pair at its contact point.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PairKinematics {
     /// Unit normal from i to j.
     pub nx: f64,

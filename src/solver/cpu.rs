@@ -62,6 +62,8 @@ pub struct WallContact {
 const BOND_CHUNK: usize = 1024;
 /// Particles per parallel task of the gather-and-integrate pass.
 const PARTICLE_CHUNK: usize = 256;
+/// Bonds whose kinematics the bond pass computes ahead of their laws (a 2.3 kB buffer).
+const KIN_CHUNK: usize = 32;
 
 /// `max` that keeps a NaN (`f64::max` drops it), so a NaN displacement reaches the blow-up check.
 #[inline]
@@ -140,41 +142,70 @@ impl StepView {
 
     /// Bonded pairs `lo..hi`: forces into their slots, break flags (and where they broke);
     /// returns how many bonds have flags.
+    ///
+    /// In two loops per run of [`KIN_CHUNK`] bonds, as the integration pass does: the pairs'
+    /// kinematics first (straight-line code around a square root and a division, whose latencies
+    /// the core overlaps across bonds), then the bond laws (branchy code on those values). The
+    /// arithmetic is the same as one loop's, so the results are the same bit for bit.
     unsafe fn bonds(&self, lo: usize, hi: usize) -> u32 {
         let mut any = 0u32;
-        for bi in lo..hi {
-            let b = &mut *self.bonds.add(bi);
-            let k = self.kin(b.i as usize, b.j as usize);
-            let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), &k, self.dt);
-            *self.bond_out.add(bi) = r;
-            *self.bond_flags.add(bi) = f;
-            if f != 0 {
-                let a = &*self.packed.add(b.i as usize);
-                *self.break_at.add(bi) = [a[0] + k.arm_i_m * k.nx, a[1] + k.arm_i_m * k.ny];
-                any += 1;
+        let mut kin = [physics::PairKinematics::default(); KIN_CHUNK];
+        let mut start = lo;
+        while start < hi {
+            let end = (start + KIN_CHUNK).min(hi);
+            for (bi, k) in (start..end).zip(kin.iter_mut()) {
+                let b = &*self.bonds.add(bi);
+                *k = self.kin(b.i as usize, b.j as usize);
             }
+            for (bi, k) in (start..end).zip(kin.iter()) {
+                let b = &mut *self.bonds.add(bi);
+                let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), k, self.dt);
+                *self.bond_out.add(bi) = r;
+                *self.bond_flags.add(bi) = f;
+                if f != 0 {
+                    let a = &*self.packed.add(b.i as usize);
+                    *self.break_at.add(bi) = [a[0] + k.arm_i_m * k.nx, a[1] + k.arm_i_m * k.ny];
+                    any += 1;
+                }
+            }
+            start = end;
         }
         any
     }
 
-    /// Unbonded contacts `lo..hi`: forces into their slots, shear histories updated.
+    /// Unbonded contacts `lo..hi`: forces into their slots, shear histories updated; in two loops per run of [`KIN_CHUNK`] contacts, kinematics first, as the bond pass does.
     unsafe fn contacts(&self, lo: usize, hi: usize) {
-        for ci in lo..hi {
-            let c = &mut *self.contacts.add(ci);
-            let (i, j) = (c.i as usize, c.j as usize);
-            let k = self.kin(i, j);
-            let kn = contact::series_stiffness(*self.kn_ball.add(i), *self.kn_ball.add(j));
-            let mu = contact::pair_friction(*self.friction.add(i), *self.friction.add(j));
-            let roll = &*self.rolling;
-            let mu_r = rolling::pair_rolling(roll[*self.kind.add(i) as usize], roll[*self.kind.add(j) as usize]);
-            // the effective radius only where it is used (a division per contact and step)
-            let rbar = if mu_r > 0.0 {
-                rolling::effective_radius(*self.radius.add(i), *self.radius.add(j))
-            } else {
-                0.0
-            };
-            *self.contact_out.add(ci) = unbonded_contact_step(&mut c.fs, &mut c.mr, kn, kn / self.kappa, mu, mu_r, rbar, &k, self.dt);
+        let mut kin = [physics::PairKinematics::default(); KIN_CHUNK];
+        let mut start = lo;
+        while start < hi {
+            let end = (start + KIN_CHUNK).min(hi);
+            for (ci, k) in (start..end).zip(kin.iter_mut()) {
+                let c = &*self.contacts.add(ci);
+                *k = self.kin(c.i as usize, c.j as usize);
+            }
+            for (ci, k) in (start..end).zip(kin.iter()) {
+                self.contact(ci, k);
+            }
+            start = end;
         }
+    }
+
+    /// One unbonded contact's force into its slot, its shear history updated.
+    #[inline]
+    unsafe fn contact(&self, ci: usize, k: &physics::PairKinematics) {
+        let c = &mut *self.contacts.add(ci);
+        let (i, j) = (c.i as usize, c.j as usize);
+        let kn = contact::series_stiffness(*self.kn_ball.add(i), *self.kn_ball.add(j));
+        let mu = contact::pair_friction(*self.friction.add(i), *self.friction.add(j));
+        let roll = &*self.rolling;
+        let mu_r = rolling::pair_rolling(roll[*self.kind.add(i) as usize], roll[*self.kind.add(j) as usize]);
+        // the effective radius only where it is used (a division per contact and step)
+        let rbar = if mu_r > 0.0 {
+            rolling::effective_radius(*self.radius.add(i), *self.radius.add(j))
+        } else {
+            0.0
+        };
+        *self.contact_out.add(ci) = unbonded_contact_step(&mut c.fs, &mut c.mr, kn, kn / self.kappa, mu, mu_r, rbar, k, self.dt);
     }
 
     /// All wall contacts, sequentially in candidate order, into the per-particle accumulators.
