@@ -52,7 +52,15 @@ pub struct PairKinematics {
 #[inline]
 pub fn pair_kinematics(dx: f64, dy: f64, r_i: f64, r_j: f64, dvx: f64, dvy: f64, w_i: f64, w_j: f64) -> PairKinematics {
     let dist = (dx * dx + dy * dy).sqrt();
-    let inv = 1.0 / dist;
+    pair_kinematics_at(dx, dy, dist, 1.0 / dist, r_i, r_j, dvx, dvy, w_i, w_j)
+}
+
+/// [`pair_kinematics`] with the centre distance `dist = sqrt(dx^2 + dy^2)` and its reciprocal
+/// `inv = 1 / dist` given, for a caller that takes the square roots and divisions of many pairs
+/// at once (the CPU solver's pair passes); the same values bit for bit.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn pair_kinematics_at(dx: f64, dy: f64, dist: f64, inv: f64, r_i: f64, r_j: f64, dvx: f64, dvy: f64, w_i: f64, w_j: f64) -> PairKinematics {
     let nx = dx * inv;
     let ny = dy * inv;
     let overlap = r_i + r_j - dist;

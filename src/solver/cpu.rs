@@ -134,10 +134,31 @@ unsafe impl Send for StepView {}
 unsafe impl Sync for StepView {}
 
 impl StepView {
+    /// Kinematics of a run of at most [`KIN_CHUNK`] pairs into `out[..len]`, in three loops: the
+    /// centre offsets, then every square root and reciprocal of the run (a plain loop over arrays
+    /// that the compiler turns into packed instructions, two pairs per instruction), then the rest.
+    /// The same values as [`physics::pair_kinematics`] bit for bit (IEEE square root and division
+    /// are exact roundings, packed or not).
     #[inline]
-    unsafe fn kin(&self, i: usize, j: usize) -> physics::PairKinematics {
-        let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
-        physics::pair_kinematics(b[0] - a[0], b[1] - a[1], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4])
+    unsafe fn kin_run(&self, len: usize, pair: impl Fn(usize) -> (usize, usize), out: &mut [physics::PairKinematics; KIN_CHUNK]) {
+        let mut d2 = [1.0f64; KIN_CHUNK];
+        for (k, s) in d2.iter_mut().enumerate().take(len) {
+            let (i, j) = pair(k);
+            let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            *s = dx * dx + dy * dy;
+        }
+        let mut dist = [0.0f64; KIN_CHUNK];
+        let mut inv = [0.0f64; KIN_CHUNK];
+        for k in 0..KIN_CHUNK {
+            dist[k] = d2[k].sqrt();
+            inv[k] = 1.0 / dist[k];
+        }
+        for (k, o) in out.iter_mut().enumerate().take(len) {
+            let (i, j) = pair(k);
+            let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
+            *o = physics::pair_kinematics_at(b[0] - a[0], b[1] - a[1], dist[k], inv[k], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4]);
+        }
     }
 
     /// Bonded pairs `lo..hi`: forces into their slots, break flags (and where they broke);
@@ -153,10 +174,14 @@ impl StepView {
         let mut start = lo;
         while start < hi {
             let end = (start + KIN_CHUNK).min(hi);
-            for (bi, k) in (start..end).zip(kin.iter_mut()) {
-                let b = &*self.bonds.add(bi);
-                *k = self.kin(b.i as usize, b.j as usize);
-            }
+            self.kin_run(
+                end - start,
+                |k| {
+                    let b = &*self.bonds.add(start + k);
+                    (b.i as usize, b.j as usize)
+                },
+                &mut kin,
+            );
             for (bi, k) in (start..end).zip(kin.iter()) {
                 let b = &mut *self.bonds.add(bi);
                 let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), k, self.dt);
@@ -179,10 +204,14 @@ impl StepView {
         let mut start = lo;
         while start < hi {
             let end = (start + KIN_CHUNK).min(hi);
-            for (ci, k) in (start..end).zip(kin.iter_mut()) {
-                let c = &*self.contacts.add(ci);
-                *k = self.kin(c.i as usize, c.j as usize);
-            }
+            self.kin_run(
+                end - start,
+                |k| {
+                    let c = &*self.contacts.add(start + k);
+                    (c.i as usize, c.j as usize)
+                },
+                &mut kin,
+            );
             for (ci, k) in (start..end).zip(kin.iter()) {
                 self.contact(ci, k);
             }
