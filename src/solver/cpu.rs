@@ -62,7 +62,7 @@ pub struct WallContact {
 const BOND_CHUNK: usize = 1024;
 /// Particles per parallel task of the gather-and-integrate pass.
 const PARTICLE_CHUNK: usize = 256;
-/// Bonds whose kinematics the bond pass computes ahead of their laws (a 2.3 kB buffer).
+/// Pairs whose kinematics the bond and contact passes compute ahead of their laws.
 const KIN_CHUNK: usize = 32;
 
 /// `max` that keeps a NaN (`f64::max` drops it), so a NaN displacement reaches the blow-up check.
@@ -134,89 +134,75 @@ unsafe impl Send for StepView {}
 unsafe impl Sync for StepView {}
 
 impl StepView {
-    /// Kinematics of a run of at most [`KIN_CHUNK`] pairs into `out[..len]`, in three loops: the
-    /// centre offsets, then every square root and reciprocal of the run (a plain loop over arrays
-    /// that the compiler turns into packed instructions, two pairs per instruction), then the rest.
-    /// The same values as [`physics::pair_kinematics`] bit for bit (IEEE square root and division
-    /// are exact roundings, packed or not).
+    /// The pairs `lo..hi` (`pair(n)` gives pair n's particles) in runs of [`KIN_CHUNK`]: each run's
+    /// kinematics first, in three loops (the centre offsets, then every square root and reciprocal
+    /// of the run in a plain loop over arrays that the compiler turns into packed instructions, two
+    /// pairs per instruction, then the rest, into a buffer), and then `law(n, kinematics)` for each pair of the run
+    /// (the branchy bond or contact laws, which no longer wait on their pair's square root and
+    /// division). The kinematics are those of [`physics::pair_kinematics`] bit for bit (IEEE square
+    /// root and division are exact roundings, packed or not).
     #[inline]
-    unsafe fn kin_run(&self, len: usize, pair: impl Fn(usize) -> (usize, usize), out: &mut [physics::PairKinematics; KIN_CHUNK]) {
-        let mut d2 = [1.0f64; KIN_CHUNK];
-        for (k, s) in d2.iter_mut().enumerate().take(len) {
-            let (i, j) = pair(k);
-            let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            *s = dx * dx + dy * dy;
-        }
-        let mut dist = [0.0f64; KIN_CHUNK];
-        let mut inv = [0.0f64; KIN_CHUNK];
-        for k in 0..KIN_CHUNK {
-            dist[k] = d2[k].sqrt();
-            inv[k] = 1.0 / dist[k];
-        }
-        for (k, o) in out.iter_mut().enumerate().take(len) {
-            let (i, j) = pair(k);
-            let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
-            *o = physics::pair_kinematics_at(b[0] - a[0], b[1] - a[1], dist[k], inv[k], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4]);
+    unsafe fn pair_runs(&self, lo: usize, hi: usize, pair: impl Fn(usize) -> (usize, usize), mut law: impl FnMut(usize, &physics::PairKinematics)) {
+        let mut kin = [physics::PairKinematics::default(); KIN_CHUNK];
+        let mut start = lo;
+        while start < hi {
+            let len = (hi - start).min(KIN_CHUNK);
+            let mut d = [[0.0f64; 2]; KIN_CHUNK];
+            let mut d2 = [1.0f64; KIN_CHUNK];
+            for k in 0..len {
+                let (i, j) = pair(start + k);
+                let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
+                let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+                d[k] = [dx, dy];
+                d2[k] = dx * dx + dy * dy;
+            }
+            let mut dist = [0.0f64; KIN_CHUNK];
+            let mut inv = [0.0f64; KIN_CHUNK];
+            for k in 0..KIN_CHUNK {
+                dist[k] = d2[k].sqrt();
+                inv[k] = 1.0 / dist[k];
+            }
+            for (k, o) in kin.iter_mut().enumerate().take(len) {
+                let (i, j) = pair(start + k);
+                let (a, b) = (&*self.packed.add(i), &*self.packed.add(j));
+                *o = physics::pair_kinematics_at(d[k][0], d[k][1], dist[k], inv[k], a[5], b[5], b[2] - a[2], b[3] - a[3], a[4], b[4]);
+            }
+            for (k, o) in kin.iter().enumerate().take(len) {
+                law(start + k, o);
+            }
+            start += len;
         }
     }
 
     /// Bonded pairs `lo..hi`: forces into their slots, break flags (and where they broke);
     /// returns how many bonds have flags.
-    ///
-    /// In two loops per run of [`KIN_CHUNK`] bonds, as the integration pass does: the pairs'
-    /// kinematics first (straight-line code around a square root and a division, whose latencies
-    /// the core overlaps across bonds), then the bond laws (branchy code on those values). The
-    /// arithmetic is the same as one loop's, so the results are the same bit for bit.
     unsafe fn bonds(&self, lo: usize, hi: usize) -> u32 {
         let mut any = 0u32;
-        let mut kin = [physics::PairKinematics::default(); KIN_CHUNK];
-        let mut start = lo;
-        while start < hi {
-            let end = (start + KIN_CHUNK).min(hi);
-            self.kin_run(
-                end - start,
-                |k| {
-                    let b = &*self.bonds.add(start + k);
-                    (b.i as usize, b.j as usize)
-                },
-                &mut kin,
-            );
-            for (bi, k) in (start..end).zip(kin.iter()) {
-                let b = &mut *self.bonds.add(bi);
-                let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), k, self.dt);
-                *self.bond_out.add(bi) = r;
-                *self.bond_flags.add(bi) = f;
-                if f != 0 {
-                    let a = &*self.packed.add(b.i as usize);
-                    *self.break_at.add(bi) = [a[0] + k.arm_i_m * k.nx, a[1] + k.arm_i_m * k.ny];
-                    any += 1;
-                }
+        let ends = |bi: usize| {
+            let b = &*self.bonds.add(bi);
+            (b.i as usize, b.j as usize)
+        };
+        self.pair_runs(lo, hi, ends, |bi, k| {
+            let b = &mut *self.bonds.add(bi);
+            let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), k, self.dt);
+            *self.bond_out.add(bi) = r;
+            *self.bond_flags.add(bi) = f;
+            if f != 0 {
+                let a = &*self.packed.add(b.i as usize);
+                *self.break_at.add(bi) = [a[0] + k.arm_i_m * k.nx, a[1] + k.arm_i_m * k.ny];
+                any += 1;
             }
-            start = end;
-        }
+        });
         any
     }
 
-    /// Unbonded contacts `lo..hi`: forces into their slots, shear histories updated; in two loops per run of [`KIN_CHUNK`] contacts, kinematics first, as the bond pass does.
+    /// Unbonded contacts `lo..hi`: forces into their slots, shear histories updated.
     unsafe fn contacts(&self, lo: usize, hi: usize) {
-        let mut kin = [physics::PairKinematics::default(); KIN_CHUNK];
-        let mut start = lo;
-        while start < hi {
-            let end = (start + KIN_CHUNK).min(hi);
-            self.kin_run(
-                end - start,
-                |k| {
-                    let c = &*self.contacts.add(start + k);
-                    (c.i as usize, c.j as usize)
-                },
-                &mut kin,
-            );
-            for (ci, k) in (start..end).zip(kin.iter()) {
-                self.contact(ci, k);
-            }
-            start = end;
-        }
+        let ends = |ci: usize| {
+            let c = &*self.contacts.add(ci);
+            (c.i as usize, c.j as usize)
+        };
+        self.pair_runs(lo, hi, ends, |ci, k| self.contact(ci, k));
     }
 
     /// One unbonded contact's force into its slot, its shear history updated.
