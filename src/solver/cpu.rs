@@ -123,6 +123,10 @@ struct StepView {
     ref_x: *const f64,
     ref_y: *const f64,
     wall_acc: *mut [f64; 3],
+    /// Per-particle force and moment sums of the step, or null: with one thread the pair passes
+    /// add each pair's resultant to its two particles as they go (see [`CpuSolver::acc`]) and
+    /// the integration reads the sums instead of gathering the pair slots.
+    acc: *mut [f64; 3],
     walls: *const Wall,
     nw: usize,
     wall_contacts: *mut Vec<WallContact>,
@@ -186,6 +190,7 @@ impl StepView {
             let b = &mut *self.bonds.add(bi);
             let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), k, self.dt);
             *self.bond_out.add(bi) = r;
+            self.scatter(b.i as usize, b.j as usize, &r);
             *self.bond_flags.add(bi) = f;
             if f != 0 {
                 let a = &*self.packed.add(b.i as usize);
@@ -220,7 +225,28 @@ impl StepView {
         } else {
             0.0
         };
-        *self.contact_out.add(ci) = unbonded_contact_step(&mut c.fs, &mut c.mr, kn, kn / self.kappa, mu, mu_r, rbar, k, self.dt);
+        let r = unbonded_contact_step(&mut c.fs, &mut c.mr, kn, kn / self.kappa, mu, mu_r, rbar, k, self.dt);
+        *self.contact_out.add(ci) = r;
+        self.scatter(i, j, &r);
+    }
+
+    /// Adds pair (i, j)'s resultant to the particles' sums when the view has them: the operations
+    /// the gather of [`StepView::integrate_chunk`] does for the pair's entries, in the same order
+    /// per particle (the pair passes visit pairs in index order, bonds before contacts, as a
+    /// particle's entries are listed), so the sums are the gather's bit for bit.
+    #[inline]
+    unsafe fn scatter(&self, i: usize, j: usize, r: &PairResultant) {
+        if self.acc.is_null() {
+            return;
+        }
+        let a = &mut *self.acc.add(i);
+        a[0] -= r.fx_on_j;
+        a[1] -= r.fy_on_j;
+        a[2] += r.m_on_i;
+        let a = &mut *self.acc.add(j);
+        a[0] += r.fx_on_j;
+        a[1] += r.fy_on_j;
+        a[2] += r.m_on_j;
     }
 
     /// All wall contacts, sequentially in candidate order, into the per-particle accumulators.
@@ -273,10 +299,27 @@ impl StepView {
     /// In two loops: gather the chunk's forces into a small buffer (the variable-length part),
     /// then integrate it (straight-line code whose iterations the core overlaps).
     unsafe fn integrate_chunk(&self, lo: usize, hi: usize) -> f64 {
+        let mut acc = [[0.0f64; 3]; PARTICLE_CHUNK];
+        if !self.acc.is_null() {
+            // the pair passes summed the forces; reset the sums for the next step
+            for (i, a) in (lo..hi).zip(acc.iter_mut()) {
+                let s = &mut *self.acc.add(i);
+                let wa = &*self.wall_acc.add(i);
+                *a = [s[0] + wa[0], s[1] + wa[1], s[2] + wa[2]];
+                *s = [0.0, self.gravity * *self.mass.add(i), 0.0];
+            }
+        } else {
+            self.gather_chunk(lo, hi, &mut acc);
+        }
+        self.integrate_gathered(lo, hi, &acc)
+    }
+
+    /// The forces and moments of particles `lo..hi` from their pair slots, in fixed order (bonds
+    /// by index, then contacts by index), plus their wall forces.
+    unsafe fn gather_chunk(&self, lo: usize, hi: usize, acc: &mut [[f64; 3]; PARTICLE_CHUNK]) {
         let (bond_csr, contact_csr) = (&*self.bond_csr, &*self.contact_csr);
         let bond_out = std::slice::from_raw_parts(self.bond_out, self.nb);
         let contact_out = std::slice::from_raw_parts(self.contact_out, self.nc);
-        let mut acc = [[0.0f64; 3]; PARTICLE_CHUNK];
         for (i, a) in (lo..hi).zip(acc.iter_mut()) {
             let (mut fx, mut fy, mut m) = (0.0, self.gravity * *self.mass.add(i), 0.0);
             for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
@@ -296,6 +339,12 @@ impl StepView {
             let wa = &*self.wall_acc.add(i);
             *a = [fx + wa[0], fy + wa[1], m + wa[2]];
         }
+    }
+
+    /// Integrates particles `lo..hi` under their forces and moments `acc`; returns their largest
+    /// squared displacement since the last rebuild.
+    #[inline]
+    unsafe fn integrate_gathered(&self, lo: usize, hi: usize, acc: &[[f64; 3]; PARTICLE_CHUNK]) -> f64 {
         let (dt, alpha) = (self.dt, self.alpha);
         let mut maxd2 = 0.0f64;
         for (i, &[fx, fy, m]) in (lo..hi).zip(acc.iter()) {
@@ -647,6 +696,12 @@ pub struct CpuSolver {
     packed: Vec<[f64; 6]>,
     /// Wall forces and moments per particle of the current step (zero but for wall contacts).
     wall_acc: Vec<[f64; 3]>,
+    /// Per-particle force and moment sums of a one-thread team's step: each starts the step at
+    /// (0, gravity x mass, 0), the pair passes add their resultants to it as they go, and the
+    /// integration reads it and resets it. The same sums, in the same order, as the gather of the
+    /// pair slots that the other paths do (one pass over the pairs instead of two for one thread;
+    /// several threads would race on a particle's sums).
+    acc: Vec<[f64; 3]>,
     /// Where each bond that broke in the current step broke (its contact point), m.
     break_at: Vec<[f64; 2]>,
     /// The worker threads of `advance` (started by its first call with more than one thread).
@@ -689,6 +744,7 @@ impl CpuSolver {
             rebuilds: 0,
             packed: pack(&sys.particles),
             wall_acc: vec![[0.0; 3]; sys.particles.len()],
+            acc: Vec::new(),
             break_at: vec![[0.0; 2]; nb],
             team: None,
             sys,
@@ -866,6 +922,7 @@ impl CpuSolver {
             ref_x: self.ref_x.as_ptr(),
             ref_y: self.ref_y.as_ptr(),
             wall_acc: self.wall_acc.as_mut_ptr(),
+            acc: std::ptr::null_mut(),
             walls: self.sys.walls.as_ptr(),
             nw: self.sys.walls.len(),
             wall_contacts: self.wall_contacts.as_mut_ptr(),
@@ -976,9 +1033,18 @@ impl CpuSolver {
         let team = self.team.as_ref().expect("just started").team.clone();
         let _guard = PoisonOnPanic(&team.barrier);
         let lost = || panic!("a thread of the CPU solver's team panicked");
-        for _ in 0..steps {
+        for s in 0..steps {
             self.pre_step();
-            let v = self.view();
+            let mut v = self.view();
+            if threads == 1 {
+                if s == 0 {
+                    // the sums' start values (later steps' are set by the integration)
+                    let (g, mass) = (self.sys.settings.gravity_y, &self.sys.particles.mass);
+                    self.acc.clear();
+                    self.acc.extend(mass.iter().map(|&m| [0.0, g * m, 0.0]));
+                }
+                v.acc = self.acc.as_mut_ptr();
+            }
             // SAFETY: the workers wait at the barrier and read the view only after it opens;
             // until the step's last barrier this thread touches `self` through the view only
             // (its share of the passes, and the walls pass, whose state no worker touches)
