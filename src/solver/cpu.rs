@@ -230,6 +230,14 @@ impl StepView {
         self.scatter(i, j, &r);
     }
 
+    /// Particle `i`'s force and moment before any pair's are added: its weight. The gather and
+    /// the one-thread sums both start from it (the sums' bit-for-bit equality needs the same
+    /// start).
+    #[inline]
+    unsafe fn sum_start(&self, i: usize) -> [f64; 3] {
+        [0.0, self.gravity * *self.mass.add(i), 0.0]
+    }
+
     /// Adds pair (i, j)'s resultant to the particles' sums when the view has them: the operations
     /// the gather of [`StepView::integrate_chunk`] does for the pair's entries, in the same order
     /// per particle (the pair passes visit pairs in index order, bonds before contacts, as a
@@ -306,7 +314,7 @@ impl StepView {
                 let s = &mut *self.acc.add(i);
                 let wa = &*self.wall_acc.add(i);
                 *a = [s[0] + wa[0], s[1] + wa[1], s[2] + wa[2]];
-                *s = [0.0, self.gravity * *self.mass.add(i), 0.0];
+                *s = self.sum_start(i);
             }
         } else {
             self.gather_chunk(lo, hi, &mut acc);
@@ -321,7 +329,7 @@ impl StepView {
         let bond_out = std::slice::from_raw_parts(self.bond_out, self.nb);
         let contact_out = std::slice::from_raw_parts(self.contact_out, self.nc);
         for (i, a) in (lo..hi).zip(acc.iter_mut()) {
-            let (mut fx, mut fy, mut m) = (0.0, self.gravity * *self.mass.add(i), 0.0);
+            let [mut fx, mut fy, mut m] = self.sum_start(i);
             for (csr, out) in [(bond_csr, bond_out), (contact_csr, contact_out)] {
                 for &e in csr.of(i) {
                     let r = &out[(e >> 1) as usize];
@@ -1039,9 +1047,9 @@ impl CpuSolver {
             if threads == 1 {
                 if s == 0 {
                     // the sums' start values (later steps' are set by the integration)
-                    let (g, mass) = (self.sys.settings.gravity_y, &self.sys.particles.mass);
                     self.acc.clear();
-                    self.acc.extend(mass.iter().map(|&m| [0.0, g * m, 0.0]));
+                    // SAFETY: the view's mass pointer covers every particle index
+                    self.acc.extend((0..self.sys.particles.len()).map(|i| unsafe { v.sum_start(i) }));
                 }
                 v.acc = self.acc.as_mut_ptr();
             }
