@@ -1,10 +1,14 @@
 //! CPU step rate in bonded particle-steps per second, with 1 and 2 threads, on
 //! - scenes/bench-hex17k.ron: 17,484 bonded disks compressed between platens, 5,000 steps at 5e-9 s;
-//! - the full-size bending specimen of coX100 (about 91k particles), 2,000 steps under the rollers.
+//! - the full-size bending specimen of coX100 (about 91k particles), 2,000 steps under the rollers;
+//! - `strength-use`: the calibration's one-thread jobs (coarse compression and bending of
+//!   coX90wc10 at 0.4 m/s, to failure) with and without noting the strength use
+//!   (`CpuSolver::track_strength_use`), in alternating rounds.
 //!
-//! Run: `cargo bench --bench cpu_step` (add `-- hex` or `-- bending` for one of them).
+//! Run: `cargo bench --bench cpu_step` (add `-- hex`, `-- bending` or `-- strength-use` for one of them).
 //! Prints one line per case; figures go to docs/BENCHMARKS.md with the machine named.
 
+use gpu_dem::lab::job::Test;
 use gpu_dem::lab::{bending, compression, job};
 use gpu_dem::scene::{load_scene, Resolution};
 use gpu_dem::solver::cpu::CpuSolver;
@@ -124,6 +128,48 @@ fn main() {
             println!(
                 "  cpu {threads} thread(s): 2000 steps in {secs:.2} s = {r:.3e} particle-steps/s (median of {}; best {best:.3e})",
                 reps()
+            );
+        }
+    }
+    if want("strength-use") {
+        let sets = ["compression.speed_m_s=0.4".to_string(), "bending.speed_m_s=0.4".to_string()];
+        let ls = load_scene("coX90wc10", &sets, None).expect("scene");
+        println!(
+            "strength use noted or not (one-thread jobs to failure, coarse coX90wc10, 0.4 m/s; medians of {}):",
+            reps()
+        );
+        for (test, shape, name) in [
+            (Test::Compression, SpecimenShape::Compression, "compression"),
+            (Test::Bending, SpecimenShape::Bending, "bending"),
+        ] {
+            let sp = specimen::build(&ls, shape, Resolution::Coarse, 1).unwrap();
+            let mut secs = [Vec::new(), Vec::new()];
+            let mut strength = [0.0; 2];
+            for _ in 0..reps() {
+                for track in [false, true] {
+                    let factory = move |sys| -> Result<Box<dyn Solver>, gpu_dem::solver::SolverError> {
+                        let mut s = CpuSolver::with_threads(sys, Some(1));
+                        if track {
+                            s.track_strength_use();
+                        }
+                        Ok(Box::new(s))
+                    };
+                    let t0 = Instant::now();
+                    let o = job::run_on_specimen(&ls, test, sp.system.clone(), sp.stats.clone(), &factory, true, 0.0).unwrap();
+                    secs[track as usize].push(t0.elapsed().as_secs_f64());
+                    strength[track as usize] = o.measured.strength_mpa();
+                }
+            }
+            assert_eq!(strength[0], strength[1], "noting the strength use changes nothing");
+            let med = |v: &mut Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let (off, on) = (med(&mut secs[0]), med(&mut secs[1]));
+            println!(
+                "  {name} ({} particles): {off:.2} s without, {on:.2} s noting it, ratio {:.3}",
+                sp.stats.particles,
+                on / off
             );
         }
     }

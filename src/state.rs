@@ -129,6 +129,92 @@ pub struct BondParams {
     pub r_bar_m: f64,
 }
 
+/// The strength tests of a bond, in the order of [`StrengthUse`]'s columns: the contact bond's
+/// normal and shear strength, the parallel bond's normal and shear strength.
+pub const STRENGTH_TESTS: [&str; 4] = ["contact_bond_normal", "contact_bond_shear", "parallel_bond_normal", "parallel_bond_shear"];
+
+/// The largest use of each bond strength over a run, per pair type (rows: index into
+/// [`crate::material::PAIR_NAMES`]; columns: [`STRENGTH_TESTS`]): the load a test compares with
+/// its strength over that strength (the contact bond's tensile normal force, its shear force,
+/// the parallel bond's largest tensile stress `-Fn/A + |M| R/I`, its shear stress `|Fs|/A`), the
+/// largest over every step of every intact bond of the pair type in the run (0 when there was
+/// none); `INFINITY` once a test of that pair type broke a bond.
+///
+/// What it is for: the strengths enter a run only through these tests, so a run whose strengths
+/// differ only where the recorded use stays below the new strength (`use x old / new < 1`,
+/// with no break of that test) takes every decision of this one and is this run bit for bit
+/// (`calibrate::eval::Evaluator` reuses it instead of simulating it).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StrengthUse(pub [[f64; 4]; 6]);
+
+impl StrengthUse {
+    /// The record that a run's break events alone give, without noting any load: infinite for
+    /// the tests that broke a bond (`events`), 1 for every other, the bound that a test that
+    /// never broke a bond gives (its load stayed below its strength). It admits only stronger
+    /// bonds of the unbroken tests, at no cost to the run.
+    pub fn from_breaks(events: &[BreakEvent]) -> StrengthUse {
+        let mut su = StrengthUse([[1.0; 4]; 6]);
+        for e in events {
+            let p = crate::material::PAIR_NAMES
+                .iter()
+                .position(|n| *n == e.pair)
+                .expect("break events name pairs of PAIR_NAMES");
+            let t = match (e.part, e.mode) {
+                (BondPart::Contact, BreakMode::Tensile) => 0,
+                (BondPart::Contact, BreakMode::Shear) => 1,
+                (BondPart::Parallel, BreakMode::Tensile) => 2,
+                (BondPart::Parallel, BreakMode::Shear) => 3,
+            };
+            su.broke(p as u8, t);
+        }
+        su
+    }
+    /// Notes a use `u` (load over strength) of test `t` of pair type `pair` (a maximum without a
+    /// branch: the bond pass notes every test of every bond at every step).
+    #[inline(always)]
+    pub fn note(&mut self, pair: u8, t: usize, u: f64) {
+        let slot = &mut self.0[pair as usize][t];
+        *slot = if u > *slot { u } else { *slot };
+    }
+    /// Notes that test `t` of pair type `pair` broke a bond.
+    #[inline(always)]
+    pub fn broke(&mut self, pair: u8, t: usize) {
+        self.0[pair as usize][t] = f64::INFINITY;
+    }
+    /// Whether a run with the strengths `new` takes every decision of the run this use was
+    /// recorded in, with the strengths `old` (the runs otherwise the same): for every test whose
+    /// strength differs, no break and `use x old / new` below `1 - 1e-9` (a margin far above the
+    /// few ULP by which the recorded ratio and the tests' own arithmetic can differ).
+    pub fn admits(&self, old: &BondStrengths, new: &BondStrengths) -> bool {
+        (0..6).all(|p| {
+            (0..4).all(|t| {
+                if old.pa[p][t] == new.pa[p][t] && old.factor[p] == new.factor[p] {
+                    return true;
+                }
+                let (a, b) = (old.effective(p, t), new.effective(p, t));
+                a > 0.0 && b > 0.0 && a.is_finite() && b.is_finite() && self.0[p][t] * (a / b) < 1.0 - 1e-9
+            })
+        })
+    }
+}
+
+/// The bond strengths of a run by pair type (rows as [`StrengthUse`]'s): the material table's
+/// strengths in Pa (columns: [`STRENGTH_TESTS`]) and the factor the `weak-interface` extension
+/// puts on each pair type's strengths (`BondScale::strength_factor`). A pair type that a run has
+/// no bonds of has zeros and factor 1.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BondStrengths {
+    pub pa: [[f64; 4]; 6],
+    pub factor: [f64; 6],
+}
+
+impl BondStrengths {
+    /// Strength `t` of pair type `p` with its factor.
+    pub fn effective(&self, p: usize, t: usize) -> f64 {
+        self.factor[p] * self.pa[p][t]
+    }
+}
+
 /// A bonded pair (i < j), installed at genesis. It keeps acting as a frictional contact after
 /// both its bonds have broken.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1005,3 +1005,195 @@ fn carried_jacobian_correction_meets_the_data(fc: &FidelityCase) {
     );
     assert!(fl.rounds[1].fine_objective < fl.rounds[0].fine_objective / 5.0, "{:?}", fl.rounds);
 }
+
+/// A one-thread CPU solver that notes its strength use (as the evaluator's jobs run).
+fn tracking_factory(sys: gpu_dem::state::System) -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+    let mut s = gpu_dem::solver::cpu::CpuSolver::with_threads(sys, Some(1));
+    s.track_strength_use();
+    Ok(Box::new(s))
+}
+
+/// The material field of strength test `t` (`STRENGTH_TESTS` order) of a pair.
+fn strength_field(p: &mut gpu_dem::material::PairMaterial, t: usize) -> &mut f64 {
+    match t {
+        0 => &mut p.contact_bond_normal_strength_pa,
+        1 => &mut p.contact_bond_shear_strength_pa,
+        2 => &mut p.parallel_bond_normal_strength_pa,
+        _ => &mut p.parallel_bond_shear_strength_pa,
+    }
+}
+
+#[test]
+fn strength_use_is_the_peak_load_over_strength_and_a_run_below_it_repeats_bit_for_bit() {
+    use gpu_dem::material::PAIR_NAMES;
+    use gpu_dem::physics::BreakMode;
+    use gpu_dem::state::{BondPart, BondStrengths};
+    let ls = load_scene("coX95wc5.ron", &small_sets(), None).unwrap();
+    let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 3).unwrap();
+    let run = |ls: &gpu_dem::scene::LoadedScene, factory: &job::SolverFactory| {
+        let mut sys = sp.system.clone();
+        apply_materials(&mut sys, ls);
+        job::run_on_specimen(ls, Test::Compression, sys, sp.stats.clone(), factory, true, 0.0).unwrap()
+    };
+    let a = run(&ls, &tracking_factory);
+    let used = a.strength_use.expect("a one-thread solver that tracks gives its strength use");
+    // noting changes nothing: the untracked solver (two threads) gives the same run bit for bit
+    let plain = run(&ls, &job::cpu_factory);
+    assert!(plain.strength_use.is_none());
+    assert_eq!(plain.run.curve, a.run.curve);
+    assert_eq!(plain.run.events, a.run.events);
+    // a use is infinite exactly where the run broke a bond by that test
+    let test_of_event = |part: BondPart, mode: BreakMode| match (part, mode) {
+        (BondPart::Contact, BreakMode::Tensile) => 0,
+        (BondPart::Contact, BreakMode::Shear) => 1,
+        (BondPart::Parallel, BreakMode::Tensile) => 2,
+        (BondPart::Parallel, BreakMode::Shear) => 3,
+    };
+    let mut broke = [[false; 4]; 6];
+    for e in &a.run.events {
+        broke[PAIR_NAMES.iter().position(|n| *n == e.pair).unwrap()][test_of_event(e.part, e.mode)] = true;
+    }
+    assert!(broke.iter().flatten().any(|b| *b), "the block fails");
+    // the pair type with the most bonds (the matrix) is not noted: its unbroken tests keep the
+    // bound 1 that an unbroken test gives
+    let mut count = [0usize; 6];
+    for b in &sp.system.bonds {
+        count[b.pair as usize] += 1;
+    }
+    let skip = (0..6).max_by_key(|&p| (count[p], std::cmp::Reverse(p))).unwrap();
+    assert_eq!(PAIR_NAMES[skip], "Co-Co");
+    for (p, row) in used.0.iter().enumerate() {
+        for (t, &x) in row.iter().enumerate() {
+            assert_eq!(x.is_infinite(), broke[p][t], "{} test {t}: use {x}", PAIR_NAMES[p]);
+            assert!(x >= 0.0);
+            if p == skip && !broke[p][t] {
+                assert_eq!(x, 1.0);
+            }
+            if count[p] == 0 {
+                assert_eq!(x, 0.0, "no {} bonds", PAIR_NAMES[p]);
+            }
+        }
+    }
+    // the noted, unbroken test that came closest to its strength (a WC pair in this block)
+    let (p, t) = (0..6)
+        .filter(|&p| p != skip)
+        .flat_map(|p| (0..4).map(move |t| (p, t)))
+        .filter(|&(p, t)| used.0[p][t].is_finite())
+        .max_by(|x, y| used.0[x.0][x.1].total_cmp(&used.0[y.0][y.1]))
+        .unwrap();
+    let u = used.0[p][t];
+    eprintln!("strength use: {:?}; closest noted and unbroken: {} test {t} at {u}", used.0, PAIR_NAMES[p]);
+    assert!(u > 0.5 && u < 1.0, "{} test {t}: use {u}", PAIR_NAMES[p]);
+    let name = PAIR_NAMES[p];
+    let with_strength = |f: f64| {
+        let mut l = ls.clone();
+        let pm = l.materials.pairs.get_mut(name).unwrap();
+        let s = strength_field(pm, t);
+        *s *= f;
+        l.table = l.materials.table().unwrap();
+        l
+    };
+    let strengths_of = |l: &gpu_dem::scene::LoadedScene| {
+        let mut st = BondStrengths {
+            pa: [[0.0; 4]; 6],
+            factor: [1.0; 6],
+        };
+        for (k, n) in PAIR_NAMES.iter().enumerate() {
+            if let Some(pm) = l.materials.pairs.get(*n) {
+                let mut pm = pm.clone();
+                for c in 0..4 {
+                    st.pa[k][c] = *strength_field(&mut pm, c);
+                }
+            }
+        }
+        st
+    };
+    // just above the peak use: the rule admits it and the run is the same bit for bit
+    let above = with_strength(u * 1.001);
+    assert!(used.admits(&strengths_of(&ls), &strengths_of(&above)));
+    let b = run(&above, &tracking_factory);
+    assert_eq!(b.run.curve, a.run.curve);
+    assert_eq!(b.run.events, a.run.events);
+    // just below it: not admitted, and that test now breaks a bond of that pair
+    let below = with_strength(u * 0.999);
+    assert!(!used.admits(&strengths_of(&ls), &strengths_of(&below)));
+    let c = run(&below, &tracking_factory);
+    assert!(
+        c.run.events.iter().any(|e| e.pair == name && test_of_event(e.part, e.mode) == t),
+        "a {name} bond breaks by test {t} at {u} x 0.999 of its strength"
+    );
+    assert_ne!(c.run.curve, a.run.curve);
+    // an unbroken test of the matrix: a stronger bond is admitted and repeats the run, a weaker
+    // one is not admitted
+    if let Some(tm) = (0..4).find(|&tm| !broke[skip][tm]) {
+        let mut l = ls.clone();
+        *strength_field(l.materials.pairs.get_mut("Co-Co").unwrap(), tm) *= 1.001;
+        l.table = l.materials.table().unwrap();
+        assert!(used.admits(&strengths_of(&ls), &strengths_of(&l)));
+        let d = run(&l, &tracking_factory);
+        assert_eq!(d.run.curve, a.run.curve);
+        let mut l = ls.clone();
+        *strength_field(l.materials.pairs.get_mut("Co-Co").unwrap(), tm) *= 0.999;
+        l.table = l.materials.table().unwrap();
+        assert!(!used.admits(&strengths_of(&ls), &strengths_of(&l)));
+    }
+}
+
+#[test]
+fn evaluator_reuses_a_run_for_strengths_it_never_came_near() {
+    use gpu_dem::calibrate::params::Param;
+    let ls = load_scene("coX95wc5.ron", &small_sets(), None).unwrap();
+    let case = Case {
+        name: "CoX95-WC5".into(),
+        composition: ls.scene.composition,
+        properties: vec![Property::Ucs, Property::E],
+    };
+    let cs = std::slice::from_ref(&case);
+    let settings = EvalSettings::new(Resolution::Coarse, vec![3], 2);
+    // the WC-WC parallel bonds of this block stay far below their normal strength (the test
+    // above prints the uses); with noting on, 1.2 x and 0.9 x it reuse the first run, and equal
+    // fresh simulations
+    let mut ev = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
+    ev.set_strength_noting(true);
+    let p0 = ParamSet::new(ls.materials.clone());
+    let r0 = ev.evaluate(std::slice::from_ref(&p0), cs);
+    assert_eq!((ev.simulations(), ev.reused_runs()), (1, 0));
+    let ww = Param::PairParallelBondNormalStrength(pair_index(Kind::WC, Kind::WC));
+    let mut up = p0.clone();
+    up.set(&ww, 1.2 * p0.get(&ww));
+    let mut down = p0.clone();
+    down.set(&ww, 0.9 * p0.get(&ww));
+    let mut points = vec![up, down];
+    for point in &points {
+        let r = ev.evaluate(std::slice::from_ref(point), cs);
+        let fresh = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
+        let rf = fresh.evaluate(std::slice::from_ref(point), cs);
+        assert_eq!(fresh.simulations(), 1);
+        assert_eq!(r[0][0].properties, rf[0][0].properties);
+        assert_eq!(r[0][0].properties, r0[0][0].properties);
+    }
+    assert_eq!((ev.simulations(), ev.reused_runs()), (1, 2));
+    // without noting (the default) the record comes from the break events: the stronger bond
+    // is answered by the first run, the weaker one is simulated (and, here, gives the same)
+    let evb = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
+    evb.evaluate(std::slice::from_ref(&p0), cs);
+    let r = evb.evaluate(&points[..1], cs);
+    assert_eq!((evb.simulations(), evb.reused_runs()), (1, 1));
+    assert_eq!(r[0][0].properties, r0[0][0].properties);
+    let r = evb.evaluate(&points[1..2], cs);
+    assert_eq!((evb.simulations(), evb.reused_runs()), (2, 1));
+    assert_eq!(r[0][0].properties, r0[0][0].properties);
+    // a strength the run broke bonds at is simulated again, and gives other values
+    let cc = pair_index(Kind::Co, Kind::Co);
+    let mut weak = p0.clone();
+    weak.set(&Param::ContactBondStrength(cc), 0.9 * p0.get(&Param::ContactBondStrength(cc)));
+    points.push(weak);
+    let r = ev.evaluate(&points[2..], cs);
+    assert_eq!((ev.simulations(), ev.reused_runs()), (2, 2));
+    assert_ne!(r[0][0].properties[&Property::Ucs].mean, r0[0][0].properties[&Property::Ucs].mean);
+    // within one batch a job does not reuse another job of the same batch: what runs does not
+    // depend on which finishes first
+    let ev2 = Evaluator::new(ls.clone(), ls.materials.clone(), settings).unwrap();
+    ev2.evaluate(&[p0, points[0].clone()], cs);
+    assert_eq!((ev2.simulations(), ev2.reused_runs()), (2, 0));
+}

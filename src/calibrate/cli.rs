@@ -458,7 +458,10 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         None => None,
     };
     let out = a.out.clone().unwrap_or_else(|| crate::report::new_run_dir("calibrate").join("materials.ron"));
-    let ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;
+    let mut ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;
+    // with --via the fine evaluator checks the cheap fits' results, which never differ from each
+    // other in strengths alone: no run of it could be reused
+    ev.set_strength_reuse(cheap.is_none());
     if !a.eval.quiet {
         eprintln!(
             "calibrate ({:?}, {:?}): {} rows of {}, resolution {}, {}, {}",
@@ -478,10 +481,13 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
             );
         }
     }
+    let mut cev_reused = 0;
     let mut cal = match cheap {
         Some(c) => {
             let cev = Evaluator::new(r.base.clone(), start.clone(), c)?;
-            super::fidelity::calibrate_via(&ev, &cev, &ParamSet::new(start), &measured, &reference, &cfg, a.via_rounds)?
+            let cal = super::fidelity::calibrate_via(&ev, &cev, &ParamSet::new(start), &measured, &reference, &cfg, a.via_rounds)?;
+            cev_reused = cev.reused_runs();
+            cal
         }
         None => super::calibrate(&ev, &ParamSet::new(start), &measured, &reference, &cfg)?,
     };
@@ -490,6 +496,10 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
     if !a.eval.quiet {
         print!("{}", summary_text(&cal.targets));
         println!("{} simulations, {:.0} s wall", cal.simulations, cal.wall_seconds);
+        let reused = ev.reused_runs() + cev_reused;
+        if reused > 0 {
+            println!("{reused} jobs answered by earlier runs that differed from them only in bond strengths those runs never reached");
+        }
         for n in &cal.notes {
             println!("note: {n}");
         }
@@ -540,7 +550,9 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
             .map(|(n, _)| n)
             .collect()
     };
-    let ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
+    let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
+    // one point: nothing to reuse across strengths
+    ev.set_strength_reuse(false);
     let mut v = super::validate(&ev, &ParamSet::new(materials), &measured, &exclude, &reference, a.std_fallback);
     v.materials_file = a.materials.display().to_string();
     let out = a.out.clone().unwrap_or_else(|| report::sidecar(&a.materials, ".validation"));
@@ -573,7 +585,9 @@ pub fn run_predict(a: &PredictArgs) -> Result<()> {
     let (materials, _) = load_materials(&a.materials)?;
     let rep = read_report(a.report.as_deref(), &a.materials)?;
     let r = resolve(&a.eval, &rep, Some(&a.materials))?;
-    let ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
+    let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
+    // one point: nothing to reuse across strengths
+    ev.set_strength_reuse(false);
     let mut p = super::predict(&ev, &ParamSet::new(materials), &c, &props);
     p.materials_file = a.materials.display().to_string();
     if let Some(out) = &a.out {

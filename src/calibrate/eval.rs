@@ -24,7 +24,7 @@ use crate::scene::{apply_overrides, LoadedScene, Resolution, Scene};
 use crate::solver::cpu::CpuSolver;
 use crate::solver::gpu::GpuContext;
 use crate::specimen::{self, Specimen, SpecimenShape};
-use crate::state::{bond_params, BondScale, System};
+use crate::state::{bond_params, BondScale, BondStrengths, StrengthUse, System};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -242,6 +242,22 @@ struct JobValues {
     e_gpa: f64,
 }
 
+/// A finished run kept for reuse: its strengths, how close it came to them, its values.
+#[derive(Debug, Clone, Copy)]
+struct StrengthRun {
+    strengths: BondStrengths,
+    used: StrengthUse,
+    values: JobValues,
+}
+
+/// The material fields of a pair that only the strength tests read (`StrengthUse`'s columns).
+const STRENGTH_FIELDS: [&str; 4] = [
+    "contact_bond_normal_strength_pa",
+    "contact_bond_shear_strength_pa",
+    "parallel_bond_normal_strength_pa",
+    "parallel_bond_shear_strength_pa",
+];
+
 type SpecimenCell = Arc<OnceLock<Result<Arc<Specimen>, String>>>;
 type ResultCell = Arc<OnceLock<Result<JobValues, String>>>;
 /// Uncached jobs of one test and sampling interval: scene, test, seed and the cell to fill.
@@ -257,7 +273,16 @@ pub struct Evaluator {
     pool: rayon::ThreadPool,
     specimens: Mutex<HashMap<String, SpecimenCell>>,
     results: Mutex<HashMap<String, ResultCell>>,
+    /// Finished runs of earlier batches by [`Evaluator::strength_key`], and those of the running
+    /// batch (with their place in it), which join them when the batch ends.
+    strength_runs: Mutex<HashMap<String, Vec<StrengthRun>>>,
+    strength_pending: Mutex<Vec<(usize, String, StrengthRun)>>,
+    /// Whether jobs reuse earlier runs ([`Evaluator::set_strength_reuse`]), and whether their
+    /// runs note their loads for it ([`Evaluator::set_strength_noting`]).
+    strength_reuse: bool,
+    strength_noting: bool,
     sims: AtomicUsize,
+    reused: AtomicUsize,
     sim_seconds: Mutex<f64>,
 }
 
@@ -341,7 +366,12 @@ impl Evaluator {
             pool,
             specimens: Mutex::new(HashMap::new()),
             results: Mutex::new(HashMap::new()),
+            strength_runs: Mutex::new(HashMap::new()),
+            strength_pending: Mutex::new(Vec::new()),
+            strength_reuse: true,
+            strength_noting: false,
             sims: AtomicUsize::new(0),
+            reused: AtomicUsize::new(0),
             sim_seconds: Mutex::new(0.0),
         })
     }
@@ -349,6 +379,29 @@ impl Evaluator {
     /// Simulations run so far (cache hits not counted).
     pub fn simulations(&self) -> usize {
         self.sims.load(Ordering::Relaxed)
+    }
+    /// Turns the reuse of runs across strengths ([`Evaluator::reusable`]) on (the default) or off.
+    /// An evaluator whose points never differ from each other in strengths alone (the fine
+    /// checks of a multi-fidelity calibration, a validation at one point) has nothing to reuse.
+    /// The values are the same either way.
+    pub fn set_strength_reuse(&mut self, on: bool) {
+        self.strength_reuse = on;
+    }
+
+    /// With noting on, each run notes the largest load over strength of its tests
+    /// (`CpuSolver::track_strength_use`), so that a run also answers jobs with weaker bonds
+    /// than its own, as long as they stay above the loads it reached. Off (the default), a run's
+    /// record comes from its break events alone (`StrengthUse::from_breaks`) and answers only
+    /// jobs with stronger bonds where it broke none: no cost to the run, where noting costs
+    /// one-thread coarse bending 13-17% of its time (docs/BENCHMARKS.md).
+    pub fn set_strength_noting(&mut self, on: bool) {
+        self.strength_noting = on;
+    }
+
+    /// Jobs answered by an earlier run that differed from them only in strengths it never came
+    /// near ([`Evaluator::evaluate_each`]); not counted in [`Evaluator::simulations`].
+    pub fn reused_runs(&self) -> usize {
+        self.reused.load(Ordering::Relaxed)
     }
     /// Sum of the wall time of all simulations (genesis included), s.
     pub fn simulated_seconds(&self) -> f64 {
@@ -448,18 +501,116 @@ impl Evaluator {
         Ok(v)
     }
 
-    /// The job's values from its result cell ([`Evaluator::result_cell`]), simulated if not cached.
-    fn run_one(&self, cell: &ResultCell, ls: &LoadedScene, test: Test, seed: u64) -> Result<JobValues, String> {
+    /// A job's key without its bond strengths (the material table's strength fields and the
+    /// `weak-interface` factors left out) and those strengths: two jobs with the same key differ
+    /// at most in what only the bonds' strength tests read.
+    fn strength_key(&self, ls: &LoadedScene, test: Test, seed: u64) -> (String, BondStrengths) {
+        let c = &ls.scene.composition;
+        let mut materials = relevant_materials(&ls.materials, c);
+        if let Some(pairs) = materials.get_mut("pairs").and_then(|v| v.as_object_mut()) {
+            for v in pairs.values_mut() {
+                if let Some(o) = v.as_object_mut() {
+                    for f in STRENGTH_FIELDS {
+                        o.remove(f);
+                    }
+                }
+            }
+        }
+        let mut scene = Self::run_scene(&ls.scene);
+        scene.extensions.interface_strength_factor = crate::scene::PerAdditive { wc: 1.0, ni: 1.0 };
+        let key = serde_json::json!({
+            "materials": materials, "scene": scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
+        })
+        .to_string();
+        let e = &ls.scene.extensions.interface_strength_factor;
+        let scale = BondScale {
+            wc: e.wc,
+            ni: e.ni,
+            rolling: ls.scene.extensions.rolling_by_kind(),
+        };
+        let kinds = kinds_of(c);
+        let mut st = BondStrengths {
+            pa: [[0.0; 4]; 6],
+            factor: [1.0; 6],
+        };
+        for (idx, name) in PAIR_NAMES.iter().enumerate() {
+            let (a, b) = name.split_once('-').unwrap();
+            let (a, b) = (Kind::parse(a).unwrap(), Kind::parse(b).unwrap());
+            if let (true, Some(p)) = (kinds.contains(&a) && kinds.contains(&b), ls.materials.find_pair(a, b)) {
+                st.pa[idx] = [
+                    p.contact_bond_normal_strength_pa,
+                    p.contact_bond_shear_strength_pa,
+                    p.parallel_bond_normal_strength_pa,
+                    p.parallel_bond_shear_strength_pa,
+                ];
+                st.factor[idx] = scale.strength_factor(a, b);
+            }
+        }
+        (key, st)
+    }
+
+    /// The values of an earlier batch's run that answers a job with `key` and `strengths`: the
+    /// same job but for strengths that the run never came near ([`StrengthUse::admits`]), so
+    /// that the job would repeat it bit for bit.
+    fn reusable(&self, key: &str, strengths: &BondStrengths) -> Option<JobValues> {
+        let runs = self.strength_runs.lock().unwrap();
+        runs.get(key)?.iter().find(|r| r.used.admits(&r.strengths, strengths)).map(|r| r.values)
+    }
+
+    /// The job's values from its result cell ([`Evaluator::result_cell`]): cached, or answered by
+    /// an earlier batch's run ([`Evaluator::reusable`]), or simulated on a one-thread solver, its
+    /// strength use kept for later batches (`order` is the job's place in its batch).
+    fn run_one(&self, cell: &ResultCell, ls: &LoadedScene, test: Test, seed: u64, order: usize) -> Result<JobValues, String> {
         cell.get_or_init(|| {
+            let reuse = self.strength_reuse.then(|| self.strength_key(ls, test, seed));
+            if let Some((key, strengths)) = &reuse {
+                if let Some(v) = self.reusable(key, strengths) {
+                    self.reused.fetch_add(1, Ordering::Relaxed);
+                    return Ok(v);
+                }
+            }
+            let track = reuse.is_some() && self.strength_noting;
             let t0 = std::time::Instant::now();
-            let factory =
-                |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> { Ok(Box::new(CpuSolver::with_threads(sys, Some(1)))) };
-            let out = self.prepared(ls, test, seed).and_then(|j| Self::values_of(ls, test, seed, j.run(&factory)));
+            let factory = move |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
+                let mut s = CpuSolver::with_threads(sys, Some(1));
+                if track {
+                    s.track_strength_use();
+                }
+                Ok(Box::new(s))
+            };
+            let out = self.prepared(ls, test, seed).and_then(|j| {
+                let o = j.run(&factory);
+                let used = o
+                    .as_ref()
+                    .ok()
+                    .map(|o| o.strength_use.unwrap_or_else(|| StrengthUse::from_breaks(&o.run.events)));
+                Self::values_of(ls, test, seed, o).map(|v| (v, used))
+            });
             self.sims.fetch_add(1, Ordering::Relaxed);
             *self.sim_seconds.lock().unwrap() += t0.elapsed().as_secs_f64();
-            out
+            if let (Ok((values, Some(used))), Some((key, strengths))) = (&out, reuse) {
+                let run = StrengthRun {
+                    strengths,
+                    used: *used,
+                    values: *values,
+                };
+                self.strength_pending.lock().unwrap().push((order, key, run));
+            }
+            out.map(|(v, _)| v)
         })
         .clone()
+    }
+
+    /// Makes the runs of the batch that ended available to later batches, in the batch's order
+    /// (a job finds the first run that answers it; the order of a batch's parallel runs is not
+    /// fixed, their place in it is).
+    fn commit_strength_runs(&self) {
+        let mut pending = std::mem::take(&mut *self.strength_pending.lock().unwrap());
+        pending.sort_by_key(|p| p.0);
+        let mut runs = self.strength_runs.lock().unwrap();
+        for (_, key, run) in pending {
+            runs.entry(key).or_default().push(run);
+        }
     }
 
     /// Runs the jobs whose results are not cached on GPU ensembles and caches them: one ensemble
@@ -605,12 +756,15 @@ impl Evaluator {
                 .map(|(k, run)| {
                     let (_, _, t, s) = jobs[*k];
                     match run {
-                        Ok((ls, cell)) => self.run_one(cell, ls, t, s),
+                        Ok((ls, cell)) => self.run_one(cell, ls, t, s, *k),
                         Err(e) => Err(e.clone()),
                     }
                 })
                 .collect()
         });
+        // a job of this batch reuses runs of earlier batches only, so what runs does not depend
+        // on the order in which the batch's parallel jobs finish
+        self.commit_strength_runs();
         let results: Vec<&Result<JobValues, String>> = slot.iter().map(|&u| &ran[u]).collect();
         let mut out = Vec::new();
         for (pi, (_, cases)) in items.iter().enumerate() {

@@ -58,6 +58,9 @@ pub struct JobOutput {
     pub backend_name: String,
     pub dt_s: f64,
     pub genesis_seconds: f64,
+    /// How close the run came to each bond strength, when its solver noted it
+    /// ([`crate::solver::Solver::strength_use`]).
+    pub strength_use: Option<crate::state::StrengthUse>,
 }
 
 impl JobOutput {
@@ -205,6 +208,7 @@ impl Finisher {
             backend_name,
             dt_s: self.dt_s,
             genesis_seconds: self.genesis_seconds,
+            strength_use: None,
         }
     }
 }
@@ -232,7 +236,9 @@ impl PreparedJob {
         let (sys, lp, probe, fin) = self.split();
         let mut solver = factory(sys)?;
         let run = run_loading(solver.as_mut(), lp, probe)?;
-        Ok(fin.finish(run, solver.backend_name()))
+        let mut out = fin.finish(run, solver.backend_name());
+        out.strength_use = solver.strength_use();
+        Ok(out)
     }
 }
 

@@ -5,7 +5,7 @@
 use super::grid::CellGrid;
 use super::{Solver, SolverError};
 use crate::physics::{self, contact, contact_bond, damping, parallel_bond, rolling, BreakMode, PairResultant};
-use crate::state::{Bond, BondParams, BondPart, BreakEvent, System, Wall};
+use crate::state::{Bond, BondParams, BondPart, BreakEvent, StrengthUse, System, Wall};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
 
@@ -127,6 +127,13 @@ struct StepView {
     /// add each pair's resultant to its two particles as they go (see [`CpuSolver::acc`]) and
     /// the integration reads the sums instead of gathering the pair slots.
     acc: *mut [f64; 3],
+    /// The run's strength use ([`CpuSolver::track_strength_use`]), or null: noted by the bond
+    /// pass, so only a one-thread team has it.
+    su: *mut StrengthUse,
+    /// Per bond, [`strength_reciprocals`] (read where `su` is set), and the pair type whose loads
+    /// are not noted ([`CpuSolver::track_strength_use`]).
+    inv_strength: *const [f64; 4],
+    su_skip: u8,
     walls: *const Wall,
     nw: usize,
     wall_contacts: *mut Vec<WallContact>,
@@ -181,6 +188,16 @@ impl StepView {
     /// Bonded pairs `lo..hi`: forces into their slots, break flags (and where they broke);
     /// returns how many bonds have flags.
     unsafe fn bonds(&self, lo: usize, hi: usize) -> u32 {
+        if self.su.is_null() {
+            self.bonds_with::<false>(lo, hi, &mut StrengthUse::default())
+        } else {
+            self.bonds_with::<true>(lo, hi, &mut *self.su)
+        }
+    }
+
+    /// [`StepView::bonds`], noting the strength tests in `su` when `TRACK`.
+    #[inline(always)]
+    unsafe fn bonds_with<const TRACK: bool>(&self, lo: usize, hi: usize, su: &mut StrengthUse) -> u32 {
         let mut any = 0u32;
         let ends = |bi: usize| {
             let b = &*self.bonds.add(bi);
@@ -188,7 +205,9 @@ impl StepView {
         };
         self.pair_runs(lo, hi, ends, |bi, k| {
             let b = &mut *self.bonds.add(bi);
-            let (r, f) = bonded_pair_step(b, &*self.bond_params.add(bi), k, self.dt);
+            let noted = TRACK && b.pair != self.su_skip;
+            let inv = if noted { &*self.inv_strength.add(bi) } else { &[0.0; 4] };
+            let (r, f) = bonded_pair_step_with::<TRACK>(b, &*self.bond_params.add(bi), k, self.dt, su, noted, inv);
             *self.bond_out.add(bi) = r;
             self.scatter(b.i as usize, b.j as usize, &r);
             *self.bond_flags.add(bi) = f;
@@ -565,9 +584,41 @@ const BROKE_CB_S: u8 = 2;
 const BROKE_PB_T: u8 = 4;
 const BROKE_PB_S: u8 = 8;
 
+/// The reciprocals of a bond's strengths in the form its tests compare loads with, in
+/// [`StrengthUse`]'s column order: the contact bond's normal and shear strength forces, the
+/// parallel bond's normal strength times `A I` and shear strength times `A`. A strength that is
+/// not positive and finite gives infinity (a run with it is never reused).
+pub fn strength_reciprocals(bp: &BondParams) -> [f64; 4] {
+    let g = &bp.pb;
+    let inv = |x: f64| if x > 0.0 && x.is_finite() { 1.0 / x } else { f64::INFINITY };
+    [
+        inv(bp.cb_normal_n),
+        inv(bp.cb_shear_n),
+        inv(bp.pb_normal_strength_pa * g.area_m2 * g.inertia_m4),
+        inv(bp.pb_shear_strength_pa * g.area_m2),
+    ]
+}
+
 /// Forces of one bonded pair; updates its state and returns the resultant and break flags.
 #[inline]
 pub fn bonded_pair_step(b: &mut Bond, bp: &BondParams, k: &physics::PairKinematics, dt: f64) -> (PairResultant, u8) {
+    bonded_pair_step_with::<false>(b, bp, k, dt, &mut StrengthUse::default(), false, &[0.0; 4])
+}
+
+/// [`bonded_pair_step`], when `TRACK` marking in `su` the tests that break the bond and, when
+/// `noted` too, noting its strength tests' loads, each times the reciprocal of its strength in
+/// `inv` ([`strength_reciprocals`]); the same forces and decisions bit for bit (the notes only
+/// read them).
+#[inline(always)]
+fn bonded_pair_step_with<const TRACK: bool>(
+    b: &mut Bond,
+    bp: &BondParams,
+    k: &physics::PairKinematics,
+    dt: f64,
+    su: &mut StrengthUse,
+    noted: bool,
+    inv: &[f64; 4],
+) -> (PairResultant, u8) {
     let mut flags = 0u8;
     let u = k.overlap_m - bp.overlap_ref_m;
     if !b.cb_intact && !b.pb_intact && u <= 0.0 {
@@ -583,7 +634,17 @@ pub fn bonded_pair_step(b: &mut Bond, bp: &BondParams, k: &physics::PairKinemati
         0.0
     };
     if b.cb_intact {
-        if let Some(mode) = contact_bond::contact_bond_check(fn_c, fs_c, bp.cb_normal_n, bp.cb_shear_n) {
+        let check = contact_bond::contact_bond_check(fn_c, fs_c, bp.cb_normal_n, bp.cb_shear_n);
+        if TRACK && noted {
+            // the shear is noted even where the tension broke the bond (and the shear test did
+            // not run): a larger record only makes reuse stricter
+            su.note(b.pair, 0, -fn_c * inv[0]);
+            su.note(b.pair, 1, fs_c.abs() * inv[1]);
+        }
+        if let Some(mode) = check {
+            if TRACK {
+                su.broke(b.pair, if mode == BreakMode::Tensile { 0 } else { 1 });
+            }
             b.cb_intact = false;
             let (f1, f2) = contact_bond::after_contact_bond_break(mode, fn_c, fs_c, bp.mu);
             fn_c = f1;
@@ -603,7 +664,17 @@ pub fn bonded_pair_step(b: &mut Bond, bp: &BondParams, k: &physics::PairKinemati
     let (mut pfn, mut pfs, mut pm) = (0.0, 0.0, 0.0);
     if b.pb_intact {
         let (a, s, m) = parallel_bond::parallel_bond_increment(&bp.pb, b.pb_fn, b.pb_fs, b.pb_m, k.vn_m_s, k.vs_m_s, k.wrel_rad_s, dt);
-        if let Some(mode) = parallel_bond::parallel_bond_break(&bp.pb, a, s, m, bp.pb_normal_strength_pa, bp.pb_shear_strength_pa) {
+        let check = parallel_bond::parallel_bond_break(&bp.pb, a, s, m, bp.pb_normal_strength_pa, bp.pb_shear_strength_pa);
+        if TRACK && noted {
+            // the screen's products: the tensile stress times A I, the shear stress times A
+            let g = &bp.pb;
+            su.note(b.pair, 2, (m.abs() * g.radius_m * g.area_m2 - a * g.inertia_m4) * inv[2]);
+            su.note(b.pair, 3, s.abs() * inv[3]);
+        }
+        if let Some(mode) = check {
+            if TRACK {
+                su.broke(b.pair, if mode == BreakMode::Tensile { 2 } else { 3 });
+            }
             b.pb_intact = false;
             flags |= if mode == BreakMode::Tensile { BROKE_PB_T } else { BROKE_PB_S };
         } else {
@@ -714,6 +785,14 @@ pub struct CpuSolver {
     break_at: Vec<[f64; 2]>,
     /// The worker threads of `advance` (started by its first call with more than one thread).
     team: Option<TeamThreads>,
+    /// The run's strength use, when asked for ([`CpuSolver::track_strength_use`]), and whether
+    /// every step so far noted it (only a one-thread team's bond pass does).
+    strength_use: Option<Box<StrengthUse>>,
+    strength_use_complete: bool,
+    /// Per bond, [`strength_reciprocals`] while the strength use is noted (else empty), and the
+    /// pair type whose loads are not noted.
+    inv_strength: Vec<[f64; 4]>,
+    strength_use_skip: u8,
 }
 
 fn pack(p: &crate::state::Particles) -> Vec<[f64; 6]> {
@@ -755,10 +834,44 @@ impl CpuSolver {
             acc: Vec::new(),
             break_at: vec![[0.0; 2]; nb],
             team: None,
+            strength_use: None,
+            strength_use_complete: false,
+            inv_strength: Vec::new(),
+            strength_use_skip: 0,
             sys,
         };
         s.rebuild();
         s
+    }
+
+    /// Notes from now on how close the run comes to each bond strength ([`StrengthUse`];
+    /// [`Solver::strength_use`] returns it). Every break marks its pair type's test. The bond
+    /// pass notes the loads of every test of every bond at every step, except for the pair type
+    /// with the most bonds (the matrix, which any failure of the specimen breaks: noting it would
+    /// cost the most and serve the least), whose record stays at 1, the bound that a test that
+    /// never broke a bond gives (its load stayed below its strength). The strengths are those of
+    /// the bond parameters at the call. Only a solver of one thread notes it: with more, the
+    /// passes would race on the record, and [`Solver::strength_use`] returns None. The forces and
+    /// decisions are the same bit for bit.
+    pub fn track_strength_use(&mut self) {
+        self.inv_strength = self.sys.bond_params.iter().map(strength_reciprocals).collect();
+        let mut count = [0usize; 6];
+        for b in &self.sys.bonds {
+            count[b.pair as usize] += 1;
+        }
+        let skip = (0..6).max_by_key(|&p| (count[p], std::cmp::Reverse(p))).unwrap_or(0);
+        self.strength_use_skip = skip as u8;
+        let mut su = StrengthUse::default();
+        su.0[skip] = [1.0; 4];
+        for (b, inv) in self.sys.bonds.iter().zip(&self.inv_strength) {
+            for (t, x) in inv.iter().enumerate() {
+                if x.is_infinite() {
+                    su.broke(b.pair, t);
+                }
+            }
+        }
+        self.strength_use = Some(Box::new(su));
+        self.strength_use_complete = true;
     }
 
     /// How many times the contact lists were rebuilt.
@@ -931,6 +1044,9 @@ impl CpuSolver {
             ref_y: self.ref_y.as_ptr(),
             wall_acc: self.wall_acc.as_mut_ptr(),
             acc: std::ptr::null_mut(),
+            su: std::ptr::null_mut(),
+            inv_strength: self.inv_strength.as_ptr(),
+            su_skip: self.strength_use_skip,
             walls: self.sys.walls.as_ptr(),
             nw: self.sys.walls.len(),
             wall_contacts: self.wall_contacts.as_mut_ptr(),
@@ -1010,6 +1126,7 @@ impl CpuSolver {
     ///    integrate (leapfrog with local damping).
     pub fn step(&mut self) -> Result<(), SolverError> {
         self.pre_step();
+        self.strength_use_complete = false;
         let v = self.view();
         let (n, nb, nc) = (v.n, v.nb, v.nc);
         let v = &v;
@@ -1052,6 +1169,15 @@ impl CpuSolver {
                     self.acc.extend((0..self.sys.particles.len()).map(|i| unsafe { v.sum_start(i) }));
                 }
                 v.acc = self.acc.as_mut_ptr();
+                if let Some(su) = self.strength_use.as_mut() {
+                    if self.inv_strength.len() >= v.nb {
+                        v.su = &mut **su;
+                    } else {
+                        self.strength_use_complete = false;
+                    }
+                }
+            } else {
+                self.strength_use_complete = false;
             }
             // SAFETY: the workers wait at the barrier and read the view only after it opens;
             // until the step's last barrier this thread touches `self` through the view only
@@ -1183,5 +1309,8 @@ impl Solver for CpuSolver {
     }
     fn backend_name(&self) -> String {
         "cpu".into()
+    }
+    fn strength_use(&self) -> Option<StrengthUse> {
+        self.strength_use.as_deref().filter(|_| self.strength_use_complete).copied()
     }
 }

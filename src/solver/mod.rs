@@ -48,4 +48,9 @@ pub trait Solver {
     fn system_time(&self) -> f64;
     /// Name of the backend and adapter, for reports.
     fn backend_name(&self) -> String;
+    /// How close the run came to each bond strength, when the solver was asked to note it and
+    /// noted it in every step (`CpuSolver::track_strength_use`); None otherwise.
+    fn strength_use(&self) -> Option<crate::state::StrengthUse> {
+        None
+    }
 }
