@@ -206,6 +206,15 @@ impl Extensions {
     pub fn rolling_by_kind(&self) -> [f64; 3] {
         [0.0, self.additive_rolling_resistance.wc, self.additive_rolling_resistance.ni]
     }
+    /// The extensions that act on bonded pairs (`weak-interface` strength factors, additive
+    /// rolling resistance), as `state::bond_params` takes them.
+    pub fn bond_scale(&self) -> crate::state::BondScale {
+        crate::state::BondScale {
+            wc: self.interface_strength_factor.wc,
+            ni: self.interface_strength_factor.ni,
+            rolling: self.rolling_by_kind(),
+        }
+    }
 }
 
 impl Default for Extensions {

@@ -148,6 +148,16 @@ pub const STRENGTH_TESTS: [&str; 4] = ["contact_bond_normal", "contact_bond_shea
 pub struct StrengthUse(pub [[f64; 4]; 6]);
 
 impl StrengthUse {
+    /// The column ([`STRENGTH_TESTS`]) of the test that breaks `part` in `mode`.
+    #[inline(always)]
+    pub fn test_of(part: BondPart, mode: BreakMode) -> usize {
+        match (part, mode) {
+            (BondPart::Contact, BreakMode::Tensile) => 0,
+            (BondPart::Contact, BreakMode::Shear) => 1,
+            (BondPart::Parallel, BreakMode::Tensile) => 2,
+            (BondPart::Parallel, BreakMode::Shear) => 3,
+        }
+    }
     /// The record that a run's break events alone give, without noting any load: infinite for
     /// the tests that broke a bond (`events`), 1 for every other, the bound that a test that
     /// never broke a bond gives (its load stayed below its strength). It admits only stronger
@@ -159,13 +169,7 @@ impl StrengthUse {
                 .iter()
                 .position(|n| *n == e.pair)
                 .expect("break events name pairs of PAIR_NAMES");
-            let t = match (e.part, e.mode) {
-                (BondPart::Contact, BreakMode::Tensile) => 0,
-                (BondPart::Contact, BreakMode::Shear) => 1,
-                (BondPart::Parallel, BreakMode::Tensile) => 2,
-                (BondPart::Parallel, BreakMode::Shear) => 3,
-            };
-            su.broke(p as u8, t);
+            su.broke(p as u8, Self::test_of(e.part, e.mode));
         }
         su
     }

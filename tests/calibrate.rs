@@ -1026,8 +1026,7 @@ fn strength_field(p: &mut gpu_dem::material::PairMaterial, t: usize) -> &mut f64
 #[test]
 fn strength_use_is_the_peak_load_over_strength_and_a_run_below_it_repeats_bit_for_bit() {
     use gpu_dem::material::PAIR_NAMES;
-    use gpu_dem::physics::BreakMode;
-    use gpu_dem::state::{BondPart, BondStrengths};
+    use gpu_dem::state::BondStrengths;
     let ls = load_scene("coX95wc5.ron", &small_sets(), None).unwrap();
     let sp = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 3).unwrap();
     let run = |ls: &gpu_dem::scene::LoadedScene, factory: &job::SolverFactory| {
@@ -1043,12 +1042,7 @@ fn strength_use_is_the_peak_load_over_strength_and_a_run_below_it_repeats_bit_fo
     assert_eq!(plain.run.curve, a.run.curve);
     assert_eq!(plain.run.events, a.run.events);
     // a use is infinite exactly where the run broke a bond by that test
-    let test_of_event = |part: BondPart, mode: BreakMode| match (part, mode) {
-        (BondPart::Contact, BreakMode::Tensile) => 0,
-        (BondPart::Contact, BreakMode::Shear) => 1,
-        (BondPart::Parallel, BreakMode::Tensile) => 2,
-        (BondPart::Parallel, BreakMode::Shear) => 3,
-    };
+    let test_of_event = gpu_dem::state::StrengthUse::test_of;
     let mut broke = [[false; 4]; 6];
     for e in &a.run.events {
         broke[PAIR_NAMES.iter().position(|n| *n == e.pair).unwrap()][test_of_event(e.part, e.mode)] = true;

@@ -24,7 +24,7 @@ use crate::scene::{apply_overrides, LoadedScene, Resolution, Scene};
 use crate::solver::cpu::CpuSolver;
 use crate::solver::gpu::GpuContext;
 use crate::specimen::{self, Specimen, SpecimenShape};
-use crate::state::{bond_params, BondScale, BondStrengths, StrengthUse, System};
+use crate::state::{bond_params, BondStrengths, StrengthUse, System};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -339,12 +339,7 @@ pub fn apply_materials(sys: &mut System, ls: &LoadedScene) {
         sys.particles.set_kind(i, k, t);
     }
     specimen::apply_friction(&mut sys.particles, ls);
-    let e = &ls.scene.extensions.interface_strength_factor;
-    let scale = BondScale {
-        wc: e.wc,
-        ni: e.ni,
-        rolling: ls.scene.extensions.rolling_by_kind(),
-    };
+    let scale = ls.scene.extensions.bond_scale();
     let p = &sys.particles;
     for (b, bp) in sys.bonds.iter().zip(sys.bond_params.iter_mut()) {
         *bp = bond_params(p, b.i as usize, b.j as usize, t, &scale);
@@ -522,28 +517,24 @@ impl Evaluator {
             "materials": materials, "scene": scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
         })
         .to_string();
-        let e = &ls.scene.extensions.interface_strength_factor;
-        let scale = BondScale {
-            wc: e.wc,
-            ni: e.ni,
-            rolling: ls.scene.extensions.rolling_by_kind(),
-        };
+        let scale = ls.scene.extensions.bond_scale();
         let kinds = kinds_of(c);
         let mut st = BondStrengths {
             pa: [[0.0; 4]; 6],
             factor: [1.0; 6],
         };
-        for (idx, name) in PAIR_NAMES.iter().enumerate() {
-            let (a, b) = name.split_once('-').unwrap();
-            let (a, b) = (Kind::parse(a).unwrap(), Kind::parse(b).unwrap());
-            if let (true, Some(p)) = (kinds.contains(&a) && kinds.contains(&b), ls.materials.find_pair(a, b)) {
-                st.pa[idx] = [
-                    p.contact_bond_normal_strength_pa,
-                    p.contact_bond_shear_strength_pa,
-                    p.parallel_bond_normal_strength_pa,
-                    p.parallel_bond_shear_strength_pa,
-                ];
-                st.factor[idx] = scale.strength_factor(a, b);
+        for &a in &kinds {
+            for &b in &kinds {
+                if let Some(p) = ls.materials.find_pair(a, b) {
+                    let idx = crate::material::pair_index(a, b);
+                    st.pa[idx] = [
+                        p.contact_bond_normal_strength_pa,
+                        p.contact_bond_shear_strength_pa,
+                        p.parallel_bond_normal_strength_pa,
+                        p.parallel_bond_shear_strength_pa,
+                    ];
+                    st.factor[idx] = scale.strength_factor(a, b);
+                }
             }
         }
         (key, st)

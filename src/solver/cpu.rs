@@ -643,7 +643,7 @@ fn bonded_pair_step_with<const TRACK: bool>(
         }
         if let Some(mode) = check {
             if TRACK {
-                su.broke(b.pair, if mode == BreakMode::Tensile { 0 } else { 1 });
+                su.broke(b.pair, StrengthUse::test_of(BondPart::Contact, mode));
             }
             b.cb_intact = false;
             let (f1, f2) = contact_bond::after_contact_bond_break(mode, fn_c, fs_c, bp.mu);
@@ -673,7 +673,7 @@ fn bonded_pair_step_with<const TRACK: bool>(
         }
         if let Some(mode) = check {
             if TRACK {
-                su.broke(b.pair, if mode == BreakMode::Tensile { 2 } else { 3 });
+                su.broke(b.pair, StrengthUse::test_of(BondPart::Parallel, mode));
             }
             b.pb_intact = false;
             flags |= if mode == BreakMode::Tensile { BROKE_PB_T } else { BROKE_PB_S };

@@ -86,7 +86,7 @@ impl SpecimenStats {
 }
 
 use crate::scene::{LoadedScene, Packing, Resolution};
-use crate::state::{BondScale, Settings};
+use crate::state::Settings;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -206,11 +206,7 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
         pairs
     };
     apply_friction(&mut particles, ls);
-    let scale = BondScale {
-        wc: s.extensions.interface_strength_factor.wc,
-        ni: s.extensions.interface_strength_factor.ni,
-        rolling: s.extensions.rolling_by_kind(),
-    };
+    let scale = s.extensions.bond_scale();
     let (bond_list, params) = bonds::install_bonds(&particles, &pairs, &ls.table, &scale);
     let mut system = System {
         particles,
