@@ -2,7 +2,7 @@
 //! reuse, and recovery of known parameters from synthetic data made by the engine itself (at a
 //! small, fast configuration: 12 x 3 mm beams and 3 x 3 mm blocks at coarse resolution).
 
-use gpu_dem::calibrate::eval::{apply_materials, Case, EvalSettings, Evaluator};
+use gpu_dem::calibrate::eval::{apply_materials, Case, EvalSettings, Evaluator, StrengthNoting};
 use gpu_dem::calibrate::optim::{levenberg_marquardt, levenberg_marquardt_from, nelder_mead, OptOptions};
 use gpu_dem::calibrate::params::{Param, ParamSet, Tie};
 use gpu_dem::calibrate::{self, report, CalibrationConfig, Strategy};
@@ -1148,7 +1148,7 @@ fn evaluator_reuses_a_run_for_strengths_it_never_came_near() {
     // above prints the uses); with noting on, 1.2 x and 0.9 x it reuse the first run, and equal
     // fresh simulations
     let mut ev = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
-    ev.set_strength_noting(true);
+    ev.set_strength_noting(StrengthNoting::Always);
     let p0 = ParamSet::new(ls.materials.clone());
     let r0 = ev.evaluate(std::slice::from_ref(&p0), cs);
     assert_eq!((ev.simulations(), ev.reused_runs()), (1, 0));
@@ -1167,9 +1167,10 @@ fn evaluator_reuses_a_run_for_strengths_it_never_came_near() {
         assert_eq!(r[0][0].properties, r0[0][0].properties);
     }
     assert_eq!((ev.simulations(), ev.reused_runs()), (1, 2));
-    // without noting (the default) the record comes from the break events: the stronger bond
-    // is answered by the first run, the weaker one is simulated (and, here, gives the same)
-    let evb = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
+    // without noting the record comes from the break events: the stronger bond is answered by
+    // the first run, the weaker one is simulated (and, here, gives the same)
+    let mut evb = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
+    evb.set_strength_noting(StrengthNoting::Off);
     evb.evaluate(std::slice::from_ref(&p0), cs);
     let r = evb.evaluate(&points[..1], cs);
     assert_eq!((evb.simulations(), evb.reused_runs()), (1, 1));
@@ -1187,7 +1188,19 @@ fn evaluator_reuses_a_run_for_strengths_it_never_came_near() {
     assert_ne!(r[0][0].properties[&Property::Ucs].mean, r0[0][0].properties[&Property::Ucs].mean);
     // within one batch a job does not reuse another job of the same batch: what runs does not
     // depend on which finishes first
-    let ev2 = Evaluator::new(ls.clone(), ls.materials.clone(), settings).unwrap();
-    ev2.evaluate(&[p0, points[0].clone()], cs);
+    let ev2 = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
+    ev2.evaluate(&[p0.clone(), points[0].clone()], cs);
     assert_eq!((ev2.simulations(), ev2.reused_runs()), (2, 0));
+    // by default the runs of a one-point batch note (a fit's start point, around which its
+    // differences vary one parameter), those of larger batches do not: after p0 alone both
+    // sides are answered, after p0 in a batch of two only the stronger side
+    let evc = Evaluator::new(ls.clone(), ls.materials.clone(), settings.clone()).unwrap();
+    evc.evaluate(std::slice::from_ref(&p0), cs);
+    let r = evc.evaluate(&points[..2], cs);
+    assert_eq!((evc.simulations(), evc.reused_runs()), (1, 2));
+    assert!(r.iter().all(|row| row[0].properties == r0[0][0].properties));
+    let evd = Evaluator::new(ls.clone(), ls.materials.clone(), settings).unwrap();
+    evd.evaluate(&[p0, points[2].clone()], cs);
+    evd.evaluate(&points[..2], cs);
+    assert_eq!((evd.simulations(), evd.reused_runs()), (3, 1));
 }

@@ -258,6 +258,17 @@ const STRENGTH_FIELDS: [&str; 4] = [
     "parallel_bond_shear_strength_pa",
 ];
 
+/// Which runs of an [`Evaluator`] note their strength use ([`Evaluator::set_strength_noting`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StrengthNoting {
+    /// None: every record comes from the run's break events.
+    Off,
+    /// The runs of batches of one point (a fit's start points and steps), the default.
+    Centres,
+    /// Every run.
+    Always,
+}
+
 type SpecimenCell = Arc<OnceLock<Result<Arc<Specimen>, String>>>;
 type ResultCell = Arc<OnceLock<Result<JobValues, String>>>;
 /// Uncached jobs of one test and sampling interval: scene, test, seed and the cell to fill.
@@ -277,10 +288,10 @@ pub struct Evaluator {
     /// batch (with their place in it), which join them when the batch ends.
     strength_runs: Mutex<HashMap<String, Vec<StrengthRun>>>,
     strength_pending: Mutex<Vec<(usize, String, StrengthRun)>>,
-    /// Whether jobs reuse earlier runs ([`Evaluator::set_strength_reuse`]), and whether their
-    /// runs note their loads for it ([`Evaluator::set_strength_noting`]).
+    /// Whether jobs reuse earlier runs ([`Evaluator::set_strength_reuse`]), and which runs note
+    /// their loads for it ([`Evaluator::set_strength_noting`]).
     strength_reuse: bool,
-    strength_noting: bool,
+    strength_noting: StrengthNoting,
     sims: AtomicUsize,
     reused: AtomicUsize,
     sim_seconds: Mutex<f64>,
@@ -364,7 +375,7 @@ impl Evaluator {
             strength_runs: Mutex::new(HashMap::new()),
             strength_pending: Mutex::new(Vec::new()),
             strength_reuse: true,
-            strength_noting: false,
+            strength_noting: StrengthNoting::Centres,
             sims: AtomicUsize::new(0),
             reused: AtomicUsize::new(0),
             sim_seconds: Mutex::new(0.0),
@@ -383,14 +394,16 @@ impl Evaluator {
         self.strength_reuse = on;
     }
 
-    /// With noting on, each run notes the largest load over strength of its tests
-    /// (`CpuSolver::track_strength_use`), so that a run also answers jobs with weaker bonds
-    /// than its own, as long as they stay above the loads it reached. Off (the default), a run's
-    /// record comes from its break events alone (`StrengthUse::from_breaks`) and answers only
-    /// jobs with stronger bonds where it broke none: no cost to the run, where noting costs
-    /// one-thread coarse bending 13-17% of its time (docs/BENCHMARKS.md).
-    pub fn set_strength_noting(&mut self, on: bool) {
-        self.strength_noting = on;
+    /// Which runs note the largest load over strength of their tests
+    /// (`CpuSolver::track_strength_use`), so that a run also answers jobs with weaker bonds than
+    /// its own, as long as they stay above the loads it reached; the record of a run that does
+    /// not note comes from its break events alone (`StrengthUse::from_breaks`) and answers only
+    /// jobs with stronger bonds where it broke none. Noting costs one-thread coarse bending
+    /// 13-17% of its time (docs/BENCHMARKS.md), so by default ([`StrengthNoting::Centres`]) only
+    /// the runs of one-point batches note: the start points and steps of a fit, around which
+    /// its finite-difference batches then vary one parameter at a time.
+    pub fn set_strength_noting(&mut self, noting: StrengthNoting) {
+        self.strength_noting = noting;
     }
 
     /// Jobs answered by an earlier run that differed from them only in strengths it never came
@@ -550,8 +563,9 @@ impl Evaluator {
 
     /// The job's values from its result cell ([`Evaluator::result_cell`]): cached, or answered by
     /// an earlier batch's run ([`Evaluator::reusable`]), or simulated on a one-thread solver, its
-    /// strength use kept for later batches (`order` is the job's place in its batch).
-    fn run_one(&self, cell: &ResultCell, ls: &LoadedScene, test: Test, seed: u64, order: usize) -> Result<JobValues, String> {
+    /// strength use kept for later batches (`order` is the job's place in its batch; `note`:
+    /// the run notes its loads, else its record comes from its break events).
+    fn run_one(&self, cell: &ResultCell, ls: &LoadedScene, test: Test, seed: u64, order: usize, note: bool) -> Result<JobValues, String> {
         cell.get_or_init(|| {
             let reuse = self.strength_reuse.then(|| self.strength_key(ls, test, seed));
             if let Some((key, strengths)) = &reuse {
@@ -560,7 +574,7 @@ impl Evaluator {
                     return Ok(v);
                 }
             }
-            let track = reuse.is_some() && self.strength_noting;
+            let track = reuse.is_some() && note;
             let t0 = std::time::Instant::now();
             let factory = move |sys: System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
                 let mut s = CpuSolver::with_threads(sys, Some(1));
@@ -682,7 +696,6 @@ impl Evaluator {
     /// batch instead of one per call); `out[item][case]`. A job that another item of the batch
     /// shares (same result key) runs once.
     pub fn evaluate_each(&self, items: &[(&ParamSet, &[Case])]) -> Vec<Vec<CaseResult>> {
-        use rayon::prelude::*;
         // scenes per (point, case)
         let scenes: Vec<Vec<Result<LoadedScene, String>>> = items
             .iter()
@@ -740,19 +753,34 @@ impl Evaluator {
                 u
             })
             .collect();
-        let ran: Vec<Result<JobValues, String>> = self.pool.install(|| {
-            unique
-                .par_iter()
-                .with_max_len(1)
-                .map(|(k, run)| {
-                    let (_, _, t, s) = jobs[*k];
-                    match run {
-                        Ok((ls, cell)) => self.run_one(cell, ls, t, s, *k),
-                        Err(e) => Err(e.clone()),
-                    }
-                })
-                .collect()
+        let note = match self.strength_noting {
+            StrengthNoting::Off => false,
+            StrengthNoting::Centres => items.len() == 1,
+            StrengthNoting::Always => true,
+        };
+        // the workers take the jobs in their order (the long ones first) from one counter, so
+        // that the short ones fill the cores at the end; each job's values do not depend on
+        // which worker runs it
+        let next = AtomicUsize::new(0);
+        let done: Vec<OnceLock<Result<JobValues, String>>> = unique.iter().map(|_| OnceLock::new()).collect();
+        let workers = self.pool.current_num_threads().min(unique.len());
+        self.pool.install(|| {
+            rayon::scope(|sc| {
+                for _ in 0..workers {
+                    sc.spawn(|_| loop {
+                        let u = next.fetch_add(1, Ordering::Relaxed);
+                        let Some((k, run)) = unique.get(u) else { break };
+                        let (_, _, t, s) = jobs[*k];
+                        let v = match run {
+                            Ok((ls, cell)) => self.run_one(cell, ls, t, s, *k, note),
+                            Err(e) => Err(e.clone()),
+                        };
+                        let _ = done[u].set(v);
+                    });
+                }
+            })
         });
+        let ran: Vec<Result<JobValues, String>> = done.into_iter().map(|d| d.into_inner().expect("every job ran")).collect();
         // a job of this batch reuses runs of earlier batches only, so what runs does not depend
         // on the order in which the batch's parallel jobs finish
         self.commit_strength_runs();
