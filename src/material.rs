@@ -85,6 +85,27 @@ pub struct PairMaterial {
     pub parallel_bond_shear_strength_pa: f64,
 }
 
+impl PairMaterial {
+    /// The fields of the four bond strengths, in the order of [`PairMaterial::strengths_pa`]
+    /// (and of `state::StrengthUse`'s columns: contact-bond normal and shear, parallel-bond
+    /// normal and shear).
+    pub const STRENGTH_FIELDS: [&'static str; 4] = [
+        "contact_bond_normal_strength_pa",
+        "contact_bond_shear_strength_pa",
+        "parallel_bond_normal_strength_pa",
+        "parallel_bond_shear_strength_pa",
+    ];
+    /// The four bond strengths, Pa, in the order of [`PairMaterial::STRENGTH_FIELDS`].
+    pub fn strengths_pa(&self) -> [f64; 4] {
+        [
+            self.contact_bond_normal_strength_pa,
+            self.contact_bond_shear_strength_pa,
+            self.parallel_bond_normal_strength_pa,
+            self.parallel_bond_shear_strength_pa,
+        ]
+    }
+}
+
 /// The material table: three particle kinds, six pairs and the ratios the paper does not give.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -172,12 +193,7 @@ impl Materials {
                     .find_pair(a, b)
                     .ok_or_else(|| (format!("pairs.{name}"), format!("missing pair {name} in the material table")))?;
                 let path = |f: &str| format!("pairs.{name}.{f}");
-                for (f, v) in [
-                    ("contact_bond_normal_strength_pa", p.contact_bond_normal_strength_pa),
-                    ("contact_bond_shear_strength_pa", p.contact_bond_shear_strength_pa),
-                    ("parallel_bond_normal_strength_pa", p.parallel_bond_normal_strength_pa),
-                    ("parallel_bond_shear_strength_pa", p.parallel_bond_shear_strength_pa),
-                ] {
+                for (f, v) in PairMaterial::STRENGTH_FIELDS.into_iter().zip(p.strengths_pa()) {
                     if !(v >= 0.0 && v.is_finite()) {
                         return Err((path(f), "must be >= 0".into()));
                     }

@@ -1013,7 +1013,7 @@ fn tracking_factory(sys: gpu_dem::state::System) -> Result<Box<dyn gpu_dem::solv
     Ok(Box::new(s))
 }
 
-/// The material field of strength test `t` (`STRENGTH_TESTS` order) of a pair.
+/// The material field of strength test `t` (`PairMaterial::STRENGTH_FIELDS` order) of a pair.
 fn strength_field(p: &mut gpu_dem::material::PairMaterial, t: usize) -> &mut f64 {
     match t {
         0 => &mut p.contact_bond_normal_strength_pa,
@@ -1094,10 +1094,7 @@ fn strength_use_is_the_peak_load_over_strength_and_a_run_below_it_repeats_bit_fo
         };
         for (k, n) in PAIR_NAMES.iter().enumerate() {
             if let Some(pm) = l.materials.pairs.get(*n) {
-                let mut pm = pm.clone();
-                for c in 0..4 {
-                    st.pa[k][c] = *strength_field(&mut pm, c);
-                }
+                st.pa[k] = pm.strengths_pa();
             }
         }
         st

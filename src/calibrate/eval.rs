@@ -18,7 +18,7 @@
 
 use super::params::ParamSet;
 use crate::lab::job::{self, Test};
-use crate::material::{Composition, Kind, Materials, PAIR_NAMES};
+use crate::material::{Composition, Kind, Materials, PairMaterial, PAIR_NAMES};
 use crate::measured::Property;
 use crate::scene::{apply_overrides, LoadedScene, Resolution, Scene};
 use crate::solver::cpu::CpuSolver;
@@ -249,14 +249,6 @@ struct StrengthRun {
     used: StrengthUse,
     values: JobValues,
 }
-
-/// The material fields of a pair that only the strength tests read (`StrengthUse`'s columns).
-const STRENGTH_FIELDS: [&str; 4] = [
-    "contact_bond_normal_strength_pa",
-    "contact_bond_shear_strength_pa",
-    "parallel_bond_normal_strength_pa",
-    "parallel_bond_shear_strength_pa",
-];
 
 /// Which runs of an [`Evaluator`] note their strength use ([`Evaluator::set_strength_noting`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -518,7 +510,8 @@ impl Evaluator {
         if let Some(pairs) = materials.get_mut("pairs").and_then(|v| v.as_object_mut()) {
             for v in pairs.values_mut() {
                 if let Some(o) = v.as_object_mut() {
-                    for f in STRENGTH_FIELDS {
+                    // the fields that only the strength tests read
+                    for f in PairMaterial::STRENGTH_FIELDS {
                         o.remove(f);
                     }
                 }
@@ -540,12 +533,7 @@ impl Evaluator {
             for &b in &kinds {
                 if let Some(p) = ls.materials.find_pair(a, b) {
                     let idx = crate::material::pair_index(a, b);
-                    st.pa[idx] = [
-                        p.contact_bond_normal_strength_pa,
-                        p.contact_bond_shear_strength_pa,
-                        p.parallel_bond_normal_strength_pa,
-                        p.parallel_bond_shear_strength_pa,
-                    ];
+                    st.pa[idx] = p.strengths_pa();
                     st.factor[idx] = scale.strength_factor(a, b);
                 }
             }
