@@ -3,8 +3,10 @@
 use gpu_dem::scene::{apply_overrides, find_field_line, load_scene, parse_scene};
 use std::path::PathBuf;
 
+/// Writes a scene `name` beside its own copy of the material table, in a folder of its own: the
+/// tests run in parallel, and a copy into a shared folder could be read half-written.
 fn tmp_scene(name: &str, text: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("gpu-dem-scene-errors-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("gpu-dem-scene-errors-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron"), dir.join("materials.ron")).unwrap();
     let p = dir.join(name);
