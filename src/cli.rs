@@ -26,16 +26,14 @@ pub enum BackendChoice {
     Cpu,
 }
 
-/// Flags shared by every simulation command.
+/// The scene, backend and output flags of every command that runs lab tests.
 #[derive(Args, Debug, Clone)]
-pub struct Common {
+pub struct SceneFlags {
     /// Scene: a bare name (resolved against scenes/) or a path.
     #[arg(long, default_value = "coX100.ron")]
     pub scene: String,
     #[arg(long, value_enum, default_value = "auto")]
     pub backend: BackendChoice,
-    #[arg(long, value_enum, default_value = "full")]
-    pub resolution: Resolution,
     /// Seed of the specimen (default: the scene's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -51,6 +49,24 @@ pub struct Common {
     /// Material table to use instead of the scene's.
     #[arg(long)]
     pub materials: Option<PathBuf>,
+}
+
+impl SceneFlags {
+    pub fn load(&self) -> Result<LoadedScene> {
+        Ok(load_scene(&self.scene, &self.sets, self.materials.as_deref())?)
+    }
+    pub fn seed(&self, ls: &LoadedScene) -> u64 {
+        self.seed.unwrap_or(ls.scene.seed)
+    }
+}
+
+/// Flags shared by every simulation command.
+#[derive(Args, Debug, Clone)]
+pub struct Common {
+    #[command(flatten)]
+    pub run: SceneFlags,
+    #[arg(long, value_enum, default_value = "full")]
+    pub resolution: Resolution,
     /// Also write VTK files of particles and bonds at the snapshot times.
     #[arg(long)]
     pub vtk: bool,
@@ -62,10 +78,10 @@ pub struct Common {
 
 impl Common {
     pub fn load(&self) -> Result<LoadedScene> {
-        Ok(load_scene(&self.scene, &self.sets, self.materials.as_deref())?)
+        self.run.load()
     }
     pub fn seed(&self, ls: &LoadedScene) -> u64 {
-        self.seed.unwrap_or(ls.scene.seed)
+        self.run.seed(ls)
     }
 }
 
@@ -99,6 +115,31 @@ pub enum Command {
     Diagnose(crate::diagnose::cli::DiagnoseArgs),
     /// Write a measured-data CSV produced by the engine with a hidden effect and noise.
     Synth(crate::diagnose::cli::SynthArgs),
+    /// One specimen loaded to failure at several speeds: which loading speed is quasi-static
+    /// for this scene, material table and resolution (rate.json, rate.md, rate.png).
+    RateStudy(RateStudyArgs),
+}
+
+/// `gpu-dem rate-study`.
+#[derive(Args, Debug, Clone)]
+pub struct RateStudyArgs {
+    #[command(flatten)]
+    pub run: SceneFlags,
+    /// Which test.
+    #[arg(long, value_enum, default_value = "bending")]
+    pub test: ShapeArg,
+    #[arg(long, value_enum, default_value = "coarse")]
+    pub resolution: Resolution,
+    /// Loading speeds, m/s, comma-separated (at least two); every speed loads the same specimen.
+    #[arg(long, value_delimiter = ',', default_value = "0.8,0.4,0.2,0.1,0.05")]
+    pub speeds: Vec<f64>,
+    /// A speed is quasi-static when the strength at it and at every slower speed lies within
+    /// this many % of the slowest speed's.
+    #[arg(long, default_value_t = 1.0)]
+    pub tolerance_pct: f64,
+    /// CPU path: speeds run at a time, one single-threaded solver each (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -118,19 +159,20 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
         Command::Predict(a) => crate::calibrate::cli::run_predict(&a),
         Command::Diagnose(a) => crate::diagnose::cli::run_diagnose(&a),
         Command::Synth(a) => crate::diagnose::cli::run_synth(&a),
+        Command::RateStudy(a) => cmd_rate_study(&a),
     }
 }
 
 fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
     let ls = c.load()?;
     let seed = c.seed(&ls);
-    let out = c.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("specimen-{}", ls.scene.name)));
+    let out = c.run.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("specimen-{}", ls.scene.name)));
     let t0 = std::time::Instant::now();
     let shape = match shape {
         ShapeArg::Bending => SpecimenShape::Bending,
         ShapeArg::Compression => SpecimenShape::Compression,
     };
-    let sp = specimen::build_with_progress(&ls, shape, c.resolution, seed, c.quiet).context("building the specimen")?;
+    let sp = specimen::build_with_progress(&ls, shape, c.resolution, seed, c.run.quiet).context("building the specimen")?;
     let mut v = serde_json::to_value(&sp.stats)?;
     v["scene"] = ls.scene.name.clone().into();
     v["resolution"] = c.resolution.name().into();
@@ -148,7 +190,7 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
             sp.stats.bonds
         ),
     )?;
-    if !c.quiet {
+    if !c.run.quiet {
         println!("{}", serde_json::to_string_pretty(&v)?);
         println!("wrote {}", out.join("specimen.json").display());
     }
@@ -184,7 +226,7 @@ pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>,
     })
 }
 
-fn curve_csv(run: &crate::lab::LoadingRun) -> String {
+pub(crate) fn curve_csv(run: &crate::lab::LoadingRun) -> String {
     let mut s = String::from("step,time_s,travel_m,displacement_m,force_n,broken_bonds\n");
     for c in &run.curve {
         s += &format!(
@@ -244,17 +286,17 @@ pub fn broken_summary(run: &crate::lab::LoadingRun) -> (serde_json::Value, serde
 fn cmd_lab(c: &Common, test: Test) -> Result<()> {
     let ls = c.load()?;
     let seed = c.seed(&ls);
-    let (factory, chosen) = solver_factory(c.backend)?;
-    if !c.quiet {
+    let (factory, chosen) = solver_factory(c.run.backend)?;
+    if !c.run.quiet {
         eprintln!("backend: {chosen}");
     }
     let tname = match test {
         Test::Bending => "bending",
         Test::Compression => "compression",
     };
-    let out = c.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("{tname}-{}", ls.scene.name)));
+    let out = c.run.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("{tname}-{}", ls.scene.name)));
     let t0 = std::time::Instant::now();
-    let jo = job::run_job(&ls, test, c.resolution, seed, factory.as_ref(), c.quiet).with_context(|| format!("{tname} test of {}", ls.path.display()))?;
+    let jo = job::run_job(&ls, test, c.resolution, seed, factory.as_ref(), c.run.quiet).with_context(|| format!("{tname} test of {}", ls.path.display()))?;
     let wall = t0.elapsed().as_secs_f64();
     let run = &jo.run;
     let (broken, by_pair, by_part) = broken_summary(run);
@@ -307,7 +349,7 @@ fn cmd_lab(c: &Common, test: Test) -> Result<()> {
     report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
     write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds)?;
     report::write_json(&out.join("result.json"), &v)?;
-    if !c.quiet {
+    if !c.run.quiet {
         print_summary(&v, &out);
     }
     Ok(())
@@ -441,6 +483,84 @@ fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job:
         vtkio::write_bonds_vtk(&run.peak_system, &at_peak, &out.join("bonds_peak.vtk"))?;
         vtkio::write_particles_vtk(&run.end_system, &out.join("particles_end.vtk"))?;
         vtkio::write_bonds_vtk(&run.end_system, &run.events, &out.join("bonds_end.vtk"))?;
+    }
+    Ok(())
+}
+
+fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
+    use crate::lab::rate;
+    let speeds = rate::sorted_speeds(&a.speeds).map_err(|e| anyhow::anyhow!("--speeds: {e}"))?;
+    anyhow::ensure!(
+        a.tolerance_pct.is_finite() && a.tolerance_pct > 0.0,
+        "--tolerance-pct must be a positive number, got {}",
+        a.tolerance_pct
+    );
+    if a.threads == Some(0) {
+        anyhow::bail!("--threads must be at least 1");
+    }
+    let ls = a.run.load()?;
+    let seed = a.run.seed(&ls);
+    let test = match a.test {
+        ShapeArg::Bending => Test::Bending,
+        ShapeArg::Compression => Test::Compression,
+    };
+    let tname = match test {
+        Test::Bending => "bending",
+        Test::Compression => "compression",
+    };
+    let device = gpu_device(a.run.backend)?;
+    let factory;
+    let backend = match &device {
+        Some(ctx) => {
+            factory = job::gpu_factory(ctx.clone());
+            rate::RateBackend::Factory(factory.as_ref(), ctx.describe())
+        }
+        None => rate::RateBackend::Cpu {
+            threads: a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
+        },
+    };
+    let out = a
+        .run
+        .out
+        .clone()
+        .unwrap_or_else(|| report::new_run_dir(&format!("rate-{tname}-{}", ls.scene.name)));
+    let quiet = a.run.quiet;
+    if !quiet {
+        eprintln!(
+            "rate study: {tname} of {} at {} resolution, seed {seed}, speeds {:?} m/s",
+            ls.scene.name,
+            a.resolution.name(),
+            speeds
+        );
+    }
+    let progress = move |line: &str| {
+        if !quiet {
+            eprintln!("  {line}");
+        }
+    };
+    let (study, runs) = rate::run_rate_study(&ls, test, a.resolution, seed, &speeds, a.tolerance_pct, backend, &progress)
+        .with_context(|| format!("rate study of {}", ls.path.display()))?;
+    // every file is written only once every speed has run
+    for r in &runs {
+        report::write_atomic(&out.join(format!("curve-{}.csv", r.speed_m_s)), curve_csv(&r.output.run).as_bytes())?;
+    }
+    let what = if test == Test::Bending { "TRS (MPa)" } else { "UCS (MPa)" };
+    let xs: Vec<f64> = study.rows.iter().map(|r| r.speed_m_s).collect();
+    let ys: Vec<f64> = study.rows.iter().map(|r| r.strength_mpa).collect();
+    crate::plot::rate_png(
+        &out.join("rate.png"),
+        &format!("Rate study: {tname} of {}, {} resolution, seed {seed}", study.composition, study.resolution),
+        what,
+        &xs,
+        &ys,
+        study.tolerance_pct,
+        study.quasi_static_speed_m_s,
+    )?;
+    report::write_atomic(&out.join("rate.md"), rate::markdown(&study).as_bytes())?;
+    report::write_json(&out.join("rate.json"), &study)?;
+    if !quiet {
+        print!("{}", rate::markdown(&study));
+        println!("wrote {}", out.join("rate.json").display());
     }
     Ok(())
 }

@@ -12,6 +12,7 @@
 //! plotted as given. Non-finite values are skipped.
 
 use crate::render::{encode_png, ensure_font};
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::ops::Range;
@@ -135,6 +136,49 @@ fn legend_corner(pts: &[(f64, f64)], xr: &Range<f64>, yr: &Range<f64>) -> Series
     best.1
 }
 
+/// A chart's builder with the caption, margins and label areas of every chart here.
+fn chart_builder<'a, 'b, DB: DrawingBackend>(root: &'a DrawingArea<DB, Shift>, title: &str) -> ChartBuilder<'a, 'b, DB> {
+    let mut b = ChartBuilder::on(root);
+    b.caption(title, ("sans-serif", CAPTION_FONT_PX))
+        .margin(30)
+        .x_label_area_size(100)
+        .y_label_area_size(150);
+    b
+}
+
+/// The axes, grid and tick labels of every chart here, with the axis descriptions.
+fn draw_mesh<DB: DrawingBackend, X, Y>(chart: &mut ChartContext<'_, DB, Cartesian2d<X, Y>>, x_label: &str, y_label: &str) -> std::io::Result<()>
+where
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
+        .label_style(("sans-serif", TICK_FONT_PX))
+        .x_label_formatter(&|v| fmt_sig(*v))
+        .y_label_formatter(&|v| fmt_sig(*v))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(io_err)
+}
+
+/// The legend box of every chart here, at `position`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(chart: &mut ChartContext<'a, DB, CT>, position: SeriesLabelPosition) -> std::io::Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .legend_area_size(LEGEND_SWATCH_PX + 16)
+        .label_font(("sans-serif", LEGEND_FONT_PX))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .margin(20)
+        .draw()
+        .map_err(io_err)
+}
+
 /// Renders into an in-memory bitmap with `draw`, encodes PNG, writes it atomically.
 fn render_chart(path: &Path, draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> std::io::Result<()>) -> std::io::Result<()> {
     ensure_font();
@@ -193,24 +237,8 @@ pub fn curve_png(
     }
     let corner = legend_corner(&occupied, &xr, &yr);
     render_chart(path, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", CAPTION_FONT_PX))
-            .margin(30)
-            .x_label_area_size(100)
-            .y_label_area_size(150)
-            .build_cartesian_2d(xr.clone(), yr.clone())
-            .map_err(io_err)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(y_label)
-            .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
-            .label_style(("sans-serif", TICK_FONT_PX))
-            .x_label_formatter(&|v| fmt_sig(*v))
-            .y_label_formatter(&|v| fmt_sig(*v))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(io_err)?;
+        let mut chart = chart_builder(root, title).build_cartesian_2d(xr.clone(), yr.clone()).map_err(io_err)?;
+        draw_mesh(&mut chart, x_label, y_label)?;
         chart
             .draw_series(LineSeries::new(pts.iter().cloned(), CURVE_COLOUR.stroke_width(CURVE_WIDTH_PX)))
             .map_err(io_err)?
@@ -240,16 +268,7 @@ pub fn curve_png(
             root.draw(&Text::new(format!("peak {}", fmt_sig(py)), (mx + dx, my - 12), style))
                 .map_err(io_err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(corner)
-            .legend_area_size(LEGEND_SWATCH_PX + 16)
-            .label_font(("sans-serif", LEGEND_FONT_PX))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .margin(20)
-            .draw()
-            .map_err(io_err)?;
+        draw_legend(&mut chart, corner)?;
         Ok(())
     })
 }
@@ -343,24 +362,8 @@ pub fn scatter_errorbars_png(path: &Path, title: &str, x_label: &str, y_label: &
     let r = axis_range(vals, false);
     let corner = legend_corner(&pts.iter().map(|p| (p.measured, p.simulated)).collect::<Vec<_>>(), &r, &r);
     render_chart(path, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", CAPTION_FONT_PX))
-            .margin(30)
-            .x_label_area_size(100)
-            .y_label_area_size(150)
-            .build_cartesian_2d(r.clone(), r.clone())
-            .map_err(io_err)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(y_label)
-            .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
-            .label_style(("sans-serif", TICK_FONT_PX))
-            .x_label_formatter(&|v| fmt_sig(*v))
-            .y_label_formatter(&|v| fmt_sig(*v))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(io_err)?;
+        let mut chart = chart_builder(root, title).build_cartesian_2d(r.clone(), r.clone()).map_err(io_err)?;
+        draw_mesh(&mut chart, x_label, y_label)?;
         chart
             .draw_series(DashedLineSeries::new(
                 [(r.start, r.start), (r.end, r.end)],
@@ -420,16 +423,7 @@ pub fn scatter_errorbars_png(path: &Path, title: &str, x_label: &str, y_label: &
             root.draw(&Text::new(p.label.clone(), (b.0, b.1), style.pos(Pos::new(HPos::Left, VPos::Top))))
                 .map_err(io_err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(corner)
-            .legend_area_size(LEGEND_SWATCH_PX + 16)
-            .label_font(("sans-serif", LEGEND_FONT_PX))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .margin(20)
-            .draw()
-            .map_err(io_err)?;
+        draw_legend(&mut chart, corner)?;
         Ok(())
     })
 }
@@ -462,24 +456,8 @@ pub fn residuals_png(path: &Path, title: &str, x_label: &str, y_label: &str, ser
     let occupied: Vec<(f64, f64)> = data.iter().flat_map(|d| densify(&d.before).into_iter().chain(densify(&d.after))).collect();
     let corner = legend_corner(&occupied, &xr, &yr);
     render_chart(path, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", CAPTION_FONT_PX))
-            .margin(30)
-            .x_label_area_size(100)
-            .y_label_area_size(150)
-            .build_cartesian_2d(xr.clone(), yr.clone())
-            .map_err(io_err)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(y_label)
-            .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
-            .label_style(("sans-serif", TICK_FONT_PX))
-            .x_label_formatter(&|v| fmt_sig(*v))
-            .y_label_formatter(&|v| fmt_sig(*v))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(io_err)?;
+        let mut chart = chart_builder(root, title).build_cartesian_2d(xr.clone(), yr.clone()).map_err(io_err)?;
+        draw_mesh(&mut chart, x_label, y_label)?;
         chart
             .draw_series(LineSeries::new([(xr.start, 0.0), (xr.end, 0.0)], REFERENCE_LINE_COLOUR.stroke_width(2)))
             .map_err(io_err)?;
@@ -504,16 +482,58 @@ pub fn residuals_png(path: &Path, title: &str, x_label: &str, y_label: &str, ser
                     .legend(move |(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, c.filled()));
             }
         }
-        chart
-            .configure_series_labels()
-            .position(corner)
-            .legend_area_size(LEGEND_SWATCH_PX + 16)
-            .label_font(("sans-serif", LEGEND_FONT_PX))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .margin(20)
-            .draw()
+        draw_legend(&mut chart, corner)?;
+        Ok(())
+    })
+}
+
+/// A rate study's chart: strength against loading speed (log axis, one marker per speed), the
+/// band of `tol_pct` % about the slowest speed's value, and the quasi-static speed (if any)
+/// circled in red.
+pub fn rate_png(path: &Path, title: &str, y_label: &str, speeds: &[f64], values: &[f64], tol_pct: f64, quasi_static: Option<f64>) -> std::io::Result<()> {
+    let pts: Vec<(f64, f64)> = speeds
+        .iter()
+        .zip(values)
+        .map(|(a, b)| (*a, *b))
+        .filter(|(a, b)| a.is_finite() && *a > 0.0 && b.is_finite())
+        .collect();
+    let reference = pts.iter().min_by(|a, b| a.0.total_cmp(&b.0)).map(|p| p.1).unwrap_or(0.0);
+    let band = (reference * (1.0 - 0.01 * tol_pct), reference * (1.0 + 0.01 * tol_pct));
+    let (xlo, xhi) = pts.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
+    let xr = if xlo.is_finite() && xhi > xlo { (xlo / 1.4)..(xhi * 1.4) } else { 0.01..1.0 };
+    let yr = axis_range(pts.iter().map(|p| p.1).chain([band.0, band.1]), false);
+    let yr = yr.start..(yr.end + 0.08 * (yr.end - yr.start));
+    render_chart(path, |root| {
+        let mut chart = chart_builder(root, title)
+            .build_cartesian_2d(xr.clone().log_scale(), yr.clone())
             .map_err(io_err)?;
+        draw_mesh(&mut chart, "loading speed (m/s), log scale", y_label)?;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(xr.start, band.0), (xr.end, band.1)],
+                FIT_COLOUR.mix(0.25).filled(),
+            )))
+            .map_err(io_err)?
+            .label(format!("within {}% of the slowest speed's", fmt_sig(tol_pct)))
+            .legend(|(x, y)| Rectangle::new([(x, y - 8), (x + LEGEND_SWATCH_PX, y + 8)], FIT_COLOUR.mix(0.25).filled()));
+        chart
+            .draw_series(LineSeries::new(pts.iter().cloned(), CURVE_COLOUR.stroke_width(CURVE_WIDTH_PX)))
+            .map_err(io_err)?
+            .label(y_label)
+            .legend(|(x, y)| Rectangle::new([(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)], CURVE_COLOUR.filled()));
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new(*p, 7, CURVE_COLOUR.filled())))
+            .map_err(io_err)?;
+        if let Some(q) = quasi_static {
+            if let Some(p) = pts.iter().find(|p| p.0 == q) {
+                chart
+                    .draw_series(std::iter::once(Circle::new(*p, PEAK_MARKER_PX + 6, PEAK_COLOUR.stroke_width(4))))
+                    .map_err(io_err)?
+                    .label(format!("quasi-static from {} m/s down", fmt_sig(q)))
+                    .legend(|(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 9, PEAK_COLOUR.stroke_width(3)));
+            }
+        }
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         Ok(())
     })
 }

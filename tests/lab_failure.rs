@@ -89,3 +89,124 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
     assert!(b1.measured.e_gpa() > 0.0 && b1.measured.e_gpa().is_finite());
     assert!(c1.measured.e_gpa() > 0.0 && c1.measured.e_gpa().is_finite());
 }
+
+/// The decision of a rate study on constructed strengths: the fastest speed from which every
+/// slower speed reads within the tolerance of the slowest, contiguous from the slowest up.
+#[test]
+fn rate_study_decision_on_constructed_strengths() {
+    use gpu_dem::lab::rate::{quasi_static_speed, sorted_speeds};
+    let v = [1.6, 0.8, 0.4, 0.2, 0.1];
+    let s = [120.0, 105.0, 100.9, 100.5, 100.0];
+    assert_eq!(quasi_static_speed(&v, &s, 1.0), Some(0.4));
+    assert_eq!(quasi_static_speed(&v, &s, 0.6), Some(0.2));
+    assert_eq!(quasi_static_speed(&v, &s, 0.4), None);
+    assert_eq!(quasi_static_speed(&v, &s, 25.0), Some(1.6));
+    // a fast speed that happens to read close to the slowest does not count past a slower one
+    // that does not
+    assert_eq!(quasi_static_speed(&[1.6, 0.8, 0.4, 0.2], &[100.2, 130.0, 100.1, 100.0], 1.0), Some(0.4));
+    // falling strengths count by their size
+    assert_eq!(quasi_static_speed(&[0.4, 0.2, 0.1], &[98.0, 99.5, 100.0], 1.0), Some(0.2));
+    assert_eq!(quasi_static_speed(&[0.1], &[100.0], 1.0), None);
+    assert_eq!(sorted_speeds(&[0.1, 0.4, 0.2]).unwrap(), vec![0.4, 0.2, 0.1]);
+    for (bad, what) in [
+        (&[0.1][..], "at least two"),
+        (&[0.1, -0.2][..], "positive"),
+        (&[0.1, f64::NAN][..], "positive"),
+        (&[0.1, 0.1][..], "distinct"),
+    ] {
+        let e = sorted_speeds(bad).unwrap_err();
+        assert!(e.contains(what), "{bad:?}: {e}");
+    }
+}
+
+/// A rate study of the coarse compression block: every row is the result of the plain test at
+/// that speed (the same specimen and loading, bit for bit), the fast speed reads stronger, and
+/// the decision follows the rows. The command's files and its bad flags.
+#[test]
+fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
+    use gpu_dem::lab::rate::{quasi_static_speed, run_rate_study, RateBackend};
+    let ls = load_scene("coX100", &[], None).unwrap();
+    let (plain, (study, runs)) = std::thread::scope(|s| {
+        let h = s.spawn(|| run(Test::Compression, &["compression.speed_m_s=0.4".to_string()], 1));
+        let st = run_rate_study(
+            &ls,
+            Test::Compression,
+            Resolution::Coarse,
+            1,
+            &[0.4, 1.6, 0.1],
+            2.0,
+            RateBackend::Cpu { threads: 2 },
+            &|_| {},
+        )
+        .unwrap();
+        (h.join().unwrap(), st)
+    });
+    let speeds: Vec<f64> = study.rows.iter().map(|r| r.speed_m_s).collect();
+    assert_eq!(speeds, vec![1.6, 0.4, 0.1]);
+    let r04 = &study.rows[1];
+    assert_eq!(r04.strength_mpa.to_bits(), plain.measured.strength_mpa().to_bits());
+    assert_eq!(r04.e_gpa.to_bits(), plain.measured.e_gpa().to_bits());
+    assert_eq!(r04.steps, plain.run.steps);
+    let curve = |r: &gpu_dem::lab::LoadingRun| r.curve.iter().map(|c| (c.step, c.force_n.to_bits())).collect::<Vec<_>>();
+    assert_eq!(curve(&runs[1].output.run), curve(&plain.run));
+    // loading 16 times faster than the default reads stronger (docs/LAB.md: +6 to +8%)
+    let (fast, slow) = (study.rows[0].strength_mpa, study.rows[2].strength_mpa);
+    assert!(fast > 1.03 * slow, "UCS {fast} MPa at 1.6 m/s against {slow} at 0.1");
+    assert!(study.rows[0].steps < study.rows[1].steps && study.rows[1].steps < study.rows[2].steps);
+    let values: Vec<f64> = study.rows.iter().map(|r| r.strength_mpa).collect();
+    assert_eq!(study.quasi_static_speed_m_s, quasi_static_speed(&speeds, &values, 2.0));
+    assert_eq!(study.rows[2].change_to_slowest_pct, 0.0);
+    assert_eq!(study.rows[2].change_to_slower_pct, None);
+    assert_eq!(study.scene_speed_m_s, ls.scene.compression.speed_m_s);
+    assert_eq!(study.particles, plain.specimen.particles);
+
+    // the command: files only after every speed ran, bad flags named
+    let dir = std::env::temp_dir().join(format!("gpu-dem-rate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cmd = |args: &[&str]| std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem")).args(args).output().unwrap();
+    let base = [
+        "rate-study",
+        "--test",
+        "compression",
+        "--resolution",
+        "coarse",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+    ];
+    for (flag, value, expect) in [
+        ("--speeds", "0.4", "--speeds"),
+        ("--speeds", "0.4,-1", "--speeds"),
+        ("--tolerance-pct", "0", "--tolerance-pct"),
+    ] {
+        let mut a: Vec<&str> = base.to_vec();
+        a.push(dir.to_str().unwrap());
+        a.extend([flag, value]);
+        if flag != "--speeds" {
+            a.extend(["--speeds", "1.6,0.8"]);
+        }
+        let o = cmd(&a);
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(!o.status.success() && err.contains(expect), "{flag} {value}: {err}");
+        assert!(!dir.exists(), "{flag} {value} wrote {}", dir.display());
+    }
+    let mut a: Vec<&str> = base.to_vec();
+    a.push(dir.to_str().unwrap());
+    a.extend(["--speeds", "1.6,0.8", "--threads", "1"]);
+    let o = cmd(&a);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["rate.json", "rate.md", "rate.png", "curve-1.6.csv", "curve-0.8.csv"] {
+        assert!(dir.join(f).exists(), "{f} not written");
+    }
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("rate.json")).unwrap()).unwrap();
+    // serde_json's default parser may round the last digit: the file's value within 1e-15
+    let written = j["rows"][0]["strength_mpa"].as_f64().unwrap();
+    assert!(
+        (written - study.rows[0].strength_mpa).abs() <= 1e-15 * written,
+        "{written} vs {}",
+        study.rows[0].strength_mpa
+    );
+    assert_eq!(j["test"], "compression");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -80,6 +80,9 @@ pub enum JobError {
     Genesis(#[from] specimen::GenesisError),
     #[error(transparent)]
     Solver(#[from] crate::solver::SolverError),
+    /// Bad input of a command that runs jobs (a flag's value), or a job's error with its context.
+    #[error("{0}")]
+    Input(String),
     #[error("solver.dt_s = {dt_s:.3e} s (from {file} or --set) is above the critical time step {critical_s:.3e} s of this specimen (sqrt(m / k) of its stiffest particle): the run would blow up. Use a step at most the critical one, or leave solver.dt_s at 0 for solver.dt_safety x critical")]
     TimeStep { file: String, dt_s: f64, critical_s: f64 },
 }

@@ -9,6 +9,7 @@ pub mod bending;
 pub mod compression;
 pub mod job;
 pub mod measure;
+pub mod rate;
 
 use crate::solver::gpu::GpuEnsemble;
 use crate::solver::{Solver, SolverError};
