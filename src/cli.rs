@@ -137,7 +137,11 @@ pub struct RateStudyArgs {
     /// this many % of the slowest speed's.
     #[arg(long, default_value_t = 1.0)]
     pub tolerance_pct: f64,
-    /// CPU path: speeds run at a time, one single-threaded solver each (default: all cores).
+    /// Specimens: seeds S, S+1, ..., S+N-1 from the seed (--seed or the scene's); every speed
+    /// loads the same specimens, and a speed's change is the mean of each specimen's own.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// CPU path: runs at a time, one single-threaded solver each (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
 }
@@ -498,8 +502,10 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
     if a.threads == Some(0) {
         anyhow::bail!("--threads must be at least 1");
     }
+    anyhow::ensure!(a.seeds >= 1, "--seeds must be at least 1");
     let ls = a.run.load()?;
     let seed = a.run.seed(&ls);
+    let seeds: Vec<u64> = (0..a.seeds).map(|k| seed + k).collect();
     let test = match a.test {
         ShapeArg::Bending => Test::Bending,
         ShapeArg::Compression => Test::Compression,
@@ -527,9 +533,10 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
     let quiet = a.run.quiet;
     if !quiet {
         eprintln!(
-            "rate study: {tname} of {} at {} resolution, seed {seed}, speeds {:?} m/s",
+            "rate study: {tname} of {} at {} resolution, seeds {:?}, speeds {:?} m/s",
             ls.scene.name,
             a.resolution.name(),
+            seeds,
             speeds
         );
     }
@@ -538,18 +545,32 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
             eprintln!("  {line}");
         }
     };
-    let (study, runs) = rate::run_rate_study(&ls, test, a.resolution, seed, &speeds, a.tolerance_pct, backend, &progress)
+    let (study, runs) = rate::run_rate_study(&ls, test, a.resolution, &seeds, &speeds, a.tolerance_pct, backend, &progress)
         .with_context(|| format!("rate study of {}", ls.path.display()))?;
     // every file is written only once every speed has run
     for r in &runs {
-        report::write_atomic(&out.join(format!("curve-{}.csv", r.speed_m_s)), curve_csv(&r.output.run).as_bytes())?;
+        let name = if seeds.len() == 1 {
+            format!("curve-{}.csv", r.speed_m_s)
+        } else {
+            format!("curve-{}-s{}.csv", r.speed_m_s, r.seed)
+        };
+        report::write_atomic(&out.join(name), curve_csv(&r.output.run).as_bytes())?;
     }
     let what = if test == Test::Bending { "TRS (MPa)" } else { "UCS (MPa)" };
     let xs: Vec<f64> = study.rows.iter().map(|r| r.speed_m_s).collect();
     let ys: Vec<f64> = study.rows.iter().map(|r| r.strength_mpa).collect();
     crate::plot::rate_png(
         &out.join("rate.png"),
-        &format!("Rate study: {tname} of {}, {} resolution, seed {seed}", study.composition, study.resolution),
+        &format!(
+            "Rate study: {tname} of {}, {} resolution, {}",
+            study.composition,
+            study.resolution,
+            if seeds.len() == 1 {
+                format!("seed {seed}")
+            } else {
+                format!("seeds {}-{}", seeds[0], seeds[seeds.len() - 1])
+            }
+        ),
         what,
         &xs,
         &ys,

@@ -90,23 +90,24 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
     assert!(c1.measured.e_gpa() > 0.0 && c1.measured.e_gpa().is_finite());
 }
 
-/// The decision of a rate study on constructed strengths: the fastest speed from which every
-/// slower speed reads within the tolerance of the slowest, contiguous from the slowest up.
+/// The decision of a rate study on constructed changes: the fastest speed from which every
+/// slower speed changes by at most the tolerance against the slowest, contiguous from the
+/// slowest up.
 #[test]
-fn rate_study_decision_on_constructed_strengths() {
+fn rate_study_decision_on_constructed_changes() {
     use gpu_dem::lab::rate::{quasi_static_speed, sorted_speeds};
     let v = [1.6, 0.8, 0.4, 0.2, 0.1];
-    let s = [120.0, 105.0, 100.9, 100.5, 100.0];
-    assert_eq!(quasi_static_speed(&v, &s, 1.0), Some(0.4));
-    assert_eq!(quasi_static_speed(&v, &s, 0.6), Some(0.2));
-    assert_eq!(quasi_static_speed(&v, &s, 0.4), None);
-    assert_eq!(quasi_static_speed(&v, &s, 25.0), Some(1.6));
+    let c = [20.0, 5.0, 0.9, 0.5, 0.0];
+    assert_eq!(quasi_static_speed(&v, &c, 1.0), Some(0.4));
+    assert_eq!(quasi_static_speed(&v, &c, 0.6), Some(0.2));
+    assert_eq!(quasi_static_speed(&v, &c, 0.4), None);
+    assert_eq!(quasi_static_speed(&v, &c, 25.0), Some(1.6));
     // a fast speed that happens to read close to the slowest does not count past a slower one
     // that does not
-    assert_eq!(quasi_static_speed(&[1.6, 0.8, 0.4, 0.2], &[100.2, 130.0, 100.1, 100.0], 1.0), Some(0.4));
+    assert_eq!(quasi_static_speed(&[1.6, 0.8, 0.4, 0.2], &[0.2, 30.0, 0.1, 0.0], 1.0), Some(0.4));
     // falling strengths count by their size
-    assert_eq!(quasi_static_speed(&[0.4, 0.2, 0.1], &[98.0, 99.5, 100.0], 1.0), Some(0.2));
-    assert_eq!(quasi_static_speed(&[0.1], &[100.0], 1.0), None);
+    assert_eq!(quasi_static_speed(&[0.4, 0.2, 0.1], &[-2.0, -0.5, 0.0], 1.0), Some(0.2));
+    assert_eq!(quasi_static_speed(&[0.1], &[0.0], 1.0), None);
     assert_eq!(sorted_speeds(&[0.1, 0.4, 0.2]).unwrap(), vec![0.4, 0.2, 0.1]);
     for (bad, what) in [
         (&[0.1][..], "at least two"),
@@ -119,9 +120,10 @@ fn rate_study_decision_on_constructed_strengths() {
     }
 }
 
-/// A rate study of the coarse compression block: every row is the result of the plain test at
-/// that speed (the same specimen and loading, bit for bit), the fast speed reads stronger, and
-/// the decision follows the rows. The command's files and its bad flags.
+/// A rate study of the coarse compression block on two specimens: every run is the plain test
+/// at that speed and seed (the same specimen and loading, bit for bit), a speed's change is the
+/// mean of the specimens' own changes with its standard error, the fast speed reads stronger,
+/// and the decision follows the rows. The command's files and its bad flags.
 #[test]
 fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
     use gpu_dem::lab::rate::{quasi_static_speed, run_rate_study, RateBackend};
@@ -132,7 +134,7 @@ fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
             &ls,
             Test::Compression,
             Resolution::Coarse,
-            1,
+            &[1, 2],
             &[0.4, 1.6, 0.1],
             2.0,
             RateBackend::Cpu { threads: 2 },
@@ -143,22 +145,39 @@ fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
     });
     let speeds: Vec<f64> = study.rows.iter().map(|r| r.speed_m_s).collect();
     assert_eq!(speeds, vec![1.6, 0.4, 0.1]);
-    let r04 = &study.rows[1];
-    assert_eq!(r04.strength_mpa.to_bits(), plain.measured.strength_mpa().to_bits());
-    assert_eq!(r04.e_gpa.to_bits(), plain.measured.e_gpa().to_bits());
-    assert_eq!(r04.steps, plain.run.steps);
+    assert_eq!(study.seeds, vec![1, 2]);
+    // runs: speed-major, seeds in order; the 0.4 m/s run of seed 1 is the plain test
+    let r = &runs[2];
+    assert_eq!((r.speed_m_s, r.seed), (0.4, 1));
+    let row = &study.rows[1];
+    assert_eq!(row.strengths_mpa[0].to_bits(), plain.measured.strength_mpa().to_bits());
+    assert_eq!(r.output.measured.e_gpa().to_bits(), plain.measured.e_gpa().to_bits());
+    assert_eq!(r.output.run.steps, plain.run.steps);
     let curve = |r: &gpu_dem::lab::LoadingRun| r.curve.iter().map(|c| (c.step, c.force_n.to_bits())).collect::<Vec<_>>();
-    assert_eq!(curve(&runs[1].output.run), curve(&plain.run));
-    // loading 16 times faster than the default reads stronger (docs/LAB.md: +6 to +8%)
-    let (fast, slow) = (study.rows[0].strength_mpa, study.rows[2].strength_mpa);
-    assert!(fast > 1.03 * slow, "UCS {fast} MPa at 1.6 m/s against {slow} at 0.1");
-    assert!(study.rows[0].steps < study.rows[1].steps && study.rows[1].steps < study.rows[2].steps);
-    let values: Vec<f64> = study.rows.iter().map(|r| r.strength_mpa).collect();
-    assert_eq!(study.quasi_static_speed_m_s, quasi_static_speed(&speeds, &values, 2.0));
+    assert_eq!(curve(&r.output.run), curve(&plain.run));
+    assert_eq!(study.particles, plain.specimen.particles);
+    // the rows' arithmetic from the per-specimen values
+    let slow = &study.rows[2].strengths_mpa;
+    for row in &study.rows {
+        let ch: Vec<f64> = row.strengths_mpa.iter().zip(slow).map(|(a, b)| 100.0 * (a - b) / b).collect();
+        let m = 0.5 * (ch[0] + ch[1]);
+        assert!((row.change_to_slowest_pct - m).abs() <= 1e-12 * m.abs().max(1.0), "{row:?}");
+        let se = (ch[0] - ch[1]).abs() / 2.0; // sd of two values / sqrt(2)
+        assert!((row.change_to_slowest_se_pct - se).abs() <= 1e-12 * se.max(1.0), "{row:?}");
+        assert_eq!(row.strength_mpa, 0.5 * (row.strengths_mpa[0] + row.strengths_mpa[1]));
+    }
     assert_eq!(study.rows[2].change_to_slowest_pct, 0.0);
     assert_eq!(study.rows[2].change_to_slower_pct, None);
+    // loading 16 times faster than the default reads stronger, on each specimen (docs/LAB.md:
+    // +6 to +8%)
+    for s in 0..2 {
+        let (fast, slow) = (study.rows[0].strengths_mpa[s], study.rows[2].strengths_mpa[s]);
+        assert!(fast > 1.03 * slow, "seed {}: UCS {fast} MPa at 1.6 m/s against {slow} at 0.1", s + 1);
+    }
+    assert!(study.rows[0].steps < study.rows[1].steps && study.rows[1].steps < study.rows[2].steps);
+    let changes: Vec<f64> = study.rows.iter().map(|r| r.change_to_slowest_pct).collect();
+    assert_eq!(study.quasi_static_speed_m_s, quasi_static_speed(&speeds, &changes, 2.0));
     assert_eq!(study.scene_speed_m_s, ls.scene.compression.speed_m_s);
-    assert_eq!(study.particles, plain.specimen.particles);
 
     // the command: files only after every speed ran, bad flags named
     let dir = std::env::temp_dir().join(format!("gpu-dem-rate-{}", std::process::id()));
@@ -179,6 +198,7 @@ fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
         ("--speeds", "0.4", "--speeds"),
         ("--speeds", "0.4,-1", "--speeds"),
         ("--tolerance-pct", "0", "--tolerance-pct"),
+        ("--seeds", "0", "--seeds"),
     ] {
         let mut a: Vec<&str> = base.to_vec();
         a.push(dir.to_str().unwrap());
@@ -202,11 +222,8 @@ fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
     let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("rate.json")).unwrap()).unwrap();
     // serde_json's default parser may round the last digit: the file's value within 1e-15
     let written = j["rows"][0]["strength_mpa"].as_f64().unwrap();
-    assert!(
-        (written - study.rows[0].strength_mpa).abs() <= 1e-15 * written,
-        "{written} vs {}",
-        study.rows[0].strength_mpa
-    );
+    let seed1 = study.rows[0].strengths_mpa[0];
+    assert!((written - seed1).abs() <= 1e-15 * written, "{written} vs {seed1}");
     assert_eq!(j["test"], "compression");
     let _ = std::fs::remove_dir_all(&dir);
 }

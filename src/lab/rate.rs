@@ -1,14 +1,15 @@
-//! The rate study: one specimen loaded to failure at several speeds, to show which loading
-//! speed is quasi-static for a scene, a material table and a resolution (docs/LAB.md, "Loading
-//! speed and damping: the rate study").
+//! The rate study: specimens loaded to failure at several speeds, to show which loading speed
+//! is quasi-static for a scene, a material table and a resolution (docs/LAB.md, "Loading speed
+//! and damping: the rate study").
 //!
 //! A bonded-particle specimen loaded too fast reads too strong. The scene's default speeds were
 //! chosen from such a study of CoX100 with the paper's parameters; another material (a
 //! calibrated table, other strengths) or another resolution may need another speed, and this is
-//! how a user shows it. Every speed runs on the same specimen (one genesis, common random
-//! numbers), so the differences between rows are the rate's and not the packing's; each row is
-//! the result that `gpu-dem bending --set bending.speed_m_s=V` (or `compression`) gives on that
-//! specimen, bit for bit.
+//! how a user shows it. Every speed runs on the same specimens (one genesis per seed, common
+//! random numbers), so the differences between rows are the rate's and not the packing's: the
+//! change of a speed is the mean over the specimens of each specimen's own relative change. Each
+//! run is the result that `gpu-dem bending --set bending.speed_m_s=V --seed S` (or `compression`)
+//! gives, bit for bit.
 
 use super::job::{self, JobError, JobOutput, SolverFactory, Test};
 use crate::scene::{LoadedScene, Resolution};
@@ -22,18 +23,26 @@ use std::sync::OnceLock;
 #[derive(Debug, Clone, Serialize)]
 pub struct RateRow {
     pub speed_m_s: f64,
-    /// TRS (bending) or UCS (compression), MPa.
+    /// TRS (bending) or UCS (compression), MPa: the mean over the specimens, their sample
+    /// standard deviation (0 for one) and each specimen's value, in the order of the seeds.
     pub strength_mpa: f64,
+    pub strength_sd_mpa: f64,
+    pub strengths_mpa: Vec<f64>,
+    /// Means over the specimens.
     pub e_gpa: f64,
     pub peak_force_n: f64,
+    /// Sums over the specimens.
     pub steps: u64,
     pub wall_seconds: f64,
     pub broken_tensile: usize,
     pub broken_shear: usize,
-    /// Relative change of the strength against the next slower speed, % (none for the slowest).
+    /// Relative change of the strength against the next slower speed, %, the mean over the
+    /// specimens of each one's change (none for the slowest).
     pub change_to_slower_pct: Option<f64>,
-    /// Relative change of the strength against the slowest speed, %.
+    /// The same against the slowest speed, %, and the standard error of that mean (0 for one
+    /// specimen): what the decision reads.
     pub change_to_slowest_pct: f64,
+    pub change_to_slowest_se_pct: f64,
 }
 
 /// A finished study (rate.json).
@@ -43,8 +52,10 @@ pub struct RateStudy {
     pub scene: String,
     pub composition: String,
     pub resolution: String,
-    pub seed: u64,
+    /// The specimens' seeds.
+    pub seeds: Vec<u64>,
     pub backend: String,
+    /// Of the first specimen.
     pub particles: usize,
     pub bonds: usize,
     pub damping: f64,
@@ -52,7 +63,8 @@ pub struct RateStudy {
     /// Fastest first.
     pub rows: Vec<RateRow>,
     /// The fastest speed whose strength, and that of every slower speed, lies within
-    /// `tolerance_pct` of the slowest speed's: quasi-static by the study. None when no speed but
+    /// `tolerance_pct` of the slowest speed's (the mean change over the specimens): quasi-static
+    /// by the study. None when no speed but
     /// the slowest qualifies (the study has not shown any speed to be quasi-static).
     pub quasi_static_speed_m_s: Option<f64>,
     /// The scene's own speed for this test, m/s, and whether the study shows it quasi-static
@@ -63,25 +75,35 @@ pub struct RateStudy {
     pub wall_seconds: f64,
 }
 
-/// The decision of a study from its strengths, `speeds` and `values` fastest first: the
-/// fastest speed at which it and every slower speed read within `tol_pct` % of the slowest
-/// speed's value. None with fewer than two speeds or when only the slowest qualifies.
-pub fn quasi_static_speed(speeds: &[f64], values: &[f64], tol_pct: f64) -> Option<f64> {
+/// The decision of a study from its changes to the slowest speed (%, `speeds` and `changes`
+/// fastest first, the slowest's 0): the fastest speed at which it and every slower speed change
+/// by at most `tol_pct`. None with fewer than two speeds or when only the slowest qualifies.
+pub fn quasi_static_speed(speeds: &[f64], changes: &[f64], tol_pct: f64) -> Option<f64> {
     let n = speeds.len();
-    if n < 2 || values.len() != n {
+    if n < 2 || changes.len() != n {
         return None;
     }
-    let reference = values[n - 1];
     let mut best = None;
     for k in (0..n - 1).rev() {
-        let change = 100.0 * (values[k] - reference) / reference;
-        if change.is_finite() && change.abs() <= tol_pct {
+        if changes[k].is_finite() && changes[k].abs() <= tol_pct {
             best = Some(speeds[k]);
         } else {
             break;
         }
     }
     best
+}
+
+/// Mean and sample standard deviation (0 for fewer than two values).
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let sd = if v.len() > 1 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (m, sd)
 }
 
 /// Checks a list of speeds: finite, positive, distinct; returns them fastest first.
@@ -114,17 +136,18 @@ pub enum RateBackend<'a> {
 /// One speed's run with its output, for the files of the command.
 pub struct RateRun {
     pub speed_m_s: f64,
+    pub seed: u64,
     pub output: JobOutput,
 }
 
-/// Runs the study: one specimen, `test` at every speed of `speeds`, and the decision at
-/// `tol_pct` %. `progress` gets a line per finished speed.
+/// Runs the study: one specimen per seed of `seeds`, `test` at every speed of `speeds` on each,
+/// and the decision at `tol_pct` %. `progress` gets a line per finished run.
 #[allow(clippy::too_many_arguments)]
 pub fn run_rate_study(
     ls: &LoadedScene,
     test: Test,
     resolution: Resolution,
-    seed: u64,
+    seeds: &[u64],
     speeds: &[f64],
     tol_pct: f64,
     backend: RateBackend,
@@ -135,11 +158,17 @@ pub fn run_rate_study(
     if !(tol_pct.is_finite() && tol_pct > 0.0) {
         return Err(JobError::Input(format!("the tolerance must be a positive %, got {tol_pct}")));
     }
+    if seeds.is_empty() || (1..seeds.len()).any(|k| seeds[..k].contains(&seeds[k])) {
+        return Err(JobError::Input(format!("a rate study needs one or more distinct seeds, got {seeds:?}")));
+    }
     let shape = match test {
         Test::Bending => SpecimenShape::Bending,
         Test::Compression => SpecimenShape::Compression,
     };
-    let sp = specimen::build(ls, shape, resolution, seed)?;
+    let specimens = seeds
+        .iter()
+        .map(|&seed| specimen::build(ls, shape, resolution, seed))
+        .collect::<Result<Vec<_>, _>>()?;
     let genesis_seconds = t0.elapsed().as_secs_f64();
     let scene_at = |v: f64| -> LoadedScene {
         let mut l = ls.clone();
@@ -149,12 +178,16 @@ pub fn run_rate_study(
         }
         l
     };
-    let run_one = |v: f64, factory: &SolverFactory| -> Result<JobOutput, JobError> {
+    // job j: speed j / n_seeds, specimen j % n_seeds
+    let ns = seeds.len();
+    let run_one = |j: usize, factory: &SolverFactory| -> Result<JobOutput, JobError> {
+        let (v, sp) = (speeds[j / ns], &specimens[j % ns]);
         let out = job::prepare(&scene_at(v), test, sp.system.clone(), sp.stats.clone(), true, genesis_seconds)
             .and_then(|j| j.run(factory))
-            .map_err(|e| JobError::Input(format!("the run at {v} m/s: {e}")))?;
+            .map_err(|e| JobError::Input(format!("the run at {v} m/s, seed {}: {e}", seeds[j % ns])))?;
         progress(&format!(
-            "speed {v} m/s: {} {:.2} MPa, E {:.2} GPa, {} steps, {:.1} s",
+            "speed {v} m/s, seed {}: {} {:.2} MPa, E {:.2} GPa, {} steps, {:.1} s",
+            seeds[j % ns],
             if test == Test::Bending { "TRS" } else { "UCS" },
             out.measured.strength_mpa(),
             out.measured.e_gpa(),
@@ -163,58 +196,69 @@ pub fn run_rate_study(
         ));
         Ok(out)
     };
+    let jobs = speeds.len() * ns;
     let (outputs, backend_name): (Vec<JobOutput>, String) = match backend {
-        RateBackend::Factory(f, name) => (speeds.iter().map(|&v| run_one(v, f)).collect::<Result<_, _>>()?, name),
+        RateBackend::Factory(f, name) => ((0..jobs).map(|j| run_one(j, f)).collect::<Result<_, _>>()?, name),
         RateBackend::Cpu { threads } => {
             let single = |sys: crate::state::System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
                 Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
             };
-            let slots: Vec<OnceLock<Result<JobOutput, JobError>>> = speeds.iter().map(|_| OnceLock::new()).collect();
+            let slots: Vec<OnceLock<Result<JobOutput, JobError>>> = (0..jobs).map(|_| OnceLock::new()).collect();
             // the slowest speeds take longest: they start first
             let next = AtomicUsize::new(0);
-            let workers = threads.clamp(1, speeds.len());
+            let workers = threads.clamp(1, jobs);
             std::thread::scope(|s| {
                 for _ in 0..workers {
                     s.spawn(|| loop {
                         let k = next.fetch_add(1, Ordering::Relaxed);
-                        if k >= speeds.len() {
+                        if k >= jobs {
                             break;
                         }
-                        let idx = speeds.len() - 1 - k;
-                        let r = run_one(speeds[idx], &single);
-                        let _ = slots[idx].set(r);
+                        let j = jobs - 1 - k;
+                        let _ = slots[j].set(run_one(j, &single));
                     });
                 }
             });
             let outs = slots
                 .into_iter()
-                .map(|c| c.into_inner().expect("every speed ran"))
+                .map(|c| c.into_inner().expect("every run ran"))
                 .collect::<Result<Vec<_>, _>>()?;
             (outs, "cpu (reference path)".into())
         }
     };
-    let values: Vec<f64> = outputs.iter().map(|o| o.measured.strength_mpa()).collect();
-    let slowest = *values.last().expect("two speeds at least");
-    let rows: Vec<RateRow> = outputs
-        .iter()
-        .enumerate()
-        .map(|(k, o)| {
-            let t = o.run.events.iter().filter(|e| e.mode == crate::physics::BreakMode::Tensile).count();
+    let strength = |i: usize, s: usize| outputs[i * ns + s].measured.strength_mpa();
+    let slow = speeds.len() - 1;
+    // each specimen's relative change against a slower speed, averaged over the specimens
+    let changes = |i: usize, r: usize| -> Vec<f64> { (0..ns).map(|s| 100.0 * (strength(i, s) - strength(r, s)) / strength(r, s)).collect() };
+    let rows: Vec<RateRow> = (0..speeds.len())
+        .map(|i| {
+            let outs = &outputs[i * ns..(i + 1) * ns];
+            let strengths: Vec<f64> = (0..ns).map(|s| strength(i, s)).collect();
+            let (m, sd) = mean_sd(&strengths);
+            let (c, csd) = mean_sd(&changes(i, slow));
+            let tensile: usize = outs
+                .iter()
+                .map(|o| o.run.events.iter().filter(|e| e.mode == crate::physics::BreakMode::Tensile).count())
+                .sum();
+            let total: usize = outs.iter().map(|o| o.run.events.len()).sum();
             RateRow {
-                speed_m_s: speeds[k],
-                strength_mpa: values[k],
-                e_gpa: o.measured.e_gpa(),
-                peak_force_n: o.measured_peak(),
-                steps: o.run.steps,
-                wall_seconds: o.run.wall_seconds,
-                broken_tensile: t,
-                broken_shear: o.run.events.len() - t,
-                change_to_slower_pct: values.get(k + 1).map(|s| 100.0 * (values[k] - s) / s),
-                change_to_slowest_pct: 100.0 * (values[k] - slowest) / slowest,
+                speed_m_s: speeds[i],
+                strength_mpa: m,
+                strength_sd_mpa: sd,
+                strengths_mpa: strengths,
+                e_gpa: mean_sd(&outs.iter().map(|o| o.measured.e_gpa()).collect::<Vec<_>>()).0,
+                peak_force_n: mean_sd(&outs.iter().map(|o| o.measured_peak()).collect::<Vec<_>>()).0,
+                steps: outs.iter().map(|o| o.run.steps).sum(),
+                wall_seconds: outs.iter().map(|o| o.run.wall_seconds).sum(),
+                broken_tensile: tensile,
+                broken_shear: total - tensile,
+                change_to_slower_pct: (i < slow).then(|| mean_sd(&changes(i, i + 1)).0),
+                change_to_slowest_pct: c,
+                change_to_slowest_se_pct: csd / (ns as f64).sqrt(),
             }
         })
         .collect();
-    let qs = quasi_static_speed(&speeds, &values, tol_pct);
+    let qs = quasi_static_speed(&speeds, &rows.iter().map(|r| r.change_to_slowest_pct).collect::<Vec<_>>(), tol_pct);
     let scene_speed = match test {
         Test::Bending => ls.scene.bending.speed_m_s,
         Test::Compression => ls.scene.compression.speed_m_s,
@@ -239,10 +283,10 @@ pub fn run_rate_study(
         scene: ls.scene.name.clone(),
         composition: ls.scene.composition.label(),
         resolution: resolution.name().into(),
-        seed,
+        seeds: seeds.to_vec(),
         backend: backend_name,
-        particles: sp.stats.particles,
-        bonds: sp.stats.bonds,
+        particles: specimens[0].stats.particles,
+        bonds: specimens[0].stats.bonds,
         damping: ls.scene.solver.damping,
         tolerance_pct: tol_pct,
         rows,
@@ -252,28 +296,55 @@ pub fn run_rate_study(
         verdict,
         wall_seconds: t0.elapsed().as_secs_f64(),
     };
-    let runs = speeds.iter().zip(outputs).map(|(&v, o)| RateRun { speed_m_s: v, output: o }).collect();
+    let runs = outputs
+        .into_iter()
+        .enumerate()
+        .map(|(j, o)| RateRun {
+            speed_m_s: speeds[j / ns],
+            seed: seeds[j % ns],
+            output: o,
+        })
+        .collect();
     Ok((study, runs))
 }
 
 /// The study as a Markdown table with its verdict (rate.md).
 pub fn markdown(s: &RateStudy) -> String {
     let what = if s.test == Test::Bending { "TRS" } else { "UCS" };
+    let seeds: Vec<String> = s.seeds.iter().map(|x| x.to_string()).collect();
+    let specimens = if s.seeds.len() == 1 {
+        format!("seed {}; one specimen at every speed", seeds[0])
+    } else {
+        format!(
+            "seeds {}; the same {} specimens at every speed, changes are the mean of each specimen's own (+- standard error)",
+            seeds.join(", "),
+            s.seeds.len()
+        )
+    };
     let mut m = format!(
-        "# Rate study: {:?} of {} ({}), {} resolution, seed {}\n\n{} particles, {} bonds, local damping {}, backend {}; one specimen at every speed. Tolerance {}% of the slowest speed's {what}.\n\n",
-        s.test, s.scene, s.composition, s.resolution, s.seed, s.particles, s.bonds, s.damping, s.backend, s.tolerance_pct
+        "# Rate study: {:?} of {} ({}), {} resolution\n\n{specimens}. {} particles, {} bonds (first specimen), local damping {}, backend {}. Tolerance {}% of the slowest speed's {what}.\n\n",
+        s.test, s.scene, s.composition, s.resolution, s.particles, s.bonds, s.damping, s.backend, s.tolerance_pct
     );
     m += &format!(
         "| speed (m/s) | {what} (MPa) | change to the next slower | change to the slowest | E (GPa) | steps | broken (tensile / shear) | wall (s) |\n"
     );
     m += "|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+    let multi = s.seeds.len() > 1;
     for r in &s.rows {
         m += &format!(
-            "| {} | {:.2} | {} | {:+.2}% | {:.2} | {} | {} / {} | {:.1} |\n",
+            "| {} | {} | {} | {} | {:.2} | {} | {} / {} | {:.1} |\n",
             r.speed_m_s,
-            r.strength_mpa,
+            if multi {
+                format!("{:.2} +- {:.2}", r.strength_mpa, r.strength_sd_mpa)
+            } else {
+                format!("{:.2}", r.strength_mpa)
+            },
             r.change_to_slower_pct.map(|c| format!("{c:+.2}%")).unwrap_or_else(|| "-".into()),
-            r.change_to_slowest_pct,
+            if multi {
+                format!("{:+.2}% +- {:.2}", r.change_to_slowest_pct, r.change_to_slowest_se_pct)
+            } else {
+                format!("{:+.2}%", r.change_to_slowest_pct)
+            },
             r.e_gpa,
             r.steps,
             r.broken_tensile,
