@@ -126,10 +126,10 @@ pub fn sorted_speeds(speeds: &[f64]) -> Result<Vec<f64>, String> {
 
 /// Where the runs of a study go.
 pub enum RateBackend<'a> {
-    /// The CPU path, `threads` speeds at a time, one single-threaded solver each (bit for bit the
+    /// The CPU path, `threads` runs at a time, one single-threaded solver each (bit for bit the
     /// results of any thread count).
     Cpu { threads: usize },
-    /// A solver factory (a GPU device): one speed after another.
+    /// A solver factory (a GPU device): one run after another.
     Factory(&'a SolverFactory, String),
 }
 
