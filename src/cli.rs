@@ -294,10 +294,7 @@ fn cmd_lab(c: &Common, test: Test) -> Result<()> {
     if !c.run.quiet {
         eprintln!("backend: {chosen}");
     }
-    let tname = match test {
-        Test::Bending => "bending",
-        Test::Compression => "compression",
-    };
+    let tname = test.name();
     let out = c.run.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("{tname}-{}", ls.scene.name)));
     let t0 = std::time::Instant::now();
     let jo = job::run_job(&ls, test, c.resolution, seed, factory.as_ref(), c.run.quiet).with_context(|| format!("{tname} test of {}", ls.path.display()))?;
@@ -510,10 +507,7 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
         ShapeArg::Bending => Test::Bending,
         ShapeArg::Compression => Test::Compression,
     };
-    let tname = match test {
-        Test::Bending => "bending",
-        Test::Compression => "compression",
-    };
+    let tname = test.name();
     let device = gpu_device(a.run.backend)?;
     let factory;
     let backend = match &device {
@@ -556,7 +550,7 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
         };
         report::write_atomic(&out.join(name), curve_csv(&r.output.run).as_bytes())?;
     }
-    let what = if test == Test::Bending { "TRS (MPa)" } else { "UCS (MPa)" };
+    let what = format!("{} (MPa)", test.strength_name());
     let xs: Vec<f64> = study.rows.iter().map(|r| r.speed_m_s).collect();
     let ys: Vec<f64> = study.rows.iter().map(|r| r.strength_mpa).collect();
     crate::plot::rate_png(
@@ -571,7 +565,7 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
                 format!("seeds {}-{}", seeds[0], seeds[seeds.len() - 1])
             }
         ),
-        what,
+        &what,
         &xs,
         &ys,
         study.tolerance_pct,

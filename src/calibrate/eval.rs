@@ -23,7 +23,7 @@ use crate::measured::Property;
 use crate::scene::{apply_overrides, LoadedScene, Resolution, Scene};
 use crate::solver::cpu::CpuSolver;
 use crate::solver::gpu::GpuContext;
-use crate::specimen::{self, Specimen, SpecimenShape};
+use crate::specimen::{self, Specimen};
 use crate::state::{bond_params, BondStrengths, StrengthUse, System};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
@@ -195,35 +195,7 @@ pub struct Case {
     pub properties: Vec<Property>,
 }
 
-/// Mean and seed spread of one simulated property.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct PropStats {
-    pub mean: f64,
-    /// Sample standard deviation over the seeds (0 with one seed).
-    pub seed_std: f64,
-    /// Standard error of the mean, seed_std / sqrt(n).
-    pub std_error: f64,
-    pub values: Vec<f64>,
-}
-
-impl PropStats {
-    pub fn from_values(values: Vec<f64>) -> PropStats {
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n.max(1.0);
-        let var = if values.len() > 1 {
-            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
-        } else {
-            0.0
-        };
-        let sd = var.sqrt();
-        PropStats {
-            mean,
-            seed_std: sd,
-            std_error: sd / n.max(1.0).sqrt(),
-            values,
-        }
-    }
-}
+pub use crate::lab::measure::PropStats;
 
 /// Result of one case at one point.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -287,20 +259,6 @@ pub struct Evaluator {
     sims: AtomicUsize,
     reused: AtomicUsize,
     sim_seconds: Mutex<f64>,
-}
-
-fn shape_of(t: Test) -> SpecimenShape {
-    match t {
-        Test::Bending => SpecimenShape::Bending,
-        Test::Compression => SpecimenShape::Compression,
-    }
-}
-
-fn test_name(t: Test) -> &'static str {
-    match t {
-        Test::Bending => "bending",
-        Test::Compression => "compression",
-    }
 }
 
 /// Kinds present in a composition.
@@ -433,7 +391,7 @@ impl Evaluator {
         serde_json::json!({
             "specimen": s.specimen, "composition": s.composition, "count": s.count_convention, "dims": dims,
             "porosity_ext": s.extensions.additive_porosity_per_wt, "cluster": s.extensions.additive_cluster_size,
-            "test": test_name(test), "res": res.name(), "seed": seed,
+            "test": test.name(), "res": res.name(), "seed": seed,
         })
         .to_string()
     }
@@ -445,7 +403,7 @@ impl Evaluator {
             let mut gls = ls.clone();
             gls.materials = self.reference.clone();
             gls.table = self.reference.table().map_err(|(f, m)| format!("reference materials: `{f}`: {m}"))?;
-            specimen::build(&gls, shape_of(test), self.settings.resolution, seed)
+            specimen::build(&gls, test.shape(), self.settings.resolution, seed)
                 .map(Arc::new)
                 .map_err(|e| e.to_string())
         })
@@ -466,7 +424,7 @@ impl Evaluator {
     fn result_cell(&self, ls: &LoadedScene, test: Test, seed: u64) -> ResultCell {
         let key = serde_json::json!({
             "materials": relevant_materials(&ls.materials, &ls.scene.composition),
-            "scene": Self::run_scene(&ls.scene), "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
+            "scene": Self::run_scene(&ls.scene), "test": test.name(), "res": self.settings.resolution.name(), "seed": seed,
         })
         .to_string();
         self.results.lock().unwrap().entry(key).or_default().clone()
@@ -483,20 +441,20 @@ impl Evaluator {
             ..ls.clone()
         };
         let mut j =
-            job::prepare(&raw, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))?;
+            job::prepare(&raw, test, sys, sp.stats.clone(), true, 0.0).map_err(|e| format!("{} of {} (seed {seed}): {e}", test.name(), ls.scene.name))?;
         // the values come from the curve alone
         j.loading.snapshots = false;
         Ok(j)
     }
 
     fn values_of(ls: &LoadedScene, test: Test, seed: u64, out: Result<job::JobOutput, job::JobError>) -> Result<JobValues, String> {
-        let out = out.map_err(|e| format!("{} of {} (seed {seed}): {e}", test_name(test), ls.scene.name))?;
+        let out = out.map_err(|e| format!("{} of {} (seed {seed}): {e}", test.name(), ls.scene.name))?;
         let v = JobValues {
             strength_mpa: out.measured.strength_mpa(),
             e_gpa: out.measured.e_gpa(),
         };
         if !(v.strength_mpa.is_finite() && v.strength_mpa > 0.0) {
-            return Err(format!("{} of {} (seed {seed}): no finite strength", test_name(test), ls.scene.name));
+            return Err(format!("{} of {} (seed {seed}): no finite strength", test.name(), ls.scene.name));
         }
         Ok(v)
     }
@@ -520,7 +478,7 @@ impl Evaluator {
         let mut scene = Self::run_scene(&ls.scene);
         scene.extensions.interface_strength_factor = crate::scene::PerAdditive { wc: 1.0, ni: 1.0 };
         let key = serde_json::json!({
-            "materials": materials, "scene": scene, "test": test_name(test), "res": self.settings.resolution.name(), "seed": seed,
+            "materials": materials, "scene": scene, "test": test.name(), "res": self.settings.resolution.name(), "seed": seed,
         })
         .to_string();
         let scale = ls.scene.extensions.bond_scale();

@@ -25,6 +25,30 @@ pub enum Test {
     Compression,
 }
 
+impl Test {
+    /// `bending` or `compression`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Test::Bending => "bending",
+            Test::Compression => "compression",
+        }
+    }
+    /// The specimen the test loads.
+    pub fn shape(self) -> SpecimenShape {
+        match self {
+            Test::Bending => SpecimenShape::Bending,
+            Test::Compression => SpecimenShape::Compression,
+        }
+    }
+    /// The strength it measures: `TRS` or `UCS`.
+    pub fn strength_name(self) -> &'static str {
+        match self {
+            Test::Bending => "TRS",
+            Test::Compression => "UCS",
+        }
+    }
+}
+
 /// Measurements of either test.
 #[derive(Debug, Clone, Serialize)]
 #[serde(untagged)]
@@ -105,11 +129,7 @@ pub fn gpu_factory(ctx: std::sync::Arc<GpuContext>) -> Box<SolverFactory> {
 /// Runs one test of a scene at a resolution with a seed.
 pub fn run_job(ls: &LoadedScene, test: Test, resolution: Resolution, seed: u64, factory: &SolverFactory, quiet: bool) -> Result<JobOutput, JobError> {
     let t0 = std::time::Instant::now();
-    let shape = match test {
-        Test::Bending => SpecimenShape::Bending,
-        Test::Compression => SpecimenShape::Compression,
-    };
-    let sp = specimen::build_with_progress(ls, shape, resolution, seed, quiet)?;
+    let sp = specimen::build_with_progress(ls, test.shape(), resolution, seed, quiet)?;
     let genesis_seconds = t0.elapsed().as_secs_f64();
     run_on_specimen(ls, test, sp.system, sp.stats, factory, quiet, genesis_seconds)
 }

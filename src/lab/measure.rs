@@ -80,3 +80,33 @@ pub fn apparent_modulus_gpa(e_gpa: f64, compliance_per_gpa: f64) -> f64 {
         1.0 / (1.0 / e_gpa + compliance_per_gpa)
     }
 }
+
+/// Mean and seed spread of one simulated property.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PropStats {
+    pub mean: f64,
+    /// Sample standard deviation over the seeds (0 with one seed).
+    pub seed_std: f64,
+    /// Standard error of the mean, seed_std / sqrt(n).
+    pub std_error: f64,
+    pub values: Vec<f64>,
+}
+
+impl PropStats {
+    pub fn from_values(values: Vec<f64>) -> PropStats {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n.max(1.0);
+        let var = if values.len() > 1 {
+            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        let sd = var.sqrt();
+        PropStats {
+            mean,
+            seed_std: sd,
+            std_error: sd / n.max(1.0).sqrt(),
+            values,
+        }
+    }
+}

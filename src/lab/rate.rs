@@ -12,9 +12,10 @@
 //! gives, bit for bit.
 
 use super::job::{self, JobError, JobOutput, SolverFactory, Test};
+use super::measure::PropStats;
 use crate::scene::{LoadedScene, Resolution};
 use crate::solver::cpu::CpuSolver;
-use crate::specimen::{self, SpecimenShape};
+use crate::specimen;
 use serde::Serialize;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
@@ -94,18 +95,6 @@ pub fn quasi_static_speed(speeds: &[f64], changes: &[f64], tol_pct: f64) -> Opti
     best
 }
 
-/// Mean and sample standard deviation (0 for fewer than two values).
-fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 {
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    (m, sd)
-}
-
 /// Checks a list of speeds: finite, positive, distinct; returns them fastest first.
 pub fn sorted_speeds(speeds: &[f64]) -> Result<Vec<f64>, String> {
     if speeds.len() < 2 {
@@ -161,13 +150,9 @@ pub fn run_rate_study(
     if seeds.is_empty() || (1..seeds.len()).any(|k| seeds[..k].contains(&seeds[k])) {
         return Err(JobError::Input(format!("a rate study needs one or more distinct seeds, got {seeds:?}")));
     }
-    let shape = match test {
-        Test::Bending => SpecimenShape::Bending,
-        Test::Compression => SpecimenShape::Compression,
-    };
     let specimens = seeds
         .iter()
-        .map(|&seed| specimen::build(ls, shape, resolution, seed))
+        .map(|&seed| specimen::build(ls, test.shape(), resolution, seed))
         .collect::<Result<Vec<_>, _>>()?;
     let genesis_seconds = t0.elapsed().as_secs_f64();
     let scene_at = |v: f64| -> LoadedScene {
@@ -188,7 +173,7 @@ pub fn run_rate_study(
         progress(&format!(
             "speed {v} m/s, seed {}: {} {:.2} MPa, E {:.2} GPa, {} steps, {:.1} s",
             seeds[j % ns],
-            if test == Test::Bending { "TRS" } else { "UCS" },
+            test.strength_name(),
             out.measured.strength_mpa(),
             out.measured.e_gpa(),
             out.run.steps,
@@ -233,9 +218,9 @@ pub fn run_rate_study(
     let rows: Vec<RateRow> = (0..speeds.len())
         .map(|i| {
             let outs = &outputs[i * ns..(i + 1) * ns];
-            let strengths: Vec<f64> = (0..ns).map(|s| strength(i, s)).collect();
-            let (m, sd) = mean_sd(&strengths);
-            let (c, csd) = mean_sd(&changes(i, slow));
+            let st = PropStats::from_values((0..ns).map(|s| strength(i, s)).collect());
+            let change = PropStats::from_values(changes(i, slow));
+            let mean = |v: Vec<f64>| PropStats::from_values(v).mean;
             let tensile: usize = outs
                 .iter()
                 .map(|o| o.run.events.iter().filter(|e| e.mode == crate::physics::BreakMode::Tensile).count())
@@ -243,18 +228,18 @@ pub fn run_rate_study(
             let total: usize = outs.iter().map(|o| o.run.events.len()).sum();
             RateRow {
                 speed_m_s: speeds[i],
-                strength_mpa: m,
-                strength_sd_mpa: sd,
-                strengths_mpa: strengths,
-                e_gpa: mean_sd(&outs.iter().map(|o| o.measured.e_gpa()).collect::<Vec<_>>()).0,
-                peak_force_n: mean_sd(&outs.iter().map(|o| o.measured_peak()).collect::<Vec<_>>()).0,
+                strength_mpa: st.mean,
+                strength_sd_mpa: st.seed_std,
+                strengths_mpa: st.values,
+                e_gpa: mean(outs.iter().map(|o| o.measured.e_gpa()).collect()),
+                peak_force_n: mean(outs.iter().map(|o| o.measured_peak()).collect()),
                 steps: outs.iter().map(|o| o.run.steps).sum(),
                 wall_seconds: outs.iter().map(|o| o.run.wall_seconds).sum(),
                 broken_tensile: tensile,
                 broken_shear: total - tensile,
-                change_to_slower_pct: (i < slow).then(|| mean_sd(&changes(i, i + 1)).0),
-                change_to_slowest_pct: c,
-                change_to_slowest_se_pct: csd / (ns as f64).sqrt(),
+                change_to_slower_pct: (i < slow).then(|| mean(changes(i, i + 1))),
+                change_to_slowest_pct: change.mean,
+                change_to_slowest_se_pct: change.std_error,
             }
         })
         .collect();
@@ -264,7 +249,7 @@ pub fn run_rate_study(
         Test::Compression => ls.scene.compression.speed_m_s,
     };
     let scene_speed_shown = qs.is_some_and(|q| scene_speed <= q) && speeds.contains(&scene_speed);
-    let what = if test == Test::Bending { "TRS" } else { "UCS" };
+    let what = test.strength_name();
     let verdict = match qs {
         Some(q) => format!(
             "quasi-static at {q} m/s and below: the {what} at every speed from {q} m/s down to the slowest, {} m/s, lies within {tol_pct}% of the slowest's. The scene's speed, {scene_speed} m/s, is {}",
@@ -310,7 +295,7 @@ pub fn run_rate_study(
 
 /// The study as a Markdown table with its verdict (rate.md).
 pub fn markdown(s: &RateStudy) -> String {
-    let what = if s.test == Test::Bending { "TRS" } else { "UCS" };
+    let what = s.test.strength_name();
     let seeds: Vec<String> = s.seeds.iter().map(|x| x.to_string()).collect();
     let specimens = if s.seeds.len() == 1 {
         format!("seed {}; one specimen at every speed", seeds[0])
