@@ -704,29 +704,18 @@ impl Evaluator {
             StrengthNoting::Centres => items.len() == 1,
             StrengthNoting::Always => true,
         };
-        // the workers take the jobs in their order (the long ones first) from one counter, so
-        // that the short ones fill the cores at the end; each job's values do not depend on
-        // which worker runs it
-        let next = AtomicUsize::new(0);
-        let done: Vec<OnceLock<Result<JobValues, String>>> = unique.iter().map(|_| OnceLock::new()).collect();
-        let workers = self.pool.current_num_threads().min(unique.len());
-        self.pool.install(|| {
-            rayon::scope(|sc| {
-                for _ in 0..workers {
-                    sc.spawn(|_| loop {
-                        let u = next.fetch_add(1, Ordering::Relaxed);
-                        let Some((k, run)) = unique.get(u) else { break };
-                        let (_, _, t, s) = jobs[*k];
-                        let v = match run {
-                            Ok((ls, cell)) => self.run_one(cell, ls, t, s, *k, note),
-                            Err(e) => Err(e.clone()),
-                        };
-                        let _ = done[u].set(v);
-                    });
+        // the workers take the jobs in their order (the long ones first)
+        let workers = self.pool.current_num_threads();
+        let ran: Vec<Result<JobValues, String>> = self.pool.install(|| {
+            job::run_in_order(unique.len(), workers, |u| {
+                let (k, run) = &unique[u];
+                let (_, _, t, s) = jobs[*k];
+                match run {
+                    Ok((ls, cell)) => self.run_one(cell, ls, t, s, *k, note),
+                    Err(e) => Err(e.clone()),
                 }
             })
         });
-        let ran: Vec<Result<JobValues, String>> = done.into_iter().map(|d| d.into_inner().expect("every job ran")).collect();
         // a job of this batch reuses runs of earlier batches only, so what runs does not depend
         // on the order in which the batch's parallel jobs finish
         self.commit_strength_runs();

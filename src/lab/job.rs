@@ -126,6 +126,28 @@ pub fn gpu_factory(ctx: std::sync::Arc<GpuContext>) -> Box<SolverFactory> {
     })
 }
 
+/// Runs `f(0)`, `f(1)`, ..., `f(n - 1)` on `workers` tasks of the current rayon pool, each task
+/// taking the next index from one counter, so that the jobs start in index order (put the long
+/// ones first and the short ones fill the cores at the end); the results in index order, none of
+/// them depending on which task ran it.
+pub fn run_in_order<T: Send + Sync>(n: usize, workers: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let done: Vec<std::sync::OnceLock<T>> = (0..n).map(|_| std::sync::OnceLock::new()).collect();
+    rayon::scope(|sc| {
+        for _ in 0..workers.min(n) {
+            sc.spawn(|_| loop {
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                if k >= n {
+                    break;
+                }
+                let _ = done[k].set(f(k));
+            });
+        }
+    });
+    done.into_iter().map(|d| d.into_inner().expect("every job ran")).collect()
+}
+
 /// Runs one test of a scene at a resolution with a seed.
 pub fn run_job(ls: &LoadedScene, test: Test, resolution: Resolution, seed: u64, factory: &SolverFactory, quiet: bool) -> Result<JobOutput, JobError> {
     let t0 = std::time::Instant::now();

@@ -17,8 +17,6 @@ use crate::scene::{LoadedScene, Resolution};
 use crate::solver::cpu::CpuSolver;
 use crate::specimen;
 use serde::Serialize;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::OnceLock;
 
 /// One speed of a study.
 #[derive(Debug, Clone, Serialize)]
@@ -188,26 +186,14 @@ pub fn run_rate_study(
             let single = |sys: crate::state::System| -> Result<Box<dyn crate::solver::Solver>, crate::solver::SolverError> {
                 Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
             };
-            let slots: Vec<OnceLock<Result<JobOutput, JobError>>> = (0..jobs).map(|_| OnceLock::new()).collect();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads.max(1))
+                .build()
+                .map_err(|e| JobError::Input(format!("starting {threads} worker threads: {e}")))?;
             // the slowest speeds take longest: they start first
-            let next = AtomicUsize::new(0);
-            let workers = threads.clamp(1, jobs);
-            std::thread::scope(|s| {
-                for _ in 0..workers {
-                    s.spawn(|| loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed);
-                        if k >= jobs {
-                            break;
-                        }
-                        let j = jobs - 1 - k;
-                        let _ = slots[j].set(run_one(j, &single));
-                    });
-                }
-            });
-            let outs = slots
-                .into_iter()
-                .map(|c| c.into_inner().expect("every run ran"))
-                .collect::<Result<Vec<_>, _>>()?;
+            let mut outs = pool.install(|| job::run_in_order(jobs, threads, |k| run_one(jobs - 1 - k, &single)));
+            outs.reverse();
+            let outs = outs.into_iter().collect::<Result<Vec<_>, _>>()?;
             (outs, "cpu (reference path)".into())
         }
     };
