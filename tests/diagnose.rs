@@ -13,13 +13,22 @@ fn small_sets() -> Vec<String> {
     gpu_dem::calibrate::eval::small_specimen_sets()
 }
 
+/// A diagnoser of the small specimens at `res`, specimen seed 1, two workers.
+fn small_diagnoser(res: Resolution) -> Diagnoser {
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let m = ls.materials.clone();
+    Diagnoser::new(ls, m, EvalSettings::new(res, vec![1], 2)).unwrap()
+}
+
 fn diagnoser() -> &'static Diagnoser {
     static D: OnceLock<Diagnoser> = OnceLock::new();
-    D.get_or_init(|| {
-        let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
-        let m = ls.materials.clone();
-        Diagnoser::new(ls, m, EvalSettings::new(Resolution::Coarse, vec![1], 2)).unwrap()
-    })
+    D.get_or_init(|| small_diagnoser(Resolution::Coarse))
+}
+
+/// One scenario at a time: the tests share one evaluator (and its result cells).
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 const COMPS: [&str; 3] = ["CoX100", "CoX95-WC5", "CoX90-WC10"];
@@ -44,9 +53,7 @@ fn scenario_on(hide: &str, noise_seed: u64, refine: usize, comps: &[&str]) -> Di
 /// [`scenario_on`] with compositions `held` in the data but never fitted (the synthetic rows of
 /// `comps` come first, so their noise is that of `scenario_on` on `comps` alone).
 fn scenario_held(hide: &str, noise_seed: u64, refine: usize, comps: &[&str], held: &[&str]) -> Diagnosis {
-    // one scenario at a time: the tests share one evaluator (and its result cells)
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = one_at_a_time();
     let t0 = std::time::Instant::now();
     let d = diagnoser();
     let comps: Vec<_> = comps.iter().chain(held).map(|c| parse_label(c).unwrap()).collect();
@@ -385,6 +392,83 @@ fn finds_a_weak_wc_interface() {
     assert_eq!(h.candidate, "weak-interface");
     assert!(h.rows.iter().all(|x| x.baseline.is_finite() && x.extended.is_finite()), "{h:?}");
     assert!(h.extended_rms_z < h.baseline_rms_z, "{h:?}");
+}
+
+/// The quick small specimens (the same scene and seed as [`diagnoser`]'s coarse ones).
+fn fine_diagnoser() -> &'static Diagnoser {
+    static D: OnceLock<Diagnoser> = OnceLock::new();
+    D.get_or_init(|| small_diagnoser(Resolution::Quick))
+}
+
+/// Multi-fidelity (`diagnose --via coarse`) on effect-free data made by the quick specimens: the
+/// measurements are mapped by the start point's quick / coarse factors (which makes them the
+/// coarse model's values times the same noise), the diagnosis fits on the coarse specimens and
+/// names nothing, and the residuals and held-out predictions it reports are quick runs at its
+/// fits. On these small specimens a hidden weak WC interface (0.6) was not recovered through
+/// coarse fits (docs/DIAGNOSIS.md, "Multi-fidelity"), so no hidden effect is asserted here.
+#[test]
+fn via_coarse_maps_the_data_and_checks_the_fits_at_quick() {
+    let _g = one_at_a_time();
+    let (fine, cheap) = (fine_diagnoser(), diagnoser());
+    let labels = ["CoX100", "CoX95-WC5", "CoX90-WC10", "CoX80-WC20"];
+    let comps: Vec<_> = labels.iter().map(|c| parse_label(c).unwrap()).collect();
+    let text = diagnose::synth(fine, &comps, &parse_hidden("").unwrap(), 5.0, 10, 11).unwrap();
+    let data = parse_measured(&text, "synthetic-quick").unwrap();
+    let cfg = DiagnoseConfig {
+        refine: 0,
+        hold_out: vec!["CoX80-WC20".into()],
+        ..Default::default()
+    };
+    let r = diagnose::via::diagnose_via(fine, cheap, &data, &cfg).unwrap();
+    eprintln!("{}", diagnose::report::markdown(&r));
+    assert_cause(&r, "none");
+    let v = r.fidelity.as_ref().expect("the fine check");
+    assert_eq!((v.fine_resolution.as_str(), v.cheap_resolution.as_str()), ("quick", "coarse"));
+    assert_eq!(v.n, 9);
+    assert!(v.fine_simulations > 0 && v.cheap_simulations > 0);
+    assert_eq!(r.simulations, v.fine_simulations + v.cheap_simulations);
+    // the factors are the two resolutions' start points (cache hits now)
+    let rows: Vec<_> = diagnose::rows_of(&data, &cfg).into_iter().filter(|x| x.composition != "CoX80-WC20").collect();
+    let start = |d: &Diagnoser| d.simulate_sets(&[(d.start.clone(), false, None)], &rows).pop().unwrap().unwrap();
+    let (sf, sc) = (start(fine), start(cheap));
+    for (i, x) in v.factors.iter().enumerate() {
+        assert_eq!((x.fine, x.cheap, x.factor), (sf[i].0, sc[i].0, sf[i].0 / sc[i].0), "{x:?}");
+    }
+    // mapped: mean / factor, standard error / factor (one seed: no seed error to add), held-out
+    // rows untouched
+    let map: Vec<_> = v.factors.iter().map(|x| Some((x.factor, 0.0))).chain([None, None, None]).collect();
+    let mapped = diagnose::via::mapped_measurements(&data, &cfg, &map);
+    let (ra, rb) = (diagnose::rows_of(&data, &cfg), diagnose::rows_of(&mapped, &cfg));
+    for (((a, b), (x, y)), m) in data.rows.iter().zip(&mapped.rows).zip(ra.iter().zip(&rb)).zip(&map) {
+        let fct = m.map(|q| q.0).unwrap_or(1.0);
+        assert!((b.mean - a.mean / fct).abs() <= 1e-12 * a.mean, "{a:?} -> {b:?}");
+        assert!((y.meas_se - x.meas_se / fct).abs() <= 1e-9 * x.meas_se, "{x:?} -> {y:?}");
+    }
+    // with a seed error: added in quadrature before the division
+    let map2: Vec<_> = map.iter().map(|m| m.map(|(f, _)| (f, 3.0))).collect();
+    let rc = diagnose::rows_of(&diagnose::via::mapped_measurements(&data, &cfg, &map2), &cfg);
+    for ((x, y), m) in ra.iter().zip(&rc).zip(&map2) {
+        let want = m.map(|(f, s)| (x.meas_se.powi(2) + s * s).sqrt() / f).unwrap_or(x.meas_se);
+        assert!((y.meas_se - want).abs() <= 1e-9 * want, "{x:?} -> {y:?}");
+    }
+    // residuals and held-out predictions are quick runs at the fits, against the data themselves
+    let (es, vol) = r.extended_set.clone().expect("a best candidate");
+    let sets = [(r.baseline_set.clone().unwrap(), false, None), (es, vol, None)];
+    let runs: Vec<_> = fine.simulate_sets(&sets, &rows).into_iter().map(|x| x.unwrap()).collect();
+    let mut chi2 = [0.0; 2];
+    for (i, x) in r.residuals.iter().enumerate() {
+        assert_eq!((x.measured, x.baseline, x.extended), (rows[i].measured, runs[0][i].0, runs[1][i].0), "{x:?}");
+        chi2[0] += x.z_baseline.powi(2);
+        chi2[1] += x.z_extended.powi(2);
+    }
+    assert_eq!((v.baseline_chi2, v.extended_chi2), (chi2[0], chi2[1]));
+    let h = r.held_out.as_ref().expect("held-out predictions");
+    let held: Vec<_> = diagnose::rows_of(&data, &cfg).into_iter().filter(|x| x.composition == "CoX80-WC20").collect();
+    let hr: Vec<_> = fine.simulate_sets(&sets, &held).into_iter().map(|x| x.unwrap()).collect();
+    assert_eq!(h.rows.len(), 3);
+    for (i, x) in h.rows.iter().enumerate() {
+        assert_eq!((x.measured, x.baseline, x.extended), (held[i].measured, hr[0][i].0, hr[1][i].0), "{x:?}");
+    }
 }
 
 /// Compliance is told from a softer binder only by the spread of E across compositions, so this

@@ -240,3 +240,28 @@ fn negative_relinearise_keep_aicc_is_refused() {
     );
     assert!(err.contains("--relinearise-keep-aicc must be >= 0"), "{err}");
 }
+
+/// `diagnose --via` must name a cheaper resolution than `--resolution`: refused by name before
+/// any simulation, and nothing is written.
+#[test]
+fn diagnose_via_a_finer_or_equal_resolution_is_refused() {
+    for (tag, res, via) in [("via-same", "coarse", "coarse"), ("via-finer", "coarse", "quick")] {
+        let err = fails_writing_nothing(
+            tag,
+            &[
+                "diagnose",
+                "--measured",
+                "data/chen2018-measured.csv",
+                "--resolution",
+                res,
+                "--via",
+                via,
+                "--quiet",
+            ],
+        );
+        assert!(
+            err.contains(&format!("--via {via}: must be a cheaper resolution than --resolution {res}")),
+            "{err}"
+        );
+    }
+}

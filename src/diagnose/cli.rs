@@ -4,7 +4,7 @@
 use super::{parse_hidden, parse_label, report, synth, DiagnoseConfig, Diagnoser};
 use crate::calibrate::cli::EvalArgs;
 use crate::measured;
-use crate::scene::load_scene;
+use crate::scene::{load_scene, Resolution};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -63,6 +63,12 @@ pub struct DiagnoseArgs {
     /// Specimens per row where the file gives none (standard error = std / sqrt(specimens)).
     #[arg(long, default_value_t = 10)]
     pub specimens_fallback: u32,
+    /// Multi-fidelity: fit on this cheaper resolution's specimens (coarse < quick < full) against
+    /// the measurements mapped by the --resolution / cheap factors of the start point, then check
+    /// the fits at --resolution, whose runs give the reported residuals and held-out predictions
+    /// (docs/DIAGNOSIS.md).
+    #[arg(long, value_enum)]
+    pub via: Option<Resolution>,
     #[command(flatten)]
     pub eval: EvalArgs,
 }
@@ -126,6 +132,15 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         }
         None => crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
     };
+    let fine_res = a.eval.resolution.unwrap_or(Resolution::Coarse);
+    if let Some(v) = a.via {
+        anyhow::ensure!(
+            v.radius_scale() > fine_res.radius_scale(),
+            "--via {}: must be a cheaper resolution than --resolution {} (coarse < quick < full)",
+            v.name(),
+            fine_res.name()
+        );
+    }
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let cfg = DiagnoseConfig {
         fd_step: a.fd_step,
@@ -142,10 +157,34 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         progress: !a.eval.quiet,
         ..Default::default()
     };
-    let r = d.diagnose(&data, &cfg)?;
+    let r = match a.via {
+        Some(v) => {
+            let cheap = diagnoser(
+                &EvalArgs {
+                    resolution: Some(v),
+                    ..a.eval.clone()
+                },
+                a.materials.as_deref(),
+            )?;
+            super::via::diagnose_via(&d, &cheap, &data, &cfg)?
+        }
+        None => d.diagnose(&data, &cfg)?,
+    };
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs/diagnose"));
     let files = report::write_report(&r, &out).with_context(|| format!("writing {}", out.display()))?;
     println!("cause: {} (confidence {:.2}, held-out gain {:.0}%)", r.cause, r.confidence, 100.0 * r.gain);
+    if let Some(v) = &r.fidelity {
+        println!(
+            "checked at {}: chi-square {:.1} (base) -> {:.1} ({}) on {} rows; {} + {} simulations",
+            v.fine_resolution,
+            v.baseline_chi2,
+            v.extended_chi2,
+            if v.extended_model.is_empty() { "no candidate" } else { &v.extended_model },
+            v.n,
+            v.fine_simulations,
+            v.cheap_simulations
+        );
+    }
     for p in &r.parameters {
         println!("  {} = {} +- {} {}", p.name, p.value, p.sd, p.unit);
     }

@@ -14,6 +14,7 @@
 pub mod cli;
 pub mod report;
 pub mod stats;
+pub mod via;
 
 use crate::calibrate::eval::{test_of, Case, EvalSettings, Evaluator};
 use crate::calibrate::params::{apply_ties, Param, ParamSet, Tie};
@@ -551,12 +552,43 @@ pub struct Diagnosis {
     /// The held-out compositions predicted by the fitted models (none held out, or no extended
     /// model: `None`).
     pub held_out: Option<HeldOut>,
+    /// With `--via`: the fits ran on the cheaper resolution against the measurements mapped by
+    /// the start point's resolution factors, and this is their check at the resolution asked for
+    /// ([`via::diagnose_via`]); the residuals and held-out rows above are then that resolution's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fidelity: Option<via::ViaCheck>,
     /// The fitted base model (materials and scene overrides) at its refined point.
     #[serde(skip)]
     pub baseline_set: Option<ParamSet>,
     /// The best candidate's fitted model, and whether it switches to the volume count convention.
     #[serde(skip)]
     pub extended_set: Option<(ParamSet, bool)>,
+}
+
+/// Seed standard errors of simulated row means: per property, the relative seed spread pooled
+/// over the rows of that property (`sims[i].1 / sims[i].0`, root mean square) times the row's mean,
+/// over the square root of the property's seed count; and whether some property has one seed
+/// only (its rows get 0: the spread is unknown).
+pub fn pooled_seed_se(rows: &[Row], sims: &[(f64, f64, Vec<f64>)], settings: &EvalSettings) -> (Vec<f64>, bool) {
+    let n = rows.len();
+    let mut seed_se = vec![0.0; n];
+    let mut one_seed = false;
+    for p in Property::ALL {
+        let idx: Vec<usize> = (0..n).filter(|&i| rows[i].property == p).collect();
+        let nseeds = settings.seeds_of_property(p).len();
+        if idx.is_empty() {
+            continue;
+        }
+        if nseeds < 2 {
+            one_seed = true;
+            continue;
+        }
+        let v = idx.iter().map(|&i| (sims[i].1 / sims[i].0).powi(2)).sum::<f64>() / idx.len() as f64;
+        for &i in &idx {
+            seed_se[i] = v.sqrt() * sims[i].0.abs() / (nseeds as f64).sqrt();
+        }
+    }
+    (seed_se, one_seed)
 }
 
 fn kinds_present(rows: &[Row]) -> (bool, bool) {
@@ -855,23 +887,7 @@ impl Diagnoser {
             }
         }
         // --- uncertainties: measurement SE + seed SE (pooled relative seed spread per property)
-        let mut seed_se = vec![0.0; n];
-        let mut one_seed = false;
-        for p in Property::ALL {
-            let idx: Vec<usize> = (0..n).filter(|&i| rows[i].property == p).collect();
-            let nseeds = self.ev.settings.seeds_of_property(p).len();
-            if idx.is_empty() {
-                continue;
-            }
-            if nseeds < 2 {
-                one_seed = true;
-                continue;
-            }
-            let v = idx.iter().map(|&i| (s0[i].1 / s0[i].0).powi(2)).sum::<f64>() / idx.len() as f64;
-            for &i in &idx {
-                seed_se[i] = v.sqrt() * s0[i].0.abs() / (nseeds as f64).sqrt();
-            }
-        }
+        let (seed_se, one_seed) = pooled_seed_se(&rows, &s0, &self.ev.settings);
         if one_seed {
             notes.push("one seed: the seed spread is unknown and not part of the uncertainties".into());
         }
@@ -1404,13 +1420,14 @@ impl Diagnoser {
             wall_seconds: t0.elapsed().as_secs_f64(),
             notes,
             held_out,
+            fidelity: None,
             baseline_set,
             extended_set,
         })
     }
 
     /// Predicts the held-out rows with the fitted base and extended models.
-    fn predict_held_out(&self, held: &[Row], base: &ParamSet, ext: (&ParamSet, bool), name: &str, notes: &mut Vec<String>) -> HeldOut {
+    pub(crate) fn predict_held_out(&self, held: &[Row], base: &ParamSet, ext: (&ParamSet, bool), name: &str, notes: &mut Vec<String>) -> HeldOut {
         let sims0 = self.simulations();
         let r = self.simulate_sets(&[(base.clone(), false, None), (ext.0.clone(), ext.1, None)], held);
         let nseeds = |p: Property| self.ev.settings.seeds_of_property(p).len().max(1) as f64;

@@ -64,6 +64,36 @@ pub fn markdown(d: &Diagnosis) -> String {
         if b.p_value < 0.05 { "exceed" } else { "do not exceed" }
     );
     let _ = writeln!(s, "Method: {}.\n", d.method);
+    if let Some(v) = &d.fidelity {
+        let _ = writeln!(
+            s,
+            "## Multi-fidelity\n\nThe fits and the selection of this report ran on {cheap} specimens against the measurements divided by the start point's {fine} / {cheap} factors; the chi-squares, AICc, leave-one-out errors and content slopes are the {cheap} model's against those mapped values. The residual table and the held-out predictions are {fine} runs at the fits against the measurements themselves: chi-square {} for the base model and {} for `{}` on {} rows ({} on the mapped values: {} and {}). {} {fine} and {} {cheap} simulations ({} s wall of {fine} runs).\n\n| composition | property | {fine} at the start | {cheap} at the start | factor |\n|---|---|---|---|---|",
+            f(v.baseline_chi2),
+            f(v.extended_chi2),
+            if v.extended_model.is_empty() { "no candidate" } else { &v.extended_model },
+            v.n,
+            v.cheap_resolution,
+            f(v.cheap_baseline_chi2),
+            f(v.cheap_extended_chi2),
+            v.fine_simulations,
+            v.cheap_simulations,
+            f(v.fine_wall_seconds),
+            cheap = v.cheap_resolution,
+            fine = v.fine_resolution,
+        );
+        for x in &v.factors {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.4} |",
+                x.composition,
+                x.property.key(),
+                f(x.fine),
+                f(x.cheap),
+                x.factor
+            );
+        }
+        let _ = writeln!(s);
+    }
     let _ = writeln!(
         s,
         "## Candidates\n\nEach candidate's delta AICc and held-out gain are against its reference: the base model on the candidate's own local model (the candidate at its null values), which differs from the baseline's own once the candidate is re-linearised.\n\n| candidate | parameters | chi2 | AICc | reference AICc | delta AICc | held-out RMS z | reference held-out | gain | weight | passes |\n|---|---|---|---|---|---|---|---|---|---|---|"

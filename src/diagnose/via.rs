@@ -1,0 +1,231 @@
+//! Multi-fidelity diagnosis (`gpu-dem diagnose --via coarse`): the fits of the diagnosis run on a
+//! cheaper resolution's specimens, and the resolution asked for maps the data and checks the
+//! result.
+//!
+//! The method is the output space mapping of `calibrate --via` (`calibrate::fidelity`), one
+//! round: at the start point both resolutions simulate every fitted row; each row's factor
+//! `fine / cheap` is the cheap model's resolution bias there. The whole diagnosis (Jacobian, fits,
+//! leave-one-composition-out errors, AICc, bootstrap null, direct runs) then runs on the cheap
+//! model against the measurements divided by their factors, which is fitting `cheap x factor` to
+//! the measurements. The mapped row's uncertainty is the measurement's standard error and the fine
+//! start point's seed standard error together, divided by the factor: the mapped value carries the
+//! fine specimens' packing error, while the cheap specimens' own enters the diagnosis as their seed
+//! spread (counted a second time, although common random numbers cancel most of it between the
+//! start point and the fits: the test is conservative).
+//! Finally the fine model runs at the baseline and best-candidate fits: their residuals against
+//! the measurements themselves replace the cheap ones in the report, and the held-out compositions
+//! are predicted at the fine resolution.
+
+use super::{pooled_seed_se, rows_of, DiagnoseConfig, Diagnoser, Diagnosis, ResidualRow, Row, Sims};
+use crate::calibrate::fidelity::FidelityFactor;
+use crate::measured::MeasuredSet;
+use serde::Serialize;
+
+/// What the fine resolution said about a diagnosis fitted on the cheap one.
+#[derive(Debug, Clone, Serialize)]
+pub struct ViaCheck {
+    pub cheap_resolution: String,
+    pub fine_resolution: String,
+    /// Per fitted row, fine / cheap at the start point: the factor the measurements were divided by.
+    pub factors: Vec<FidelityFactor>,
+    /// Fitted rows.
+    pub n: usize,
+    /// Chi-square of the fine runs at the baseline fit against the measurements (the residual
+    /// table's uncertainties: measurement and fine seed standard errors).
+    pub baseline_chi2: f64,
+    /// The best candidate (named or not) whose fit the fine model ran; empty: none.
+    pub extended_model: String,
+    /// Chi-square of the fine runs at the best candidate's fit (NaN: no candidate).
+    pub extended_chi2: f64,
+    /// 1 - extended / baseline chi-square at the fine resolution (NaN: no candidate).
+    pub chi2_reduction: f64,
+    /// The cheap diagnosis's direct chi-squares against the mapped measurements, for comparison.
+    pub cheap_baseline_chi2: f64,
+    pub cheap_extended_chi2: f64,
+    pub fine_simulations: usize,
+    pub cheap_simulations: usize,
+    /// Wall time of the fine runs (start point, checks, held-out predictions).
+    pub fine_wall_seconds: f64,
+}
+
+/// The measured set with the rows that have `map[j] = Some((factor, fine_se))` mapped to the
+/// cheap model: mean / factor, and a standard error of sqrt(meas_se^2 + fine_se^2) / factor
+/// (`meas_se` as [`rows_of`] reads it: std over the square root of the specimens, with the
+/// config's fallbacks). The std is stored with the specimen count it was divided by, so that
+/// [`rows_of`] on the result reads exactly that standard error. `map` runs parallel to the rows.
+pub fn mapped_measurements(data: &MeasuredSet, cfg: &DiagnoseConfig, map: &[Option<(f64, f64)>]) -> MeasuredSet {
+    let rows = rows_of(data, cfg);
+    let mut m = data.clone();
+    for ((r, row), mp) in m.rows.iter_mut().zip(&rows).zip(map) {
+        if let Some((f, fine_se)) = *mp {
+            let n = r.specimens.unwrap_or(cfg.specimens_fallback).max(1);
+            let se = (row.meas_se.powi(2) + fine_se.powi(2)).sqrt() / f;
+            r.mean /= f;
+            r.std = Some(se * (n as f64).sqrt());
+            r.specimens = Some(n);
+        }
+    }
+    m
+}
+
+/// Residual rows of fine runs `base` and `ext` (the baseline's for both when there is no
+/// candidate) against the measured rows, with the baseline runs' pooled seed standard errors.
+fn residual_rows(fit: &[Row], base: &Sims, ext: &Sims, seed_se: &[f64]) -> Vec<ResidualRow> {
+    fit.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let u = (r.meas_se.powi(2) + seed_se[i].powi(2)).sqrt().max(1e-12);
+            ResidualRow {
+                composition: r.composition.clone(),
+                wc_wt: r.comp.wc_wt,
+                ni_wt: r.comp.ni_wt,
+                property: r.property,
+                measured: r.measured,
+                meas_se: r.meas_se,
+                seed_se: seed_se[i],
+                uncertainty: u,
+                baseline: base[i].0,
+                z_baseline: (base[i].0 - r.measured) / u,
+                extended: ext[i].0,
+                z_extended: (ext[i].0 - r.measured) / u,
+            }
+        })
+        .collect()
+}
+
+/// The diagnosis of `data` fitted on `cheap` and checked on `fine` (see the module docs). Both
+/// diagnosers must be built on the same scene and materials, at two resolutions.
+pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg: &DiagnoseConfig) -> anyhow::Result<Diagnosis> {
+    let t0 = std::time::Instant::now();
+    let (fine0, cheap0) = (fine.simulations(), cheap.simulations());
+    let (fine_secs0, cheap_secs0) = (fine.simulated_seconds(), cheap.simulated_seconds());
+    let (fine_res, cheap_res) = (fine.ev.settings.resolution, cheap.ev.settings.resolution);
+    anyhow::ensure!(
+        cheap_res.radius_scale() > fine_res.radius_scale(),
+        "--via {}: must be a cheaper resolution than --resolution {} (coarse < quick < full)",
+        cheap_res.name(),
+        fine_res.name()
+    );
+    let say = |what: &str| {
+        if cfg.progress {
+            eprintln!("diagnose --via {}: {what} ({:.0} s)", cheap_res.name(), t0.elapsed().as_secs_f64());
+        }
+    };
+    let all = rows_of(data, cfg);
+    let held_of = |r: &Row| crate::calibrate::is_held_out(&cfg.hold_out, &r.composition, &r.comp);
+    let fit: Vec<Row> = all.iter().filter(|r| !held_of(r)).cloned().collect();
+    let held: Vec<Row> = all.iter().filter(|r| held_of(r)).cloned().collect();
+    anyhow::ensure!(!fit.is_empty(), "{}: no measured rows to fit (all held out)", data.file);
+    // the start point at both resolutions (the cheap one is the diagnosis's own start point: its
+    // runs are the cache's when the diagnosis asks for them)
+    let start = |d: &Diagnoser, what: &str| -> anyhow::Result<Sims> {
+        let mut r = d.simulate_sets(&[(d.start.clone(), false, None)], &fit);
+        r.pop()
+            .expect("one set")
+            .map_err(|e| anyhow::anyhow!("{what} start point ({}): {e}", d.ev.settings.resolution.name()))
+    };
+    let t_fine = std::time::Instant::now();
+    let s_fine = start(fine, "fine")?;
+    let mut fine_wall = t_fine.elapsed().as_secs_f64();
+    say("start point at the fine resolution");
+    let s_cheap = start(cheap, "cheap")?;
+    let mut factors = Vec::with_capacity(fit.len());
+    for (i, r) in fit.iter().enumerate() {
+        let f = s_fine[i].0 / s_cheap[i].0;
+        anyhow::ensure!(
+            f.is_finite() && f > 0.0,
+            "{} {}: no resolution factor at the start point (fine {}, cheap {})",
+            r.composition,
+            r.property.key(),
+            s_fine[i].0,
+            s_cheap[i].0
+        );
+        factors.push(FidelityFactor {
+            composition: r.composition.clone(),
+            property: r.property,
+            fine: s_fine[i].0,
+            cheap: s_cheap[i].0,
+            factor: f,
+        });
+    }
+    let (fine_se, _) = pooled_seed_se(&fit, &s_fine, &fine.ev.settings);
+    let mut k = 0;
+    let map: Vec<Option<(f64, f64)>> = all
+        .iter()
+        .map(|r| {
+            if held_of(r) {
+                None
+            } else {
+                k += 1;
+                Some((factors[k - 1].factor, fine_se[k - 1]))
+            }
+        })
+        .collect();
+    let mapped = mapped_measurements(data, cfg, &map);
+    say("measurements mapped to the cheap resolution");
+    let mut r = cheap.diagnose(&mapped, cfg)?;
+    say("cheap diagnosis done");
+    let base_set = r.baseline_set.clone().ok_or_else(|| anyhow::anyhow!("the diagnosis gave no baseline fit"))?;
+    let mut sets = vec![(base_set.clone(), false, None)];
+    if let Some((es, vol)) = &r.extended_set {
+        sets.push((es.clone(), *vol, None));
+    }
+    let t_fine = std::time::Instant::now();
+    let res = fine.simulate_sets(&sets, &fit);
+    let mut runs = Vec::with_capacity(res.len());
+    for (i, x) in res.into_iter().enumerate() {
+        let what = if i == 0 { "baseline" } else { "best-candidate" };
+        runs.push(x.map_err(|e| anyhow::anyhow!("fine check of the {what} fit: {e}"))?);
+    }
+    let has_ext = runs.len() > 1;
+    let (base_runs, ext_runs) = (&runs[0], if has_ext { &runs[1] } else { &runs[0] });
+    let (seed_se, one_seed) = pooled_seed_se(&fit, base_runs, &fine.ev.settings);
+    let residuals = residual_rows(&fit, base_runs, ext_runs, &seed_se);
+    let chi2 = |ext: bool| residuals.iter().map(|x| if ext { x.z_extended } else { x.z_baseline }.powi(2)).sum::<f64>();
+    let (baseline_chi2, extended_chi2) = (chi2(false), if has_ext { chi2(true) } else { f64::NAN });
+    say("fits checked at the fine resolution");
+    let mut notes = std::mem::take(&mut r.notes);
+    notes.push(format!(
+        "multi-fidelity: the fits ran on {} specimens against the measurements divided by the start point's {} / {} factors (with the {} seed error added to their uncertainty); the residuals and held-out predictions are {} runs at the fits",
+        cheap_res.name(),
+        fine_res.name(),
+        cheap_res.name(),
+        fine_res.name(),
+        fine_res.name()
+    ));
+    if one_seed {
+        notes.push(format!(
+            "one seed at {}: its seed spread is not part of the residual uncertainties",
+            fine_res.name()
+        ));
+    }
+    if let (Some((es, vol)), false) = (&r.extended_set, held.is_empty()) {
+        let h = fine.predict_held_out(&held, &base_set, (es, *vol), &r.best_candidate, &mut notes);
+        r.held_out = Some(h);
+        say("held-out compositions predicted at the fine resolution");
+    }
+    fine_wall += t_fine.elapsed().as_secs_f64();
+    let cheap_baseline_chi2 = r.baseline.direct_chi2;
+    let cheap_extended_chi2 = r.extended.as_ref().map(|e| e.direct_chi2).unwrap_or(f64::NAN);
+    r.notes = notes;
+    r.residuals = residuals;
+    r.fidelity = Some(ViaCheck {
+        cheap_resolution: cheap_res.name().into(),
+        fine_resolution: fine_res.name().into(),
+        factors,
+        n: fit.len(),
+        baseline_chi2,
+        extended_model: if has_ext { r.best_candidate.clone() } else { String::new() },
+        extended_chi2,
+        chi2_reduction: 1.0 - extended_chi2 / baseline_chi2,
+        cheap_baseline_chi2,
+        cheap_extended_chi2,
+        fine_simulations: fine.simulations() - fine0,
+        cheap_simulations: cheap.simulations() - cheap0,
+        fine_wall_seconds: fine_wall,
+    });
+    r.simulations = fine.simulations() - fine0 + cheap.simulations() - cheap0;
+    r.simulated_seconds = fine.simulated_seconds() - fine_secs0 + cheap.simulated_seconds() - cheap_secs0;
+    r.wall_seconds = t0.elapsed().as_secs_f64();
+    Ok(r)
+}
