@@ -444,13 +444,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
     };
     let cheap = match a.via {
         Some(v) => {
-            let fine = r.settings.resolution;
-            anyhow::ensure!(
-                v.radius_scale() > fine.radius_scale(),
-                "--via {}: must be a cheaper resolution than --resolution {} (coarse < quick < full)",
-                v.name(),
-                fine.name()
-            );
+            super::fidelity::ensure_cheaper(v, r.settings.resolution)?;
             let mut s = r.settings.clone();
             s.resolution = v;
             Some(s)

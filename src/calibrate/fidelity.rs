@@ -17,7 +17,20 @@ use super::params::{Param, ParamSet};
 use super::{calibrate, cases_for, lookup, optim, residuals};
 use super::{Calibration, CalibrationConfig, ParamChange, StepJacobian, Target};
 use crate::measured::{same_composition, MeasuredSet, Property, SimulatedRow};
+use crate::scene::Resolution;
 use serde::Serialize;
+
+/// `--via cheap` must name a cheaper resolution than `--resolution fine` (coarse < quick < full):
+/// the check of `calibrate --via` and `diagnose --via`.
+pub fn ensure_cheaper(cheap: Resolution, fine: Resolution) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        cheap.radius_scale() > fine.radius_scale(),
+        "--via {}: must be a cheaper resolution than --resolution {} (coarse < quick < full)",
+        cheap.name(),
+        fine.name()
+    );
+    Ok(())
+}
 
 /// The bias of the cheap model at one point for one target.
 #[derive(Debug, Clone, Serialize)]

@@ -132,15 +132,6 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         }
         None => crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
     };
-    let fine_res = a.eval.resolution.unwrap_or(Resolution::Coarse);
-    if let Some(v) = a.via {
-        anyhow::ensure!(
-            v.radius_scale() > fine_res.radius_scale(),
-            "--via {}: must be a cheaper resolution than --resolution {} (coarse < quick < full)",
-            v.name(),
-            fine_res.name()
-        );
-    }
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let cfg = DiagnoseConfig {
         fd_step: a.fd_step,

@@ -441,6 +441,31 @@ pub struct ResidualRow {
     pub z_extended: f64,
 }
 
+impl ResidualRow {
+    /// The residuals of `baseline` and `extended` (simulated means) for a measured row, with the
+    /// simulated mean's seed standard error: uncertainty `sqrt(meas_se^2 + seed_se^2)`.
+    pub fn of(row: &Row, seed_se: f64, baseline: f64, extended: f64) -> ResidualRow {
+        let u = (row.meas_se.powi(2) + seed_se.powi(2)).sqrt().max(1e-12);
+        ResidualRow {
+            composition: row.composition.clone(),
+            wc_wt: row.comp.wc_wt,
+            ni_wt: row.comp.ni_wt,
+            property: row.property,
+            measured: row.measured,
+            meas_se: row.meas_se,
+            seed_se,
+            uncertainty: u,
+            baseline,
+            z_baseline: (baseline - row.measured) / u,
+            extended,
+            z_extended: (extended - row.measured) / u,
+        }
+    }
+}
+
+/// The note of a diagnosis whose held-out compositions were not predicted.
+pub(crate) const NO_HELD_OUT_PREDICTION: &str = "no extended model: the held-out compositions were not predicted";
+
 /// A held-out row (a composition never fitted) predicted by the fitted base and extended models.
 #[derive(Debug, Clone, Serialize)]
 pub struct HeldOutRow {
@@ -1329,22 +1354,7 @@ impl Diagnoser {
             extended = Some(s);
         }
         // --- residual table and content dependence
-        let residuals: Vec<ResidualRow> = (0..n)
-            .map(|i| ResidualRow {
-                composition: rows[i].composition.clone(),
-                wc_wt: rows[i].comp.wc_wt,
-                ni_wt: rows[i].comp.ni_wt,
-                property: rows[i].property,
-                measured: m[i],
-                meas_se: rows[i].meas_se,
-                seed_se: seed_se[i],
-                uncertainty: u[i],
-                baseline: base_direct[i],
-                z_baseline: (base_direct[i] - m[i]) / u[i],
-                extended: ext_direct[i],
-                z_extended: (ext_direct[i] - m[i]) / u[i],
-            })
-            .collect();
+        let residuals: Vec<ResidualRow> = (0..n).map(|i| ResidualRow::of(&rows[i], seed_se[i], base_direct[i], ext_direct[i])).collect();
         let mut content_dependence = Vec::new();
         for p in Property::ALL {
             for (add, f) in [("WC", 0usize), ("Ni", 1usize)] {
@@ -1382,7 +1392,7 @@ impl Diagnoser {
             }
             _ => {
                 if !held.is_empty() {
-                    notes.push("no extended model: the held-out compositions were not predicted".into());
+                    notes.push(NO_HELD_OUT_PREDICTION.into());
                 }
                 None
             }

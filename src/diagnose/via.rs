@@ -68,31 +68,6 @@ pub fn mapped_measurements(data: &MeasuredSet, cfg: &DiagnoseConfig, map: &[Opti
     m
 }
 
-/// Residual rows of fine runs `base` and `ext` (the baseline's for both when there is no
-/// candidate) against the measured rows, with the baseline runs' pooled seed standard errors.
-fn residual_rows(fit: &[Row], base: &Sims, ext: &Sims, seed_se: &[f64]) -> Vec<ResidualRow> {
-    fit.iter()
-        .enumerate()
-        .map(|(i, r)| {
-            let u = (r.meas_se.powi(2) + seed_se[i].powi(2)).sqrt().max(1e-12);
-            ResidualRow {
-                composition: r.composition.clone(),
-                wc_wt: r.comp.wc_wt,
-                ni_wt: r.comp.ni_wt,
-                property: r.property,
-                measured: r.measured,
-                meas_se: r.meas_se,
-                seed_se: seed_se[i],
-                uncertainty: u,
-                baseline: base[i].0,
-                z_baseline: (base[i].0 - r.measured) / u,
-                extended: ext[i].0,
-                z_extended: (ext[i].0 - r.measured) / u,
-            }
-        })
-        .collect()
-}
-
 /// The diagnosis of `data` fitted on `cheap` and checked on `fine` (see the module docs). Both
 /// diagnosers must be built on the same scene and materials, at two resolutions.
 pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg: &DiagnoseConfig) -> anyhow::Result<Diagnosis> {
@@ -100,12 +75,7 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
     let (fine0, cheap0) = (fine.simulations(), cheap.simulations());
     let (fine_secs0, cheap_secs0) = (fine.simulated_seconds(), cheap.simulated_seconds());
     let (fine_res, cheap_res) = (fine.ev.settings.resolution, cheap.ev.settings.resolution);
-    anyhow::ensure!(
-        cheap_res.radius_scale() > fine_res.radius_scale(),
-        "--via {}: must be a cheaper resolution than --resolution {} (coarse < quick < full)",
-        cheap_res.name(),
-        fine_res.name()
-    );
+    crate::calibrate::fidelity::ensure_cheaper(cheap_res, fine_res)?;
     let say = |what: &str| {
         if cfg.progress {
             eprintln!("diagnose --via {}: {what} ({:.0} s)", cheap_res.name(), t0.elapsed().as_secs_f64());
@@ -149,19 +119,12 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
         });
     }
     let (fine_se, _) = pooled_seed_se(&fit, &s_fine, &fine.ev.settings);
-    let mut k = 0;
-    let map: Vec<Option<(f64, f64)>> = all
-        .iter()
-        .map(|r| {
-            if held_of(r) {
-                None
-            } else {
-                k += 1;
-                Some((factors[k - 1].factor, fine_se[k - 1]))
-            }
-        })
-        .collect();
-    let mapped = mapped_measurements(data, cfg, &map);
+    // the fitted rows in file order take the factors in order; the held-out rows are left out of
+    // the cheap diagnosis (the fine model predicts them below)
+    let mut fitted = factors.iter().zip(&fine_se).map(|(f, se)| (f.factor, *se));
+    let map: Vec<Option<(f64, f64)>> = all.iter().map(|r| if held_of(r) { None } else { fitted.next() }).collect();
+    let mut mapped = mapped_measurements(data, cfg, &map);
+    mapped.rows = mapped.rows.into_iter().zip(&map).filter_map(|(r, m)| m.map(|_| r)).collect();
     say("measurements mapped to the cheap resolution");
     let mut r = cheap.diagnose(&mapped, cfg)?;
     say("cheap diagnosis done");
@@ -180,7 +143,9 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
     let has_ext = runs.len() > 1;
     let (base_runs, ext_runs) = (&runs[0], if has_ext { &runs[1] } else { &runs[0] });
     let (seed_se, one_seed) = pooled_seed_se(&fit, base_runs, &fine.ev.settings);
-    let residuals = residual_rows(&fit, base_runs, ext_runs, &seed_se);
+    let residuals: Vec<ResidualRow> = (0..fit.len())
+        .map(|i| ResidualRow::of(&fit[i], seed_se[i], base_runs[i].0, ext_runs[i].0))
+        .collect();
     let chi2 = |ext: bool| residuals.iter().map(|x| if ext { x.z_extended } else { x.z_baseline }.powi(2)).sum::<f64>();
     let (baseline_chi2, extended_chi2) = (chi2(false), if has_ext { chi2(true) } else { f64::NAN });
     say("fits checked at the fine resolution");
@@ -199,10 +164,14 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
             fine_res.name()
         ));
     }
-    if let (Some((es, vol)), false) = (&r.extended_set, held.is_empty()) {
-        let h = fine.predict_held_out(&held, &base_set, (es, *vol), &r.best_candidate, &mut notes);
-        r.held_out = Some(h);
-        say("held-out compositions predicted at the fine resolution");
+    if !held.is_empty() {
+        match &r.extended_set {
+            Some((es, vol)) => {
+                r.held_out = Some(fine.predict_held_out(&held, &base_set, (es, *vol), &r.best_candidate, &mut notes));
+                say("held-out compositions predicted at the fine resolution");
+            }
+            None => notes.push(super::NO_HELD_OUT_PREDICTION.into()),
+        }
     }
     fine_wall += t_fine.elapsed().as_secs_f64();
     let cheap_baseline_chi2 = r.baseline.direct_chi2;
