@@ -400,11 +400,12 @@ fn fine_diagnoser() -> &'static Diagnoser {
     D.get_or_init(|| small_diagnoser(Resolution::Quick))
 }
 
-/// Multi-fidelity (`diagnose --via coarse`) on effect-free data made by the quick specimens: the
-/// measurements are mapped by the start point's quick / coarse factors (which makes them the
-/// coarse model's values times the same noise), the diagnosis fits on the coarse specimens and
-/// names nothing, and the residuals and held-out predictions it reports are quick runs at its
-/// fits. On these small specimens a hidden weak WC interface (0.6) was not recovered through
+/// Multi-fidelity (`diagnose --via coarse --via-rounds 2`) on effect-free data made by the quick
+/// specimens: the first round maps the measurements by the start point's quick / coarse factors
+/// (which makes them the coarse model's values times the same noise) and fits on the coarse
+/// specimens; the second maps them again by the factors at the first round's decision (no cause:
+/// the base model's fit) and fits again. It names nothing, and the residuals and held-out
+/// predictions it reports are quick runs at the last round's fits. On these small specimens a hidden weak WC interface (0.6) was not recovered through
 /// coarse fits (docs/DIAGNOSIS.md, "Multi-fidelity"), so no hidden effect is asserted here.
 #[test]
 fn via_coarse_maps_the_data_and_checks_the_fits_at_quick() {
@@ -417,6 +418,7 @@ fn via_coarse_maps_the_data_and_checks_the_fits_at_quick() {
     let cfg = DiagnoseConfig {
         refine: 0,
         hold_out: vec!["CoX80-WC20".into()],
+        via_rounds: 2,
         ..Default::default()
     };
     let r = diagnose::via::diagnose_via(fine, cheap, &data, &cfg).unwrap();
@@ -427,15 +429,37 @@ fn via_coarse_maps_the_data_and_checks_the_fits_at_quick() {
     assert_eq!(v.n, 9);
     assert!(v.fine_simulations > 0 && v.cheap_simulations > 0);
     assert_eq!(r.simulations, v.fine_simulations + v.cheap_simulations);
-    // the factors are the two resolutions' start points (cache hits now)
+    assert_eq!(v.rounds.len(), 2);
+    assert_eq!(v.rounds[0].factors_at, "start point");
+    assert_eq!(v.rounds[1].factors_at, "round 1 base model fit");
+    assert_eq!(v.factors_at, v.rounds[1].factors_at);
+    assert!(v.rounds.iter().all(|x| x.cause == "none"), "{:?}", v.rounds);
+    // round 1: the factors are the two resolutions' start points (cache hits now)
     let rows: Vec<_> = diagnose::rows_of(&data, &cfg).into_iter().filter(|x| x.composition != "CoX80-WC20").collect();
     let start = |d: &Diagnoser| d.simulate_sets(&[(d.start.clone(), false, None)], &rows).pop().unwrap().unwrap();
     let (sf, sc) = (start(fine), start(cheap));
+    let ratio = |a: &[(f64, f64, Vec<f64>)], b: &[(f64, f64, Vec<f64>)]| a.iter().zip(b).map(|(x, y)| x.0 / y.0).collect::<Vec<_>>();
+    let f1 = ratio(&sf, &sc);
+    let range = f1.iter().fold([f64::INFINITY, f64::NEG_INFINITY], |a, &x| [a[0].min(x), a[1].max(x)]);
+    assert_eq!(v.rounds[0].factor_range, range);
+    // the first round's diagnosis again (its runs are cached): mapped by those factors (one
+    // seed: no seed error to add), held-out rows left out
+    let map1: Vec<_> = f1.iter().map(|&x| Some((x, 0.0))).chain([None, None, None]).collect();
+    let mut m1 = diagnose::via::mapped_measurements(&data, &cfg, &map1);
+    m1.rows.truncate(9);
+    let r1 = cheap.diagnose(&m1, &cfg).unwrap();
+    assert_eq!(r1.cause, "none");
+    assert_eq!(r1.baseline.direct_chi2, v.rounds[0].cheap_baseline_chi2);
+    // round 2: the factors are quick / coarse at the first round's base-model fit
+    let at1 = [(r1.baseline_set.clone().unwrap(), false, None)];
+    let (ff, fc) = (
+        fine.simulate_sets(&at1, &rows).pop().unwrap().unwrap(),
+        cheap.simulate_sets(&at1, &rows).pop().unwrap().unwrap(),
+    );
     for (i, x) in v.factors.iter().enumerate() {
-        assert_eq!((x.fine, x.cheap, x.factor), (sf[i].0, sc[i].0, sf[i].0 / sc[i].0), "{x:?}");
+        assert_eq!((x.fine, x.cheap, x.factor), (ff[i].0, fc[i].0, ff[i].0 / fc[i].0), "{x:?}");
     }
-    // mapped: mean / factor, standard error / factor (one seed: no seed error to add), held-out
-    // rows untouched
+    // mapped: mean / factor, standard error / factor, held-out rows untouched
     let map: Vec<_> = v.factors.iter().map(|x| Some((x.factor, 0.0))).chain([None, None, None]).collect();
     let mapped = diagnose::via::mapped_measurements(&data, &cfg, &map);
     let (ra, rb) = (diagnose::rows_of(&data, &cfg), diagnose::rows_of(&mapped, &cfg));

@@ -69,6 +69,11 @@ pub struct DiagnoseArgs {
     /// (docs/DIAGNOSIS.md).
     #[arg(long, value_enum)]
     pub via: Option<Resolution>,
+    /// With --via: rounds of mapping; each round after the first maps the measurements with the
+    /// factors at the previous round's decision (the named cause's fit, or the base model's) and
+    /// runs the cheap diagnosis and the fine check again.
+    #[arg(long, default_value_t = 1, requires = "via", value_parser = clap::value_parser!(u64).range(1..=5))]
+    pub via_rounds: u64,
     #[command(flatten)]
     pub eval: EvalArgs,
 }
@@ -145,6 +150,7 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         only: a.candidates.clone(),
         hold_out,
         seed_covariance: a.seed_covariance,
+        via_rounds: a.via_rounds as usize,
         progress: !a.eval.quiet,
         ..Default::default()
     };
@@ -175,6 +181,14 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
             v.fine_simulations,
             v.cheap_simulations
         );
+        if v.rounds.len() > 1 {
+            for x in &v.rounds {
+                println!(
+                    "  round {} (factors at the {}): {}, chi-square at {} {:.1} -> {:.1}",
+                    x.round, x.factors_at, x.cause, v.fine_resolution, x.baseline_chi2, x.extended_chi2
+                );
+            }
+        }
     }
     for p in &r.parameters {
         println!("  {} = {} +- {} {}", p.name, p.value, p.sd, p.unit);

@@ -285,6 +285,10 @@ pub struct DiagnoseConfig {
     /// blocks) get correlated seed errors, estimated from the start point's seed values (see
     /// [`seed_covariance`]); false: independent rows.
     pub seed_covariance: bool,
+    /// With `--via`: rounds of mapping (1: the factors of the start point; each further round
+    /// maps again with the factors at the previous round's decision, the named cause's fit or the
+    /// base model's, and runs the cheap diagnosis and the fine check again).
+    pub via_rounds: usize,
     pub progress: bool,
 }
 
@@ -306,6 +310,7 @@ impl Default for DiagnoseConfig {
             only: Vec::new(),
             hold_out: Vec::new(),
             seed_covariance: false,
+            via_rounds: 1,
             progress: false,
         }
     }

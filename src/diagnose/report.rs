@@ -67,7 +67,8 @@ pub fn markdown(d: &Diagnosis) -> String {
     if let Some(v) = &d.fidelity {
         let _ = writeln!(
             s,
-            "## Multi-fidelity\n\nThe fits and the selection of this report ran on {cheap} specimens against the measurements divided by the start point's {fine} / {cheap} factors; the chi-squares, AICc, leave-one-out errors and content slopes are the {cheap} model's against those mapped values. The residual table and the held-out predictions are {fine} runs at the fits against the measurements themselves: chi-square {} for the base model and {} for `{}` on {} rows ({} on the mapped values: {} and {}). {} {fine} and {} {cheap} simulations ({} s wall of {fine} runs).\n\n| composition | property | {fine} at the start | {cheap} at the start | factor |\n|---|---|---|---|---|",
+            "## Multi-fidelity\n\nThe fits and the selection of this report ran on {cheap} specimens against the measurements divided by the {fine} / {cheap} factors at the {}; the chi-squares, AICc, leave-one-out errors and content slopes are the {cheap} model's against those mapped values. The residual table and the held-out predictions are {fine} runs at the fits against the measurements themselves: chi-square {} for the base model and {} for `{}` on {} rows ({} on the mapped values: {} and {}). {} {fine} and {} {cheap} simulations ({} s wall of {fine} runs).\n\n| composition | property | {fine} | {cheap} | factor |\n|---|---|---|---|---|",
+            v.factors_at,
             f(v.baseline_chi2),
             f(v.extended_chi2),
             if v.extended_model.is_empty() { "no candidate" } else { &v.extended_model },
@@ -93,6 +94,31 @@ pub fn markdown(d: &Diagnosis) -> String {
             );
         }
         let _ = writeln!(s);
+        if v.rounds.len() > 1 {
+            let _ = writeln!(
+                s,
+                "Rounds (each after the first maps with the factors at the previous round's decision):\n\n| round | factors at | factors | cause | best candidate | {fine} chi2 base | {fine} chi2 best | {cheap} chi2 base | {cheap} chi2 best |\n|---|---|---|---|---|---|---|---|---|",
+                fine = v.fine_resolution,
+                cheap = v.cheap_resolution
+            );
+            for x in &v.rounds {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {:.3}-{:.3} | {} | {} | {} | {} | {} | {} |",
+                    x.round,
+                    x.factors_at,
+                    x.factor_range[0],
+                    x.factor_range[1],
+                    x.cause,
+                    x.best_candidate,
+                    f(x.baseline_chi2),
+                    f(x.extended_chi2),
+                    f(x.cheap_baseline_chi2),
+                    f(x.cheap_extended_chi2)
+                );
+            }
+            let _ = writeln!(s);
+        }
     }
     let _ = writeln!(
         s,

@@ -26,8 +26,13 @@ use serde::Serialize;
 pub struct ViaCheck {
     pub cheap_resolution: String,
     pub fine_resolution: String,
-    /// Per fitted row, fine / cheap at the start point: the factor the measurements were divided by.
+    /// Per fitted row, fine / cheap at the point of the last round's mapping (the start point in
+    /// the first round): the factors the measurements were divided by.
     pub factors: Vec<FidelityFactor>,
+    /// Where the last round's factors were taken: `start point`, or `round K <model> fit`.
+    pub factors_at: String,
+    /// Every round of mapping, diagnosis and fine check, the last one the report's.
+    pub rounds: Vec<ViaRound>,
     /// Fitted rows.
     pub n: usize,
     /// Chi-square of the fine runs at the baseline fit against the measurements (the residual
@@ -46,6 +51,25 @@ pub struct ViaCheck {
     pub cheap_simulations: usize,
     /// Wall time of the fine runs (start point, checks, held-out predictions).
     pub fine_wall_seconds: f64,
+}
+
+/// One round of the multi-fidelity diagnosis.
+#[derive(Debug, Clone, Serialize)]
+pub struct ViaRound {
+    pub round: usize,
+    /// Where the round's factors were taken (see [`ViaCheck::factors_at`]).
+    pub factors_at: String,
+    /// Smallest and largest factor of the round.
+    pub factor_range: [f64; 2],
+    /// The cheap diagnosis's decision.
+    pub cause: String,
+    pub best_candidate: String,
+    /// Fine chi-squares at the round's baseline and best-candidate fits (NaN: no candidate).
+    pub baseline_chi2: f64,
+    pub extended_chi2: f64,
+    /// The cheap diagnosis's direct chi-squares against the round's mapped values.
+    pub cheap_baseline_chi2: f64,
+    pub cheap_extended_chi2: f64,
 }
 
 /// The measured set with the rows that have `map[j] = Some((factor, fine_se))` mapped to the
@@ -99,63 +123,111 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
     let mut fine_wall = t_fine.elapsed().as_secs_f64();
     say("start point at the fine resolution");
     let s_cheap = start(cheap, "cheap")?;
-    let mut factors = Vec::with_capacity(fit.len());
-    for (i, r) in fit.iter().enumerate() {
-        let f = s_fine[i].0 / s_cheap[i].0;
-        anyhow::ensure!(
-            f.is_finite() && f > 0.0,
-            "{} {}: no resolution factor at the start point (fine {}, cheap {})",
-            r.composition,
-            r.property.key(),
-            s_fine[i].0,
-            s_cheap[i].0
-        );
-        factors.push(FidelityFactor {
-            composition: r.composition.clone(),
-            property: r.property,
-            fine: s_fine[i].0,
-            cheap: s_cheap[i].0,
-            factor: f,
+    let factors_of = |s_fine: &Sims, s_cheap: &Sims, at: &str| -> anyhow::Result<Vec<FidelityFactor>> {
+        let mut factors = Vec::with_capacity(fit.len());
+        for (i, r) in fit.iter().enumerate() {
+            let f = s_fine[i].0 / s_cheap[i].0;
+            anyhow::ensure!(
+                f.is_finite() && f > 0.0,
+                "{} {}: no resolution factor at the {at} (fine {}, cheap {})",
+                r.composition,
+                r.property.key(),
+                s_fine[i].0,
+                s_cheap[i].0
+            );
+            factors.push(FidelityFactor {
+                composition: r.composition.clone(),
+                property: r.property,
+                fine: s_fine[i].0,
+                cheap: s_cheap[i].0,
+                factor: f,
+            });
+        }
+        Ok(factors)
+    };
+    let rounds_asked = cfg.via_rounds.max(1);
+    let mut factors = factors_of(&s_fine, &s_cheap, "start point")?;
+    let mut factors_at = String::from("start point");
+    let mut s_fine_map = s_fine;
+    let mut history: Vec<ViaRound> = Vec::new();
+    let mut round = 1;
+    let (mut r, base_set, residuals, one_seed, baseline_chi2, extended_chi2, has_ext) = loop {
+        let (fine_se, _) = pooled_seed_se(&fit, &s_fine_map, &fine.ev.settings);
+        // the fitted rows in file order take the factors in order; the held-out rows are left out
+        // of the cheap diagnosis (the fine model predicts them below)
+        let mut fitted = factors.iter().zip(&fine_se).map(|(f, se)| (f.factor, *se));
+        let map: Vec<Option<(f64, f64)>> = all.iter().map(|r| if held_of(r) { None } else { fitted.next() }).collect();
+        let mut mapped = mapped_measurements(data, cfg, &map);
+        mapped.rows = mapped.rows.into_iter().zip(&map).filter_map(|(r, m)| m.map(|_| r)).collect();
+        say(&format!("round {round}: measurements mapped to the cheap resolution at the {factors_at}"));
+        let r = cheap.diagnose(&mapped, cfg)?;
+        say(&format!("round {round}: cheap diagnosis done ({})", r.cause));
+        let base_set = r.baseline_set.clone().ok_or_else(|| anyhow::anyhow!("the diagnosis gave no baseline fit"))?;
+        let mut sets = vec![(base_set.clone(), false, None)];
+        if let Some((es, vol)) = &r.extended_set {
+            sets.push((es.clone(), *vol, None));
+        }
+        let t_fine = std::time::Instant::now();
+        let res = fine.simulate_sets(&sets, &fit);
+        fine_wall += t_fine.elapsed().as_secs_f64();
+        let mut runs = Vec::with_capacity(res.len());
+        for (i, x) in res.into_iter().enumerate() {
+            let what = if i == 0 { "baseline" } else { "best-candidate" };
+            runs.push(x.map_err(|e| anyhow::anyhow!("fine check of the {what} fit: {e}"))?);
+        }
+        let has_ext = runs.len() > 1;
+        let (base_runs, ext_runs) = (&runs[0], if has_ext { &runs[1] } else { &runs[0] });
+        let (seed_se, one_seed) = pooled_seed_se(&fit, base_runs, &fine.ev.settings);
+        let residuals: Vec<ResidualRow> = (0..fit.len())
+            .map(|i| ResidualRow::of(&fit[i], seed_se[i], base_runs[i].0, ext_runs[i].0))
+            .collect();
+        let chi2 = |ext: bool| residuals.iter().map(|x| if ext { x.z_extended } else { x.z_baseline }.powi(2)).sum::<f64>();
+        let (baseline_chi2, extended_chi2) = (chi2(false), if has_ext { chi2(true) } else { f64::NAN });
+        say(&format!("round {round}: fits checked at the fine resolution"));
+        let range = factors
+            .iter()
+            .fold([f64::INFINITY, f64::NEG_INFINITY], |a, x| [a[0].min(x.factor), a[1].max(x.factor)]);
+        history.push(ViaRound {
+            round,
+            factors_at: factors_at.clone(),
+            factor_range: range,
+            cause: r.cause.clone(),
+            best_candidate: r.best_candidate.clone(),
+            baseline_chi2,
+            extended_chi2,
+            cheap_baseline_chi2: r.baseline.direct_chi2,
+            cheap_extended_chi2: r.extended.as_ref().map(|e| e.direct_chi2).unwrap_or(f64::NAN),
         });
-    }
-    let (fine_se, _) = pooled_seed_se(&fit, &s_fine, &fine.ev.settings);
-    // the fitted rows in file order take the factors in order; the held-out rows are left out of
-    // the cheap diagnosis (the fine model predicts them below)
-    let mut fitted = factors.iter().zip(&fine_se).map(|(f, se)| (f.factor, *se));
-    let map: Vec<Option<(f64, f64)>> = all.iter().map(|r| if held_of(r) { None } else { fitted.next() }).collect();
-    let mut mapped = mapped_measurements(data, cfg, &map);
-    mapped.rows = mapped.rows.into_iter().zip(&map).filter_map(|(r, m)| m.map(|_| r)).collect();
-    say("measurements mapped to the cheap resolution");
-    let mut r = cheap.diagnose(&mapped, cfg)?;
-    say("cheap diagnosis done");
-    let base_set = r.baseline_set.clone().ok_or_else(|| anyhow::anyhow!("the diagnosis gave no baseline fit"))?;
-    let mut sets = vec![(base_set.clone(), false, None)];
-    if let Some((es, vol)) = &r.extended_set {
-        sets.push((es.clone(), *vol, None));
-    }
-    let t_fine = std::time::Instant::now();
-    let res = fine.simulate_sets(&sets, &fit);
-    let mut runs = Vec::with_capacity(res.len());
-    for (i, x) in res.into_iter().enumerate() {
-        let what = if i == 0 { "baseline" } else { "best-candidate" };
-        runs.push(x.map_err(|e| anyhow::anyhow!("fine check of the {what} fit: {e}"))?);
-    }
-    let has_ext = runs.len() > 1;
-    let (base_runs, ext_runs) = (&runs[0], if has_ext { &runs[1] } else { &runs[0] });
-    let (seed_se, one_seed) = pooled_seed_se(&fit, base_runs, &fine.ev.settings);
-    let residuals: Vec<ResidualRow> = (0..fit.len())
-        .map(|i| ResidualRow::of(&fit[i], seed_se[i], base_runs[i].0, ext_runs[i].0))
-        .collect();
-    let chi2 = |ext: bool| residuals.iter().map(|x| if ext { x.z_extended } else { x.z_baseline }.powi(2)).sum::<f64>();
-    let (baseline_chi2, extended_chi2) = (chi2(false), if has_ext { chi2(true) } else { f64::NAN });
-    say("fits checked at the fine resolution");
+        if round == rounds_asked {
+            break (r, base_set, residuals, one_seed, baseline_chi2, extended_chi2, has_ext);
+        }
+        // the next round maps at the decision's fit: the named cause's, or the base model's
+        let named = has_ext && r.cause != "none";
+        let (set, vol, model) = match (&r.extended_set, named) {
+            (Some((es, vol)), true) => (es.clone(), *vol, r.cause.clone()),
+            _ => (base_set.clone(), false, "base model".to_string()),
+        };
+        let at = format!("round {round} {model} fit");
+        let s_cheap_fit = cheap
+            .simulate_sets(&[(set, vol, None)], &fit)
+            .pop()
+            .expect("one set")
+            .map_err(|e| anyhow::anyhow!("cheap run at the {at}: {e}"))?;
+        s_fine_map = runs.swap_remove(if named { 1 } else { 0 });
+        factors = factors_of(&s_fine_map, &s_cheap_fit, &at)?;
+        factors_at = at;
+        round += 1;
+    };
     let mut notes = std::mem::take(&mut r.notes);
     notes.push(format!(
-        "multi-fidelity: the fits ran on {} specimens against the measurements divided by the start point's {} / {} factors (with the {} seed error added to their uncertainty); the residuals and held-out predictions are {} runs at the fits",
+        "multi-fidelity: the fits ran on {} specimens against the measurements divided by the {} / {} factors at the {} (with the {} seed error added to their uncertainty; round {} of {}); the residuals and held-out predictions are {} runs at the fits",
         cheap_res.name(),
         fine_res.name(),
         cheap_res.name(),
+        factors_at,
         fine_res.name(),
+        history.len(),
+        rounds_asked,
         fine_res.name()
     ));
     if one_seed {
@@ -164,6 +236,7 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
             fine_res.name()
         ));
     }
+    let t_fine = std::time::Instant::now();
     if !held.is_empty() {
         match &r.extended_set {
             Some((es, vol)) => {
@@ -182,6 +255,8 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
         cheap_resolution: cheap_res.name().into(),
         fine_resolution: fine_res.name().into(),
         factors,
+        factors_at,
+        rounds: history,
         n: fit.len(),
         baseline_chi2,
         extended_model: if has_ext { r.best_candidate.clone() } else { String::new() },
