@@ -90,6 +90,10 @@ pub struct BendingSpec {
     pub stop_force_fraction: f64,
     /// Stop at this roller travel, m.
     pub max_deflection_m: f64,
+    /// The roller's speed ramps up linearly over this much travel, m (0: 1% of
+    /// `max_deflection_m`, the default 3e-5 m). Set it when changing the cap, so that the cap
+    /// stays a stop rule and the loading history (and with it E) stays the same.
+    pub ramp_travel_m: f64,
     /// Read the force back every this many steps.
     pub sample_every: u64,
 }
@@ -105,6 +109,7 @@ impl Default for BendingSpec {
             speed_m_s: 0.1,
             stop_force_fraction: 0.6,
             max_deflection_m: 3.0e-3,
+            ramp_travel_m: 0.0,
             sample_every: 50,
         }
     }
@@ -122,6 +127,9 @@ pub struct CompressionSpec {
     pub stop_force_fraction: f64,
     /// Stop at this axial strain.
     pub max_strain: f64,
+    /// The platen's speed ramps up linearly over this much axial strain (0: 1% of `max_strain`,
+    /// the default 0.004); set it when changing the cap, as for bending.
+    pub ramp_strain: f64,
     pub sample_every: u64,
 }
 
@@ -134,6 +142,7 @@ impl Default for CompressionSpec {
             speed_m_s: 0.1,
             stop_force_fraction: 0.7,
             max_strain: 0.4,
+            ramp_strain: 0.0,
             sample_every: 50,
         }
     }
@@ -455,6 +464,15 @@ impl Scene {
         pos("bending.roller_radius_m", b.roller_radius_m)?;
         pos("bending.speed_m_s", b.speed_m_s)?;
         pos("bending.max_deflection_m", b.max_deflection_m)?;
+        if !(b.ramp_travel_m >= 0.0 && b.ramp_travel_m < b.max_deflection_m) {
+            return Err((
+                "bending.ramp_travel_m".into(),
+                format!(
+                    "must be in [0, max_deflection_m = {} m) (0: 1% of the cap), got {}",
+                    b.max_deflection_m, b.ramp_travel_m
+                ),
+            ));
+        }
         if !(b.stop_force_fraction > 0.0 && b.stop_force_fraction < 1.0) {
             return Err(("bending.stop_force_fraction".into(), "must be in (0, 1)".into()));
         }
@@ -466,6 +484,12 @@ impl Scene {
         pos("compression.height_m", c.height_m)?;
         pos("compression.speed_m_s", c.speed_m_s)?;
         pos("compression.max_strain", c.max_strain)?;
+        if !(c.ramp_strain >= 0.0 && c.ramp_strain < c.max_strain) {
+            return Err((
+                "compression.ramp_strain".into(),
+                format!("must be in [0, max_strain = {}) (0: 1% of the cap), got {}", c.max_strain, c.ramp_strain),
+            ));
+        }
         if !(c.stop_force_fraction > 0.0 && c.stop_force_fraction < 1.0) {
             return Err(("compression.stop_force_fraction".into(), "must be in (0, 1)".into()));
         }

@@ -227,3 +227,30 @@ fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
     assert_eq!(j["test"], "compression");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The travel cap is a stop rule: with the speed ramp set (`compression.ramp_strain`), a test
+/// capped early follows the longer test's load curve bit for bit up to its cap, so a short run of
+/// a large specimen measures the same rise as the whole test would. Left to its default (1% of
+/// the cap), the ramp follows the cap and the curve is another one.
+#[test]
+fn a_travel_cap_with_the_ramp_set_is_a_stop_rule() {
+    let set = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let (long, short, coupled) = std::thread::scope(|s| {
+        let h = s.spawn(|| run(Test::Compression, &set(&["compression.max_strain=0.02", "compression.ramp_strain=0.004"]), 1));
+        let short = run(Test::Compression, &set(&["compression.max_strain=0.01", "compression.ramp_strain=0.004"]), 1);
+        let coupled = run(Test::Compression, &set(&["compression.max_strain=0.01"]), 1);
+        (h.join().unwrap(), short, coupled)
+    });
+    let curve = |r: &gpu_dem::lab::LoadingRun| {
+        r.curve
+            .iter()
+            .map(|c| (c.step, c.displacement_m.to_bits(), c.force_n.to_bits(), c.broken))
+            .collect::<Vec<_>>()
+    };
+    let (l, s, c) = (curve(&long.run), curve(&short.run), curve(&coupled.run));
+    assert!(s.len() > 20 && l.len() > s.len() + 20, "{} and {} samples", s.len(), l.len());
+    assert_eq!(&l[..s.len()], &s[..], "the capped test left the longer test's curve");
+    assert_eq!(short.run.stop, gpu_dem::lab::StopReason::DisplacementCap);
+    // the default ramp (1% of the cap: 1e-4 of strain) is another loading history
+    assert_ne!(c[5..10], s[5..10]);
+}

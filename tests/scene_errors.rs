@@ -125,6 +125,17 @@ fn set_overrides_and_their_errors() {
     assert!(e.to_string().contains("must be finite and > 0, got -1"), "{e}");
     let ls = load_scene(p2.to_str().unwrap(), &["extensions.matrix_friction_per_wt.wc=0.05".into()], None).unwrap();
     assert_eq!(gpu_dem::specimen::friction_factor(&ls), 1.5);
+    // a speed ramp must end before the travel cap
+    let e = load_scene(
+        p.to_str().unwrap(),
+        &["bending.max_deflection_m=2e-4".into(), "bending.ramp_travel_m=3e-4".into()],
+        None,
+    )
+    .unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("bending.ramp_travel_m"));
+    assert!(e.to_string().contains("max_deflection_m = 0.0002 m"), "{e}");
+    let e = load_scene(p.to_str().unwrap(), &["compression.ramp_strain=-0.001".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("compression.ramp_strain"));
 }
 
 #[test]
@@ -264,4 +275,10 @@ fn diagnose_via_a_finer_or_equal_resolution_is_refused() {
             "{err}"
         );
     }
+    // rounds need --via, and 1 to 5 of them
+    let base = ["diagnose", "--measured", "data/chen2018-measured.csv", "--resolution", "quick", "--quiet"];
+    let err = fails_writing_nothing("via-rounds-alone", &[&base[..], &["--via-rounds", "2"]].concat());
+    assert!(err.contains("--via-rounds") && err.contains("--via <VIA>"), "{err}");
+    let err = fails_writing_nothing("via-rounds-0", &[&base[..], &["--via", "coarse", "--via-rounds", "0"]].concat());
+    assert!(err.contains("--via-rounds"), "{err}");
 }

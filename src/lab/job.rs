@@ -197,7 +197,8 @@ pub fn prepare(
                 s.bending.max_deflection_m,
                 quiet,
                 &format!("bending {}", s.name),
-            );
+            )
+            .with_ramp(s.bending.ramp_travel_m);
             let probe = Box::new(bending::BendingProbe::new(&sys, &g));
             (Geometry::Bending(g), lp, probe)
         }
@@ -212,7 +213,8 @@ pub fn prepare(
                 s.compression.max_strain * g.height_m,
                 quiet,
                 &format!("compression {}", s.name),
-            );
+            )
+            .with_ramp(s.compression.ramp_strain * g.height_m);
             let probe = Box::new(compression::GaugeProbe::new(&sys, &g));
             (Geometry::Compression(g), lp, probe)
         }

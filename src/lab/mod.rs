@@ -88,8 +88,8 @@ pub struct LoadingParams {
 
 impl LoadingParams {
     /// A wall driven straight down at `speed_m_s` with the lab defaults: the speed ramps up over
-    /// the first 1% of the travel cap, a failure needs 10 break events and as many as 5% of the
-    /// bonds, and particles faster than
+    /// the first 1% of the travel cap (see [`LoadingParams::with_ramp`]), a failure needs 10 break
+    /// events and as many as 5% of the bonds, and particles faster than
     /// 1000 x the loading speed + 50 m/s count as flying off.
     pub fn downward(
         driven_wall: usize,
@@ -114,6 +114,15 @@ impl LoadingParams {
             quiet,
             label: label.into(),
         }
+    }
+
+    /// The speed ramp over `ramp_travel_m` of travel; 0 keeps the default, 1% of the travel cap
+    /// (the scenes' `bending.ramp_travel_m` and `compression.ramp_strain`).
+    pub fn with_ramp(mut self, ramp_travel_m: f64) -> LoadingParams {
+        if ramp_travel_m > 0.0 {
+            self.ramp_travel_m = ramp_travel_m;
+        }
+        self
     }
 }
 
