@@ -91,8 +91,9 @@ pub struct BendingSpec {
     /// Stop at this roller travel, m.
     pub max_deflection_m: f64,
     /// The roller's speed ramps up linearly over this much travel, m (0: 1% of
-    /// `max_deflection_m`, the default 3e-5 m). Set it when changing the cap, so that the cap
-    /// stays a stop rule and the loading history (and with it E) stays the same.
+    /// `max_deflection_m`: 3e-5 m at the default cap, the same bits as an explicit 3e-5). Set it
+    /// when changing the cap, so that the cap stays a stop rule and the loading history (and with
+    /// it E) stays the same.
     pub ramp_travel_m: f64,
     /// Read the force back every this many steps.
     pub sample_every: u64,
@@ -128,7 +129,8 @@ pub struct CompressionSpec {
     /// Stop at this axial strain.
     pub max_strain: f64,
     /// The platen's speed ramps up linearly over this much axial strain (0: 1% of `max_strain`,
-    /// the default 0.004); set it when changing the cap, as for bending.
+    /// about 0.004; an explicit 0.004 is that ramp to the last bit of the travel, not bit for bit).
+    /// Set it when changing the cap, and in the longer run it is compared with, as for bending.
     pub ramp_strain: f64,
     pub sample_every: u64,
 }

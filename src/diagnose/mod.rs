@@ -583,7 +583,8 @@ pub struct Diagnosis {
     /// model: `None`).
     pub held_out: Option<HeldOut>,
     /// With `--via`: the fits ran on the cheaper resolution against the measurements mapped by
-    /// the start point's resolution factors, and this is their check at the resolution asked for
+    /// the resolution factors at the last round's mapping point (the start point in the first),
+    /// and this is their check at the resolution asked for
     /// ([`via::diagnose_via`]); the residuals and held-out rows above are then that resolution's.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fidelity: Option<via::ViaCheck>,

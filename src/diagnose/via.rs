@@ -2,7 +2,7 @@
 //! cheaper resolution's specimens, and the resolution asked for maps the data and checks the
 //! result.
 //!
-//! The method is the output space mapping of `calibrate --via` (`calibrate::fidelity`), one
+//! The method is the output space mapping of `calibrate --via` (`calibrate::fidelity`). First
 //! round: at the start point both resolutions simulate every fitted row; each row's factor
 //! `fine / cheap` is the cheap model's resolution bias there. The whole diagnosis (Jacobian, fits,
 //! leave-one-composition-out errors, AICc, bootstrap null, direct runs) then runs on the cheap
@@ -15,6 +15,9 @@
 //! Finally the fine model runs at the baseline and best-candidate fits: their residuals against
 //! the measurements themselves replace the cheap ones in the report, and the held-out compositions
 //! are predicted at the fine resolution.
+//! Each further round (`DiagnoseConfig::via_rounds`) takes its factors, and the fine seed error of
+//! the mapping, from the fine and cheap runs at the previous round's decision (the named cause's
+//! fit, or the base model's) instead of the start point; the report is the last round's.
 
 use super::{pooled_seed_se, rows_of, DiagnoseConfig, Diagnoser, Diagnosis, ResidualRow, Row, Sims};
 use crate::calibrate::fidelity::FidelityFactor;
