@@ -462,7 +462,8 @@ fn via_coarse_maps_the_data_and_checks_the_fits_at_quick() {
     // mapped: mean / factor, standard error / factor, held-out rows untouched
     let map: Vec<_> = v.factors.iter().map(|x| Some((x.factor, 0.0))).chain([None, None, None]).collect();
     // round 2 ran on the data mapped by those factors, and the report is round 2's
-    let mut m2 = diagnose::via::mapped_measurements(&data, &cfg, &map);
+    let mapped = diagnose::via::mapped_measurements(&data, &cfg, &map);
+    let mut m2 = mapped.clone();
     m2.rows.truncate(9);
     let r2 = cheap.diagnose(&m2, &cfg).unwrap();
     assert_eq!(r2.baseline.direct_chi2, v.rounds[1].cheap_baseline_chi2);
@@ -471,7 +472,6 @@ fn via_coarse_maps_the_data_and_checks_the_fits_at_quick() {
         (v.baseline_chi2, v.cheap_baseline_chi2),
         (v.rounds[1].baseline_chi2, v.rounds[1].cheap_baseline_chi2)
     );
-    let mapped = diagnose::via::mapped_measurements(&data, &cfg, &map);
     let (ra, rb) = (diagnose::rows_of(&data, &cfg), diagnose::rows_of(&mapped, &cfg));
     for (((a, b), (x, y)), m) in data.rows.iter().zip(&mapped.rows).zip(ra.iter().zip(&rb)).zip(&map) {
         let fct = m.map(|q| q.0).unwrap_or(1.0);

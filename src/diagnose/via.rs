@@ -154,7 +154,7 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
     let mut s_fine_map = s_fine;
     let mut history: Vec<ViaRound> = Vec::new();
     let mut round = 1;
-    let (mut r, base_set, residuals, one_seed, baseline_chi2, extended_chi2, has_ext) = loop {
+    let (mut r, base_set, residuals, one_seed, has_ext) = loop {
         let (fine_se, _) = pooled_seed_se(&fit, &s_fine_map, &fine.ev.settings);
         // the fitted rows in file order take the factors in order; the held-out rows are left out
         // of the cheap diagnosis (the fine model predicts them below)
@@ -202,7 +202,7 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
             cheap_extended_chi2: r.extended.as_ref().map(|e| e.direct_chi2).unwrap_or(f64::NAN),
         });
         if round == rounds_asked {
-            break (r, base_set, residuals, one_seed, baseline_chi2, extended_chi2, has_ext);
+            break (r, base_set, residuals, one_seed, has_ext);
         }
         // the next round maps at the decision's fit: the named cause's, or the base model's
         let named = has_ext && r.cause != "none";
@@ -250,8 +250,8 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
         }
     }
     fine_wall += t_fine.elapsed().as_secs_f64();
-    let cheap_baseline_chi2 = r.baseline.direct_chi2;
-    let cheap_extended_chi2 = r.extended.as_ref().map(|e| e.direct_chi2).unwrap_or(f64::NAN);
+    // the report's chi-squares are the last round's
+    let last = history.last().expect("at least one round").clone();
     r.notes = notes;
     r.residuals = residuals;
     r.fidelity = Some(ViaCheck {
@@ -261,12 +261,12 @@ pub fn diagnose_via(fine: &Diagnoser, cheap: &Diagnoser, data: &MeasuredSet, cfg
         factors_at,
         rounds: history,
         n: fit.len(),
-        baseline_chi2,
+        baseline_chi2: last.baseline_chi2,
         extended_model: if has_ext { r.best_candidate.clone() } else { String::new() },
-        extended_chi2,
-        chi2_reduction: 1.0 - extended_chi2 / baseline_chi2,
-        cheap_baseline_chi2,
-        cheap_extended_chi2,
+        extended_chi2: last.extended_chi2,
+        chi2_reduction: 1.0 - last.extended_chi2 / last.baseline_chi2,
+        cheap_baseline_chi2: last.cheap_baseline_chi2,
+        cheap_extended_chi2: last.cheap_extended_chi2,
         fine_simulations: fine.simulations() - fine0,
         cheap_simulations: cheap.simulations() - cheap0,
         fine_wall_seconds: fine_wall,
