@@ -76,6 +76,20 @@ pub struct Common {
     pub crack_bonds: crate::render::CrackBonds,
 }
 
+/// Checkpoints of a long run (the CPU path).
+#[derive(Args, Debug, Clone, Default)]
+pub struct CheckpointFlags {
+    /// Save the run's whole state to OUT/checkpoint.bin every this many steps (atomically; the
+    /// CPU path), so that an interrupted run can go on with --resume. Removed when the run ends.
+    #[arg(long, value_name = "STEPS")]
+    pub checkpoint_every: Option<u64>,
+    /// Go on from OUT/checkpoint.bin: give the interrupted command again (the same scene, --set,
+    /// --materials, --seed and --resolution, and --out naming its folder) with --resume. The
+    /// results are those of an uninterrupted run, bit for bit.
+    #[arg(long)]
+    pub resume: bool,
+}
+
 impl Common {
     pub fn load(&self) -> Result<LoadedScene> {
         self.run.load()
@@ -99,11 +113,15 @@ pub enum Command {
     Bending {
         #[command(flatten)]
         common: Common,
+        #[command(flatten)]
+        checkpoint: CheckpointFlags,
     },
     /// Uniaxial compression: UCS and E, load curve, crack-pattern images.
     Compression {
         #[command(flatten)]
         common: Common,
+        #[command(flatten)]
+        checkpoint: CheckpointFlags,
     },
     /// Fit the material table to measured TRS / UCS / E (writes a materials file and a report).
     Calibrate(crate::calibrate::cli::CalibrateArgs),
@@ -156,8 +174,8 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
     let cli = Cli::parse_from(args);
     match cli.command {
         Command::Specimen { common, shape } => cmd_specimen(&common, shape),
-        Command::Bending { common } => cmd_lab(&common, Test::Bending),
-        Command::Compression { common } => cmd_lab(&common, Test::Compression),
+        Command::Bending { common, checkpoint } => cmd_lab(&common, &checkpoint, Test::Bending),
+        Command::Compression { common, checkpoint } => cmd_lab(&common, &checkpoint, Test::Compression),
         Command::Calibrate(a) => crate::calibrate::cli::run_calibrate(&a),
         Command::Validate(a) => crate::calibrate::cli::run_validate(&a),
         Command::Predict(a) => crate::calibrate::cli::run_predict(&a),
@@ -287,18 +305,58 @@ pub fn broken_summary(run: &crate::lab::LoadingRun) -> (serde_json::Value, serde
     )
 }
 
-fn cmd_lab(c: &Common, test: Test) -> Result<()> {
+fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
     let ls = c.load()?;
     let seed = c.seed(&ls);
-    let (factory, chosen) = solver_factory(c.run.backend)?;
-    if !c.run.quiet {
-        eprintln!("backend: {chosen}");
-    }
     let tname = test.name();
+    let checkpointed = ck.checkpoint_every.is_some() || ck.resume;
+    if ck.checkpoint_every == Some(0) {
+        anyhow::bail!("--checkpoint-every: must be at least 1 step");
+    }
+    if ck.resume && c.run.out.is_none() {
+        anyhow::bail!("--resume: give --out DIR, the folder of the interrupted run (its checkpoint is DIR/checkpoint.bin)");
+    }
+    if checkpointed && c.run.backend == BackendChoice::Gpu {
+        anyhow::bail!("--checkpoint-every / --resume: checkpoints are written by the CPU path only; use --backend cpu (or auto)");
+    }
     let out = c.run.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("{tname}-{}", ls.scene.name)));
+    let ck_path = out.join("checkpoint.bin");
+    if ck.resume && !ck_path.is_file() {
+        anyhow::bail!("--resume: {} does not exist (nothing to go on from)", ck_path.display());
+    }
+    if !ck.resume && ck.checkpoint_every.is_some() && ck_path.exists() {
+        anyhow::bail!("{} exists: add --resume to go on from it, or remove it to start again", ck_path.display());
+    }
     let t0 = std::time::Instant::now();
-    let jo = job::run_job(&ls, test, c.resolution, seed, factory.as_ref(), c.run.quiet).with_context(|| format!("{tname} test of {}", ls.path.display()))?;
-    let wall = t0.elapsed().as_secs_f64();
+    let context = || format!("{tname} test of {}", ls.path.display());
+    let (jo, resumed) = if checkpointed {
+        if !c.run.quiet {
+            eprintln!("backend: cpu (reference path; checkpoints to {})", ck_path.display());
+        }
+        let settings = job::CheckpointSettings {
+            path: ck_path.clone(),
+            every_steps: ck.checkpoint_every,
+            resume: ck.resume,
+            stop_after: None,
+        };
+        std::fs::create_dir_all(&out)?;
+        remove_stale_temporaries(&out, "checkpoint.bin");
+        match job::run_job_checkpointed(&ls, test, c.resolution, seed, c.run.quiet, &settings).with_context(context)? {
+            Some(r) => r,
+            None => anyhow::bail!("the run stopped at a checkpoint"),
+        }
+    } else {
+        let (factory, chosen) = solver_factory(c.run.backend)?;
+        if !c.run.quiet {
+            eprintln!("backend: {chosen}");
+        }
+        (
+            job::run_job(&ls, test, c.resolution, seed, factory.as_ref(), c.run.quiet).with_context(context)?,
+            None,
+        )
+    };
+    // a resumed run's wall time counts its earlier loading too (not the earlier parts' genesis)
+    let wall = t0.elapsed().as_secs_f64() + resumed.map_or(0.0, |r| r.earlier_loading_seconds);
     let run = &jo.run;
     let (broken, by_pair, by_part) = broken_summary(run);
     let n = jo.specimen.particles;
@@ -326,6 +384,10 @@ fn cmd_lab(c: &Common, test: Test) -> Result<()> {
         "particle_steps_per_s": (n as f64) * (run.steps as f64) / loading_seconds.max(1e-9),
         "specimen": jo.specimen,
     });
+    if checkpointed {
+        // every_steps null on a resume without the flag: the checkpoint's own interval
+        v["checkpoint"] = serde_json::json!({"every_steps": ck.checkpoint_every, "resumed": resumed});
+    }
     match &jo.measured {
         Measured::Bending(b) => {
             v["trs_mpa"] = b.trs_mpa.into();
@@ -350,10 +412,30 @@ fn cmd_lab(c: &Common, test: Test) -> Result<()> {
     report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
     write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds)?;
     report::write_json(&out.join("result.json"), &v)?;
+    if checkpointed {
+        // the results are written: the checkpoint has done its work
+        if ck_path.exists() {
+            std::fs::remove_file(&ck_path).with_context(|| format!("removing {}", ck_path.display()))?;
+        }
+        remove_stale_temporaries(&out, "checkpoint.bin");
+    }
     if !c.run.quiet {
         print_summary(&v, &out);
     }
     Ok(())
+}
+
+/// Removes the temporary files an interrupted atomic write of `name` left in `dir`
+/// (`.NAME.tmpPID`, see [`report::write_atomic`]).
+fn remove_stale_temporaries(dir: &std::path::Path, name: &str) {
+    let prefix = format!(".{name}.tmp");
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
 }
 
 fn print_summary(v: &serde_json::Value, out: &std::path::Path) {

@@ -95,8 +95,21 @@ pub struct BendingSpec {
     /// when changing the cap, so that the cap stays a stop rule and the loading history (and with
     /// it E) stays the same.
     pub ramp_travel_m: f64,
+    /// The force window of the E fit, N (both 0: between 10% and 60% of the force at the first
+    /// bond break). The first break comes at a lower force in a finer packing, so the default
+    /// window is not the same part of the curve at every resolution; set both to fit the same
+    /// forces everywhere (docs/LAB.md, the resolution study).
+    pub e_fit_from_n: f64,
+    pub e_fit_to_n: f64,
     /// Read the force back every this many steps.
     pub sample_every: u64,
+}
+
+impl BendingSpec {
+    /// The E fit's force window, N, when the scene sets one.
+    pub fn e_fit_window_n(&self) -> Option<[f64; 2]> {
+        (self.e_fit_to_n > 0.0).then_some([self.e_fit_from_n, self.e_fit_to_n])
+    }
 }
 
 impl Default for BendingSpec {
@@ -111,6 +124,8 @@ impl Default for BendingSpec {
             stop_force_fraction: 0.6,
             max_deflection_m: 3.0e-3,
             ramp_travel_m: 0.0,
+            e_fit_from_n: 0.0,
+            e_fit_to_n: 0.0,
             sample_every: 50,
         }
     }
@@ -472,6 +487,21 @@ impl Scene {
                 format!(
                     "must be in [0, max_deflection_m = {} m) (0: 1% of the cap), got {}",
                     b.max_deflection_m, b.ramp_travel_m
+                ),
+            ));
+        }
+        let window_ok = (b.e_fit_from_n == 0.0 && b.e_fit_to_n == 0.0) || (b.e_fit_from_n >= 0.0 && b.e_fit_to_n > b.e_fit_from_n && b.e_fit_to_n.is_finite());
+        if !window_ok {
+            let field = if b.e_fit_from_n >= 0.0 {
+                "bending.e_fit_to_n"
+            } else {
+                "bending.e_fit_from_n"
+            };
+            return Err((
+                field.into(),
+                format!(
+                    "the E fit window must be 0 <= e_fit_from_n < e_fit_to_n (N; both 0: the default window), got {} and {}",
+                    b.e_fit_from_n, b.e_fit_to_n
                 ),
             ));
         }

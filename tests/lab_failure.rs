@@ -261,3 +261,60 @@ fn a_travel_cap_with_the_ramp_set_is_a_stop_rule() {
     assert_eq!(lp.ramp_travel_m.to_bits(), 3e-5f64.to_bits());
     assert_eq!(lp.with_ramp(3e-5).ramp_travel_m.to_bits(), 3e-5f64.to_bits());
 }
+
+/// The bending E fit over a window in force (`bending.e_fit_from_n`, `e_fit_to_n`): the fit takes
+/// exactly the pre-peak samples of the curve whose force lies in the window, its slope is their
+/// least-squares slope (recomputed here from the curve with centred sums), E is `L^3 m / (4 b
+/// h^3)`, and the window leaves the loading itself alone (the curve is the default run's bit for
+/// bit, and so is the default E when the window is unset).
+#[test]
+fn a_bending_e_window_in_force_fits_exactly_those_samples() {
+    let set = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let cap = ["bending.max_deflection_m=1e-4", "bending.ramp_travel_m=3e-5"];
+    let (windowed, plain) = std::thread::scope(|s| {
+        let h = s.spawn(|| {
+            run(
+                Test::Bending,
+                &set(&[cap[0], cap[1], "bending.e_fit_from_n=8e3", "bending.e_fit_to_n=3.5e4"]),
+                1,
+            )
+        });
+        let plain = run(Test::Bending, &set(&cap), 1);
+        (h.join().unwrap(), plain)
+    });
+    let bits = |r: &gpu_dem::lab::LoadingRun| r.curve.iter().map(|c| (c.displacement_m.to_bits(), c.force_n.to_bits())).collect::<Vec<_>>();
+    assert_eq!(bits(&windowed.run), bits(&plain.run), "the fit window changed the loading");
+    let (job::Measured::Bending(w), job::Measured::Bending(p)) = (&windowed.measured, &plain.measured) else {
+        panic!("bending results expected")
+    };
+    let run = &windowed.run;
+    let pts: Vec<(f64, f64)> = run.curve[..=run.peak_index]
+        .iter()
+        .filter(|c| (8e3..=3.5e4).contains(&c.force_n))
+        .map(|c| (c.displacement_m, c.force_n))
+        .collect();
+    assert!(pts.len() >= 20, "{} samples in the window", pts.len());
+    let n = pts.len() as f64;
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let slope = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / pts.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    let fit = w.slope_fit.expect("a fit");
+    assert_eq!(fit.points, pts.len());
+    assert_eq!((fit.from_force_n, fit.to_force_n), (8e3, 3.5e4));
+    assert!((fit.slope - slope).abs() <= 1e-9 * slope, "{} vs {slope}", fit.slope);
+    let b = &load_scene("coX100", &[], None).unwrap().scene.bending;
+    // the beam's height is the packing's (from its bounds): read it back from TRS = 3 F L / (2 b h^2)
+    let t = gpu_dem::physics::THICKNESS_M;
+    let h = (3.0 * w.peak_force_n * b.span_m / (2.0 * t * w.trs_mpa * 1e6)).sqrt();
+    assert!((h - b.height_m).abs() < 0.01 * b.height_m, "height {h}");
+    let e_gpa = b.span_m.powi(3) * slope / (4.0 * t * h.powi(3)) / 1e9;
+    assert!((w.e_gpa - e_gpa).abs() <= 1e-9 * e_gpa, "{} vs {e_gpa}", w.e_gpa);
+    assert!(w.e_definition.contains("between 8.0000e3 N and 3.5000e4 N"), "{}", w.e_definition);
+    // the default window: 10% to 60% of the force at the first break
+    let fb = run.curve.iter().position(|c| c.broken > 0).unwrap_or(run.peak_index).min(run.peak_index);
+    let pf = p.slope_fit.expect("a default fit");
+    assert_eq!((pf.from_fraction, pf.to_fraction), (0.1, 0.6));
+    assert_eq!(pf.to_force_n.to_bits(), (0.6 * run.curve[fb].force_n).to_bits());
+    assert!(p.e_definition.contains("first bond break"), "{}", p.e_definition);
+    assert_ne!(w.e_gpa, p.e_gpa);
+}

@@ -136,6 +136,15 @@ fn set_overrides_and_their_errors() {
     assert!(e.to_string().contains("max_deflection_m = 0.0002 m"), "{e}");
     let e = load_scene(p.to_str().unwrap(), &["compression.ramp_strain=-0.001".into()], None).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("compression.ramp_strain"));
+    // the E fit's force window: both 0 (the default) or 0 <= from < to
+    let e = load_scene(p.to_str().unwrap(), &["bending.e_fit_from_n=2e4".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("bending.e_fit_to_n"));
+    assert!(e.to_string().contains("0 <= e_fit_from_n < e_fit_to_n"), "{e}");
+    let e = load_scene(p.to_str().unwrap(), &["bending.e_fit_from_n=-1".into(), "bending.e_fit_to_n=4e4".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("bending.e_fit_from_n"));
+    let ls = load_scene(p.to_str().unwrap(), &["bending.e_fit_to_n=4e4".into()], None).unwrap();
+    assert_eq!(ls.scene.bending.e_fit_window_n(), Some([0.0, 4e4]));
+    assert_eq!(load_scene(p.to_str().unwrap(), &[], None).unwrap().scene.bending.e_fit_window_n(), None);
 }
 
 #[test]

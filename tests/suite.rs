@@ -9,6 +9,7 @@ mod common;
 
 mod calibrate;
 mod calibrate_cli;
+mod checkpoint;
 mod determinism;
 mod diagnose;
 mod extensions;

@@ -130,8 +130,9 @@ pub struct BendingResult {
     pub deflection_definition: String,
 }
 
-/// Evaluates a finished run.
-pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) -> BendingResult {
+/// Evaluates a finished run. `e_fit_window_n` fits E over the pre-peak samples between two
+/// forces (N) instead of the default window.
+pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64, e_fit_window_n: Option<[f64; 2]>) -> BendingResult {
     let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m).collect();
     let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n).collect();
     let pk = &run.curve[run.peak_index];
@@ -139,12 +140,22 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64) 
     // the first break (before the peak); a curve without such a part falls back to 10-50% of
     // the peak force
     let first_break = run.curve.iter().position(|s| s.broken > 0).unwrap_or(run.peak_index).min(run.peak_index);
-    let (fit, e_definition) = match measure::fit_pre_peak(&xs, &ys, first_break, 0.1, 0.6) {
-        Some(f) => (Some(f), format!("E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the linear part before the first bond break: samples between 10% and 60% of the force at the first break ({:.4e} N)", ys[first_break])),
-        None => (
-            measure::fit_pre_peak(&xs, &ys, run.peak_index, 0.1, 0.5),
-            "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between 10% and 50% of the peak force (no linear part before the first break was resolved)".to_string(),
-        ),
+    let (fit, e_definition) = match e_fit_window_n {
+        Some([lo, hi]) => {
+            let fit = measure::fit_between(&xs, &ys, run.peak_index, lo, hi);
+            let text = format!(
+                "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between {lo:.4e} N and {hi:.4e} N (the scene's bending.e_fit_from_n and e_fit_to_n){}",
+                if fit.is_none() { ": fewer than 3 samples in that window, E is not measured" } else { "" }
+            );
+            (fit, text)
+        }
+        None => match measure::fit_pre_peak(&xs, &ys, first_break, 0.1, 0.6) {
+            Some(f) => (Some(f), format!("E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the linear part before the first bond break: samples between 10% and 60% of the force at the first break ({:.4e} N)", ys[first_break])),
+            None => (
+                measure::fit_pre_peak(&xs, &ys, run.peak_index, 0.1, 0.5),
+                "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between 10% and 50% of the peak force (no linear part before the first break was resolved)".to_string(),
+            ),
+        },
     };
     let e = fit
         .map(|f| measure::bending_modulus_pa(f.slope, g.span_m, g.thickness_m, g.height_m) / 1e9)

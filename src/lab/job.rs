@@ -107,6 +107,9 @@ pub enum JobError {
     /// Bad input of a command that runs jobs (a flag's value), or a job's error with its context.
     #[error("{0}")]
     Input(String),
+    /// A checkpoint that cannot be written, read or used (the message names the file).
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
     #[error("solver.dt_s = {dt_s:.3e} s (from {file} or --set) is above the critical time step {critical_s:.3e} s of this specimen (sqrt(m / k) of its stiffest particle): the run would blow up. Use a step at most the critical one, or leave solver.dt_s at 0 for solver.dt_safety x critical")]
     TimeStep { file: String, dt_s: f64, critical_s: f64 },
 }
@@ -171,6 +174,8 @@ pub struct PreparedJob {
     pub probe: Box<dyn Probe>,
     geometry: Geometry,
     compliance_per_gpa: f64,
+    /// The bending E fit's force window (the scene's `bending.e_fit_from_n`/`e_fit_to_n`).
+    e_fit_window_n: Option<[f64; 2]>,
     specimen: SpecimenStats,
     genesis_seconds: f64,
 }
@@ -226,6 +231,7 @@ pub fn prepare(
         probe,
         geometry,
         compliance_per_gpa: s.extensions.machine_compliance_per_gpa,
+        e_fit_window_n: s.bending.e_fit_window_n(),
         specimen: stats,
         genesis_seconds,
     })
@@ -236,6 +242,7 @@ struct Finisher {
     test: Test,
     geometry: Geometry,
     compliance_per_gpa: f64,
+    e_fit_window_n: Option<[f64; 2]>,
     specimen: SpecimenStats,
     genesis_seconds: f64,
     dt_s: f64,
@@ -244,7 +251,7 @@ struct Finisher {
 impl Finisher {
     fn finish(self, run: LoadingRun, backend_name: String) -> JobOutput {
         let measured = match &self.geometry {
-            Geometry::Bending(g) => Measured::Bending(bending::evaluate(&run, g, self.compliance_per_gpa)),
+            Geometry::Bending(g) => Measured::Bending(bending::evaluate(&run, g, self.compliance_per_gpa, self.e_fit_window_n)),
             Geometry::Compression(g) => Measured::Compression(compression::evaluate(&run, g, self.compliance_per_gpa)),
         };
         JobOutput {
@@ -271,6 +278,7 @@ impl PreparedJob {
                 test: self.test,
                 geometry: self.geometry,
                 compliance_per_gpa: self.compliance_per_gpa,
+                e_fit_window_n: self.e_fit_window_n,
                 specimen: self.specimen,
                 genesis_seconds: self.genesis_seconds,
                 dt_s,
@@ -286,6 +294,88 @@ impl PreparedJob {
         let mut out = fin.finish(run, solver.backend_name());
         out.strength_use = solver.strength_use();
         Ok(out)
+    }
+}
+
+/// Where and how often a checkpointed job saves its state ([`run_job_checkpointed`]).
+#[derive(Debug, Clone)]
+pub struct CheckpointSettings {
+    pub path: std::path::PathBuf,
+    /// Steps between checkpoints (rounded up to whole samples; 0: none; None on a resume: the
+    /// interval the checkpoint was written at).
+    pub every_steps: Option<u64>,
+    pub resume: bool,
+    /// Return after this many checkpoints, as an interrupted run would (for tests).
+    pub stop_after: Option<usize>,
+}
+
+/// The header a checkpoint of this job carries (and a resume must match); `prepared` gives the
+/// specimen's fingerprint (None: left empty, for the checks before genesis).
+pub fn checkpoint_header(
+    ls: &LoadedScene,
+    test: Test,
+    resolution: Resolution,
+    seed: u64,
+    prepared: Option<&crate::state::System>,
+) -> super::checkpoint::CheckpointHeader {
+    use super::checkpoint::{json_hash, system_hash};
+    super::checkpoint::CheckpointHeader {
+        gpu_dem: env!("CARGO_PKG_VERSION").to_string(),
+        build: super::checkpoint::build_id(),
+        test: test.name().to_string(),
+        scene_file: ls.path.display().to_string(),
+        scene_hash: json_hash(&ls.scene),
+        materials_hash: json_hash(&ls.materials),
+        seed,
+        resolution: resolution.name().to_string(),
+        specimen_hash: prepared.map(system_hash).unwrap_or_default(),
+        step: prepared.map_or(0, |p| p.step),
+        every_steps: 0,
+    }
+}
+
+/// [`run_job`] on the CPU path with checkpoints: writes the run's state to `ck.path` every
+/// `ck.every_steps` steps and, with `ck.resume`, goes on from the state saved there. The
+/// checkpoint is read and its header checked before genesis (all but the specimen's
+/// fingerprint, which is checked once the specimen is built again: genesis and the preparation
+/// are deterministic). The same curve and results as an uninterrupted run, bit for bit, and the
+/// checkpoint left in place (remove it once the results are written). None when the run stopped
+/// after `ck.stop_after` checkpoints.
+pub fn run_job_checkpointed(
+    ls: &LoadedScene,
+    test: Test,
+    resolution: Resolution,
+    seed: u64,
+    quiet: bool,
+    ck: &CheckpointSettings,
+) -> Result<Option<(JobOutput, Option<super::checkpoint::Resumed>)>, JobError> {
+    let resume_from = if ck.resume {
+        let saved = super::checkpoint::Checkpoint::read(&ck.path).map_err(JobError::Checkpoint)?;
+        checkpoint_header(ls, test, resolution, seed, None).check_resume(&saved.header, false, &ck.path)?;
+        Some(saved)
+    } else {
+        None
+    };
+    let every_steps = ck.every_steps.or(resume_from.as_ref().map(|c| c.header.every_steps)).unwrap_or(0);
+    let t0 = std::time::Instant::now();
+    let sp = specimen::build_with_progress(ls, test.shape(), resolution, seed, quiet)?;
+    let genesis_seconds = t0.elapsed().as_secs_f64();
+    let job = prepare(ls, test, sp.system, sp.stats, quiet, genesis_seconds)?;
+    let mut header = checkpoint_header(ls, test, resolution, seed, Some(&job.system));
+    header.every_steps = every_steps;
+    let plan = super::checkpoint::CheckpointPlan {
+        path: ck.path.clone(),
+        every_steps,
+        resume_from,
+        header,
+        stop_after: ck.stop_after,
+    };
+    let (sys, lp, probe, fin) = job.split();
+    let mut solver = CpuSolver::new(sys);
+    let backend = crate::solver::Solver::backend_name(&solver);
+    match super::checkpoint::run_loading_checkpointed(&mut solver, lp, probe, plan)? {
+        super::checkpoint::Outcome::Finished(run, resumed) => Ok(Some((fin.finish(*run, backend), resumed))),
+        super::checkpoint::Outcome::Interrupted(_) => Ok(None),
     }
 }
 

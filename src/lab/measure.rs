@@ -17,9 +17,13 @@ pub fn bending_modulus_pa(slope_n_m: f64, span_m: f64, thickness_m: f64, height_
 pub struct LineFit {
     pub slope: f64,
     pub intercept: f64,
-    /// Range of the fit, as fractions of the peak force.
+    /// Range of the fit, as fractions of the reference force (the force at the sample the fit
+    /// ends at: the first bond break or the peak).
     pub from_fraction: f64,
     pub to_fraction: f64,
+    /// The same range in force, N: the fitted samples have `from_force_n <= y <= to_force_n`.
+    pub from_force_n: f64,
+    pub to_force_n: f64,
     pub points: usize,
     /// First and last x of the fitted points.
     pub x_from: f64,
@@ -29,10 +33,17 @@ pub struct LineFit {
 /// Fits y = a x + b over the pre-peak samples whose y lies between `lo` and `hi` times the peak.
 pub fn fit_pre_peak(xs: &[f64], ys: &[f64], peak_index: usize, lo: f64, hi: f64) -> Option<LineFit> {
     let peak = ys[peak_index];
-    let pts: Vec<(f64, f64)> = (0..=peak_index)
-        .filter(|&k| ys[k] >= lo * peak && ys[k] <= hi * peak)
-        .map(|k| (xs[k], ys[k]))
-        .collect();
+    fit_between(xs, ys, peak_index, lo * peak, hi * peak).map(|f| LineFit {
+        from_fraction: lo,
+        to_fraction: hi,
+        ..f
+    })
+}
+
+/// Fits y = a x + b over the samples up to `end_index` whose y lies in `[lo_y, hi_y]` (a window
+/// in force); the fractions it reports are those of `ys[end_index]`.
+pub fn fit_between(xs: &[f64], ys: &[f64], end_index: usize, lo_y: f64, hi_y: f64) -> Option<LineFit> {
+    let pts: Vec<(f64, f64)> = (0..=end_index).filter(|&k| ys[k] >= lo_y && ys[k] <= hi_y).map(|k| (xs[k], ys[k])).collect();
     if pts.len() < 3 {
         return None;
     }
@@ -44,11 +55,15 @@ pub fn fit_pre_peak(xs: &[f64], ys: &[f64], peak_index: usize, lo: f64, hi: f64)
         return None;
     }
     let slope = sxy / sxx;
+    let reference = ys[end_index];
+    let fraction = |y: f64| if reference > 0.0 { y / reference } else { f64::NAN };
     Some(LineFit {
         slope,
         intercept: my - slope * mx,
-        from_fraction: lo,
-        to_fraction: hi,
+        from_fraction: fraction(lo_y),
+        to_fraction: fraction(hi_y),
+        from_force_n: lo_y,
+        to_force_n: hi_y,
         points: pts.len(),
         x_from: pts[0].0,
         x_to: pts[pts.len() - 1].0,

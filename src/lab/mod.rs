@@ -6,6 +6,7 @@
 //! failure.
 
 pub mod bending;
+pub mod checkpoint;
 pub mod compression;
 pub mod job;
 pub mod measure;
@@ -252,6 +253,8 @@ pub struct Loading {
     step0: u64,
     bar: indicatif::ProgressBar,
     stop: Option<StopReason>,
+    /// Wall seconds of the loading before this process took it up (a resumed run's earlier parts).
+    prior_seconds: f64,
 }
 
 impl Loading {
@@ -311,6 +314,7 @@ impl Loading {
             step0: rig.steps(),
             bar,
             stop: None,
+            prior_seconds: 0.0,
             probe,
             watched,
             lp,
@@ -318,6 +322,43 @@ impl Loading {
         l.last_fr = l.ramp(t_start + 0.5 * dt_guess * l.lp.sample_every as f64);
         rig.set_wall_velocity(l.lp.driven_wall, [l.lp.velocity[0] * l.last_fr, l.lp.velocity[1] * l.last_fr]);
         Ok(l)
+    }
+
+    /// The loop's state between samples, for a checkpoint ([`checkpoint`]).
+    pub fn state(&self) -> checkpoint::LoadingState {
+        checkpoint::LoadingState {
+            curve: self.curve.clone(),
+            events: self.events.clone(),
+            peak_index: self.peak_index,
+            peak_system: checkpoint::SystemState::capture(&self.peak_system),
+            last_snapshot: self.last_snapshot,
+            pending_snapshot: self.pending_snapshot,
+            last_fr: self.last_fr,
+            loading_seconds: self.prior_seconds + self.t0.elapsed().as_secs_f64(),
+        }
+    }
+
+    /// Puts back [`Loading::state`] of this run (into a loop just begun on the same prepared
+    /// system, whose solver state has been put back too).
+    pub fn restore(&mut self, st: checkpoint::LoadingState) -> Result<(), String> {
+        if st.peak_index >= st.curve.len() || st.last_snapshot >= st.curve.len() {
+            return Err("the loop's peak or snapshot is not a sample of its curve".into());
+        }
+        st.peak_system.apply(&mut self.peak_system)?;
+        self.curve = st.curve;
+        self.events = st.events;
+        self.peak_index = st.peak_index;
+        self.last_snapshot = st.last_snapshot;
+        self.pending_snapshot = st.pending_snapshot;
+        self.last_fr = st.last_fr;
+        self.prior_seconds = st.loading_seconds;
+        self.t0 = std::time::Instant::now();
+        Ok(())
+    }
+
+    /// Ends the loop without a result (an interrupted run: its checkpoint goes on).
+    pub fn abandon(self) {
+        self.bar.finish_and_clear();
     }
 
     /// Steps between samples.
@@ -416,7 +457,7 @@ impl Loading {
             stop: self.stop.unwrap_or(StopReason::DisplacementCap),
             initial_bounds: self.initial_bounds,
             steps: rig.steps() - self.step0,
-            wall_seconds: self.t0.elapsed().as_secs_f64(),
+            wall_seconds: self.prior_seconds + self.t0.elapsed().as_secs_f64(),
         })
     }
 }

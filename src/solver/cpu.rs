@@ -749,6 +749,19 @@ pub fn wall_contact_step(
     (fn_w * nx - f * ny, fn_w * ny + f * nx, -arm * f)
 }
 
+/// [`CpuSolver::dynamics`]: the solver's state between steps beyond its system.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CpuDynamics {
+    pub contacts: Vec<Contact>,
+    pub wall_contacts: Vec<Vec<WallContact>>,
+    pub ref_x: Vec<f64>,
+    pub ref_y: Vec<f64>,
+    pub wall_ref: Vec<[f64; 2]>,
+    pub max_disp2: f64,
+    pub rmax_m: f64,
+    pub rebuilds: u64,
+}
+
 /// The CPU reference solver.
 pub struct CpuSolver {
     pub sys: System,
@@ -872,6 +885,57 @@ impl CpuSolver {
         }
         self.strength_use = Some(Box::new(su));
         self.strength_use_complete = true;
+    }
+
+    /// The solver's own state between steps, beyond its system: the contact candidates with their
+    /// shear histories, the wall candidates, and the positions at the last rebuild (which decide
+    /// the next one). With the system, all a run needs to go on bit for bit
+    /// ([`CpuSolver::restore_dynamics`]; the checkpoints of `crate::lab::checkpoint`).
+    pub fn dynamics(&self) -> CpuDynamics {
+        CpuDynamics {
+            contacts: self.contacts.clone(),
+            wall_contacts: self.wall_contacts.clone(),
+            ref_x: self.ref_x.clone(),
+            ref_y: self.ref_y.clone(),
+            wall_ref: self.wall_ref.clone(),
+            max_disp2: self.max_disp2,
+            rmax_m: self.rmax_m,
+            rebuilds: self.rebuilds,
+        }
+    }
+
+    /// Puts back [`CpuSolver::dynamics`] of a run of this same system (after its own state has
+    /// been put back into `sys`): the derived arrays (the contacts' index, the packed kinematics)
+    /// follow. Errors when the shapes do not fit this solver's system.
+    pub fn restore_dynamics(&mut self, d: CpuDynamics) -> Result<(), String> {
+        let n = self.sys.particles.len();
+        if d.ref_x.len() != n || d.ref_y.len() != n {
+            return Err(format!("{} rebuild positions for {n} particles", d.ref_x.len()));
+        }
+        if d.wall_contacts.len() != self.sys.walls.len() || d.wall_ref.len() != self.sys.walls.len() {
+            return Err(format!("{} wall lists for {} walls", d.wall_contacts.len(), self.sys.walls.len()));
+        }
+        let bad = |i: u32| i as usize >= n;
+        if d.contacts.iter().any(|c| bad(c.i) || bad(c.j) || c.i >= c.j) || !d.contacts.windows(2).all(|w| (w[0].i, w[0].j) < (w[1].i, w[1].j)) {
+            return Err("the contact list is not sorted pairs of this system's particles".into());
+        }
+        if d.wall_contacts.iter().flatten().any(|w| bad(w.p)) {
+            return Err("a wall contact names a particle this system does not have".into());
+        }
+        self.contact_csr = Csr::build(n, d.contacts.iter().map(|c| (c.i, c.j)));
+        self.contact_out = vec![PairResultant::default(); d.contacts.len()];
+        self.contacts = d.contacts;
+        self.wall_contacts = d.wall_contacts;
+        self.ref_x = d.ref_x;
+        self.ref_y = d.ref_y;
+        self.wall_ref = d.wall_ref;
+        self.max_disp2 = d.max_disp2;
+        self.rmax_m = d.rmax_m;
+        self.rebuilds = d.rebuilds;
+        self.packed = pack(&self.sys.particles);
+        self.wall_acc = vec![[0.0; 3]; n];
+        self.events.clear();
+        Ok(())
     }
 
     /// How many times the contact lists were rebuilt.
