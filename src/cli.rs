@@ -340,7 +340,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
             stop_after: None,
         };
         std::fs::create_dir_all(&out)?;
-        remove_stale_temporaries(&out, "checkpoint.bin");
+        report::remove_stale_temporaries(&ck_path);
         match job::run_job_checkpointed(&ls, test, c.resolution, seed, c.run.quiet, &settings).with_context(context)? {
             Some(r) => r,
             None => anyhow::bail!("the run stopped at a checkpoint"),
@@ -417,25 +417,12 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
         if ck_path.exists() {
             std::fs::remove_file(&ck_path).with_context(|| format!("removing {}", ck_path.display()))?;
         }
-        remove_stale_temporaries(&out, "checkpoint.bin");
+        report::remove_stale_temporaries(&ck_path);
     }
     if !c.run.quiet {
         print_summary(&v, &out);
     }
     Ok(())
-}
-
-/// Removes the temporary files an interrupted atomic write of `name` left in `dir`
-/// (`.NAME.tmpPID`, see [`report::write_atomic`]).
-fn remove_stale_temporaries(dir: &std::path::Path, name: &str) {
-    let prefix = format!(".{name}.tmp");
-    if let Ok(rd) = std::fs::read_dir(dir) {
-        for e in rd.flatten() {
-            if e.file_name().to_string_lossy().starts_with(&prefix) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
 }
 
 fn print_summary(v: &serde_json::Value, out: &std::path::Path) {

@@ -487,7 +487,7 @@ impl Checkpoint {
         // the last 8 bytes are the FNV-1a 64 of everything before them
         let body = &b[..b.len() - 8];
         let sum = u64::from_le_bytes(b[b.len() - 8..].try_into().unwrap());
-        if b.len() < 20 || fnv1a(body) != sum {
+        if fnv1a(body) != sum {
             return Err("the file is damaged or cut short (its checksum does not match its contents)".into());
         }
         let b = body;

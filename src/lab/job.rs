@@ -153,10 +153,15 @@ pub fn run_in_order<T: Send + Sync>(n: usize, workers: usize, f: impl Fn(usize) 
 
 /// Runs one test of a scene at a resolution with a seed.
 pub fn run_job(ls: &LoadedScene, test: Test, resolution: Resolution, seed: u64, factory: &SolverFactory, quiet: bool) -> Result<JobOutput, JobError> {
+    build_and_prepare(ls, test, resolution, seed, quiet)?.run(factory)
+}
+
+/// Builds a job's specimen (genesis, timed) and prepares its test on it.
+fn build_and_prepare(ls: &LoadedScene, test: Test, resolution: Resolution, seed: u64, quiet: bool) -> Result<PreparedJob, JobError> {
     let t0 = std::time::Instant::now();
     let sp = specimen::build_with_progress(ls, test.shape(), resolution, seed, quiet)?;
     let genesis_seconds = t0.elapsed().as_secs_f64();
-    run_on_specimen(ls, test, sp.system, sp.stats, factory, quiet, genesis_seconds)
+    prepare(ls, test, sp.system, sp.stats, quiet, genesis_seconds)
 }
 
 /// The geometry a test measures with.
@@ -357,10 +362,7 @@ pub fn run_job_checkpointed(
         None
     };
     let every_steps = ck.every_steps.or(resume_from.as_ref().map(|c| c.header.every_steps)).unwrap_or(0);
-    let t0 = std::time::Instant::now();
-    let sp = specimen::build_with_progress(ls, test.shape(), resolution, seed, quiet)?;
-    let genesis_seconds = t0.elapsed().as_secs_f64();
-    let job = prepare(ls, test, sp.system, sp.stats, quiet, genesis_seconds)?;
+    let job = build_and_prepare(ls, test, resolution, seed, quiet)?;
     let mut header = checkpoint_header(ls, test, resolution, seed, Some(&job.system));
     header.every_steps = every_steps;
     let plan = super::checkpoint::CheckpointPlan {
