@@ -40,7 +40,8 @@ pub struct CheckpointHeader {
     pub seed: u64,
     pub resolution: String,
     /// FNV-1a 64 of the prepared specimen before loading: positions, radii, masses, bonds and
-    /// their parameters, walls and time step (any change of build, genesis or scene shows here).
+    /// all their parameters, walls, time step and solver settings (a change of genesis, or of a
+    /// scene value that reaches the specimen, shows here; the program is checked by `build`).
     pub specimen_hash: String,
     /// The solver step the state is at.
     pub step: u64,
@@ -135,9 +136,17 @@ pub fn system_hash(sys: &System) -> String {
                     bp.overlap_ref_m,
                     bp.cb_normal_n,
                     bp.cb_shear_n,
+                    bp.pb.radius_m,
+                    bp.pb.area_m2,
+                    bp.pb.inertia_m4,
                     bp.pb.kn_area_n_m,
+                    bp.pb.ks_area_n_m,
+                    bp.pb.kn_inertia_nm_rad,
                     bp.pb_normal_strength_pa,
                     bp.pb_shear_strength_pa,
+                    bp.rolling_mu,
+                    bp.kr,
+                    bp.r_bar_m,
                 ]
             })
             .collect::<Vec<_>>(),
