@@ -377,6 +377,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
         "broken_bonds_by_part": by_part,
         "steps": run.steps,
         "time_step_s": jo.dt_s,
+        "density_scaling_added_mass": jo.added_mass,
         "stop_reason": run.stop,
         "wall_seconds": wall,
         "genesis_seconds": jo.genesis_seconds,
@@ -467,9 +468,10 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
         v["stop_reason"].as_str().unwrap_or("?")
     );
     println!(
-        "  steps {}  dt {:.3e} s  wall {:.1} s  {:.3e} particle-steps/s",
+        "  steps {}  dt {:.3e} s (density scaling +{:.1}% mass)  wall {:.1} s  {:.3e} particle-steps/s",
         v["steps"],
         f("time_step_s"),
+        100.0 * f("density_scaling_added_mass"),
         f("wall_seconds"),
         f("particle_steps_per_s")
     );

@@ -177,6 +177,11 @@ pub struct SolverSpec {
     pub dt_s: f64,
     /// Per-particle density scaling (see physics::timestep).
     pub density_scaling: bool,
+    /// The most density scaling may add, as a fraction of the specimen's total mass (and of its
+    /// total rotational inertia): the target step is lowered below the median particle's where
+    /// scaling to it would add more. A large value (100) removes the limit (the rule before
+    /// 2026-12-21).
+    pub max_added_mass: f64,
     /// Contact-detection skin as a fraction of the mean radius.
     pub skin_ratio: f64,
 }
@@ -188,6 +193,7 @@ impl Default for SolverSpec {
             dt_safety: 0.8,
             dt_s: 0.0,
             density_scaling: true,
+            max_added_mass: 0.1,
             skin_ratio: 0.3,
         }
     }
@@ -537,6 +543,12 @@ impl Scene {
         }
         if !(v.dt_s >= 0.0) {
             return Err(("solver.dt_s".into(), "must be >= 0".into()));
+        }
+        if !(v.max_added_mass >= 0.0 && v.max_added_mass.is_finite()) {
+            return Err((
+                "solver.max_added_mass".into(),
+                format!("must be a fraction >= 0 (a large value such as 100 for no limit), got {}", v.max_added_mass),
+            ));
         }
         pos("solver.skin_ratio", v.skin_ratio)?;
         let e = &self.extensions;

@@ -473,15 +473,29 @@ impl System {
 
     /// Sets the time step to `safety * min_i dt_i`; with density scaling, first raises the inertia
     /// of particles whose critical step is below `safety`-free target `dt_target` (the median
-    /// particle's critical step), then uses `safety * dt_target`. Returns the step, s.
+    /// particle's critical step), then uses `safety * dt_target`. No limit on the mass added (the
+    /// scenes' default limits it: [`System::set_time_step_limited`]). Returns the step, s.
     pub fn set_time_step(&mut self, safety: f64, density_scaling: bool) -> f64 {
+        self.set_time_step_limited(safety, density_scaling, f64::INFINITY)
+    }
+
+    /// [`System::set_time_step`] with density scaling that adds at most `max_added_mass` (a
+    /// fraction) of the total mass and of the total rotational inertia: the target is lowered below
+    /// the median particle's step where needed (`physics::timestep::limited_target`). Returns the
+    /// step, s.
+    pub fn set_time_step_limited(&mut self, safety: f64, density_scaling: bool, max_added_mass: f64) -> f64 {
         use crate::physics::timestep;
         let (mut dts, kt, kr) = self.particle_critical_steps();
         let p = &mut self.particles;
         if density_scaling && !dts.is_empty() {
             let mut sorted = dts.clone();
             sorted.sort_by(|a, b| a.total_cmp(b));
-            let target = sorted[sorted.len() / 2];
+            let median = sorted[sorted.len() / 2];
+            let target = if max_added_mass.is_finite() {
+                timestep::limited_target(&p.mass, &p.inertia, &kt, &kr, sorted[0], median, max_added_mass)
+            } else {
+                median
+            };
             for i in 0..p.len() {
                 let (m, inertia) = timestep::density_scaled(p.mass[i], p.inertia[i], kt[i], kr[i], target);
                 p.mass[i] = m;

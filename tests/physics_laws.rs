@@ -336,3 +336,74 @@ fn rolling_resistance_oscillates_then_saturates() {
         }
     }
 }
+
+/// The density-scaling target under a limit on the added mass, against its closed form: N soft
+/// particles (mass 1, stiffness 1) and one stiff one (mass 1, stiffness k). Scaling to a step t
+/// leaves the soft ones (t < 1) and gives the stiff one the mass k t^2, so the total stays within
+/// (1 + c)(N + 1) up to t = sqrt(((1 + c)(N + 1) - N) / k).
+#[test]
+fn limited_density_scaling_target_meets_its_closed_form() {
+    use gpu_dem::physics::timestep::limited_target;
+    let (n, k) = (99usize, 400.0_f64);
+    let mut mass = vec![1.0; n + 1];
+    let mut kt = vec![1.0; n + 1];
+    kt[n] = k;
+    let inertia = mass.clone();
+    let kr = vec![0.0; n + 1];
+    let dt_min = (1.0 / k).sqrt();
+    for c in [0.0, 0.01, 0.1, 0.5] {
+        let t = limited_target(&mass, &inertia, &kt, &kr, dt_min, 1.0, c);
+        let closed = (((1.0 + c) * (n as f64 + 1.0) - n as f64) / k).sqrt();
+        assert!((t - closed).abs() <= 1e-12 * closed, "c {c}: {t} against {closed}");
+    }
+    // a limit the median step already meets: the median step itself
+    assert_eq!(limited_target(&mass, &inertia, &kt, &kr, dt_min, 1.0, 10.0), 1.0);
+    // the rotational inertia is limited as well: the stiff particle's rotation alone binds here
+    let kr2: Vec<f64> = (0..=n).map(|i| if i == n { k } else { 0.0 }).collect();
+    mass[n] = 1e6; // no translational scaling needed
+    let t = limited_target(&mass, &inertia, &vec![0.0; n + 1], &kr2, dt_min, 1.0, 0.1);
+    let closed = ((1.1 * (n as f64 + 1.0) - n as f64) / k).sqrt();
+    assert!((t - closed).abs() <= 1e-12 * closed, "{t} against {closed}");
+}
+
+/// On a coarse CoX90-WC10 beam the scenes' default (`solver.max_added_mass` 0.1) holds the mass that
+/// density scaling adds to 10% of the beam's (the unlimited rule adds more than twice the beam's),
+/// at a step between the unscaled and the unlimited one; `max_added_mass=100` is the unlimited
+/// rule bit for bit; CoX100, where scaling to the median adds about 3%, is not changed by the limit.
+#[test]
+fn density_scaling_adds_at_most_the_scenes_mass_limit() {
+    use gpu_dem::lab::job::{prepare_time_step, Test};
+    use gpu_dem::scene::{load_scene, Resolution};
+    let prepared = |scene: &str, sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let ls = load_scene(scene, &sets, None).unwrap();
+        let sp = gpu_dem::specimen::build(&ls, Test::Bending.shape(), Resolution::Coarse, 1).unwrap();
+        let mut sys = sp.system;
+        let m_real: f64 = sys.particles.mass.iter().sum();
+        let added = prepare_time_step(&ls, &mut sys).unwrap();
+        let m: f64 = sys.particles.mass.iter().sum();
+        let i: f64 = sys.particles.inertia.iter().sum();
+        // what result.json reports as `density_scaling_added_mass`
+        assert!((added - (m / m_real - 1.0)).abs() < 1e-12, "{added}");
+        (sys.settings.dt_s, m, i, sys.particles.mass.clone())
+    };
+    let (dt0, m0, i0, _) = prepared("coX90wc10", &["solver.density_scaling=false"]);
+    let (dt, m, i, _) = prepared("coX90wc10", &[]);
+    let (dt_free, m_free, _, masses_free) = prepared("coX90wc10", &["solver.max_added_mass=100"]);
+    assert!(m <= 1.1 * m0 && m > 1.0999 * m0, "added mass {}", m / m0 - 1.0);
+    assert!(i <= 1.1 * i0, "added inertia {}", i / i0 - 1.0);
+    assert!(m_free > 2.0 * m0, "the unlimited rule adds {}", m_free / m0 - 1.0);
+    assert!(dt > 1.5 * dt0 && dt < 0.6 * dt_free, "steps {dt0:e} < {dt:e} < {dt_free:e}");
+    let (dt_legacy, _, _, masses_legacy) = {
+        let ls = load_scene("coX90wc10", &[], None).unwrap();
+        let sp = gpu_dem::specimen::build(&ls, Test::Bending.shape(), Resolution::Coarse, 1).unwrap();
+        let mut sys = sp.system;
+        let dt = sys.set_time_step(ls.scene.solver.dt_safety, true);
+        (dt, 0.0, 0.0, sys.particles.mass.clone())
+    };
+    assert_eq!(dt_free.to_bits(), dt_legacy.to_bits());
+    assert_eq!(masses_free, masses_legacy);
+    let (dt_co, m_co, _, _) = prepared("coX100", &[]);
+    let (dt_co_free, m_co_free, _, _) = prepared("coX100", &["solver.max_added_mass=100"]);
+    assert_eq!((dt_co.to_bits(), m_co.to_bits()), (dt_co_free.to_bits(), m_co_free.to_bits()));
+}

@@ -116,6 +116,9 @@ fn set_overrides_and_their_errors() {
     let p = tmp_scene("ok.ron", "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))");
     let e = load_scene(p.to_str().unwrap(), &["solver.damping=1.5".into()], None).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("solver.damping"));
+    let e = load_scene(p.to_str().unwrap(), &["solver.max_added_mass=-0.1".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("solver.max_added_mass"));
+    assert!(e.to_string().contains("fraction >= 0"), "{e}");
     // the extensions' ranges: a negative rolling coefficient, a friction factor that is not positive
     let e = load_scene(p.to_str().unwrap(), &["extensions.additive_rolling_resistance.wc=-0.1".into()], None).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("extensions.additive_rolling_resistance.wc"));

@@ -81,6 +81,8 @@ pub struct JobOutput {
     pub specimen: SpecimenStats,
     pub backend_name: String,
     pub dt_s: f64,
+    /// The mass density scaling added, as a fraction of the specimen's own (0 without scaling).
+    pub added_mass: f64,
     pub genesis_seconds: f64,
     /// How close the run came to each bond strength, when its solver noted it
     /// ([`crate::solver::Solver::strength_use`]).
@@ -183,6 +185,8 @@ pub struct PreparedJob {
     e_fit_window_n: Option<[f64; 2]>,
     specimen: SpecimenStats,
     genesis_seconds: f64,
+    /// The mass density scaling added (a fraction of the specimen's).
+    pub added_mass: f64,
 }
 
 /// Adds the test's walls to a built specimen, sets the time step and makes its loading.
@@ -195,10 +199,11 @@ pub fn prepare(
     genesis_seconds: f64,
 ) -> Result<PreparedJob, JobError> {
     let s = &ls.scene;
+    let added_mass;
     let (geometry, loading, probe): (Geometry, LoadingParams, Box<dyn Probe>) = match test {
         Test::Bending => {
             let g = bending::add_rollers(&mut sys, s.bending.span_m, s.bending.roller_radius_m, s.bending.roller_friction);
-            prepare_time_step(ls, &mut sys)?;
+            added_mass = prepare_time_step(ls, &mut sys)?;
             let lp = LoadingParams::downward(
                 bending::LOAD_ROLLER,
                 s.bending.speed_m_s,
@@ -214,7 +219,7 @@ pub fn prepare(
         }
         Test::Compression => {
             let g = compression::add_platens(&mut sys, s.compression.platen_friction);
-            prepare_time_step(ls, &mut sys)?;
+            added_mass = prepare_time_step(ls, &mut sys)?;
             let lp = LoadingParams::downward(
                 compression::TOP_PLATEN,
                 s.compression.speed_m_s,
@@ -239,6 +244,7 @@ pub fn prepare(
         e_fit_window_n: s.bending.e_fit_window_n(),
         specimen: stats,
         genesis_seconds,
+        added_mass,
     })
 }
 
@@ -251,6 +257,7 @@ struct Finisher {
     specimen: SpecimenStats,
     genesis_seconds: f64,
     dt_s: f64,
+    added_mass: f64,
 }
 
 impl Finisher {
@@ -266,6 +273,7 @@ impl Finisher {
             specimen: self.specimen,
             backend_name,
             dt_s: self.dt_s,
+            added_mass: self.added_mass,
             genesis_seconds: self.genesis_seconds,
             strength_use: None,
         }
@@ -287,6 +295,7 @@ impl PreparedJob {
                 specimen: self.specimen,
                 genesis_seconds: self.genesis_seconds,
                 dt_s,
+                added_mass: self.added_mass,
             },
         )
     }
@@ -418,9 +427,11 @@ pub fn run_on_specimen(
     prepare(ls, test, sys, stats, quiet, genesis_seconds)?.run(factory)
 }
 
-/// Time step from the scene: fixed `solver.dt_s`, or safety x critical (with density scaling).
-/// A fixed step above the specimen's critical step is an error (it would blow up).
-pub fn prepare_time_step(ls: &LoadedScene, sys: &mut crate::state::System) -> Result<(), JobError> {
+/// Time step from the scene: fixed `solver.dt_s`, or safety x critical (with density scaling,
+/// adding at most `solver.max_added_mass`). A fixed step above the specimen's critical step is an
+/// error (it would blow up). Returns the mass density scaling added, as a fraction of the
+/// specimen's total mass (0 when it is off or a fixed step is set).
+pub fn prepare_time_step(ls: &LoadedScene, sys: &mut crate::state::System) -> Result<f64, JobError> {
     let v = &ls.scene.solver;
     if v.dt_s > 0.0 {
         let critical_s = sys.critical_time_step();
@@ -432,8 +443,11 @@ pub fn prepare_time_step(ls: &LoadedScene, sys: &mut crate::state::System) -> Re
             });
         }
         sys.settings.dt_s = v.dt_s;
+        Ok(0.0)
     } else {
-        sys.set_time_step(v.dt_safety, v.density_scaling);
+        let before: f64 = sys.particles.mass.iter().sum();
+        sys.set_time_step_limited(v.dt_safety, v.density_scaling, v.max_added_mass);
+        let after: f64 = sys.particles.mass.iter().sum();
+        Ok(if before > 0.0 { after / before - 1.0 } else { 0.0 })
     }
-    Ok(())
 }
