@@ -394,12 +394,10 @@ fn density_scaling_adds_at_most_the_scenes_mass_limit() {
     assert!(i <= 1.1 * i0, "added inertia {}", i / i0 - 1.0);
     assert!(m_free > 2.0 * m0, "the unlimited rule adds {}", m_free / m0 - 1.0);
     assert!(dt > 1.5 * dt0 && dt < 0.6 * dt_free, "steps {dt0:e} < {dt:e} < {dt_free:e}");
-    let (dt_legacy, _, _, masses_legacy) = {
+    let (dt_legacy, masses_legacy) = {
         let ls = load_scene("coX90wc10", &[], None).unwrap();
-        let sp = gpu_dem::specimen::build(&ls, Test::Bending.shape(), Resolution::Coarse, 1).unwrap();
-        let mut sys = sp.system;
-        let dt = sys.set_time_step(ls.scene.solver.dt_safety, true);
-        (dt, 0.0, 0.0, sys.particles.mass.clone())
+        let mut sys = gpu_dem::specimen::build(&ls, Test::Bending.shape(), Resolution::Coarse, 1).unwrap().system;
+        (sys.set_time_step(ls.scene.solver.dt_safety, true), sys.particles.mass.clone())
     };
     assert_eq!(dt_free.to_bits(), dt_legacy.to_bits());
     assert_eq!(masses_free, masses_legacy);

@@ -43,8 +43,8 @@ pub fn test_of(p: Property) -> Test {
 /// beams (span 10 mm, rollers 0.5 mm), 3 x 3 mm blocks, loading at 0.4 m/s. Run at the coarse
 /// resolution they hold about 500 and 130 particles. They keep density scaling to the median
 /// particle's step without a limit on the mass it adds (`solver.max_added_mass=100`, the rule before
-/// 2026-12-21): a fast configuration that the tests and the study compare with itself, at a third
-/// of the steps the scenes' default limit would take in the WC compositions.
+/// 2026-12-21): a fast configuration that the tests and the study compare with itself, at a half to
+/// a third of the steps the scenes' default limit would take in the WC compositions.
 pub const SMALL_SPECIMEN_SETS: [&str; 9] = [
     "bending.length_m=0.012",
     "bending.height_m=0.003",

@@ -186,7 +186,7 @@ pub struct PreparedJob {
     specimen: SpecimenStats,
     genesis_seconds: f64,
     /// The mass density scaling added (a fraction of the specimen's).
-    pub added_mass: f64,
+    added_mass: f64,
 }
 
 /// Adds the test's walls to a built specimen, sets the time step and makes its loading.
