@@ -8,16 +8,18 @@ use gpu_dem::lab::job::{self, CheckpointSettings, JobOutput, Measured, Test};
 use gpu_dem::scene::{load_scene, LoadedScene, Resolution};
 use gpu_dem::state::System;
 
+/// The unlimited density scaling of the tests' small specimens: a 2.8 times longer step than the
+/// scenes' default limit gives, and the WC particles' scaled masses still differ from their real
+/// ones (the state a checkpoint has to restore either way).
+const UNLIMITED_SCALING: &str = "solver.max_added_mass=100";
+
 fn scene(test: Test) -> LoadedScene {
     let mut sets: Vec<String> = match test {
         // to 0.15 mm with the whole test's ramp: past the first bond breaks (at 0.07-0.09 mm)
         Test::Bending => vec!["bending.max_deflection_m=1.5e-4".into(), "bending.ramp_travel_m=3e-5".into()],
         Test::Compression => vec!["compression.max_strain=0.012".into(), "compression.ramp_strain=0.004".into()],
     };
-    // the unlimited density scaling of the tests' small specimens: a 2.8 times longer step, and
-    // the WC particles' scaled masses still differ from their real ones (the state a checkpoint
-    // has to restore either way)
-    sets.push("solver.max_added_mass=100".into());
+    sets.push(UNLIMITED_SCALING.into());
     load_scene("coX90wc10", &sets, None).unwrap()
 }
 
@@ -242,7 +244,7 @@ fn the_command_resumes_a_killed_run() {
                 "--set",
                 "compression.ramp_strain=0.004",
                 "--set",
-                "solver.max_added_mass=100",
+                UNLIMITED_SCALING,
             ]
             .iter()
             .map(|s| s.to_string()),

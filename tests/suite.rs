@@ -49,5 +49,7 @@ static ONE_THREAD_PER_SOLVER: extern "C" fn() = {
 #[test]
 fn the_suites_solvers_default_to_the_threads_rayon_num_threads_names() {
     let want: usize = std::env::var("RAYON_NUM_THREADS").expect("set before main").parse().expect("a thread count");
-    assert_eq!(rayon::current_num_threads(), want.max(1));
+    // 0 is rayon's "one per core"
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    assert_eq!(rayon::current_num_threads(), if want == 0 { cores } else { want });
 }
