@@ -11,7 +11,7 @@ use gpu_dem::state::System;
 /// The unlimited density scaling of the tests' small specimens: a 2.8 times longer step than the
 /// scenes' default limit gives, and the WC particles' scaled masses still differ from their real
 /// ones (the state a checkpoint has to restore either way).
-const UNLIMITED_SCALING: &str = "solver.max_added_mass=100";
+const UNLIMITED_SCALING: &str = gpu_dem::calibrate::eval::UNLIMITED_DENSITY_SCALING;
 
 fn scene(test: Test) -> LoadedScene {
     let mut sets: Vec<String> = match test {

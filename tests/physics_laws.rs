@@ -389,7 +389,7 @@ fn density_scaling_adds_at_most_the_scenes_mass_limit() {
     };
     let (dt0, m0, i0, _) = prepared("coX90wc10", &["solver.density_scaling=false"]);
     let (dt, m, i, _) = prepared("coX90wc10", &[]);
-    let (dt_free, m_free, _, masses_free) = prepared("coX90wc10", &["solver.max_added_mass=100"]);
+    let (dt_free, m_free, _, masses_free) = prepared("coX90wc10", &[gpu_dem::calibrate::eval::UNLIMITED_DENSITY_SCALING]);
     assert!(m <= 1.1 * m0 && m > 1.0999 * m0, "added mass {}", m / m0 - 1.0);
     assert!(i <= 1.1 * i0, "added inertia {}", i / i0 - 1.0);
     assert!(m_free > 2.0 * m0, "the unlimited rule adds {}", m_free / m0 - 1.0);
@@ -402,6 +402,6 @@ fn density_scaling_adds_at_most_the_scenes_mass_limit() {
     assert_eq!(dt_free.to_bits(), dt_legacy.to_bits());
     assert_eq!(masses_free, masses_legacy);
     let (dt_co, m_co, _, _) = prepared("coX100", &[]);
-    let (dt_co_free, m_co_free, _, _) = prepared("coX100", &["solver.max_added_mass=100"]);
+    let (dt_co_free, m_co_free, _, _) = prepared("coX100", &[gpu_dem::calibrate::eval::UNLIMITED_DENSITY_SCALING]);
     assert_eq!((dt_co.to_bits(), m_co.to_bits()), (dt_co_free.to_bits(), m_co_free.to_bits()));
 }

@@ -39,6 +39,9 @@ pub fn test_of(p: Property) -> Test {
     }
 }
 
+/// The density scaling rule before 2026-12-21 (no limit on the mass it adds): a `--set` value.
+pub const UNLIMITED_DENSITY_SCALING: &str = "solver.max_added_mass=100";
+
 /// `--set` overrides of the small test configuration (tests, the identifiability study): 12 x 3 mm
 /// beams (span 10 mm, rollers 0.5 mm), 3 x 3 mm blocks, loading at 0.4 m/s. Run at the coarse
 /// resolution they hold about 500 and 130 particles. They keep density scaling to the median
@@ -54,7 +57,7 @@ pub const SMALL_SPECIMEN_SETS: [&str; 9] = [
     "compression.width_m=0.003",
     "compression.height_m=0.003",
     "compression.speed_m_s=0.4",
-    "solver.max_added_mass=100",
+    UNLIMITED_DENSITY_SCALING,
 ];
 
 /// [`SMALL_SPECIMEN_SETS`] as owned strings.
