@@ -288,6 +288,6 @@ fn main() {
     for r in &rows {
         let _ = writeln!(md, "| {} | {} | {} | {} | {:.1} | {:.0}% | {:.4} |", r.0, r.1, r.2, r.3, r.5, 100.0 * r.6, r.4);
     }
-    std::fs::write(&out, md).expect("write report");
+    gpu_dem::report::write_atomic(std::path::Path::new(&out), md.as_bytes()).expect("write report");
     eprintln!("wrote {out}");
 }

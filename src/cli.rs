@@ -212,6 +212,11 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
             sp.stats.bonds
         ),
     )?;
+    if c.vtk {
+        // the specimen as built: every bond intact
+        crate::vtk::write_particles_vtk(&sp.system, &out.join("particles.vtk"))?;
+        crate::vtk::write_bonds_vtk(&sp.system, &[], &out.join("bonds.vtk"))?;
+    }
     if !c.run.quiet {
         println!("{}", serde_json::to_string_pretty(&v)?);
         println!("wrote {}", out.join("specimen.json").display());

@@ -18,9 +18,9 @@ use crate::material::Composition;
 use serde::Serialize;
 use std::path::Path;
 
-/// A CSV error: file, line, column and message.
+/// A CSV error: file, line (0: the file as a whole, printed without one), column and message.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{file}:{line}{}: {message}", column.as_ref().map(|c| format!(": column `{c}`")).unwrap_or_default())]
+#[error("{file}{}{}: {message}", if *line > 0 { format!(":{line}") } else { String::new() }, column.as_ref().map(|c| format!(": column `{c}`")).unwrap_or_default())]
 pub struct MeasuredError {
     pub file: String,
     pub line: usize,
@@ -108,6 +108,8 @@ pub struct MeasuredSet {
 
 /// Required columns of a measured file.
 pub const MEASURED_COLUMNS: [&str; 7] = ["composition", "cox_wt", "wc_wt", "ni_wt", "property", "mean", "std"];
+/// Optional columns of a measured-data file (specimens: the count behind each mean; source: free text).
+pub const MEASURED_OPTIONAL_COLUMNS: [&str; 2] = ["specimens", "source"];
 /// Required columns of a simulated-values file (the paper's PFC2D values).
 pub const SIMULATED_COLUMNS: [&str; 6] = ["composition", "cox_wt", "wc_wt", "ni_wt", "property", "simulated"];
 
@@ -139,7 +141,7 @@ struct Table {
     records: Vec<(usize, Vec<String>)>,
 }
 
-fn read_table(text: &str, file: &str, required: &[&str]) -> Result<Table, MeasuredError> {
+fn read_table(text: &str, file: &str, required: &[&str], optional: &[&str]) -> Result<Table, MeasuredError> {
     let err = |line: usize, column: Option<&str>, message: String| MeasuredError {
         file: file.into(),
         line,
@@ -200,6 +202,11 @@ fn read_table(text: &str, file: &str, required: &[&str]) -> Result<Table, Measur
     for (k, h) in header.iter().enumerate() {
         if header[..k].contains(h) {
             return Err(err(hline, Some(h), "column given twice".into()));
+        }
+        // a misspelt optional column would otherwise be dropped without a word
+        if !required.contains(&h.as_str()) && !optional.contains(&h.as_str()) {
+            let known: Vec<&str> = required.iter().chain(optional).copied().collect();
+            return Err(err(hline, Some(h), format!("unknown column (the columns are: {})", known.join(", "))));
         }
     }
     Ok(Table {
@@ -292,7 +299,7 @@ fn check_unique(file: &str, items: &[(usize, String, Composition, Property)]) ->
 
 /// Parses measured CSV text (`file` names it in errors).
 pub fn parse_measured(text: &str, file: &str) -> Result<MeasuredSet, MeasuredError> {
-    let t = read_table(text, file, &MEASURED_COLUMNS)?;
+    let t = read_table(text, file, &MEASURED_COLUMNS, &MEASURED_OPTIONAL_COLUMNS)?;
     let mut rows = Vec::new();
     for (line, rec) in &t.records {
         let line = *line;
@@ -363,7 +370,7 @@ pub struct SimulatedRow {
 
 /// Parses a simulated-values CSV (`composition,cox_wt,wc_wt,ni_wt,property,simulated,source`).
 pub fn parse_simulated(text: &str, file: &str) -> Result<Vec<SimulatedRow>, MeasuredError> {
-    let t = read_table(text, file, &SIMULATED_COLUMNS)?;
+    let t = read_table(text, file, &SIMULATED_COLUMNS, &["source"])?;
     let mut rows = Vec::new();
     for (line, rec) in &t.records {
         let line = *line;

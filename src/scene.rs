@@ -1,7 +1,8 @@
 //! The RON scene schema, loading, `--set` overrides and validation with file/line/field errors.
 //!
 //! Every value carries its unit in its name (`_m`, `_pa`, `_m_s`, ...) or is a ratio. Every section
-//! and field has a default, so a scene file names only what differs (usually its composition).
+//! and field but `name` and the composition's `cox_wt` and `wc_wt` has a default, so a scene file
+//! names only what differs (usually its composition).
 //! Unknown keys are errors.
 
 use crate::material::{Composition, CountConvention, MaterialTable, Materials};
@@ -397,7 +398,7 @@ pub fn find_field_line(text: &str, path: &str) -> Option<usize> {
                 from = p;
                 found = Some(p);
             }
-            None => return found.map(|p| text[..p].lines().count().max(1)),
+            None => return found.map(|p| text[..p].matches('\n').count() + 1),
         }
     }
     found.map(|p| text[..p].matches('\n').count() + 1)
@@ -439,6 +440,8 @@ pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneErr
             }
             cur = obj.get_mut(*seg).unwrap();
         }
+        // each override is checked as it is applied, so that a value of the wrong type names its `--set`
+        serde_json::from_value::<Scene>(v.clone()).map_err(|e| err(format!("the value `{value}` does not fit the field: {e}")))?;
     }
     serde_json::from_value::<Scene>(v).map_err(|e| SceneError {
         file: "--set".into(),
@@ -446,6 +449,31 @@ pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneErr
         field: None,
         message: e.to_string(),
     })
+}
+
+/// The key written on a RON error's line (`key: value`), or the struct field a message names:
+/// what a parse error's `field` reports.
+fn field_of_ron_error(text: &str, e: &ron::error::SpannedError) -> Option<String> {
+    let message = e.code.to_string();
+    // ron's messages quote the field they are about: "Unexpected field named `x`", "Unexpected missing field named `x`"
+    const NAMED: &str = "field named `";
+    if let Some(a) = message.find(NAMED).map(|a| a + NAMED.len()) {
+        if let Some(b) = message[a..].find('`') {
+            let name = &message[a..a + b];
+            if !name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || c == '_') {
+                return Some(name.to_string());
+            }
+        }
+    }
+    let line = text.lines().nth(e.span.start.line.checked_sub(1)?)?;
+    let col = e.span.start.col.saturating_sub(1).min(line.len());
+    // the last `key:` before the error's column on its line
+    let head = line.get(..col).unwrap_or(line);
+    let colon = head.rfind(':')?;
+    let key = head[..colon].trim_end().trim_end_matches('"');
+    let start = key.rfind(|c: char| !(c.is_alphanumeric() || c == '_')).map(|i| i + 1).unwrap_or(0);
+    let key = &key[start..];
+    (!key.is_empty() && !key.starts_with(|c: char| c.is_ascii_digit())).then(|| key.to_string())
 }
 
 impl Scene {
@@ -485,6 +513,12 @@ impl Scene {
             ));
         }
         pos("bending.roller_radius_m", b.roller_radius_m)?;
+        if !(b.roller_friction >= 0.0 && b.roller_friction.is_finite()) {
+            return Err((
+                "bending.roller_friction".into(),
+                format!("a friction coefficient must be finite and >= 0, got {}", b.roller_friction),
+            ));
+        }
         pos("bending.speed_m_s", b.speed_m_s)?;
         pos("bending.max_deflection_m", b.max_deflection_m)?;
         if !(b.ramp_travel_m >= 0.0 && b.ramp_travel_m < b.max_deflection_m) {
@@ -522,6 +556,12 @@ impl Scene {
         pos("compression.height_m", c.height_m)?;
         pos("compression.speed_m_s", c.speed_m_s)?;
         pos("compression.max_strain", c.max_strain)?;
+        if !(c.platen_friction >= 0.0 && c.platen_friction.is_finite()) {
+            return Err((
+                "compression.platen_friction".into(),
+                format!("a friction coefficient must be finite and >= 0, got {}", c.platen_friction),
+            ));
+        }
         if !(c.ramp_strain >= 0.0 && c.ramp_strain < c.max_strain) {
             return Err((
                 "compression.ramp_strain".into(),
@@ -557,6 +597,30 @@ impl Scene {
             ("extensions.interface_strength_factor.ni", e.interface_strength_factor.ni),
         ] {
             pos(f, x)?;
+        }
+        for (f, x) in [
+            ("extensions.additive_porosity_per_wt.wc", e.additive_porosity_per_wt.wc),
+            ("extensions.additive_porosity_per_wt.ni", e.additive_porosity_per_wt.ni),
+        ] {
+            if !(x >= 0.0 && x.is_finite()) {
+                return Err((
+                    f.into(),
+                    format!("porosity per wt% must be finite and >= 0 (vacancies are cut, none added), got {x}"),
+                ));
+            }
+        }
+        let p = &e.additive_porosity_per_wt;
+        let total = s.porosity + p.wc * self.composition.wc_wt + p.ni * self.composition.ni_wt;
+        if !(total < 1.0) {
+            let f = if p.wc * self.composition.wc_wt >= p.ni * self.composition.ni_wt {
+                "extensions.additive_porosity_per_wt.wc"
+            } else {
+                "extensions.additive_porosity_per_wt.ni"
+            };
+            return Err((
+                f.into(),
+                format!("the specimen's porosity with the additive porosity, porosity + c_wc wc_wt + c_ni ni_wt, must be below 1, got {total}"),
+            ));
         }
         if !(e.additive_cluster_size >= 1.0) {
             return Err(("extensions.additive_cluster_size".into(), "must be >= 1".into()));
@@ -594,7 +658,7 @@ pub fn parse_scene(text: &str, file: &str) -> Result<Scene, SceneError> {
     ron::from_str::<Scene>(text).map_err(|e| SceneError {
         file: file.into(),
         line: Some(e.span.start.line),
-        field: None,
+        field: field_of_ron_error(text, &e),
         message: e.code.to_string(),
     })
 }
@@ -611,7 +675,7 @@ pub fn load_materials(path: &Path) -> Result<(Materials, MaterialTable), SceneEr
     let m: Materials = ron::from_str(&text).map_err(|e| SceneError {
         file: file.clone(),
         line: Some(e.span.start.line),
-        field: None,
+        field: field_of_ron_error(&text, &e),
         message: e.code.to_string(),
     })?;
     let t = m.table().map_err(|(f, msg)| SceneError {

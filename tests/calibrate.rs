@@ -72,6 +72,14 @@ fn csv_errors_name_file_line_and_column() {
     assert_eq!((e.line, e.column.as_deref()), (1, Some("ni_wt")));
     assert!(e.to_string().contains("missing column"), "{e}");
 
+    // a misspelt optional column is an error, not a column dropped without a word
+    let e = err_of("composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimen\nCoX100,100,0,0,trs_mpa,1,1,10\n");
+    assert_eq!((e.line, e.column.as_deref()), (1, Some("specimen")));
+    assert!(e.to_string().contains("unknown column") && e.to_string().contains("specimens"), "{e}");
+    // a file that cannot be read has no line to name
+    let e = gpu_dem::measured::load_measured(std::path::Path::new("/nonexistent/m.csv")).unwrap_err();
+    assert!(e.to_string().starts_with("/nonexistent/m.csv: cannot read"), "{e}");
+
     let e = err_of(&format!("{HEADER}CoX95-WC5,95,6,0,trs_mpa,1015,79,10,x\n"));
     assert_eq!((e.line, e.column.as_deref()), (2, Some("cox_wt")));
     assert!(e.to_string().contains("sums to 101"), "{e}");
@@ -357,7 +365,8 @@ fn central_differences_see_a_one_sided_response() {
     assert!(r.residuals[0].abs() <= 0.1, "{r:?}");
     assert!((r.x[0] + 0.5).abs() <= 0.1 * 0.05 + 1e-12, "{:?}", r.x);
     // the Jacobian used two points per parameter
-    assert_eq!(r.trace.iter().filter(|t| t.role == "jacobian").count() % 2, 0);
+    let n = r.trace.iter().filter(|t| t.role == "jacobian").count();
+    assert!(n >= 2 && n % 2 == 0, "{n} Jacobian points");
 }
 
 #[test]

@@ -32,7 +32,10 @@ fn adapter_report() {
         l.max_compute_workgroups_per_dimension,
         c.adapter.features().contains(wgpu::Features::SHADER_F64)
     );
-    assert!(c.describe().starts_with("gpu ("));
+    // the device was opened with the limits the kernels need: 14 storage buffers in the contact
+    // and integration kernels (the engine's check of the limit, src/solver/gpu/engine.rs)
+    assert!(!c.info.name.is_empty(), "the adapter reports no name");
+    assert!(l.max_storage_buffers_per_shader_stage >= 14, "{}", l.max_storage_buffers_per_shader_stage);
 }
 
 #[test]

@@ -677,3 +677,41 @@ fn render_88k_particles_draws_the_crack() {
         .unwrap();
     assert!(count(&img, render::BREAK_PB_TENSILE) > 1000);
 }
+
+/// `specimen --vtk` writes the specimen as built: every particle a point, every bond an intact line.
+#[test]
+fn specimen_command_writes_vtk_of_the_built_specimen() {
+    let dir = out_dir("specimen-vtk");
+    let _ = std::fs::remove_dir_all(&dir);
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .args([
+            "specimen",
+            "--scene",
+            "coX90wc10",
+            "--resolution",
+            "coarse",
+            "--shape",
+            "compression",
+            "--vtk",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&dir)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("specimen.json")).unwrap()).unwrap();
+    let (n, nb) = (stats["particles"].as_u64().unwrap(), stats["bonds"].as_u64().unwrap());
+    assert!(n > 100 && nb > n, "{n} particles, {nb} bonds");
+    let p = std::fs::read_to_string(dir.join("particles.vtk")).unwrap();
+    assert!(p.lines().any(|l| l == format!("POINTS {n} double")), "particles.vtk: no POINTS {n}");
+    let b = std::fs::read_to_string(dir.join("bonds.vtk")).unwrap();
+    let lines: Vec<&str> = b.lines().collect();
+    let at = lines.iter().position(|l| l.starts_with("LINES ")).expect("a LINES block");
+    assert_eq!(lines[at], format!("LINES {nb} {}", 3 * nb));
+    // every bond intact: state 0 (bit 1 a broken contact bond, bit 2 a broken parallel bond)
+    let s = lines.iter().position(|l| l.starts_with("SCALARS state ")).expect("a state block");
+    let states = &lines[s + 2..s + 2 + nb as usize];
+    assert!(states.iter().all(|v| *v == "0"), "a bond of a new specimen is not intact");
+}

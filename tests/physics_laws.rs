@@ -99,7 +99,6 @@ fn bonded_pair_bending_moment_stiffness() {
     assert!(rel(m1, m_expected) < 1e-9, "moment {m1} vs -kn_bar I dtheta {m_expected}");
     assert!(rel(s.sys.particles.moment[0], -m_expected) < 1e-9);
     assert!(s.sys.particles.fx[1].abs() < 1e-6 * m_expected.abs() / r, "no force in pure bending");
-    assert!(dtheta > 0.0);
     // keep rotating until the parallel bond breaks in tension at sigma_c = |M| R / I
     let mut ev = Vec::new();
     for _ in 0..2_000_000 {

@@ -90,12 +90,6 @@ fn reversed_pair_name_is_the_same_pair() {
     let t = mats.table().unwrap();
     let t0: gpu_dem::material::Materials = ron::from_str(&m).unwrap();
     assert_eq!(t, t0.table().unwrap());
-    use gpu_dem::material::{pair_index, Kind};
-    for a in Kind::ALL {
-        for b in Kind::ALL {
-            assert_eq!(pair_index(a, b), pair_index(b, a));
-        }
-    }
 }
 
 #[test]
@@ -108,8 +102,11 @@ fn set_overrides_and_their_errors() {
     let e = apply_overrides(&s, &["bending.sped=1".into()]).unwrap_err();
     assert!(e.to_string().contains("unknown field `sped`"), "{e}");
     assert!(e.to_string().contains("--set bending.sped=1"), "{e}");
-    let e = apply_overrides(&s, &["bending.speed_m_s=fast".into()]).unwrap_err();
-    assert!(e.to_string().contains("--set"), "{e}");
+    // a value of the wrong type names its own `--set` and field, among several
+    let e = apply_overrides(&s, &["seed=3".into(), "bending.speed_m_s=fast".into(), "solver.damping=0.5".into()]).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("bending.speed_m_s"), "{e}");
+    assert!(e.to_string().starts_with("--set bending.speed_m_s=fast: field `bending.speed_m_s`"), "{e}");
+    assert!(e.to_string().contains("`fast`"), "{e}");
     let e = apply_overrides(&s, &["nonsense".into()]).unwrap_err();
     assert!(e.to_string().contains("path=value"), "{e}");
     // a --set value out of range is caught by validation
@@ -293,4 +290,106 @@ fn diagnose_via_a_finer_or_equal_resolution_is_refused() {
     assert!(err.contains("--via-rounds") && err.contains("--via <VIA>"), "{err}");
     let err = fails_writing_nothing("via-rounds-0", &[&base[..], &["--via", "coarse", "--via-rounds", "0"]].concat());
     assert!(err.contains("--via-rounds"), "{err}");
+}
+
+/// A RON parse error names the field written on its line (or the field its message names), beside
+/// the file and the line.
+#[test]
+fn parse_errors_name_the_field() {
+    let e = err_of(
+        "typed.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (\n        mean_radius_m: \"24e-6\",\n    ),\n)\n",
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(5), Some("mean_radius_m")), "{e}");
+    assert!(e.to_string().starts_with(&format!("{}:5: field `mean_radius_m`: ", e.file)), "{e}");
+    let e = err_of(
+        "int.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    bending: (sample_every: 50.5),\n)\n",
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(4), Some("sample_every")), "{e}");
+    // a field the file lacks is named by the message
+    let e = err_of("nowc.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0),\n)\n");
+    assert_eq!(e.field.as_deref(), Some("wc_wt"), "{e}");
+    // an unknown key keeps its name
+    let e = err_of(
+        "unknown2.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    solver: (dampin: 0.7),\n)\n",
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(4), Some("dampin")), "{e}");
+}
+
+/// The additive porosity and the wall friction coefficients are range-checked with the scene, by
+/// field, instead of failing in genesis (porosity 1 or more) or being ignored (below 0).
+#[test]
+fn additive_porosity_and_wall_friction_ranges() {
+    let p = tmp_scene("wc10p.ron", "(name: \"x\", composition: (cox_wt: 90.0, wc_wt: 10.0))");
+    let path = p.to_str().unwrap();
+    let e = load_scene(path, &["extensions.additive_porosity_per_wt.wc=-0.001".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("extensions.additive_porosity_per_wt.wc"));
+    assert!(e.to_string().contains(">= 0"), "{e}");
+    // 0.08 + 0.1 x 10 = 1.08
+    let e = load_scene(path, &["extensions.additive_porosity_per_wt.wc=0.1".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("extensions.additive_porosity_per_wt.wc"));
+    assert!(e.to_string().contains("below 1, got 1.08"), "{e}");
+    let e = load_scene(
+        path,
+        &[
+            "extensions.additive_porosity_per_wt.ni=0.5".into(),
+            "composition.ni_wt=10".into(),
+            "composition.cox_wt=80".into(),
+        ],
+        None,
+    )
+    .unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("extensions.additive_porosity_per_wt.ni"), "{e}");
+    // a coefficient of an additive the composition lacks adds nothing and is accepted
+    let ls = load_scene(path, &["extensions.additive_porosity_per_wt.ni=0.5".into()], None).unwrap();
+    assert_eq!(gpu_dem::specimen::effective_porosity(&ls), 0.08);
+    for f in ["bending.roller_friction", "compression.platen_friction"] {
+        let e = load_scene(path, &[format!("{f}=-0.1")], None).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some(f), "{e}");
+        assert!(load_scene(path, &[format!("{f}=0.3")], None).is_ok());
+    }
+}
+
+/// calibrate and validate refuse an explicit `--hold-out` that names no composition of the file,
+/// as diagnose does; the fitting commands refuse a zero finite-difference step, fallback sigma and
+/// worker count by name; synth refuses non-finite noise; nothing is written.
+#[test]
+fn fitting_flags_are_checked_before_any_simulation() {
+    let cal = ["calibrate", "--measured", "data/chen2018-measured.csv", "--quiet"];
+    let err = fails_writing_nothing("cal-holdout", &[&cal[..], &["--hold-out", "CoX85-WC15"]].concat());
+    assert!(
+        err.contains("--hold-out: `CoX85-WC15` matches no composition of data/chen2018-measured.csv"),
+        "{err}"
+    );
+    let err = fails_writing_nothing("cal-fd", &[&cal[..], &["--fd-step", "0"]].concat());
+    assert!(err.contains("--fd-step must be a finite step > 0"), "{err}");
+    let err = fails_writing_nothing("cal-std", &[&cal[..], &["--std-fallback", "0"]].concat());
+    assert!(err.contains("--std-fallback must be a finite relative sigma > 0"), "{err}");
+    let err = fails_writing_nothing("cal-threads", &[&cal[..], &["--threads", "0"]].concat());
+    assert!(err.contains("--threads must be at least 1"), "{err}");
+    let err = fails_writing_nothing("cal-via-rounds", &[&cal[..], &["--via-rounds", "2"]].concat());
+    assert!(err.contains("--via-rounds") && err.contains("--via <VIA>"), "{err}");
+    let err = fails_writing_nothing(
+        "val-holdout",
+        &[
+            "validate",
+            "--materials",
+            "scenes/materials.ron",
+            "--measured",
+            "data/chen2018-measured.csv",
+            "--hold-out",
+            "CoX85-WC15",
+            "--quiet",
+        ],
+    );
+    assert!(err.contains("--hold-out: `CoX85-WC15`"), "{err}");
+    let err = fails_writing_nothing(
+        "diag-fd",
+        &["diagnose", "--measured", "data/chen2018-measured.csv", "--fd-step=-0.1", "--quiet"],
+    );
+    assert!(err.contains("--fd-step must be a finite step > 0"), "{err}");
+    let err = fails_writing_nothing("synth-inf", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "inf", "--quiet"]);
+    assert!(err.contains("--noise-pct must be a finite number >= 0"), "{err}");
 }

@@ -139,12 +139,12 @@ pub struct CalibrateArgs {
     #[arg(long, value_enum)]
     pub via: Option<Resolution>,
     /// With --via: the most corrections (each one cheap fit and one check at --resolution).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, requires = "via")]
     pub via_rounds: usize,
     /// With --via: the corrected fits' first Jacobians. `fresh`: finite differences at their
     /// start, as any fit; `carry`: the previous fit's last Jacobians rescaled by the ratios (no
     /// differences until two steps in a row fail).
-    #[arg(long, value_enum, default_value_t = ViaJacobian::Fresh)]
+    #[arg(long, value_enum, default_value_t = ViaJacobian::Fresh, requires = "via")]
     pub via_jacobian: ViaJacobian,
     #[command(flatten)]
     pub eval: EvalArgs,
@@ -346,6 +346,7 @@ pub(crate) fn eval_settings(
         None if !seed_flag => compression_seeds.to_vec(),
         None => Vec::new(),
     };
+    anyhow::ensure!(a.threads != Some(0), "--threads must be at least 1");
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
@@ -417,6 +418,12 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         "--bound-factor {}: must be above 1 (inf: no default bounds)",
         a.bound_factor
     );
+    check_fd_step(a.fd_step)?;
+    check_std_fallback(a.std_fallback)?;
+    let hold_out = match a.hold_out.as_deref() {
+        Some(list) => explicit_hold_out(list, &measured)?,
+        None => PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
+    };
     let cfg = CalibrationConfig {
         strategy: a.strategy,
         optimizer: a.optimizer,
@@ -428,11 +435,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
             central: a.jacobian == JacobianScheme::Central,
             ..OptOptions::default()
         },
-        hold_out: a
-            .hold_out
-            .as_deref()
-            .map(parse_list)
-            .unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect()),
+        hold_out,
         extra_free,
         std_fallback_rel: a.std_fallback,
         baseline: !a.no_baseline,
@@ -522,8 +525,35 @@ fn summary_text(rows: &[super::Comparison]) -> String {
 }
 
 /// Runs `gpu-dem validate`.
+/// An explicit `--hold-out` list, every name of which must match a composition of the file (the
+/// default, the paper's Table 8, need not): a misspelt name would otherwise fit, or leave out of
+/// the prediction, the rows the user meant to hold out.
+pub fn explicit_hold_out(list: &str, measured: &measured::MeasuredSet) -> Result<Vec<String>> {
+    let h = parse_list(list);
+    if let Some(bad) = super::unmatched_hold_outs(&h, measured).first() {
+        anyhow::bail!("--hold-out: `{bad}` matches no composition of {}", measured.file);
+    }
+    Ok(h)
+}
+
+/// `--fd-step` must be a finite step above 0 (at 0 every Jacobian column is empty).
+pub fn check_fd_step(step: f64) -> Result<()> {
+    anyhow::ensure!(step.is_finite() && step > 0.0, "--fd-step must be a finite step > 0, not {step}");
+    Ok(())
+}
+
+/// `--std-fallback` must be a finite relative sigma above 0 (at 0 a row without a std has an infinite z).
+pub fn check_std_fallback(rel: f64) -> Result<()> {
+    anyhow::ensure!(rel.is_finite() && rel > 0.0, "--std-fallback must be a finite relative sigma > 0, not {rel}");
+    Ok(())
+}
+
 pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     let measured = measured::load_measured(&a.measured)?;
+    check_std_fallback(a.std_fallback)?;
+    if let Some(list) = a.hold_out.as_deref() {
+        explicit_hold_out(list, &measured)?;
+    }
     let reference = reference_rows(a.reference.as_deref(), &a.measured)?;
     let (materials, _) = load_materials(&a.materials)?;
     let rep = read_report(a.report.as_deref(), &a.materials)?;

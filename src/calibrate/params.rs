@@ -132,10 +132,21 @@ impl Param {
     /// table (`start`, the paper's by default): a friction coefficient stays in [0.01, 1]; a
     /// modulus or strength within one order of magnitude of its start value (a fit that needs more
     /// is compensating for something the model lacks, and should say so at the bound instead of
-    /// running off to values no material has); scene values are unbounded.
+    /// running off to values no material has); the extensions that the scene check holds to a
+    /// range (additive porosity, rolling resistance and compliance >= 0, cluster size >= 1) keep
+    /// it; other scene values are unbounded.
     pub fn default_bounds(&self, start: f64, factor: f64) -> (f64, f64) {
         match self {
             Param::ParticleFriction(_) => (0.01, 1.0),
+            // the extensions the scene check holds to a range: their range
+            Param::Scene(p) if p == "extensions.additive_cluster_size" => (1.0, f64::INFINITY),
+            Param::Scene(p)
+                if p.starts_with("extensions.additive_porosity_per_wt.")
+                    || p.starts_with("extensions.additive_rolling_resistance.")
+                    || p == "extensions.machine_compliance_per_gpa" =>
+            {
+                (0.0, f64::INFINITY)
+            }
             Param::Scene(_) => (f64::NEG_INFINITY, f64::INFINITY),
             _ if factor.is_finite() && factor > 1.0 && start > 0.0 => (start / factor, start * factor),
             _ => (0.0, f64::INFINITY),

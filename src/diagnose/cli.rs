@@ -126,15 +126,11 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         a.relinearise_keep_aicc
     );
     let data = measured::load_measured(&a.measured).map_err(|e| anyhow::anyhow!("{e}"))?;
+    crate::calibrate::cli::check_fd_step(a.fd_step)?;
+    anyhow::ensure!(a.specimens_fallback >= 1, "--specimens-fallback must be at least 1");
     let hold_out: Vec<String> = match a.hold_out.as_deref() {
-        Some(list) => {
-            let h = crate::calibrate::cli::parse_list(list);
-            // an explicit list must match the file (the default Table 8 need not)
-            if let Some(bad) = crate::calibrate::unmatched_hold_outs(&h, &data).first() {
-                anyhow::bail!("--hold-out: `{bad}` matches no composition of {}", data.file);
-            }
-            h
-        }
+        // an explicit list must match the file (the default Table 8 need not)
+        Some(list) => crate::calibrate::cli::explicit_hold_out(list, &data)?,
         None => crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
     };
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
@@ -223,17 +219,17 @@ pub fn run_synth(a: &SynthArgs) -> Result<()> {
         .map(|l| parse_label(l))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| anyhow::anyhow!(e))?;
-    anyhow::ensure!(a.noise_pct >= 0.0, "--noise-pct must be >= 0");
+    anyhow::ensure!(
+        a.noise_pct.is_finite() && a.noise_pct >= 0.0,
+        "--noise-pct must be a finite number >= 0, not {}",
+        a.noise_pct
+    );
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let text = synth(&d, &comps, &hidden, a.noise_pct, a.specimens, a.seed)?;
-    if let Some(p) = a.out.parent() {
-        if !p.as_os_str().is_empty() {
-            std::fs::create_dir_all(p)?;
-        }
-    }
-    std::fs::write(&a.out, &text).with_context(|| format!("writing {}", a.out.display()))?;
-    // the file must read back as measured data
-    measured::parse_measured(&text, &a.out.display().to_string()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // the file must read back as measured data, checked before anything is written
+    measured::parse_measured(&text, &a.out.display().to_string())
+        .map_err(|e| anyhow::anyhow!("{e} (the synthetic data are not valid measured data; nothing was written)"))?;
+    crate::report::write_atomic(&a.out, text.as_bytes()).with_context(|| format!("writing {}", a.out.display()))?;
     println!("wrote {} ({} rows)", a.out.display(), text.lines().count() - 1);
     Ok(())
 }
