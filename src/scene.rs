@@ -414,9 +414,8 @@ fn parse_set_value(v: &str) -> serde_json::Value {
 
 /// Applies `path=value` overrides to a scene.
 pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneError> {
-    if sets.is_empty() {
-        return Ok(scene.clone());
-    }
+    // without overrides the scene itself
+    let mut out = scene.clone();
     let mut v = serde_json::to_value(scene).expect("scene serialises");
     for s in sets {
         let err = |m: String| SceneError {
@@ -440,15 +439,11 @@ pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneErr
             }
             cur = obj.get_mut(*seg).unwrap();
         }
-        // each override is checked as it is applied, so that a value of the wrong type names its `--set`
-        serde_json::from_value::<Scene>(v.clone()).map_err(|e| err(format!("the value `{value}` does not fit the field: {e}")))?;
+        // each override is checked as it is applied, so that a value of the wrong type names its
+        // `--set`; the last one's scene is the result
+        out = serde_json::from_value::<Scene>(v.clone()).map_err(|e| err(format!("the value `{value}` does not fit the field: {e}")))?;
     }
-    serde_json::from_value::<Scene>(v).map_err(|e| SceneError {
-        file: "--set".into(),
-        line: None,
-        field: None,
-        message: e.to_string(),
-    })
+    Ok(out)
 }
 
 /// The key written on a RON error's line (`key: value`), or the struct field a message names:
@@ -477,6 +472,19 @@ fn field_of_ron_error(text: &str, e: &ron::error::SpannedError) -> Option<String
 }
 
 impl Scene {
+    /// The specimen's porosity with the `additive-porosity` extension,
+    /// `porosity + c_wc wc_wt + c_ni ni_wt`.
+    pub fn effective_porosity(&self) -> f64 {
+        let e = &self.extensions.additive_porosity_per_wt;
+        self.specimen.porosity + e.wc * self.composition.wc_wt + e.ni * self.composition.ni_wt
+    }
+
+    /// Friction factor of the `matrix-friction` extension, `1 + c_wc wc_wt + c_ni ni_wt`.
+    pub fn friction_factor(&self) -> f64 {
+        let e = &self.extensions.matrix_friction_per_wt;
+        1.0 + e.wc * self.composition.wc_wt + e.ni * self.composition.ni_wt
+    }
+
     /// Range checks; returns (field path, message) of the first bad value.
     pub fn validate(&self) -> Result<(), (String, String)> {
         let pos = |f: &str, v: f64| -> Result<(), (String, String)> {
@@ -484,6 +492,13 @@ impl Scene {
                 Ok(())
             } else {
                 Err((f.to_string(), format!("must be a positive number, got {v}")))
+            }
+        };
+        let non_negative = |f: &str, what: &str, v: f64| -> Result<(), (String, String)> {
+            if v >= 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err((f.to_string(), format!("{what} must be finite and >= 0, got {v}")))
             }
         };
         self.composition.validate().map_err(|(f, m)| (format!("composition.{f}"), m))?;
@@ -513,12 +528,7 @@ impl Scene {
             ));
         }
         pos("bending.roller_radius_m", b.roller_radius_m)?;
-        if !(b.roller_friction >= 0.0 && b.roller_friction.is_finite()) {
-            return Err((
-                "bending.roller_friction".into(),
-                format!("a friction coefficient must be finite and >= 0, got {}", b.roller_friction),
-            ));
-        }
+        non_negative("bending.roller_friction", "a friction coefficient", b.roller_friction)?;
         pos("bending.speed_m_s", b.speed_m_s)?;
         pos("bending.max_deflection_m", b.max_deflection_m)?;
         if !(b.ramp_travel_m >= 0.0 && b.ramp_travel_m < b.max_deflection_m) {
@@ -556,12 +566,7 @@ impl Scene {
         pos("compression.height_m", c.height_m)?;
         pos("compression.speed_m_s", c.speed_m_s)?;
         pos("compression.max_strain", c.max_strain)?;
-        if !(c.platen_friction >= 0.0 && c.platen_friction.is_finite()) {
-            return Err((
-                "compression.platen_friction".into(),
-                format!("a friction coefficient must be finite and >= 0, got {}", c.platen_friction),
-            ));
-        }
+        non_negative("compression.platen_friction", "a friction coefficient", c.platen_friction)?;
         if !(c.ramp_strain >= 0.0 && c.ramp_strain < c.max_strain) {
             return Err((
                 "compression.ramp_strain".into(),
@@ -602,15 +607,10 @@ impl Scene {
             ("extensions.additive_porosity_per_wt.wc", e.additive_porosity_per_wt.wc),
             ("extensions.additive_porosity_per_wt.ni", e.additive_porosity_per_wt.ni),
         ] {
-            if !(x >= 0.0 && x.is_finite()) {
-                return Err((
-                    f.into(),
-                    format!("porosity per wt% must be finite and >= 0 (vacancies are cut, none added), got {x}"),
-                ));
-            }
+            non_negative(f, "porosity per wt% (vacancies are cut, none added)", x)?;
         }
         let p = &e.additive_porosity_per_wt;
-        let total = s.porosity + p.wc * self.composition.wc_wt + p.ni * self.composition.ni_wt;
+        let total = self.effective_porosity();
         if !(total < 1.0) {
             let f = if p.wc * self.composition.wc_wt >= p.ni * self.composition.ni_wt {
                 "extensions.additive_porosity_per_wt.wc"
@@ -632,12 +632,10 @@ impl Scene {
             ("extensions.additive_rolling_resistance.wc", e.additive_rolling_resistance.wc),
             ("extensions.additive_rolling_resistance.ni", e.additive_rolling_resistance.ni),
         ] {
-            if !(x >= 0.0 && x.is_finite()) {
-                return Err((f.into(), format!("a rolling-resistance coefficient must be finite and >= 0, got {x}")));
-            }
+            non_negative(f, "a rolling-resistance coefficient", x)?;
         }
         let m = &e.matrix_friction_per_wt;
-        let scale = 1.0 + m.wc * self.composition.wc_wt + m.ni * self.composition.ni_wt;
+        let scale = self.friction_factor();
         if !(scale > 0.0 && scale.is_finite()) {
             let f = if m.wc != 0.0 {
                 "extensions.matrix_friction_per_wt.wc"

@@ -524,7 +524,6 @@ fn summary_text(rows: &[super::Comparison]) -> String {
     s
 }
 
-/// Runs `gpu-dem validate`.
 /// An explicit `--hold-out` list, every name of which must match a composition of the file (the
 /// default, the paper's Table 8, need not): a misspelt name would otherwise fit, or leave out of
 /// the prediction, the rows the user meant to hold out.
@@ -548,6 +547,7 @@ pub fn check_std_fallback(rel: f64) -> Result<()> {
     Ok(())
 }
 
+/// Runs `gpu-dem validate`.
 pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     let measured = measured::load_measured(&a.measured)?;
     check_std_fallback(a.std_fallback)?;

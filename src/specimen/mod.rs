@@ -110,16 +110,12 @@ pub enum GenesisError {
 
 /// Effective porosity of a scene: the base porosity plus the `additive-porosity` extension.
 pub fn effective_porosity(ls: &LoadedScene) -> f64 {
-    let s = &ls.scene;
-    let e = &s.extensions.additive_porosity_per_wt;
-    s.specimen.porosity + e.wc * s.composition.wc_wt + e.ni * s.composition.ni_wt
+    ls.scene.effective_porosity()
 }
 
 /// Friction factor of the `matrix-friction` extension, `1 + c_wc wc_wt + c_ni ni_wt`.
 pub fn friction_factor(ls: &LoadedScene) -> f64 {
-    let s = &ls.scene;
-    let e = &s.extensions.matrix_friction_per_wt;
-    1.0 + e.wc * s.composition.wc_wt + e.ni * s.composition.ni_wt
+    ls.scene.friction_factor()
 }
 
 /// Sets every particle's friction to its kind's table value times the `matrix-friction` factor.
