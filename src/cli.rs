@@ -71,9 +71,15 @@ pub struct Common {
     #[arg(long)]
     pub vtk: bool,
     /// Crack-pattern images: which broken bonds to draw (`parallel`: the macro-cracks alone, for
-    /// specimens where nearly every contact bond breaks). The legend counts all of them.
-    #[arg(long, value_enum, default_value = "both")]
-    pub crack_bonds: crate::render::CrackBonds,
+    /// specimens where nearly every contact bond breaks). The legend counts all of them. Default:
+    /// both. Not for `specimen` (a built specimen has no broken bonds).
+    #[arg(long, value_enum)]
+    pub crack_bonds: Option<crate::render::CrackBonds>,
+    /// When stderr is not a terminal (a log file, nohup, CI), print a plain progress line to it at
+    /// most every this many seconds (steps, travel, force, peak, broken bonds); 0: none. On a
+    /// terminal the progress bar shows instead.
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::progress::DEFAULT_LOG_EVERY_S)]
+    pub log_every: f64,
 }
 
 /// Checkpoints of a long run (the CPU path).
@@ -172,6 +178,10 @@ pub enum ShapeArg {
 
 pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
     let cli = Cli::parse_from(args);
+    if let Command::Specimen { common, .. } | Command::Bending { common, .. } | Command::Compression { common, .. } = &cli.command {
+        crate::progress::check_log_every(common.log_every).map_err(anyhow::Error::msg)?;
+        crate::progress::set_log_every(common.log_every);
+    }
     match cli.command {
         Command::Specimen { common, shape } => cmd_specimen(&common, shape),
         Command::Bending { common, checkpoint } => cmd_lab(&common, &checkpoint, Test::Bending),
@@ -186,6 +196,9 @@ pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
 }
 
 fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
+    if c.crack_bonds.is_some() {
+        anyhow::bail!("--crack-bonds: not a `specimen` flag (a built specimen has no broken bonds; bending and compression take it)");
+    }
     let ls = c.load()?;
     let seed = c.seed(&ls);
     let out = c.run.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("specimen-{}", ls.scene.name)));
@@ -416,7 +429,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
     std::fs::create_dir_all(&out)?;
     report::write_atomic(&out.join("curve.csv"), curve_csv(run).as_bytes())?;
     report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
-    write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds)?;
+    write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds.unwrap_or_default())?;
     report::write_json(&out.join("result.json"), &v)?;
     if checkpointed {
         // the results are written: the checkpoint has done its work

@@ -17,6 +17,7 @@ pub mod material;
 pub mod measured;
 pub mod physics;
 pub mod plot;
+pub mod progress;
 pub mod render;
 pub mod report;
 pub mod scene;

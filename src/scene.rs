@@ -214,6 +214,63 @@ impl Default for PerAdditive {
     }
 }
 
+/// A lower bound the scene check holds an extension's value to (and finite).
+pub struct LowerBound {
+    /// The value's `--set` path.
+    pub path: &'static str,
+    pub lowest: f64,
+    /// What the value is, for the error message.
+    pub what: &'static str,
+    pub get: fn(&Extensions) -> f64,
+}
+
+/// The extensions' values with a lower bound: [`Scene::validate`] checks them, and calibration's
+/// default bounds (`calibrate::params::Param::default_bounds`) start from the same table, so a fit
+/// never proposes a value the scene check refuses.
+pub const EXTENSION_LOWER_BOUNDS: [LowerBound; 6] = [
+    LowerBound {
+        path: "extensions.additive_porosity_per_wt.wc",
+        lowest: 0.0,
+        what: "porosity per wt% (vacancies are cut, none added)",
+        get: |e| e.additive_porosity_per_wt.wc,
+    },
+    LowerBound {
+        path: "extensions.additive_porosity_per_wt.ni",
+        lowest: 0.0,
+        what: "porosity per wt% (vacancies are cut, none added)",
+        get: |e| e.additive_porosity_per_wt.ni,
+    },
+    LowerBound {
+        path: "extensions.additive_cluster_size",
+        lowest: 1.0,
+        what: "a mean cluster size in particles (1: random placement)",
+        get: |e| e.additive_cluster_size,
+    },
+    LowerBound {
+        path: "extensions.machine_compliance_per_gpa",
+        lowest: 0.0,
+        what: "a load-train compliance in 1/GPa",
+        get: |e| e.machine_compliance_per_gpa,
+    },
+    LowerBound {
+        path: "extensions.additive_rolling_resistance.wc",
+        lowest: 0.0,
+        what: "a rolling-resistance coefficient",
+        get: |e| e.additive_rolling_resistance.wc,
+    },
+    LowerBound {
+        path: "extensions.additive_rolling_resistance.ni",
+        lowest: 0.0,
+        what: "a rolling-resistance coefficient",
+        get: |e| e.additive_rolling_resistance.ni,
+    },
+];
+
+/// The lower bound of [`EXTENSION_LOWER_BOUNDS`] for `path`, if it has one.
+pub fn extension_lower_bound(path: &str) -> Option<f64> {
+    EXTENSION_LOWER_BOUNDS.iter().find(|b| b.path == path).map(|b| b.lowest)
+}
+
 /// Model extensions (all off by default; the diagnosis library switches them on).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -603,11 +660,11 @@ impl Scene {
         ] {
             pos(f, x)?;
         }
-        for (f, x) in [
-            ("extensions.additive_porosity_per_wt.wc", e.additive_porosity_per_wt.wc),
-            ("extensions.additive_porosity_per_wt.ni", e.additive_porosity_per_wt.ni),
-        ] {
-            non_negative(f, "porosity per wt% (vacancies are cut, none added)", x)?;
+        for b in &EXTENSION_LOWER_BOUNDS {
+            let x = (b.get)(e);
+            if !(x >= b.lowest && x.is_finite()) {
+                return Err((b.path.into(), format!("{} must be finite and >= {}, got {x}", b.what, b.lowest)));
+            }
         }
         let p = &e.additive_porosity_per_wt;
         let total = self.effective_porosity();
@@ -621,18 +678,6 @@ impl Scene {
                 f.into(),
                 format!("the specimen's porosity with the additive porosity, porosity + c_wc wc_wt + c_ni ni_wt, must be below 1, got {total}"),
             ));
-        }
-        if !(e.additive_cluster_size >= 1.0) {
-            return Err(("extensions.additive_cluster_size".into(), "must be >= 1".into()));
-        }
-        if !(e.machine_compliance_per_gpa >= 0.0) {
-            return Err(("extensions.machine_compliance_per_gpa".into(), "must be >= 0".into()));
-        }
-        for (f, x) in [
-            ("extensions.additive_rolling_resistance.wc", e.additive_rolling_resistance.wc),
-            ("extensions.additive_rolling_resistance.ni", e.additive_rolling_resistance.ni),
-        ] {
-            non_negative(f, "a rolling-resistance coefficient", x)?;
         }
         let m = &e.matrix_friction_per_wt;
         let scale = self.friction_factor();

@@ -268,11 +268,18 @@ fn the_command_resumes_a_killed_run() {
         !b.join("result.json").exists(),
         "the run finished before it was killed: the test checked no resume"
     );
-    let resumed = std::process::Command::new(exe)
-        .args(args(&b, &["--checkpoint-every", "1000", "--resume"]))
-        .output()
-        .unwrap();
-    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    // resumed without --quiet, its stderr a pipe: progress lines name the resume and each checkpoint
+    let mut resume_args = args(&b, &["--checkpoint-every", "1000", "--resume", "--log-every", "0.000001"]);
+    resume_args.retain(|a| a != "--quiet");
+    let resumed = std::process::Command::new(exe).args(resume_args).output().unwrap();
+    let log = String::from_utf8_lossy(&resumed.stderr).to_string();
+    assert!(resumed.status.success(), "{log}");
+    assert!(
+        log.lines()
+            .any(|l| l.contains("compression coX90wc10: resumed from ") && l.contains(" at step ")),
+        "{log}"
+    );
+    assert!(log.lines().any(|l| l.contains("compression coX90wc10: checkpoint at step ")), "{log}");
     for f in ["curve.csv", "broken_bonds.csv", "crack_end.png"] {
         assert!(
             std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),

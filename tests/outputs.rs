@@ -683,8 +683,8 @@ fn render_88k_particles_draws_the_crack() {
 fn specimen_command_writes_vtk_of_the_built_specimen() {
     let dir = out_dir("specimen-vtk");
     let _ = std::fs::remove_dir_all(&dir);
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
-        .args([
+    let st = crate::common::gpu_dem_out(
+        &[
             "specimen",
             "--scene",
             "coX90wc10",
@@ -694,12 +694,9 @@ fn specimen_command_writes_vtk_of_the_built_specimen() {
             "compression",
             "--vtk",
             "--quiet",
-            "--out",
-        ])
-        .arg(&dir)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
+        ],
+        &dir,
+    );
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("specimen.json")).unwrap()).unwrap();
     let (n, nb) = (stats["particles"].as_u64().unwrap(), stats["bonds"].as_u64().unwrap());
@@ -714,4 +711,58 @@ fn specimen_command_writes_vtk_of_the_built_specimen() {
     let s = lines.iter().position(|l| l.starts_with("SCALARS state ")).expect("a state block");
     let states = &lines[s + 2..s + 2 + nb as usize];
     assert!(states.iter().all(|v| *v == "0"), "a bond of a new specimen is not intact");
+    // a flag with nothing to do for a specimen is refused, and nothing is written
+    let _ = std::fs::remove_dir_all(&dir);
+    let st = crate::common::gpu_dem_out(
+        &["specimen", "--scene", "coX90wc10", "--resolution", "coarse", "--crack-bonds", "parallel"],
+        &dir,
+    );
+    let e = String::from_utf8_lossy(&st.stderr);
+    assert!(!st.status.success() && e.contains("--crack-bonds: not a `specimen` flag"), "{e}");
+    assert!(!dir.exists(), "specimen --crack-bonds wrote {}", dir.display());
+}
+
+/// A run whose stderr is not a terminal (here a pipe) prints plain progress lines at the
+/// `--log-every` interval, and none with 0 or `--quiet`; a bad interval is refused by name
+/// before anything runs.
+#[test]
+fn progress_lines_when_stderr_is_not_a_terminal() {
+    let dir = out_dir("progress-lines");
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |extra: &[&str]| {
+        let base = ["compression", "--scene", "coX100", "--resolution", "coarse", "--backend", "cpu"];
+        let o = crate::common::gpu_dem_out(&[&base[..], &["--set", "compression.max_strain=0.002"], extra].concat(), &dir);
+        (o.status.success(), String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let loading_lines = |e: &str| e.lines().filter(|l| l.contains(" steps, travel ") && l.contains(" broken bonds")).count();
+    let (ok, e) = run(&["--log-every", "0.000001"]);
+    assert!(ok, "{e}");
+    assert!(e.lines().any(|l| l.contains("specimen genesis (coarse resolution, seed 1)")), "{e}");
+    assert!(e.lines().any(|l| l.contains("specimen built: ") && l.contains(" bonds")), "{e}");
+    // one line per sample at this interval, and the stop
+    let curve = std::fs::read_to_string(dir.join("curve.csv")).unwrap();
+    let samples = curve.lines().count() - 2; // header and sample 0
+    assert!(
+        samples > 5 && loading_lines(&e) >= samples / 2,
+        "{} lines for {samples} samples: {e}",
+        loading_lines(&e)
+    );
+    assert!(
+        e.lines()
+            .any(|l| l.contains("compression coX100: stopped at ") && l.contains("(the travel cap)")),
+        "{e}"
+    );
+    for quiet in [&["--log-every", "0"][..], &["--log-every", "0.000001", "--quiet"][..]] {
+        let (ok, e) = run(quiet);
+        assert!(ok, "{e}");
+        assert_eq!(loading_lines(&e), 0, "{quiet:?}: {e}");
+        assert!(!e.contains("specimen genesis"), "{quiet:?}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    for bad in ["-1", "nan", "inf"] {
+        let flag = format!("--log-every={bad}");
+        let (ok, e) = run(&[&flag]);
+        assert!(!ok && e.contains("--log-every: must be a number of seconds >= 0"), "{bad}: {e}");
+        assert!(!dir.exists(), "--log-every {bad} wrote {}", dir.display());
+    }
 }

@@ -229,13 +229,7 @@ fn zero_compression_seeds_are_refused() {
 fn fails_writing_nothing(tag: &str, args: &[&str]) -> String {
     let out = std::env::temp_dir().join(format!("gpu-dem-{tag}-out-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
-        .args(args)
-        .arg("--out")
-        .arg(&out)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
+    let st = crate::common::gpu_dem_out(args, &out);
     assert!(!st.status.success(), "{args:?} succeeded");
     assert!(!out.exists(), "output written despite the error");
     String::from_utf8_lossy(&st.stderr).to_string()
@@ -350,6 +344,39 @@ fn additive_porosity_and_wall_friction_ranges() {
         assert_eq!(e.field.as_deref(), Some(f), "{e}");
         assert!(load_scene(path, &[format!("{f}=0.3")], None).is_ok());
     }
+}
+
+/// The extensions' lower bounds are one table: the scene check refuses a value below its bound or
+/// not finite and accepts the bound itself, and calibration's default bounds for the same path
+/// start there (other scene values are unbounded).
+#[test]
+fn extension_ranges_are_one_table() {
+    use gpu_dem::calibrate::params::Param;
+    let p = tmp_scene("wc5ni5.ron", "(name: \"x\", composition: (cox_wt: 90.0, wc_wt: 5.0, ni_wt: 5.0))");
+    let path = p.to_str().unwrap();
+    for b in &gpu_dem::scene::EXTENSION_LOWER_BOUNDS {
+        let e = load_scene(path, &[format!("{}={}", b.path, b.lowest - 0.5)], None).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some(b.path), "{e}");
+        assert!(e.to_string().contains(&format!("must be finite and >= {}", b.lowest)), "{e}");
+        // not finite, from a scene file (`--set` takes finite numbers only)
+        let keys: Vec<&str> = b.path.split('.').collect();
+        for bad in ["inf", "NaN"] {
+            let mut v = bad.to_string();
+            for k in keys.iter().rev() {
+                v = format!("({k}: {v})");
+            }
+            let text = format!("(name: \"x\", composition: (cox_wt: 90.0, wc_wt: 5.0, ni_wt: 5.0), {})", &v[1..v.len() - 1]);
+            let sc = parse_scene(&text, "x.ron").unwrap_or_else(|e| panic!("{text}: {e}"));
+            let (f, m) = sc.validate().unwrap_err();
+            assert_eq!(f, b.path, "{text}: {m}");
+            assert!(m.contains(&format!("must be finite and >= {}", b.lowest)), "{m}");
+        }
+        let ls = load_scene(path, &[format!("{}={}", b.path, b.lowest)], None).unwrap();
+        assert_eq!((b.get)(&ls.scene.extensions), b.lowest, "{}", b.path);
+        assert_eq!(Param::Scene(b.path.into()).default_bounds(2.0, 10.0), (b.lowest, f64::INFINITY), "{}", b.path);
+    }
+    let lo = Param::Scene("bending.speed_m_s".into()).default_bounds(0.1, 10.0);
+    assert_eq!(lo, (f64::NEG_INFINITY, f64::INFINITY));
 }
 
 /// calibrate and validate refuse an explicit `--hold-out` that names no composition of the file,

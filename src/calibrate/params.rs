@@ -138,16 +138,8 @@ impl Param {
     pub fn default_bounds(&self, start: f64, factor: f64) -> (f64, f64) {
         match self {
             Param::ParticleFriction(_) => (0.01, 1.0),
-            // the extensions the scene check holds to a range: their range
-            Param::Scene(p) if p == "extensions.additive_cluster_size" => (1.0, f64::INFINITY),
-            Param::Scene(p)
-                if p.starts_with("extensions.additive_porosity_per_wt.")
-                    || p.starts_with("extensions.additive_rolling_resistance.")
-                    || p == "extensions.machine_compliance_per_gpa" =>
-            {
-                (0.0, f64::INFINITY)
-            }
-            Param::Scene(_) => (f64::NEG_INFINITY, f64::INFINITY),
+            // the extensions the scene check holds to a range: their range (one table for both)
+            Param::Scene(p) => (crate::scene::extension_lower_bound(p).unwrap_or(f64::NEG_INFINITY), f64::INFINITY),
             _ if factor.is_finite() && factor > 1.0 && start > 0.0 => (start / factor, start * factor),
             _ => (0.0, f64::INFINITY),
         }

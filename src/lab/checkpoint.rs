@@ -697,6 +697,7 @@ pub fn run_loading_checkpointed(
             earlier_loading_seconds: ck.loading.loading_seconds,
         });
         l.restore(ck.loading).map_err(fail)?;
+        l.note(&format!("resumed from {} at step {}", plan.path.display(), ck.header.step));
     }
     let mut last = solver.sys.step;
     let mut written = 0usize;
@@ -718,6 +719,7 @@ pub fn run_loading_checkpointed(
             crate::report::write_atomic(&plan.path, &ck.to_bytes()).map_err(|e| JobError::Checkpoint(format!("{}: {e}", plan.path.display())))?;
             last = solver.sys.step;
             written += 1;
+            l.note(&format!("checkpoint at step {last}"));
             if plan.stop_after.is_some_and(|k| written >= k) {
                 l.abandon();
                 return Ok(Outcome::Interrupted(last));

@@ -252,6 +252,8 @@ pub struct Loading {
     pending_snapshot: bool,
     step0: u64,
     bar: indicatif::ProgressBar,
+    /// Plain progress lines when stderr is not a terminal ([`crate::progress`]).
+    log: crate::progress::LineLog,
     stop: Option<StopReason>,
     /// Wall seconds of the loading before this process took it up (a resumed run's earlier parts).
     prior_seconds: f64,
@@ -288,6 +290,7 @@ impl Loading {
             b.set_prefix(lp.label.clone());
             b
         };
+        let log = crate::progress::LineLog::new(lp.quiet);
         let mut l = Loading {
             t0,
             start,
@@ -313,6 +316,7 @@ impl Loading {
             pending_snapshot: false,
             step0: rig.steps(),
             bar,
+            log,
             stop: None,
             prior_seconds: 0.0,
             probe,
@@ -359,6 +363,12 @@ impl Loading {
     /// Ends the loop without a result (an interrupted run: its checkpoint goes on).
     pub fn abandon(self) {
         self.bar.finish_and_clear();
+    }
+
+    /// A progress line now (when stderr is not a terminal, [`crate::progress`]), such as a
+    /// checkpoint written.
+    pub fn note(&mut self, text: &str) {
+        self.log.line(&format!("{}: {text}", self.lp.label));
     }
 
     /// Steps between samples.
@@ -429,6 +439,15 @@ impl Loading {
             }
         }
         let peak = self.curve[self.peak_index].force_n;
+        let broken = self.events.len();
+        self.log.tick(|| {
+            format!(
+                "{}: {steps} steps, travel {:.4} mm of {:.4}, F {f:.4e} N, peak {peak:.4e} N, {broken} broken bonds",
+                lp.label,
+                travel * 1e3,
+                lp.max_travel_m * 1e3
+            )
+        });
         self.bar.set_position(((travel / lp.max_travel_m) * 1000.0) as u64);
         self.bar
             .set_message(format!("F {:.3e} N  peak {:.3e} N  broken {}  steps {}", f, peak, self.events.len(), steps));
@@ -443,6 +462,20 @@ impl Loading {
     /// Stops the driven wall and returns the run (call after [`Loading::sample`] returned a stop).
     pub fn finish(mut self, rig: &mut dyn Rig) -> Result<LoadingRun, SolverError> {
         self.bar.finish_and_clear();
+        if self.log.enabled() {
+            let last = self.curve.last().expect("sample 0");
+            let why = match self.stop {
+                Some(StopReason::ForceDrop) => "the force dropped after the peak",
+                Some(StopReason::DisplacementCap) | None => "the travel cap",
+            };
+            self.log.line(&format!(
+                "{}: stopped at {} steps ({why}), peak {:.4e} N, {} broken bonds",
+                self.lp.label,
+                last.step - self.step0,
+                self.curve[self.peak_index].force_n,
+                self.events.len()
+            ));
+        }
         rig.set_wall_velocity(self.lp.driven_wall, [0.0, 0.0]);
         let end_system = if self.lp.snapshots { rig.system()?.clone() } else { self.peak_system.clone() };
         if self.lp.snapshots && self.peak_system.step < self.curve[self.peak_index].step && self.pending_snapshot {

@@ -236,7 +236,12 @@ pub fn build_with_progress(ls: &LoadedScene, shape: SpecimenShape, resolution: R
         b.enable_steady_tick(std::time::Duration::from_millis(200));
         b
     };
+    let mut log = crate::progress::LineLog::new(quiet);
+    log.line(&format!("specimen genesis ({} resolution, seed {seed})", resolution.name()));
     let r = build(ls, shape, resolution, seed);
     bar.finish_and_clear();
+    if let Ok(sp) = &r {
+        log.line(&format!("specimen built: {} particles, {} bonds", sp.stats.particles, sp.stats.bonds));
+    }
     r
 }

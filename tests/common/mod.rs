@@ -54,3 +54,14 @@ pub fn pin(p: &mut Particles, i: usize) {
 pub fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1e-300)
 }
+
+/// Runs the gpu-dem program in the project folder with `args` and `--out out`.
+pub fn gpu_dem_out(args: &[&str], out: &Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
