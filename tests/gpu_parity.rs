@@ -794,3 +794,88 @@ fn too_large_a_time_step_is_a_blow_up_error_on_both_paths() {
         assert!(e.contains("blow-up at step") && e.contains("time step too large"), "{path}: {e}");
     }
 }
+
+/// A scene too big for the adapter is an error naming the limit, what needs it and both numbers,
+/// before anything is allocated: the check on constructed limits (no adapter needed) and through
+/// the engine on this adapter with one limit lowered.
+#[test]
+fn a_scene_too_big_for_the_adapter_names_the_limit() {
+    use gpu::engine::{check_limits, Needs, STORAGE_BUFFERS_PER_STAGE};
+    // the full-size bending beam (91,399 particles, 258,274 bonds) with 16 contact slots each way
+    let (levels, scan_len) = scan::plan(40_000 + 1);
+    assert!(!levels.is_empty());
+    let full = Needs {
+        particles: 91_399,
+        bonds: 258_274,
+        cells: 40_000,
+        scan_len,
+        cap_out: 16,
+        cap_in: 16,
+        wall_slots: 3,
+    };
+    let mut lim = wgpu::Limits {
+        max_storage_buffers_per_shader_stage: STORAGE_BUFFERS_PER_STAGE,
+        ..wgpu::Limits::default()
+    };
+    check_limits(&lim, &full).expect("the full beam fits WebGPU's default buffer limits");
+    let msg = |lim: &wgpu::Limits, needs: &Needs| match check_limits(lim, needs) {
+        Err(gpu_dem::solver::SolverError::Gpu(m)) => m,
+        other => panic!("expected a limit error, got {other:?}"),
+    };
+    // WebGPU's default of 8 storage buffers per stage is too few for the widest kernels
+    let m = msg(&wgpu::Limits::default(), &full);
+    assert!(m.contains("max_storage_buffers_per_shader_stage = 8") && m.contains("needs 14"), "{m}");
+    // the largest buffer of the full beam names itself and its size
+    let slots = full.slot_bytes();
+    assert_eq!(slots, 2 * 91_399 * 16 * 16);
+    let biggest = full.buffers().iter().map(|b| b.1).max().unwrap();
+    lim.max_storage_buffer_binding_size = biggest - 1;
+    let m = msg(&lim, &full);
+    assert!(m.starts_with("scene too big for this adapter"), "{m}");
+    assert!(
+        m.contains("max_storage_buffer_binding_size") && m.contains(&format!("= {}", biggest - 1)),
+        "{m}"
+    );
+    assert!(m.contains(&format!("needs {biggest}")), "{m}");
+    lim.max_storage_buffer_binding_size = u64::MAX;
+    lim.max_buffer_size = slots - 1;
+    let m = msg(&lim, &full);
+    assert!(m.contains("max_buffer_size") && m.contains("buffer (bytes)"), "{m}");
+    // more particles than one dispatch of 65,535 workgroups of 64 can cover
+    let lim = wgpu::Limits {
+        max_storage_buffers_per_shader_stage: STORAGE_BUFFERS_PER_STAGE,
+        max_storage_buffer_binding_size: u64::MAX,
+        max_buffer_size: u64::MAX,
+        ..wgpu::Limits::default()
+    };
+    let huge = Needs {
+        particles: 65_535 * 64 + 1,
+        ..full
+    };
+    let m = msg(&lim, &huge);
+    assert!(
+        m.contains("max_compute_workgroups_per_dimension = 65535") && m.contains("particle dispatch"),
+        "{m}"
+    );
+    // through the engine: this adapter with its binding size lowered below the coarse beam's
+    // contact slots refuses the upload with the same error
+    let Some(c) = ctx() else { return };
+    let sys = random_specimen();
+    let small = GpuContext {
+        adapter: c.adapter.clone(),
+        device: c.device.clone(),
+        queue: c.queue.clone(),
+        info: c.info.clone(),
+        limits: wgpu::Limits {
+            max_storage_buffer_binding_size: 4096,
+            ..c.limits.clone()
+        },
+    };
+    let e = GpuSolver::with_context(Arc::new(small), sys.clone(), GpuOptions::default())
+        .err()
+        .expect("a limit error");
+    let m = e.to_string();
+    assert!(m.contains("max_storage_buffer_binding_size = 4096") && m.contains(" buffer (bytes)"), "{m}");
+    // and with the adapter's own limits the same beam uploads
+    GpuSolver::with_context(c, sys, GpuOptions::default()).expect("the coarse beam fits this adapter");
+}

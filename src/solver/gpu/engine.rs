@@ -89,6 +89,112 @@ fn lim_err(limit_name: &str, what: &str, need: u64, limit: u64) -> SolverError {
     ))
 }
 
+/// What an engine of a given size asks of the adapter: the sizes its buffers and dispatches grow
+/// with. One formula per buffer, read by both [`check_limits`] and the allocation in
+/// [`Engine::new`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Needs {
+    /// Particles, bonds and grid cells of all members together.
+    pub particles: usize,
+    pub bonds: usize,
+    pub cells: usize,
+    /// Length of the scan buffer over the cell counts (`scan::plan(cells + 1).1`).
+    pub scan_len: usize,
+    /// Contact slots per particle (outgoing, incoming).
+    pub cap_out: u32,
+    pub cap_in: u32,
+    /// Wall-contact slots per particle (the most walls of any member).
+    pub wall_slots: usize,
+}
+
+impl Needs {
+    fn n(&self) -> u64 {
+        self.particles as u64
+    }
+    fn nb(&self) -> u64 {
+        self.bonds as u64
+    }
+    /// Persistent contact slots: two generations (current and previous) of `cap_out` per particle.
+    pub fn slot_bytes(&self) -> u64 {
+        2 * self.n() * self.cap_out as u64 * std::mem::size_of::<Slot>() as u64
+    }
+    pub fn slot_out_bytes(&self) -> u64 {
+        self.n() * self.cap_out as u64 * 16
+    }
+    pub fn in_ref_bytes(&self) -> u64 {
+        self.n() * self.cap_in as u64 * 4
+    }
+    pub fn wall_state_bytes(&self) -> u64 {
+        (self.wall_slots.max(1) as u64) * self.n() * 16
+    }
+    pub fn cell_list_bytes(&self) -> u64 {
+        self.scan_len as u64 * 4
+    }
+    pub fn bond_out_bytes(&self) -> u64 {
+        self.nb() * 16
+    }
+    /// Break events: at most two per bond (contact bond, parallel bond) and a margin.
+    pub fn event_bytes(&self) -> u64 {
+        (2 * self.nb() + 16) * 24
+    }
+    /// Every storage buffer that grows with the scene, by name and size in bytes.
+    pub fn buffers(&self) -> [(&'static str, u64); 10] {
+        let (n, nb) = (self.n(), self.nb());
+        [
+            ("particle state", n * std::mem::size_of::<PState>() as u64),
+            ("particle properties", n * std::mem::size_of::<PProp>() as u64),
+            ("contact slots", self.slot_bytes()),
+            ("contact results", self.slot_out_bytes()),
+            ("incoming contact references", self.in_ref_bytes()),
+            ("bond parameters", nb * std::mem::size_of::<BondP>() as u64),
+            ("bond state", nb * std::mem::size_of::<BondS>() as u64),
+            ("break events", self.event_bytes()),
+            ("wall contact state", self.wall_state_bytes()),
+            ("cell list", self.cell_list_bytes()),
+        ]
+    }
+    /// Workgroups of 64 of each one-dimensional dispatch.
+    pub fn dispatches(&self) -> [(&'static str, u64); 3] {
+        [
+            ("particle dispatch (workgroups of 64)", groups(self.particles, 64) as u64),
+            ("bond dispatch (workgroups of 64)", groups(self.bonds, 64) as u64),
+            ("cell dispatch (workgroups of 64)", groups(self.cells + 1, 64) as u64),
+        ]
+    }
+}
+
+/// Storage buffers bound at once by the widest kernels (contacts and integrate).
+pub const STORAGE_BUFFERS_PER_STAGE: u32 = 14;
+
+/// Checks a scene's needs against an adapter's limits: the first exceeded limit is an error that
+/// names it, what needs it, how much, and the adapter's value.
+pub fn check_limits(lim: &wgpu::Limits, needs: &Needs) -> Result<(), SolverError> {
+    let wg_max = lim.max_compute_workgroups_per_dimension as u64;
+    for (what, g) in needs.dispatches() {
+        if g > wg_max {
+            return Err(lim_err("max_compute_workgroups_per_dimension", &format!("the {what}"), g, wg_max));
+        }
+    }
+    if lim.max_storage_buffers_per_shader_stage < STORAGE_BUFFERS_PER_STAGE {
+        return Err(lim_err(
+            "max_storage_buffers_per_shader_stage",
+            "the integrate and contacts kernels (buffers)",
+            STORAGE_BUFFERS_PER_STAGE as u64,
+            lim.max_storage_buffers_per_shader_stage as u64,
+        ));
+    }
+    for (what, s) in needs.buffers() {
+        if s > lim.max_storage_buffer_binding_size {
+            let have = lim.max_storage_buffer_binding_size;
+            return Err(lim_err("max_storage_buffer_binding_size", &format!("the {what} buffer (bytes)"), s, have));
+        }
+        if s > lim.max_buffer_size {
+            return Err(lim_err("max_buffer_size", &format!("the {what} buffer (bytes)"), s, lim.max_buffer_size));
+        }
+    }
+    Ok(())
+}
+
 pub struct Engine {
     pub ctx: Arc<GpuContext>,
     pub members: Vec<MemberHost>,
@@ -414,47 +520,18 @@ impl Engine {
         let (n, nb, nw, n_cells) = (p0, b0, w0, cell_off);
         let cap_out = opts.cap_out.unwrap_or((max_out + max_out / 2 + 4).min(64) as u32);
         let cap_in = opts.cap_in.unwrap_or((max_in + max_in / 2 + 4).min(64) as u32);
-        let ctx2 = ctx.clone();
-        let lim = &ctx2.limits;
-        // limits
-        let wg_max = lim.max_compute_workgroups_per_dimension as u64;
-        for (what, g) in [
-            ("particle dispatch (workgroups of 64)", groups(n, 64) as u64),
-            ("bond dispatch (workgroups of 64)", groups(nb, 64) as u64),
-            ("cell dispatch (workgroups of 64)", groups(n_cells + 1, 64) as u64),
-        ] {
-            if g > wg_max {
-                return Err(lim_err("max_compute_workgroups_per_dimension", &format!("the {what}"), g, wg_max));
-            }
-        }
-        if lim.max_storage_buffers_per_shader_stage < 14 {
-            let have = lim.max_storage_buffers_per_shader_stage as u64;
-            return Err(lim_err(
-                "max_storage_buffers_per_shader_stage",
-                "the integrate and contacts kernels (buffers)",
-                14,
-                have,
-            ));
-        }
         let (levels, scan_len) = scan::plan(n_cells + 1);
-        let slot_bytes = 2 * n as u64 * cap_out as u64 * std::mem::size_of::<Slot>() as u64;
-        let sizes: [(&str, u64); 6] = [
-            ("particle state", n as u64 * 64),
-            ("contact slots", slot_bytes),
-            ("contact results", n as u64 * cap_out as u64 * 16),
-            ("bond parameters", nb as u64 * 96),
-            ("wall contact state", (max_slots.max(1) * n) as u64 * 16),
-            ("cell list", scan_len as u64 * 4),
-        ];
-        for (what, s) in sizes {
-            if s > lim.max_storage_buffer_binding_size {
-                let have = lim.max_storage_buffer_binding_size;
-                return Err(lim_err("max_storage_buffer_binding_size", &format!("the {what} buffer (bytes)"), s, have));
-            }
-            if s > lim.max_buffer_size {
-                return Err(lim_err("max_buffer_size", &format!("the {what} buffer (bytes)"), s, lim.max_buffer_size));
-            }
-        }
+        let needs = Needs {
+            particles: n,
+            bonds: nb,
+            cells: n_cells,
+            scan_len,
+            cap_out,
+            cap_in,
+            wall_slots: max_slots,
+        };
+        check_limits(&ctx.limits, &needs)?;
+        let slot_bytes = needs.slot_bytes();
         // kernels
         let k_decide = decide::kernel(&ctx)?;
         let k_grid = grid::kernel(&ctx)?;
@@ -500,11 +577,11 @@ impl Engine {
         let b_pp = ctx.storage("pprop", &pp);
         let b_walls = ctx.storage("walls", &gw);
         let b_wall_vel = ctx.storage("wall_vel", &wall_vel);
-        let b_wstate = ctx.storage_zeroed("wstate", (max_slots.max(1) * n) as u64 * 16);
+        let b_wstate = ctx.storage_zeroed("wstate", needs.wall_state_bytes());
         let b_ctl = ctx.storage("ctl", &ctl);
         let b_args = ctx.storage_usage("args", &vec![0u32; args_full.len()], wgpu::BufferUsages::INDIRECT);
         let b_args_full = ctx.storage("args_full", &args_full);
-        let b_cells = ctx.storage_zeroed("cells", scan_len as u64 * 4);
+        let b_cells = ctx.storage_zeroed("cells", needs.cell_list_bytes());
         let b_fill = ctx.storage_zeroed("fill", (n_cells as u64 + 1) * 4);
         let b_cell_of = ctx.storage_zeroed("cell_of", n as u64 * 4);
         let b_sorted = ctx.storage_zeroed("sorted", n as u64 * 4);
@@ -513,12 +590,12 @@ impl Engine {
         let b_bond_partner = ctx.storage("bond_partner", &bond_partner);
         let b_bp = ctx.storage("bond params", &bp);
         let b_bs = ctx.storage("bond state", &bs);
-        let b_bond_out = ctx.storage_zeroed("bond_out", nb as u64 * 16);
-        let b_events = ctx.storage_zeroed("events", (2 * nb as u64 + 16) * 24);
+        let b_bond_out = ctx.storage_zeroed("bond_out", needs.bond_out_bytes());
+        let b_events = ctx.storage_zeroed("events", needs.event_bytes());
         let b_slots = ctx.storage_zeroed("slots", slot_bytes);
         let b_pcount = ctx.storage_zeroed("pcount", 3 * n as u64 * 4);
-        let b_in_ref = ctx.storage_zeroed("in_ref", n as u64 * cap_in as u64 * 4);
-        let b_slot_out = ctx.storage_zeroed("slot_out", n as u64 * cap_out as u64 * 16);
+        let b_in_ref = ctx.storage_zeroed("in_ref", needs.in_ref_bytes());
+        let b_slot_out = ctx.storage_zeroed("slot_out", needs.slot_out_bytes());
         let bg_decide = k_decide.bind(&ctx, &[&b_params, &b_members, &b_walls, &b_ctl, &b_args, &b_args_full]);
         let bg_grid = k_grid.bind(&ctx, &[&b_params, &b_members, &b_ps, &b_pp, &b_cells, &b_fill, &b_cell_of, &b_sorted]);
         let bg_contacts = k_contacts.bind(
