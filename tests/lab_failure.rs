@@ -318,3 +318,70 @@ fn a_bending_e_window_in_force_fits_exactly_those_samples() {
     assert!(p.e_definition.contains("first bond break"), "{}", p.e_definition);
     assert_ne!(w.e_gpa, p.e_gpa);
 }
+
+/// The stop rule's guard counts the breaks since the force first reached half the peak: with the
+/// WC-WC pairs in effect unbonded (contact bond 1 MPa, parallel bond 1.3e7 Pa and 1 MPa) and the
+/// carbide clustered (size 8, 10 wt% WC), about 9% of the bonds break in the first steps of
+/// loading. Counted from the start they met the guard of 5%, and the first local force drop
+/// ended the test at 12.6 MPa (E 122 GPa, step 750); counted from half the peak, the block is
+/// loaded on to its failure. Both runs of this material take the same loading history up to the
+/// old stop, so the new run's curve begins with the old one's.
+#[test]
+fn weak_bonds_broken_as_loading_starts_are_no_failure() {
+    let text = std::fs::read_to_string("scenes/materials.ron").unwrap();
+    let (a, b) = (text.find("\"WC-WC\"").unwrap(), text.find("\"Co-WC\"").unwrap());
+    let wcwc = text[a..b]
+        .replace("contact_bond_normal_strength_pa: 1.2e8", "contact_bond_normal_strength_pa: 1.0e6")
+        .replace("contact_bond_shear_strength_pa: 1.2e8", "contact_bond_shear_strength_pa: 1.0e6")
+        .replace("parallel_bond_modulus_pa: 1.3e9", "parallel_bond_modulus_pa: 1.3e7")
+        .replace("parallel_bond_normal_strength_pa: 3.0e8", "parallel_bond_normal_strength_pa: 1.0e6")
+        .replace("parallel_bond_shear_strength_pa: 3.0e8", "parallel_bond_shear_strength_pa: 1.0e6");
+    assert_ne!(wcwc, text[a..b], "the WC-WC entry of scenes/materials.ron changed its spelling");
+    let path = std::env::temp_dir().join(format!("gpu-dem-unbonded-wcwc-{}.ron", std::process::id()));
+    std::fs::write(&path, format!("{}{}{}", &text[..a], wcwc, &text[b..])).unwrap();
+    let sets: Vec<String> = [
+        "composition.cox_wt=90",
+        "composition.wc_wt=10",
+        "extensions.additive_cluster_size=8",
+        "compression.speed_m_s=0.4",
+        "solver.max_added_mass=100",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let ls = load_scene("coX100", &sets, Some(&path)).unwrap();
+    let _ = std::fs::remove_file(&path);
+    let solver = |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+        Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
+    };
+    let out = job::run_job(&ls, Test::Compression, Resolution::Coarse, 1, &solver, true).unwrap();
+    let r = &out.run;
+    let bonds = r.peak_system.bonds.len();
+    // breaks before the force first reached half the peak
+    let half = 0.5 * r.curve[r.peak_index].force_n;
+    let k0 = r.curve.iter().position(|c| c.force_n >= half).unwrap();
+    let early = r.curve[k0 - 1].broken;
+    // the first 5% of the bonds to break: the guard counted from the start was met by these
+    let guard = (0.05 * bonds as f64).ceil() as usize;
+    let wcwc_early = r.events[..guard].iter().filter(|e| e.pair == "WC-WC").count();
+    eprintln!(
+        "UCS {:.1} MPa, E {:.2} GPa, {} steps, {} of {bonds} bonds broke before half the peak, {wcwc_early} WC-WC in the first 5%, {} in all",
+        out.measured.strength_mpa(),
+        out.measured.e_gpa(),
+        r.steps,
+        early,
+        r.events.len()
+    );
+    // the material does what the test is about: more than 5% of the bonds break at the start
+    assert!(early as f64 > 0.05 * bonds as f64, "{early} of {bonds} broke early");
+    assert!(
+        wcwc_early * 10 >= guard * 9,
+        "the first {guard} breaks are the weak WC-WC bonds: {wcwc_early} of them"
+    );
+    assert!(r.events[guard - 1].step < r.curve[k0].step / 10, "the first {guard} breaks came late");
+    // and the block is loaded to a failure: a peak of hundreds of MPa, far past the early drop
+    assert_eq!(r.stop, gpu_dem::lab::StopReason::ForceDrop);
+    assert!(r.steps > 10 * 750, "stopped at step {}", r.steps);
+    assert!(out.measured.strength_mpa() > 200.0, "UCS {} MPa", out.measured.strength_mpa());
+    assert!(out.measured.e_gpa() > 5.0 && out.measured.e_gpa() < 40.0, "E {} GPa", out.measured.e_gpa());
+}

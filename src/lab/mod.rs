@@ -74,7 +74,9 @@ pub struct LoadingParams {
     /// A failure needs at least this many break events (an elastic transient is no failure)...
     pub min_broken: usize,
     /// ... and at least this fraction of the bond count (a local load drop, such as a stiff
-    /// additive cluster at a platen shedding its contact bonds, is no failure of the specimen).
+    /// additive cluster at a platen shedding its contact bonds, is no failure of the specimen),
+    /// both counted from the sample where the force first reached half the peak: bonds so weak
+    /// that they break as the loading starts are no part of the failure.
     pub min_broken_fraction: f64,
     /// Speeds above this (m/s) mean particles are flying off.
     pub max_particle_speed_m_s: f64,
@@ -90,7 +92,8 @@ pub struct LoadingParams {
 impl LoadingParams {
     /// A wall driven straight down at `speed_m_s` with the lab defaults: the speed ramps up over
     /// the first 1% of the travel cap (see [`LoadingParams::with_ramp`]), a failure needs 10 break
-    /// events and as many as 5% of the bonds, and particles faster than
+    /// events and as many as 5% of the bonds since the force first reached half the peak, and
+    /// particles faster than
     /// 1000 x the loading speed + 50 m/s count as flying off.
     pub fn downward(
         driven_wall: usize,
@@ -451,12 +454,27 @@ impl Loading {
         self.bar.set_position(((travel / lp.max_travel_m) * 1000.0) as u64);
         self.bar
             .set_message(format!("F {:.3e} N  peak {:.3e} N  broken {}  steps {}", f, peak, self.events.len(), steps));
-        if peak > 0.0 && k > self.peak_index && f < lp.stop_force_fraction * peak && self.events.len() >= self.min_events {
+        if peak > 0.0
+            && k > self.peak_index
+            && f < lp.stop_force_fraction * peak
+            && self.events.len() >= self.min_events
+            && self.breaks_since_half_peak(k) >= self.min_events
+        {
             self.stop = Some(StopReason::ForceDrop);
         } else if travel >= lp.max_travel_m || self.speed == 0.0 {
             self.stop = Some(StopReason::DisplacementCap);
         }
         Ok(self.stop)
+    }
+
+    /// Break events from the sample where the force first reached half the present peak to
+    /// sample `k`: the breaks on the way up to the peak and after it, not those of bonds that
+    /// went as the loading started (read off the curve's running count of breaks).
+    fn breaks_since_half_peak(&self, k: usize) -> usize {
+        let half = 0.5 * self.curve[self.peak_index].force_n;
+        let k0 = self.curve.iter().position(|s| s.force_n >= half).unwrap_or(self.peak_index);
+        let before = if k0 == 0 { 0 } else { self.curve[k0 - 1].broken };
+        self.curve[k].broken - before
     }
 
     /// Stops the driven wall and returns the run (call after [`Loading::sample`] returned a stop).
