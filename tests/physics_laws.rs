@@ -404,3 +404,97 @@ fn density_scaling_adds_at_most_the_scenes_mass_limit() {
     let (dt_co_free, m_co_free, _, _) = prepared("coX100", &[gpu_dem::calibrate::eval::UNLIMITED_DENSITY_SCALING]);
     assert_eq!((dt_co.to_bits(), m_co.to_bits()), (dt_co_free.to_bits(), m_co_free.to_bits()));
 }
+
+/// Kinetic and strain energy of a system at its last force evaluation, step n, J. After a
+/// leapfrog step the positions are x_(n+1), the velocities v_(n+1/2) and the stored forces and
+/// bond states those of x_n, so the energy is taken at n: x_n = x - v dt, v_n = v - F dt / (2 m)
+/// (undamped), and the bonds' strain energy there: the contact part's linear springs about the
+/// reference overlap (`kn u^2 / 2`, `Fs^2 / (2 ks)`: a bonded contact does not slip) and the
+/// parallel bond's (`Fn^2 / (2 kn_bar A)`, `Fs^2 / (2 ks_bar A)`, `M^2 / (2 kn_bar I)`).
+fn energy_at_step(sys: &gpu_dem::state::System) -> (f64, f64) {
+    let p = &sys.particles;
+    // before the first step there is nothing to take back (no force, positions of step 0)
+    let dt = if sys.step == 0 { 0.0 } else { sys.settings.dt_s };
+    let ke: f64 = (0..p.len())
+        .map(|i| {
+            let vx = p.vx[i] - 0.5 * p.fx[i] / p.mass[i] * dt;
+            let vy = p.vy[i] - 0.5 * p.fy[i] / p.mass[i] * dt;
+            let w = p.w[i] - 0.5 * p.moment[i] / p.inertia[i] * dt;
+            0.5 * p.mass[i] * (vx * vx + vy * vy) + 0.5 * p.inertia[i] * w * w
+        })
+        .sum();
+    let u = sys
+        .bonds
+        .iter()
+        .zip(&sys.bond_params)
+        .map(|(b, bp)| {
+            let (i, j) = (b.i as usize, b.j as usize);
+            let dx = (p.x[j] - p.vx[j] * dt) - (p.x[i] - p.vx[i] * dt);
+            let dy = (p.y[j] - p.vy[j] * dt) - (p.y[i] - p.vy[i] * dt);
+            let u = p.radius[i] + p.radius[j] - dx.hypot(dy) - bp.overlap_ref_m;
+            0.5 * bp.kn * u * u
+                + b.cs_fs * b.cs_fs / (2.0 * bp.ks)
+                + b.pb_fn * b.pb_fn / (2.0 * bp.pb.kn_area_n_m)
+                + b.pb_fs * b.pb_fs / (2.0 * bp.pb.ks_area_n_m)
+                + b.pb_m * b.pb_m / (2.0 * bp.pb.kn_inertia_nm_rad)
+        })
+        .sum();
+    (ke, u)
+}
+
+/// Energy conservation of a bonded lattice: the coarse hexagonal beam of CoX100 (every neighbour
+/// bonded, 2,539 particles), free (no walls), undamped, at its physical density, set vibrating
+/// with a smooth transverse velocity `v_y = A sin(2 pi x / L)`. Kinetic energy turns into the
+/// strain energy of the contact springs and parallel bonds and back; their sum, taken at the
+/// step of the last force evaluation ([`energy_at_step`]), stays constant to the leapfrog's
+/// error, which falls as dt^2: run over the same time at 0.8 and 0.4 of the critical step, the
+/// worst deviation falls by about four.
+#[test]
+fn undamped_bonded_lattice_conserves_energy() {
+    let ls = gpu_dem::scene::load_scene("coX100", &["specimen.packing=Hexagonal".into()], None).unwrap();
+    let mut base = gpu_dem::specimen::build(&ls, gpu_dem::specimen::SpecimenShape::Bending, gpu_dem::scene::Resolution::Coarse, 1)
+        .unwrap()
+        .system;
+    base.walls.clear();
+    base.settings.damping = 0.0;
+    let [x0, _, x1, _] = base.bounds();
+    let len = x1 - x0;
+    let amp = 0.02;
+    for i in 0..base.particles.len() {
+        base.particles.vy[i] = amp * (2.0 * std::f64::consts::PI * (base.particles.x[i] - x0) / len).sin();
+    }
+    let n_bonds = base.bonds.len();
+    assert!(n_bonds > 2 * base.particles.len(), "{n_bonds} bonds");
+    let run = |safety: f64, samples: usize, every: u64| {
+        let mut sys = base.clone();
+        sys.set_time_step(safety, false);
+        let mut s = CpuSolver::with_threads(sys, Some(1));
+        let energy = |s: &mut CpuSolver| energy_at_step(s.system());
+        let (ke0, u0) = energy(&mut s);
+        assert!(u0 < 1e-9 * ke0, "the specimen starts force-free: U {u0} J against KE {ke0} J");
+        let e0 = ke0 + u0;
+        let (mut ke_min, mut u_max, mut worst) = (ke0, 0.0f64, 0.0f64);
+        for _ in 0..samples {
+            s.advance(every).unwrap();
+            let (ke, u) = energy(&mut s);
+            ke_min = ke_min.min(ke);
+            u_max = u_max.max(u);
+            worst = worst.max(((ke + u) - e0).abs() / e0);
+        }
+        let (cb, pb) = s.system().intact_counts();
+        assert_eq!((cb, pb), (n_bonds, n_bonds), "no bond may break");
+        eprintln!(
+            "safety {safety}: E0 {e0:.4e} J; KE down to {:.3} of it, U up to {:.3}; worst energy error {worst:.2e}",
+            ke_min / e0,
+            u_max / e0
+        );
+        (ke_min / e0, u_max / e0, worst)
+    };
+    let (ke_min, u_max, coarse) = run(0.8, 160, 50);
+    let (_, _, fine) = run(0.4, 160, 100);
+    // the energy did move between the two forms (the test sees the springs, not a drifting body)
+    assert!(ke_min < 0.7 && u_max > 0.3, "KE min {ke_min}, U max {u_max} of E0");
+    // (measured: 5.1e-5 at 0.8, 1.1e-5 at 0.4)
+    assert!(coarse < 2e-4, "energy error {coarse:.2e} at 0.8 of the critical step");
+    assert!(fine < coarse / 3.0, "energy error {coarse:.2e} at 0.8, {fine:.2e} at 0.4: not second order");
+}
