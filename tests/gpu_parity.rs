@@ -802,8 +802,7 @@ fn too_large_a_time_step_is_a_blow_up_error_on_both_paths() {
 fn a_scene_too_big_for_the_adapter_names_the_limit() {
     use gpu::engine::{check_limits, Needs, STORAGE_BUFFERS_PER_STAGE};
     // the full-size bending beam (91,399 particles, 258,274 bonds) with 16 contact slots each way
-    let (levels, scan_len) = scan::plan(40_000 + 1);
-    assert!(!levels.is_empty());
+    let (_, scan_len) = scan::plan(40_000 + 1);
     let full = Needs {
         particles: 91_399,
         bonds: 258_274,

@@ -457,6 +457,7 @@ impl Loading {
         if peak > 0.0
             && k > self.peak_index
             && f < lp.stop_force_fraction * peak
+            // the total bounds the count since half the peak, which scans the curve: test it first
             && self.events.len() >= self.min_events
             && self.breaks_since_half_peak(k) >= self.min_events
         {

@@ -119,7 +119,7 @@ impl Needs {
         2 * self.n() * self.cap_out as u64 * std::mem::size_of::<Slot>() as u64
     }
     pub fn slot_out_bytes(&self) -> u64 {
-        self.n() * self.cap_out as u64 * 16
+        self.n() * self.cap_out as u64 * std::mem::size_of::<Res>() as u64
     }
     pub fn in_ref_bytes(&self) -> u64 {
         self.n() * self.cap_in as u64 * 4
@@ -131,11 +131,11 @@ impl Needs {
         self.scan_len as u64 * 4
     }
     pub fn bond_out_bytes(&self) -> u64 {
-        self.nb() * 16
+        self.nb() * std::mem::size_of::<Res>() as u64
     }
     /// Break events: at most two per bond (contact bond, parallel bond) and a margin.
     pub fn event_bytes(&self) -> u64 {
-        (2 * self.nb() + 16) * 24
+        (2 * self.nb() + 16) * std::mem::size_of::<Event>() as u64
     }
     /// Every storage buffer that grows with the scene, by name and size in bytes.
     pub fn buffers(&self) -> [(&'static str, u64); 10] {
@@ -531,7 +531,6 @@ impl Engine {
             wall_slots: max_slots,
         };
         check_limits(&ctx.limits, &needs)?;
-        let slot_bytes = needs.slot_bytes();
         // kernels
         let k_decide = decide::kernel(&ctx)?;
         let k_grid = grid::kernel(&ctx)?;
@@ -592,7 +591,7 @@ impl Engine {
         let b_bs = ctx.storage("bond state", &bs);
         let b_bond_out = ctx.storage_zeroed("bond_out", needs.bond_out_bytes());
         let b_events = ctx.storage_zeroed("events", needs.event_bytes());
-        let b_slots = ctx.storage_zeroed("slots", slot_bytes);
+        let b_slots = ctx.storage_zeroed("slots", needs.slot_bytes());
         let b_pcount = ctx.storage_zeroed("pcount", 3 * n as u64 * 4);
         let b_in_ref = ctx.storage_zeroed("in_ref", needs.in_ref_bytes());
         let b_slot_out = ctx.storage_zeroed("slot_out", needs.slot_out_bytes());
