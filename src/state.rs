@@ -408,6 +408,19 @@ pub struct Settings {
     pub rolling_mu: [f64; 3],
 }
 
+/// Mechanical energy of a system ([`System::energy`]), J per unit thickness.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Energy {
+    pub kinetic_j: f64,
+    pub bond_strain_j: f64,
+}
+
+impl Energy {
+    pub fn total_j(&self) -> f64 {
+        self.kinetic_j + self.bond_strain_j
+    }
+}
+
 /// The whole simulated system.
 #[derive(Debug, Clone)]
 pub struct System {
@@ -426,6 +439,51 @@ impl System {
         let cb = self.bonds.iter().filter(|b| b.cb_intact).count();
         let pb = self.bonds.iter().filter(|b| b.pb_intact).count();
         (cb, pb)
+    }
+
+    /// Kinetic energy (with the inertial masses) and strain energy of the intact bonds, J per
+    /// unit thickness, both at the step of the last force evaluation: the leapfrog's velocities
+    /// are half a step ahead of its forces, so the velocities are taken back by half a step of
+    /// the last forces and the positions by one step. The strain energy counts the contact
+    /// bond's normal spring about its reference overlap and its shear spring, and the parallel
+    /// bond's normal force, shear force and moment; unbonded contacts and wall contacts are not
+    /// counted. Undamped and unloaded, the sum is conserved to the leapfrog's error
+    /// (`physics_laws::undamped_bonded_lattice_conserves_energy`); loaded, it cannot exceed the
+    /// energy at the start plus the work the walls did (the lab loop's blow-up check).
+    pub fn energy(&self) -> Energy {
+        let p = &self.particles;
+        // before the first step there is nothing to take back (no force, positions of step 0)
+        let dt = if self.step == 0 { 0.0 } else { self.settings.dt_s };
+        let kinetic_j = (0..p.len())
+            .map(|i| {
+                let vx = p.vx[i] - 0.5 * p.fx[i] / p.mass[i] * dt;
+                let vy = p.vy[i] - 0.5 * p.fy[i] / p.mass[i] * dt;
+                let w = p.w[i] - 0.5 * p.moment[i] / p.inertia[i] * dt;
+                0.5 * p.mass[i] * (vx * vx + vy * vy) + 0.5 * p.inertia[i] * w * w
+            })
+            .sum();
+        let bond_strain_j = self
+            .bonds
+            .iter()
+            .zip(&self.bond_params)
+            .map(|(b, bp)| {
+                let mut e = 0.0;
+                if b.cb_intact {
+                    let (i, j) = (b.i as usize, b.j as usize);
+                    let dx = (p.x[j] - p.vx[j] * dt) - (p.x[i] - p.vx[i] * dt);
+                    let dy = (p.y[j] - p.vy[j] * dt) - (p.y[i] - p.vy[i] * dt);
+                    let u = p.radius[i] + p.radius[j] - dx.hypot(dy) - bp.overlap_ref_m;
+                    e += 0.5 * bp.kn * u * u + b.cs_fs * b.cs_fs / (2.0 * bp.ks);
+                }
+                if b.pb_intact {
+                    e += b.pb_fn * b.pb_fn / (2.0 * bp.pb.kn_area_n_m)
+                        + b.pb_fs * b.pb_fs / (2.0 * bp.pb.ks_area_n_m)
+                        + b.pb_m * b.pb_m / (2.0 * bp.pb.kn_inertia_nm_rad);
+                }
+                e
+            })
+            .sum();
+        Energy { kinetic_j, bond_strain_j }
     }
 
     /// Translational and rotational stiffness carried by each particle (for the time step).

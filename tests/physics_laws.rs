@@ -405,48 +405,11 @@ fn density_scaling_adds_at_most_the_scenes_mass_limit() {
     assert_eq!((dt_co.to_bits(), m_co.to_bits()), (dt_co_free.to_bits(), m_co_free.to_bits()));
 }
 
-/// Kinetic and strain energy of a system at its last force evaluation, step n, J. After a
-/// leapfrog step the positions are x_(n+1), the velocities v_(n+1/2) and the stored forces and
-/// bond states those of x_n, so the energy is taken at n: x_n = x - v dt, v_n = v - F dt / (2 m)
-/// (undamped), and the bonds' strain energy there: the contact part's linear springs about the
-/// reference overlap (`kn u^2 / 2`, `Fs^2 / (2 ks)`: a bonded contact does not slip) and the
-/// parallel bond's (`Fn^2 / (2 kn_bar A)`, `Fs^2 / (2 ks_bar A)`, `M^2 / (2 kn_bar I)`).
-fn energy_at_step(sys: &gpu_dem::state::System) -> (f64, f64) {
-    let p = &sys.particles;
-    // before the first step there is nothing to take back (no force, positions of step 0)
-    let dt = if sys.step == 0 { 0.0 } else { sys.settings.dt_s };
-    let ke: f64 = (0..p.len())
-        .map(|i| {
-            let vx = p.vx[i] - 0.5 * p.fx[i] / p.mass[i] * dt;
-            let vy = p.vy[i] - 0.5 * p.fy[i] / p.mass[i] * dt;
-            let w = p.w[i] - 0.5 * p.moment[i] / p.inertia[i] * dt;
-            0.5 * p.mass[i] * (vx * vx + vy * vy) + 0.5 * p.inertia[i] * w * w
-        })
-        .sum();
-    let u = sys
-        .bonds
-        .iter()
-        .zip(&sys.bond_params)
-        .map(|(b, bp)| {
-            let (i, j) = (b.i as usize, b.j as usize);
-            let dx = (p.x[j] - p.vx[j] * dt) - (p.x[i] - p.vx[i] * dt);
-            let dy = (p.y[j] - p.vy[j] * dt) - (p.y[i] - p.vy[i] * dt);
-            let u = p.radius[i] + p.radius[j] - dx.hypot(dy) - bp.overlap_ref_m;
-            0.5 * bp.kn * u * u
-                + b.cs_fs * b.cs_fs / (2.0 * bp.ks)
-                + b.pb_fn * b.pb_fn / (2.0 * bp.pb.kn_area_n_m)
-                + b.pb_fs * b.pb_fs / (2.0 * bp.pb.ks_area_n_m)
-                + b.pb_m * b.pb_m / (2.0 * bp.pb.kn_inertia_nm_rad)
-        })
-        .sum();
-    (ke, u)
-}
-
 /// Energy conservation of a bonded lattice: the coarse hexagonal beam of CoX100 (every neighbour
 /// bonded, 2,539 particles), free (no walls), undamped, at its physical density, set vibrating
 /// with a smooth transverse velocity `v_y = A sin(2 pi x / L)`. Kinetic energy turns into the
 /// strain energy of the contact springs and parallel bonds and back; their sum, taken at the
-/// step of the last force evaluation ([`energy_at_step`]), stays constant to the leapfrog's
+/// step of the last force evaluation (`System::energy`), stays constant to the leapfrog's
 /// error, which falls as dt^2: run over the same time at 0.8 and 0.4 of the critical step, the
 /// worst deviation falls by about four.
 #[test]
@@ -469,7 +432,10 @@ fn undamped_bonded_lattice_conserves_energy() {
         let mut sys = base.clone();
         sys.set_time_step(safety, false);
         let mut s = CpuSolver::with_threads(sys, Some(1));
-        let energy = |s: &mut CpuSolver| energy_at_step(s.system());
+        let energy = |s: &mut CpuSolver| {
+            let e = s.system().energy();
+            (e.kinetic_j, e.bond_strain_j)
+        };
         let (ke0, u0) = energy(&mut s);
         assert!(u0 < 1e-9 * ke0, "the specimen starts force-free: U {u0} J against KE {ke0} J");
         let e0 = ke0 + u0;
@@ -497,4 +463,25 @@ fn undamped_bonded_lattice_conserves_energy() {
     // (measured: 5.1e-5 at 0.8, 1.1e-5 at 0.4)
     assert!(coarse < 2e-4, "energy error {coarse:.2e} at 0.8 of the critical step");
     assert!(fine < coarse / 3.0, "energy error {coarse:.2e} at 0.8, {fine:.2e} at 0.4: not second order");
+}
+
+/// A time step above the critical one that the solver's own checks do not catch at once (1.5 x
+/// the critical step: no particle moves by a radius in one step before the loading stops) makes
+/// a coarse coX100 beam's energy grow several hundred times past the wall's work within 150
+/// steps; the bonds break, the force drops and, without the energy balance, the run ends as a
+/// "failure" with a TRS a fraction of the stable one. The lab loop's energy check (run before
+/// every stop and every 200 samples) makes it a blow-up error naming the step and the likely cause.
+#[test]
+fn growing_energy_in_a_loading_is_a_blow_up_error() {
+    let unstable = |ratio: f64| unstable_beam(&gpu_dem::lab::job::cpu_factory, ratio);
+    let err = unstable(2.0).err().expect("the unstable beam must be an error").to_string();
+    assert!(
+        err.contains("blow-up at step") && err.contains("energy is growing") && err.contains("time step too large"),
+        "{err}"
+    );
+    // the same run without the energy check ends as a failure, and a wrong one
+    let unchecked = unstable(f64::INFINITY).expect("without the check the run reports a result");
+    let trs = unchecked.measured.strength_mpa();
+    eprintln!("unchecked: {} steps, TRS {trs:.1} MPa; checked: {err}", unchecked.run.steps);
+    assert!(unchecked.run.steps < 1_000 && trs < 300.0, "{} steps, TRS {trs} MPa", unchecked.run.steps);
 }

@@ -80,6 +80,11 @@ pub struct LoadingParams {
     pub min_broken_fraction: f64,
     /// Speeds above this (m/s) mean particles are flying off.
     pub max_particle_speed_m_s: f64,
+    /// The specimen's kinetic plus bond strain energy ([`System::energy`]) above this multiple
+    /// of its energy at the start plus the work the driven wall has done on it means the energy
+    /// is growing: a numerical instability, since damping, friction and breaking bonds only
+    /// take energy out.
+    pub max_energy_ratio: f64,
     /// Keep the state at the peak and at the end (for crack images and VTK). Off, the run's
     /// `peak_system` and `end_system` are the state before loading and no sample downloads the
     /// state for them: the calibration's jobs need only the curve, and a GPU ensemble then
@@ -114,6 +119,7 @@ impl LoadingParams {
             min_broken: 10,
             min_broken_fraction: 0.05,
             max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
+            max_energy_ratio: 2.0,
             snapshots: true,
             quiet,
             label: label.into(),
@@ -249,6 +255,8 @@ pub struct Loading {
     events: Vec<BreakEvent>,
     peak_index: usize,
     peak_system: System,
+    /// Kinetic plus bond strain energy at the start, J.
+    energy0_j: f64,
     min_events: usize,
     initial_bounds: [f64; 4],
     last_snapshot: usize,
@@ -312,6 +320,7 @@ impl Loading {
             }],
             events: Vec::new(),
             peak_index: 0,
+            energy0_j: peak_system.energy().total_j(),
             peak_system,
             min_events,
             initial_bounds,
@@ -427,6 +436,7 @@ impl Loading {
             self.pending_snapshot = false;
         }
         if k.is_multiple_of(200) {
+            self.check_energy(rig)?;
             let sys = rig.system()?;
             let p = &sys.particles;
             let vmax = (0..p.len()).map(|i| p.vx[i].hypot(p.vy[i])).fold(0.0, f64::max);
@@ -465,7 +475,49 @@ impl Loading {
         } else if travel >= lp.max_travel_m || self.speed == 0.0 {
             self.stop = Some(StopReason::DisplacementCap);
         }
+        if self.stop.is_some() {
+            // a blow-up can break bonds and drop the force like a failure: no stop without the check
+            self.check_energy(rig)?;
+        }
         Ok(self.stop)
+    }
+
+    /// The energy balance: the specimen's kinetic plus bond strain energy may not exceed
+    /// [`LoadingParams::max_energy_ratio`] x (its energy at the start + the driven wall's work).
+    /// In the lab runs measured the ratio stays below 0.9 (the rest is in unbonded and wall
+    /// contacts, or was dissipated).
+    fn check_energy(&self, rig: &mut dyn Rig) -> Result<(), SolverError> {
+        let work = self.wall_work_j();
+        let budget = self.energy0_j + work;
+        let sys = rig.system()?;
+        let e = sys.energy();
+        if e.total_j() <= self.lp.max_energy_ratio * budget {
+            return Ok(());
+        }
+        Err(SolverError::BlowUp {
+            step: sys.step,
+            what: format!(
+                "the specimen's energy is growing: kinetic {:.3e} J plus bond strain {:.3e} J is {:.3e} times the energy put in (at the start {:.3e} J, work of the driven wall {:.3e} J; limit {})",
+                e.kinetic_j,
+                e.bond_strain_j,
+                e.total_j() / budget,
+                self.energy0_j,
+                work,
+                self.lp.max_energy_ratio
+            ),
+            cause: crate::solver::BLOW_UP_CAUSE.into(),
+        })
+    }
+
+    /// Work the driven wall has done on the specimen so far, J per unit thickness: the force
+    /// along the loading direction integrated over the wall's travel (trapezoids between the
+    /// samples; the other walls stand still). Read off the curve, so a resumed run's is the
+    /// uninterrupted run's.
+    fn wall_work_j(&self) -> f64 {
+        self.curve
+            .windows(2)
+            .map(|w| 0.5 * (w[0].force_n + w[1].force_n) * (w[1].travel_m - w[0].travel_m))
+            .sum()
     }
 
     /// Break events from the sample where the force first reached half the present peak to

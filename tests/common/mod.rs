@@ -65,3 +65,15 @@ pub fn gpu_dem_out(args: &[&str], out: &Path) -> std::process::Output {
         .output()
         .unwrap()
 }
+
+/// The coarse coX100 bending job (seed 1) at 1.5 x its critical time step, run on `factory` with
+/// the lab loop's energy check at `max_energy_ratio` (`physics_laws::growing_energy_in_a_loading_is_a_blow_up_error`).
+pub fn unstable_beam(factory: &gpu_dem::lab::job::SolverFactory, max_energy_ratio: f64) -> Result<gpu_dem::lab::job::JobOutput, gpu_dem::lab::job::JobError> {
+    use gpu_dem::lab::job::{self, Test};
+    let ls = gpu_dem::scene::load_scene("coX100", &[], None).unwrap();
+    let sp = gpu_dem::specimen::build(&ls, gpu_dem::specimen::SpecimenShape::Bending, gpu_dem::scene::Resolution::Coarse, 1).unwrap();
+    let mut j = job::prepare(&ls, Test::Bending, sp.system, sp.stats, true, 0.0).unwrap();
+    j.system.settings.dt_s = 1.5 * j.system.critical_time_step();
+    j.loading.max_energy_ratio = max_energy_ratio;
+    j.run(factory)
+}
