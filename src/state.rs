@@ -408,6 +408,16 @@ pub struct Settings {
     pub rolling_mu: [f64; 3],
 }
 
+/// Energy `f^2 / (2 k)` of a linear spring carrying `f` (a force or a moment); a spring of no
+/// stiffness (a table without parallel bonds) carries nothing and stores nothing.
+fn spring_energy(f: f64, k: f64) -> f64 {
+    if k > 0.0 {
+        f * f / (2.0 * k)
+    } else {
+        0.0
+    }
+}
+
 /// Mechanical energy of a system ([`System::energy`]), J per unit thickness.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Energy {
@@ -473,12 +483,10 @@ impl System {
                     let dx = (p.x[j] - p.vx[j] * dt) - (p.x[i] - p.vx[i] * dt);
                     let dy = (p.y[j] - p.vy[j] * dt) - (p.y[i] - p.vy[i] * dt);
                     let u = p.radius[i] + p.radius[j] - dx.hypot(dy) - bp.overlap_ref_m;
-                    e += 0.5 * bp.kn * u * u + b.cs_fs * b.cs_fs / (2.0 * bp.ks);
+                    e += 0.5 * bp.kn * u * u + spring_energy(b.cs_fs, bp.ks);
                 }
                 if b.pb_intact {
-                    e += b.pb_fn * b.pb_fn / (2.0 * bp.pb.kn_area_n_m)
-                        + b.pb_fs * b.pb_fs / (2.0 * bp.pb.ks_area_n_m)
-                        + b.pb_m * b.pb_m / (2.0 * bp.pb.kn_inertia_nm_rad);
+                    e += spring_energy(b.pb_fn, bp.pb.kn_area_n_m) + spring_energy(b.pb_fs, bp.pb.ks_area_n_m) + spring_energy(b.pb_m, bp.pb.kn_inertia_nm_rad);
                 }
                 e
             })

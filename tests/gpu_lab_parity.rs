@@ -161,7 +161,8 @@ fn ensemble_lab_members_equal_solo_gpu_runs() {
         "the members should stop at different steps for this test to exercise resting"
     );
     // without snapshots (the calibration's jobs): the same curves, and the ensemble downloads the
-    // state only for the particle-speed check (every 200 samples), not for peaks and ends
+    // state only for the checks of particle speed and energy (every 200 samples) and for the
+    // energy check at each member's stop, not for peaks and ends
     let mut systems = Vec::new();
     let mut loadings = Vec::new();
     for &seed in &seeds {
@@ -182,7 +183,7 @@ fn ensemble_lab_members_equal_solo_gpu_runs() {
     }
     eprintln!("without snapshots: {} downloads in {samples} samples", plain.engine.downloads);
     assert!(
-        plain.engine.downloads <= samples / 200,
+        plain.engine.downloads <= samples / 200 + seeds.len(),
         "{} downloads in {samples} samples",
         plain.engine.downloads
     );

@@ -88,7 +88,8 @@ pub struct LoadingParams {
     /// Keep the state at the peak and at the end (for crack images and VTK). Off, the run's
     /// `peak_system` and `end_system` are the state before loading and no sample downloads the
     /// state for them: the calibration's jobs need only the curve, and a GPU ensemble then
-    /// downloads the state only for the particle-speed check.
+    /// downloads the state only for the checks of particle speed and energy (every 200 samples)
+    /// and for the energy check at each member's stop.
     pub snapshots: bool,
     pub quiet: bool,
     pub label: String,
