@@ -402,6 +402,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
         "loading_seconds": loading_seconds,
         "particle_steps_per_s": (n as f64) * (run.steps as f64) / loading_seconds.max(1e-9),
         "specimen": jo.specimen,
+        "energy": run.energy_balance(),
     });
     if checkpointed {
         // every_steps null on a resume without the flag: the checkpoint's own interval
@@ -493,6 +494,16 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
         f("wall_seconds"),
         f("particle_steps_per_s")
     );
+    let peak = &v["energy"]["peak"];
+    if let (Some(w), Some(k), Some(u)) = (peak["wall_work_j"].as_f64(), peak["kinetic_j"].as_f64(), peak["bond_strain_j"].as_f64()) {
+        if w > 0.0 {
+            println!(
+                "  energy at the peak: wall work {w:.4e} J, kinetic {:.3}% of it, bond strain {:.1}%",
+                100.0 * k / w,
+                100.0 * u / w
+            );
+        }
+    }
     println!("  output: {}", out.display());
 }
 

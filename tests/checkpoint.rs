@@ -288,7 +288,7 @@ fn the_command_resumes_a_killed_run() {
     }
     let ja: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("result.json")).unwrap()).unwrap();
     let jb: serde_json::Value = serde_json::from_slice(&std::fs::read(b.join("result.json")).unwrap()).unwrap();
-    for k in ["ucs_mpa", "e_gpa", "peak_force_n", "broken_bonds", "steps"] {
+    for k in ["ucs_mpa", "e_gpa", "peak_force_n", "broken_bonds", "steps", "energy"] {
         assert_eq!(ja[k], jb[k], "{k}");
     }
     assert!(jb["checkpoint"]["resumed"]["at_step"].as_u64().unwrap() > 0);

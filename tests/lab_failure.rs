@@ -50,6 +50,31 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
         "UCS changes {:.2}% when the platen speed halves",
         100.0 * (u1 - u2) / u2
     );
+    // the energy balance at the peak snapshot (the sample of the peak, or the first after it while
+    // the crack runs): little of the wall's work is kinetic (measured: 7e-6 of the work in the
+    // beam at the default speed, 7e-3 at half, whose snapshot came as the force fell), much of it
+    // is in the beam's bonds (0.73 and 0.60; the block's bonds hold 0.19, the rest being in
+    // unbonded and wall contacts, which the count leaves out, or dissipated), and nothing comes
+    // from nowhere
+    for (name, o) in [
+        ("bending", &b1),
+        ("bending at half speed", &b2),
+        ("compression", &c1),
+        ("compression at half speed", &c2),
+    ] {
+        let e = o.run.energy_balance().peak.expect("the peak snapshot is a sample");
+        eprintln!(
+            "{name}: at the peak, wall work {:.4e} J, kinetic {:.2e} of it, bond strain {:.3}",
+            e.wall_work_j,
+            e.kinetic_j / e.wall_work_j,
+            e.bond_strain_j / e.wall_work_j
+        );
+        assert!(e.kinetic_j < 0.02 * e.wall_work_j, "{name}: kinetic energy {e:?}");
+        assert!(e.bond_strain_j > 0.0 && e.bond_strain_j + e.kinetic_j < e.wall_work_j, "{name}: {e:?}");
+        if name.starts_with("bending") {
+            assert!(e.bond_strain_j > 0.3 * e.wall_work_j, "{name}: {e:?}");
+        }
+    }
 
     // the beam at the default speed
     let r = &b1.run;

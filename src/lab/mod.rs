@@ -59,6 +59,56 @@ pub struct LoadingRun {
     pub wall_seconds: f64,
 }
 
+/// Work the driven wall has done on the specimen over a curve, J per unit thickness: the force
+/// along the loading direction integrated over the wall's travel (trapezoids between the
+/// samples; the other walls stand still).
+pub fn wall_work_j(curve: &[Sample]) -> f64 {
+    curve
+        .windows(2)
+        .map(|w| 0.5 * (w[0].force_n + w[1].force_n) * (w[1].travel_m - w[0].travel_m))
+        .sum()
+}
+
+/// The energy balance of a loading at one of its samples, J per unit thickness.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EnergyAt {
+    pub step: u64,
+    /// Work of the driven wall up to this sample ([`wall_work_j`]).
+    pub wall_work_j: f64,
+    /// Kinetic energy and intact-bond strain energy ([`System::energy`]).
+    pub kinetic_j: f64,
+    pub bond_strain_j: f64,
+}
+
+/// [`EnergyAt`] the peak snapshot and at the end.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EnergyBalance {
+    pub peak: Option<EnergyAt>,
+    pub end: Option<EnergyAt>,
+}
+
+impl LoadingRun {
+    /// The energy balance at the peak snapshot and at the end state (None where that state is not
+    /// a sample of the curve: a run without snapshots keeps the state before loading). The
+    /// kinetic share of the wall's work at the peak measures how quasi-static the test is.
+    pub fn energy_balance(&self) -> EnergyBalance {
+        let at = |sys: &System| {
+            let k = self.curve.iter().position(|s| s.step == sys.step)?;
+            let e = sys.energy();
+            Some(EnergyAt {
+                step: sys.step,
+                wall_work_j: wall_work_j(&self.curve[..=k]),
+                kinetic_j: e.kinetic_j,
+                bond_strain_j: e.bond_strain_j,
+            })
+        };
+        EnergyBalance {
+            peak: at(&self.peak_system),
+            end: at(&self.end_system),
+        }
+    }
+}
+
 /// Loop parameters.
 pub struct LoadingParams {
     /// Index of the driven wall.
@@ -510,15 +560,10 @@ impl Loading {
         })
     }
 
-    /// Work the driven wall has done on the specimen so far, J per unit thickness: the force
-    /// along the loading direction integrated over the wall's travel (trapezoids between the
-    /// samples; the other walls stand still). Read off the curve, so a resumed run's is the
-    /// uninterrupted run's.
+    /// Work the driven wall has done on the specimen so far ([`wall_work_j`]). Read off the
+    /// curve, so a resumed run's is the uninterrupted run's.
     fn wall_work_j(&self) -> f64 {
-        self.curve
-            .windows(2)
-            .map(|w| 0.5 * (w[0].force_n + w[1].force_n) * (w[1].travel_m - w[0].travel_m))
-            .sum()
+        wall_work_j(&self.curve)
     }
 
     /// Break events from the sample where the force first reached half the present peak to
