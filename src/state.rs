@@ -454,7 +454,10 @@ impl System {
     /// Kinetic energy (with the inertial masses) and strain energy of the intact bonds, J per
     /// unit thickness, both at the step of the last force evaluation: the leapfrog's velocities
     /// are half a step ahead of its forces, so the velocities are taken back by half a step of
-    /// the last forces and the positions by one step. The strain energy counts the contact
+    /// the last forces and the positions by one step. The forces stored are the undamped ones,
+    /// so with local damping the take-back of the velocities is approximate (by up to the
+    /// damping coefficient of that half-step change, a small part of the kinetic energy in a
+    /// quasi-static test); undamped it is exact. The strain energy counts the contact
     /// bond's normal spring about its reference overlap and its shear spring, and the parallel
     /// bond's normal force, shear force and moment; unbonded contacts and wall contacts are not
     /// counted. Undamped and unloaded, the sum is conserved to the leapfrog's error

@@ -292,6 +292,7 @@ fn the_command_resumes_a_killed_run() {
         assert_eq!(ja[k], jb[k], "{k}");
     }
     assert!(jb["checkpoint"]["resumed"]["at_step"].as_u64().unwrap() > 0);
+    assert!(jb["energy"]["peak"]["wall_work_j"].as_f64().unwrap() > 0.0, "{}", jb["energy"]);
     let left: Vec<_> = std::fs::read_dir(&b)
         .unwrap()
         .flatten()

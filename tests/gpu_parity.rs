@@ -797,19 +797,20 @@ fn too_large_a_time_step_is_a_blow_up_error_on_both_paths() {
 
 /// The lab loop's energy check on the GPU path: the coarse beam at 1.5 x its critical step
 /// (`physics_laws::growing_energy_in_a_loading_is_a_blow_up_error` on the CPU path) is a blow-up
-/// error there too, from the downloaded state, not a result.
+/// error there too, not a result. On lavapipe (CI) the energy check on the downloaded state
+/// fires first (step 100); another device's f32 rounding may let the device's one-step move
+/// check fire first, so there either is accepted.
 #[test]
 fn growing_energy_in_a_loading_is_a_blow_up_error_on_the_gpu() {
     let Some(c) = ctx() else { return };
+    let lavapipe = c.describe().contains("llvmpipe");
     let gpu = gpu_dem::lab::job::gpu_factory(c);
     let err = crate::common::unstable_beam(gpu.as_ref(), 2.0)
         .err()
         .expect("the unstable beam must be an error")
         .to_string();
-    assert!(
-        err.contains("blow-up at step") && err.contains("energy is growing") && err.contains("time step too large"),
-        "{err}"
-    );
+    assert!(err.contains("blow-up at step") && err.contains("time step too large"), "{err}");
+    assert!(err.contains("energy is growing") || !lavapipe, "{err}");
 }
 
 /// A scene too big for the adapter is an error naming the limit, what needs it and both numbers,

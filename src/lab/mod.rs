@@ -59,9 +59,9 @@ pub struct LoadingRun {
     pub wall_seconds: f64,
 }
 
-/// Work the driven wall has done on the specimen over a curve, J per unit thickness: the force
-/// along the loading direction integrated over the wall's travel (trapezoids between the
-/// samples; the other walls stand still).
+/// Work the driven wall has done on the specimen over a curve, J per unit thickness: the
+/// probe's force along the loading direction integrated over the wall's travel (trapezoids
+/// between the samples; the wall moves along that direction, the other walls stand still).
 pub fn wall_work_j(curve: &[Sample]) -> f64 {
     curve
         .windows(2)
@@ -89,8 +89,9 @@ pub struct EnergyBalance {
 
 impl LoadingRun {
     /// The energy balance at the peak snapshot and at the end state (None where that state is not
-    /// a sample of the curve: a run without snapshots keeps the state before loading). The
-    /// kinetic share of the wall's work at the peak measures how quasi-static the test is.
+    /// a sample of the curve; a run without snapshots keeps the state before loading for both,
+    /// sample 0, with no work done). The kinetic share of the wall's work at the peak measures
+    /// how quasi-static the test is.
     pub fn energy_balance(&self) -> EnergyBalance {
         let at = |sys: &System| {
             let k = self.curve.iter().position(|s| s.step == sys.step)?;
@@ -405,8 +406,9 @@ impl Loading {
         }
     }
 
-    /// Puts back [`Loading::state`] of this run (into a loop just begun on the same prepared
-    /// system, whose solver state has been put back too).
+    /// Puts back [`Loading::state`] of this run into a loop begun on the same prepared system
+    /// before loading (so the energy at the start is the uninterrupted run's); the solver's state
+    /// is put back separately ([`checkpoint`]).
     pub fn restore(&mut self, st: checkpoint::LoadingState) -> Result<(), String> {
         if st.peak_index >= st.curve.len() || st.last_snapshot >= st.curve.len() {
             return Err("the loop's peak or snapshot is not a sample of its curve".into());
@@ -539,6 +541,11 @@ impl Loading {
     /// contacts, or was dissipated).
     fn check_energy(&self, rig: &mut dyn Rig) -> Result<(), SolverError> {
         let work = self.wall_work_j();
+        // nothing to compare with before the wall has done work (the other checks still stand),
+        // and no check where it is switched off
+        if !(work > 0.0 && self.lp.max_energy_ratio.is_finite()) {
+            return Ok(());
+        }
         let budget = self.energy0_j + work;
         let sys = rig.system()?;
         let e = sys.energy();
