@@ -12,6 +12,9 @@ use std::sync::Arc;
 pub struct GpuSolver {
     pub engine: Engine,
     synced: bool,
+    /// A download that failed in [`Solver::system`] (which cannot return it): the next
+    /// [`Solver::advance`] returns it, so a run does not go on from a stale host state.
+    download_error: Option<SolverError>,
 }
 
 impl GpuSolver {
@@ -26,12 +29,16 @@ impl GpuSolver {
         Ok(GpuSolver {
             engine: Engine::new(ctx, vec![system], opts)?,
             synced: true,
+            download_error: None,
         })
     }
 }
 
 impl Solver for GpuSolver {
     fn advance(&mut self, n: u64) -> Result<(), SolverError> {
+        if let Some(e) = self.download_error.take() {
+            return Err(e);
+        }
         self.synced = false;
         self.engine.advance(n)
     }
@@ -51,6 +58,7 @@ impl Solver for GpuSolver {
         if !self.synced {
             if let Err(e) = self.engine.download() {
                 eprintln!("gpu download failed: {e}");
+                self.download_error.get_or_insert(e);
             }
             self.synced = true;
         }
