@@ -96,6 +96,10 @@ pub struct BendingSpec {
     /// when changing the cap, so that the cap stays a stop rule and the loading history (and with
     /// it E) stays the same.
     pub ramp_travel_m: f64,
+    /// A force drop ends the test only once the force has stayed below `stop_force_fraction` of
+    /// the peak over this much roller travel, m (0: at the first sample below it). Set it where a
+    /// local drop can recover (docs/LAB.md, "A drop that recovers").
+    pub drop_hold_m: f64,
     /// The force window of the E fit, N (both 0: between 10% and 60% of the force at the first
     /// bond break). The first break comes at a lower force in a finer packing, so the default
     /// window is not the same part of the curve at every resolution; set both to fit the same
@@ -113,6 +117,9 @@ impl BendingSpec {
     }
 }
 
+/// What a drop hold of 0 means (the scene check's message).
+const HOLD_ZERO: &str = "the first sample below the stop fraction ends the test";
+
 impl Default for BendingSpec {
     fn default() -> Self {
         BendingSpec {
@@ -125,6 +132,7 @@ impl Default for BendingSpec {
             stop_force_fraction: 0.6,
             max_deflection_m: 3.0e-3,
             ramp_travel_m: 0.0,
+            drop_hold_m: 0.0,
             e_fit_from_n: 0.0,
             e_fit_to_n: 0.0,
             sample_every: 50,
@@ -148,6 +156,9 @@ pub struct CompressionSpec {
     /// about 0.004; an explicit 0.004 is that ramp to the last bit of the travel, not bit for bit).
     /// Set it when changing the cap, and in the longer run it is compared with, as for bending.
     pub ramp_strain: f64,
+    /// A force drop ends the test only once the force has stayed below `stop_force_fraction` of
+    /// the peak over this much axial strain of platen travel (0: at the first sample below it).
+    pub drop_hold_strain: f64,
     pub sample_every: u64,
 }
 
@@ -161,6 +172,7 @@ impl Default for CompressionSpec {
             stop_force_fraction: 0.7,
             max_strain: 0.4,
             ramp_strain: 0.0,
+            drop_hold_strain: 0.0,
             sample_every: 50,
         }
     }
@@ -558,6 +570,16 @@ impl Scene {
                 Err((f.to_string(), format!("{what} must be finite and >= 0, got {v}")))
             }
         };
+        // a travel within a test's cap: in [0, cap), 0 meaning `zero`
+        let below_cap = |f: &str, v: f64, cap_name: &str, cap: f64, zero: &str| -> Result<(), (String, String)> {
+            if v >= 0.0 && v < cap {
+                Ok(())
+            } else {
+                // the bending cap is a travel in metres, the compression cap a strain
+                let unit = if cap_name.ends_with("_m") { " m" } else { "" };
+                Err((f.to_string(), format!("must be in [0, {cap_name} = {cap}{unit}) (0: {zero}), got {v}")))
+            }
+        };
         self.composition.validate().map_err(|(f, m)| (format!("composition.{f}"), m))?;
         let s = &self.specimen;
         pos("specimen.mean_radius_m", s.mean_radius_m)?;
@@ -588,15 +610,13 @@ impl Scene {
         non_negative("bending.roller_friction", "a friction coefficient", b.roller_friction)?;
         pos("bending.speed_m_s", b.speed_m_s)?;
         pos("bending.max_deflection_m", b.max_deflection_m)?;
-        if !(b.ramp_travel_m >= 0.0 && b.ramp_travel_m < b.max_deflection_m) {
-            return Err((
-                "bending.ramp_travel_m".into(),
-                format!(
-                    "must be in [0, max_deflection_m = {} m) (0: 1% of the cap), got {}",
-                    b.max_deflection_m, b.ramp_travel_m
-                ),
-            ));
-        }
+        below_cap(
+            "bending.ramp_travel_m",
+            b.ramp_travel_m,
+            "max_deflection_m",
+            b.max_deflection_m,
+            "1% of the cap",
+        )?;
         let window_ok = (b.e_fit_from_n == 0.0 && b.e_fit_to_n == 0.0) || (b.e_fit_from_n >= 0.0 && b.e_fit_to_n > b.e_fit_from_n && b.e_fit_to_n.is_finite());
         if !window_ok {
             let field = if b.e_fit_from_n >= 0.0 {
@@ -615,6 +635,7 @@ impl Scene {
         if !(b.stop_force_fraction > 0.0 && b.stop_force_fraction < 1.0) {
             return Err(("bending.stop_force_fraction".into(), "must be in (0, 1)".into()));
         }
+        below_cap("bending.drop_hold_m", b.drop_hold_m, "max_deflection_m", b.max_deflection_m, HOLD_ZERO)?;
         if b.sample_every == 0 {
             return Err(("bending.sample_every".into(), "must be >= 1".into()));
         }
@@ -624,15 +645,11 @@ impl Scene {
         pos("compression.speed_m_s", c.speed_m_s)?;
         pos("compression.max_strain", c.max_strain)?;
         non_negative("compression.platen_friction", "a friction coefficient", c.platen_friction)?;
-        if !(c.ramp_strain >= 0.0 && c.ramp_strain < c.max_strain) {
-            return Err((
-                "compression.ramp_strain".into(),
-                format!("must be in [0, max_strain = {}) (0: 1% of the cap), got {}", c.max_strain, c.ramp_strain),
-            ));
-        }
+        below_cap("compression.ramp_strain", c.ramp_strain, "max_strain", c.max_strain, "1% of the cap")?;
         if !(c.stop_force_fraction > 0.0 && c.stop_force_fraction < 1.0) {
             return Err(("compression.stop_force_fraction".into(), "must be in (0, 1)".into()));
         }
+        below_cap("compression.drop_hold_strain", c.drop_hold_strain, "max_strain", c.max_strain, HOLD_ZERO)?;
         if c.sample_every == 0 {
             return Err(("compression.sample_every".into(), "must be >= 1".into()));
         }

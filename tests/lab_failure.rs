@@ -410,3 +410,71 @@ fn weak_bonds_broken_as_loading_starts_are_no_failure() {
     assert!(out.measured.strength_mpa() > 200.0, "UCS {} MPa", out.measured.strength_mpa());
     assert!(out.measured.e_gpa() > 5.0 && out.measured.e_gpa() < 40.0, "E {} GPa", out.measured.e_gpa());
 }
+
+/// A force drop that recovers is no failure once the stop rule asks the drop to last
+/// (`compression.drop_hold_strain`). The coarse CoX90-WC10 block with the WC in clusters of about
+/// 30 (seed 1; a 50-particle cluster sits at the top platen) peaks early at 1.08 MN, falls below
+/// 0.7 of that as the stiff cluster sheds its bonds, then loads on to about four times the force:
+/// with no hold the first drop ends it (179.4 MPa when measured), with a hold of 0.002 strain the
+/// block is loaded to its failure (789.7 MPa). A drop that lasts gives the same peak with or
+/// without the hold: the random block's strength, modulus and curve up to the first stop are the
+/// same bits, the held curve only longer, and it ends at the first sample that has been below the
+/// stop fraction over the hold.
+#[test]
+fn a_force_drop_that_recovers_is_no_failure_with_a_drop_hold() {
+    let block = |extra: &[&str]| {
+        let sets: Vec<String> = ["compression.speed_m_s=0.4", "solver.max_added_mass=100"]
+            .iter()
+            .chain(extra)
+            .map(|s| s.to_string())
+            .collect();
+        let ls = load_scene("coX90wc10", &sets, None).unwrap();
+        let solver = |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+            Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
+        };
+        let out = job::run_job(&ls, Test::Compression, Resolution::Coarse, 1, &solver, true).unwrap();
+        let h = ls.scene.compression.drop_hold_strain * ls.scene.compression.height_m;
+        (out, h)
+    };
+    let ucs = |o: &job::JobOutput| o.measured.strength_mpa();
+    // the clustered block: a local drop, then the specimen loads on
+    let (c0, _) = block(&["extensions.additive_cluster_size=30"]);
+    let (c1, h) = block(&["extensions.additive_cluster_size=30", "compression.drop_hold_strain=0.002"]);
+    eprintln!(
+        "clustered block: UCS {:.1} MPa at step {} without a hold, {:.1} MPa at step {} with it",
+        ucs(&c0),
+        c0.run.steps,
+        ucs(&c1),
+        c1.run.steps
+    );
+    assert_eq!(c0.run.stop, gpu_dem::lab::StopReason::ForceDrop);
+    assert_eq!(c1.run.stop, gpu_dem::lab::StopReason::ForceDrop);
+    assert!(
+        ucs(&c1) > 2.0 * ucs(&c0),
+        "the hold did not carry the block past its local drop: {} against {} MPa",
+        ucs(&c1),
+        ucs(&c0)
+    );
+    // the held run takes the unheld one's loading history up to the unheld stop
+    assert_eq!(&c1.run.curve[..c0.run.curve.len()], &c0.run.curve[..]);
+    assert!(c1.run.peak_index >= c0.run.curve.len());
+    // the random block: a drop that lasts; the same peak, the curve only longer
+    let (r0, _) = block(&[]);
+    let (r1, h1) = block(&["compression.drop_hold_strain=0.005"]);
+    assert_eq!(ucs(&r1).to_bits(), ucs(&r0).to_bits());
+    assert_eq!(r1.measured.e_gpa().to_bits(), r0.measured.e_gpa().to_bits());
+    assert_eq!(r1.run.peak_index, r0.run.peak_index);
+    assert_eq!(&r1.run.curve[..r0.run.curve.len()], &r0.run.curve[..]);
+    assert!(r1.run.curve.len() > r0.run.curve.len());
+    // it ended at the first sample below the fraction over the hold: every sample from the drop's
+    // start is below it, the one before the start is not, and the sample before the end was short
+    // of the hold
+    for (run, hold) in [(&r1.run, h1), (&c1.run, h)] {
+        let limit = 0.7 * run.curve[run.peak_index].force_n;
+        let end = run.curve.len() - 1;
+        let start = (run.peak_index + 1..=end).rev().take_while(|&j| run.curve[j].force_n < limit).last().unwrap();
+        assert!(run.curve[start - 1].force_n >= limit);
+        assert!(run.curve[end].travel_m - run.curve[start].travel_m >= hold);
+        assert!(run.curve[end - 1].travel_m - run.curve[start].travel_m < hold);
+    }
+}

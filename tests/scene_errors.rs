@@ -420,3 +420,22 @@ fn fitting_flags_are_checked_before_any_simulation() {
     let err = fails_writing_nothing("synth-inf", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "inf", "--quiet"]);
     assert!(err.contains("--noise-pct must be a finite number >= 0"), "{err}");
 }
+
+/// The drop holds are range-checked by field: not negative and shorter than the test's
+/// travel cap (a hold as long as the cap would make the force-drop rule unreachable).
+#[test]
+fn drop_holds_are_range_checked() {
+    let p = tmp_scene("hold.ron", "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))");
+    let path = p.to_str().unwrap();
+    for (f, bad, good) in [
+        ("bending.drop_hold_m", ["-1e-5", "3e-3", "1"], "5e-5"),
+        ("compression.drop_hold_strain", ["-0.001", "0.4", "2"], "0.002"),
+    ] {
+        for b in bad {
+            let e = load_scene(path, &[format!("{f}={b}")], None).unwrap_err();
+            assert_eq!(e.field.as_deref(), Some(f), "{f}={b}: {e}");
+            assert!(e.to_string().contains("must be in [0, max_"), "{e}");
+        }
+        assert!(load_scene(path, &[format!("{f}={good}")], None).is_ok(), "{f}={good}");
+    }
+}

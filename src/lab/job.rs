@@ -213,7 +213,8 @@ pub fn prepare(
                 quiet,
                 &format!("bending {}", s.name),
             )
-            .with_ramp(s.bending.ramp_travel_m);
+            .with_ramp(s.bending.ramp_travel_m)
+            .with_drop_hold(s.bending.drop_hold_m);
             let probe = Box::new(bending::BendingProbe::new(&sys, &g));
             (Geometry::Bending(g), lp, probe)
         }
@@ -229,7 +230,8 @@ pub fn prepare(
                 quiet,
                 &format!("compression {}", s.name),
             )
-            .with_ramp(s.compression.ramp_strain * g.height_m);
+            .with_ramp(s.compression.ramp_strain * g.height_m)
+            .with_drop_hold(s.compression.drop_hold_strain * g.height_m);
             let probe = Box::new(compression::GaugeProbe::new(&sys, &g));
             (Geometry::Compression(g), lp, probe)
         }

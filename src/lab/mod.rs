@@ -122,6 +122,12 @@ pub struct LoadingParams {
     pub max_travel_m: f64,
     /// The driven wall's speed ramps up linearly until it has travelled this far, m.
     pub ramp_travel_m: f64,
+    /// A force drop ends the test only once the force has stayed below the stop fraction of the
+    /// peak over this much travel of the driven wall, m (0: at the first sample below it). A
+    /// drop that recovers within it (a stiff additive cluster at a platen shedding its bonds,
+    /// then the specimen loading on) is no failure; a drop that lasts gives the same peak, and
+    /// so the same strength and modulus, as with 0, only a longer curve.
+    pub drop_hold_travel_m: f64,
     /// A failure needs at least this many break events (an elastic transient is no failure)...
     pub min_broken: usize,
     /// ... and at least this fraction of the bond count (a local load drop, such as a stiff
@@ -168,6 +174,7 @@ impl LoadingParams {
             stop_force_fraction,
             max_travel_m,
             ramp_travel_m: 0.01 * max_travel_m,
+            drop_hold_travel_m: 0.0,
             min_broken: 10,
             min_broken_fraction: 0.05,
             max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
@@ -184,6 +191,14 @@ impl LoadingParams {
         if ramp_travel_m > 0.0 {
             self.ramp_travel_m = ramp_travel_m;
         }
+        self
+    }
+
+    /// The travel over which a force drop has to last to end the test, m (the scenes'
+    /// `bending.drop_hold_m` and `compression.drop_hold_strain`; 0: the first sample below the
+    /// stop fraction ends it).
+    pub fn with_drop_hold(mut self, drop_hold_travel_m: f64) -> LoadingParams {
+        self.drop_hold_travel_m = drop_hold_travel_m;
         self
     }
 }
@@ -523,6 +538,7 @@ impl Loading {
             // the total bounds the count since half the peak, which scans the curve: test it first
             && self.events.len() >= self.min_events
             && self.breaks_since_half_peak(k) >= self.min_events
+            && travel - self.drop_start_travel(k) >= lp.drop_hold_travel_m
         {
             self.stop = Some(StopReason::ForceDrop);
         } else if travel >= lp.max_travel_m || self.speed == 0.0 {
@@ -571,6 +587,18 @@ impl Loading {
     /// curve, so a resumed run's is the uninterrupted run's.
     fn wall_work_j(&self) -> f64 {
         wall_work_j(&self.curve)
+    }
+
+    /// Travel of the driven wall at the first sample of the present drop: the samples from there
+    /// to `k` are all below the stop fraction of the peak (read off the curve, so a resumed run
+    /// decides as an uninterrupted one).
+    fn drop_start_travel(&self, k: usize) -> f64 {
+        let limit = self.lp.stop_force_fraction * self.curve[self.peak_index].force_n;
+        let mut j = k;
+        while j > self.peak_index + 1 && self.curve[j - 1].force_n < limit {
+            j -= 1;
+        }
+        self.curve[j].travel_m
     }
 
     /// Break events from the sample where the force first reached half the present peak to
