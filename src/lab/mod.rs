@@ -544,8 +544,9 @@ impl Loading {
         } else if travel >= lp.max_travel_m || self.speed == 0.0 {
             self.stop = Some(StopReason::DisplacementCap);
         }
-        if self.stop.is_some() {
-            // a blow-up can break bonds and drop the force like a failure: no stop without the check
+        if self.stop.is_some() && !k.is_multiple_of(200) {
+            // a blow-up can break bonds and drop the force like a failure: no stop without the
+            // check (a 200th sample had it above)
             self.check_energy(rig)?;
         }
         Ok(self.stop)
@@ -556,7 +557,8 @@ impl Loading {
     /// In the lab runs measured the ratio stays below 0.9 (the rest is in unbonded and wall
     /// contacts, or was dissipated).
     fn check_energy(&self, rig: &mut dyn Rig) -> Result<(), SolverError> {
-        let work = self.wall_work_j();
+        // the driven wall's work so far, read off the curve: a resumed run's is the uninterrupted run's
+        let work = wall_work_j(&self.curve);
         // nothing to compare with before the wall has done work (the other checks still stand),
         // and no check where it is switched off
         if !(work > 0.0 && self.lp.max_energy_ratio.is_finite()) {
@@ -581,12 +583,6 @@ impl Loading {
             ),
             cause: crate::solver::BLOW_UP_CAUSE.into(),
         })
-    }
-
-    /// Work the driven wall has done on the specimen so far ([`wall_work_j`]). Read off the
-    /// curve, so a resumed run's is the uninterrupted run's.
-    fn wall_work_j(&self) -> f64 {
-        wall_work_j(&self.curve)
     }
 
     /// Travel of the driven wall at the first sample of the present drop: the samples from there
