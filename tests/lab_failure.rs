@@ -432,9 +432,12 @@ fn a_force_drop_that_recovers_is_no_failure_with_a_drop_hold() {
         let solver = |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
             Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
         };
-        let out = job::run_job(&ls, Test::Compression, Resolution::Coarse, 1, &solver, true).unwrap();
-        let h = ls.scene.compression.drop_hold_strain * ls.scene.compression.height_m;
-        (out, h)
+        let sp = gpu_dem::specimen::build(&ls, gpu_dem::specimen::SpecimenShape::Compression, Resolution::Coarse, 1).unwrap();
+        let prepared = job::prepare(&ls, Test::Compression, sp.system, sp.stats, true, 0.0).unwrap();
+        // the hold in travel, from the strain and the built block's height, as the job sets it
+        let h = prepared.loading.drop_hold_travel_m;
+        assert_eq!(h == 0.0, ls.scene.compression.drop_hold_strain == 0.0);
+        (prepared.run(&solver).unwrap(), h)
     };
     let ucs = |o: &job::JobOutput| o.measured.strength_mpa();
     // the clustered block: a local drop, then the specimen loads on
