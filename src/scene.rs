@@ -571,12 +571,10 @@ impl Scene {
             }
         };
         // a travel within a test's cap: in [0, cap), 0 meaning `zero`
-        let below_cap = |f: &str, v: f64, cap_name: &str, cap: f64, zero: &str| -> Result<(), (String, String)> {
+        let below_cap = |f: &str, v: f64, cap_name: &str, cap: f64, unit: &str, zero: &str| -> Result<(), (String, String)> {
             if v >= 0.0 && v < cap {
                 Ok(())
             } else {
-                // the bending cap is a travel in metres, the compression cap a strain
-                let unit = if cap_name.ends_with("_m") { " m" } else { "" };
                 Err((f.to_string(), format!("must be in [0, {cap_name} = {cap}{unit}) (0: {zero}), got {v}")))
             }
         };
@@ -615,6 +613,7 @@ impl Scene {
             b.ramp_travel_m,
             "max_deflection_m",
             b.max_deflection_m,
+            " m",
             "1% of the cap",
         )?;
         let window_ok = (b.e_fit_from_n == 0.0 && b.e_fit_to_n == 0.0) || (b.e_fit_from_n >= 0.0 && b.e_fit_to_n > b.e_fit_from_n && b.e_fit_to_n.is_finite());
@@ -635,7 +634,7 @@ impl Scene {
         if !(b.stop_force_fraction > 0.0 && b.stop_force_fraction < 1.0) {
             return Err(("bending.stop_force_fraction".into(), "must be in (0, 1)".into()));
         }
-        below_cap("bending.drop_hold_m", b.drop_hold_m, "max_deflection_m", b.max_deflection_m, HOLD_ZERO)?;
+        below_cap("bending.drop_hold_m", b.drop_hold_m, "max_deflection_m", b.max_deflection_m, " m", HOLD_ZERO)?;
         if b.sample_every == 0 {
             return Err(("bending.sample_every".into(), "must be >= 1".into()));
         }
@@ -645,11 +644,11 @@ impl Scene {
         pos("compression.speed_m_s", c.speed_m_s)?;
         pos("compression.max_strain", c.max_strain)?;
         non_negative("compression.platen_friction", "a friction coefficient", c.platen_friction)?;
-        below_cap("compression.ramp_strain", c.ramp_strain, "max_strain", c.max_strain, "1% of the cap")?;
+        below_cap("compression.ramp_strain", c.ramp_strain, "max_strain", c.max_strain, "", "1% of the cap")?;
         if !(c.stop_force_fraction > 0.0 && c.stop_force_fraction < 1.0) {
             return Err(("compression.stop_force_fraction".into(), "must be in (0, 1)".into()));
         }
-        below_cap("compression.drop_hold_strain", c.drop_hold_strain, "max_strain", c.max_strain, HOLD_ZERO)?;
+        below_cap("compression.drop_hold_strain", c.drop_hold_strain, "max_strain", c.max_strain, "", HOLD_ZERO)?;
         if c.sample_every == 0 {
             return Err(("compression.sample_every".into(), "must be >= 1".into()));
         }

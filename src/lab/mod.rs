@@ -33,6 +33,10 @@ pub struct Sample {
     pub broken: usize,
 }
 
+/// Samples between the loading loop's checks of particle speed and energy (each downloads the
+/// state on the GPU path).
+const CHECK_EVERY_SAMPLES: usize = 200;
+
 /// How a loading run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -503,7 +507,7 @@ impl Loading {
             self.last_snapshot = k;
             self.pending_snapshot = false;
         }
-        if k.is_multiple_of(200) {
+        if k.is_multiple_of(CHECK_EVERY_SAMPLES) {
             self.check_energy(rig)?;
             let sys = rig.system()?;
             let p = &sys.particles;
@@ -544,9 +548,9 @@ impl Loading {
         } else if travel >= lp.max_travel_m || self.speed == 0.0 {
             self.stop = Some(StopReason::DisplacementCap);
         }
-        if self.stop.is_some() && !k.is_multiple_of(200) {
+        if self.stop.is_some() && !k.is_multiple_of(CHECK_EVERY_SAMPLES) {
             // a blow-up can break bonds and drop the force like a failure: no stop without the
-            // check (a 200th sample had it above)
+            // check (the periodic checks above had it on this sample)
             self.check_energy(rig)?;
         }
         Ok(self.stop)
