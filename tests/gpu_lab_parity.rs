@@ -217,12 +217,13 @@ fn predict_runs_on_gpu_ensembles() {
     if open_device_for_tests().is_none() {
         return;
     }
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("predict-gpu");
+    // a temporary folder, not cargo's target folder, which a copied suite does not have
+    let dir = std::env::temp_dir().join(format!("gpu-dem-predict-gpu-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let run = |backend: &str| -> serde_json::Value {
         let out = dir.join(format!("{backend}.json"));
-        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"));
+        let mut cmd = std::process::Command::new(crate::common::gpu_dem_exe());
         cmd.args([
             "predict",
             "--materials",
@@ -234,7 +235,7 @@ fn predict_runs_on_gpu_ensembles() {
         ])
         .args(["--seeds", "2", "--backend", backend, "--quiet", "--out"])
         .arg(&out)
-        .current_dir(env!("CARGO_MANIFEST_DIR"));
+        .current_dir(crate::common::project_dir());
         for s in gpu_dem::calibrate::eval::small_specimen_sets() {
             cmd.arg("--set").arg(s);
         }
@@ -249,6 +250,7 @@ fn predict_runs_on_gpu_ensembles() {
     };
     let g = run("gpu");
     let c = run("cpu");
+    let _ = std::fs::remove_dir_all(&dir);
     assert!(g["settings"]["backend"].as_str().unwrap().starts_with("gpu"), "{}", g["settings"]);
     assert_eq!(c["settings"]["backend"], "cpu");
     let (ug, uc) = (g["properties"][0]["mean"].as_f64().unwrap(), c["properties"][0]["mean"].as_f64().unwrap());

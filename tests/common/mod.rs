@@ -55,13 +55,26 @@ pub fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs().max(1e-300)
 }
 
+/// The gpu-dem program the tests start: `GPU_DEM_EXE` where it is set (a suite binary copied to
+/// another machine, where cargo's build path does not exist: `.ci/device-check`), otherwise the
+/// one cargo built beside the suite.
+pub fn gpu_dem_exe() -> std::path::PathBuf {
+    std::env::var_os("GPU_DEM_EXE").map_or_else(|| env!("CARGO_BIN_EXE_gpu-dem").into(), Into::into)
+}
+
+/// The project folder the program runs in: the working directory (cargo runs a test binary in the
+/// package root; `.ci/device-check` runs the copied suite in the copied tree's root).
+pub fn project_dir() -> std::path::PathBuf {
+    std::env::current_dir().unwrap()
+}
+
 /// Runs the gpu-dem program in the project folder with `args` and `--out out`.
 pub fn gpu_dem_out(args: &[&str], out: &Path) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+    std::process::Command::new(gpu_dem_exe())
         .args(args)
         .arg("--out")
         .arg(out)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(project_dir())
         .output()
         .unwrap()
 }
