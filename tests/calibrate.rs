@@ -691,7 +691,7 @@ fn fitted_scene_values_of_a_report_are_applied() {
     std::fs::write(dir.join("plain.json"), report(&[])).unwrap();
     let e_of = |rep: &str, extra: &[String]| -> f64 {
         let out = dir.join(format!("{rep}-{}.json", extra.len()));
-        let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+        let st = std::process::Command::new(crate::common::gpu_dem_exe())
             .arg("predict")
             .arg("--materials")
             .arg(dir.join("m.ron"))
@@ -738,7 +738,7 @@ fn predict_cox100_ucs_with_report(name: &str, settings: serde_json::Value) -> se
     });
     std::fs::write(dir.join("m.report.json"), rep.to_string()).unwrap();
     let out = dir.join("p.json");
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+    let st = std::process::Command::new(crate::common::gpu_dem_exe())
         .arg("predict")
         .arg("--materials")
         .arg(dir.join("m.ron"))

@@ -207,7 +207,7 @@ fn checkpoint_flags_are_checked() {
     let run = |extra: &[&str]| {
         let mut args = vec!["compression", "--scene", "coX100", "--resolution", "coarse", "--quiet"];
         args.extend_from_slice(extra);
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem")).args(&args).output().unwrap();
+        let o = std::process::Command::new(crate::common::gpu_dem_exe()).args(&args).output().unwrap();
         (o.status.success(), String::from_utf8_lossy(&o.stderr).to_string())
     };
     let (ok, e) = run(&["--resume"]);
@@ -253,10 +253,13 @@ fn the_command_resumes_a_killed_run() {
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
-    let exe = env!("CARGO_BIN_EXE_gpu-dem");
-    let straight = std::process::Command::new(exe).args(args(&a, &[])).output().unwrap();
+    let exe = crate::common::gpu_dem_exe();
+    let straight = std::process::Command::new(&exe).args(args(&a, &[])).output().unwrap();
     assert!(straight.status.success(), "{}", String::from_utf8_lossy(&straight.stderr));
-    let mut child = std::process::Command::new(exe).args(args(&b, &["--checkpoint-every", "1000"])).spawn().unwrap();
+    let mut child = std::process::Command::new(&exe)
+        .args(args(&b, &["--checkpoint-every", "1000"]))
+        .spawn()
+        .unwrap();
     let t0 = std::time::Instant::now();
     while !b.join("checkpoint.bin").exists() {
         assert!(t0.elapsed().as_secs() < 120, "no checkpoint written");
@@ -271,7 +274,7 @@ fn the_command_resumes_a_killed_run() {
     // resumed without --quiet, its stderr a pipe: progress lines name the resume and each checkpoint
     let mut resume_args = args(&b, &["--checkpoint-every", "1000", "--resume", "--log-every", "0.000001"]);
     resume_args.retain(|a| a != "--quiet");
-    let resumed = std::process::Command::new(exe).args(resume_args).output().unwrap();
+    let resumed = std::process::Command::new(&exe).args(resume_args).output().unwrap();
     let log = String::from_utf8_lossy(&resumed.stderr).to_string();
     assert!(resumed.status.success(), "{log}");
     assert!(

@@ -234,8 +234,7 @@ fn predict_runs_on_gpu_ensembles() {
             "ucs",
         ])
         .args(["--seeds", "2", "--backend", backend, "--quiet", "--out"])
-        .arg(&out)
-        .current_dir(crate::common::project_dir());
+        .arg(&out);
         for s in gpu_dem::calibrate::eval::small_specimen_sets() {
             cmd.arg("--set").arg(s);
         }

@@ -207,7 +207,7 @@ fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
     // the command: files only after every speed ran, bad flags named
     let dir = std::env::temp_dir().join(format!("gpu-dem-rate-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let cmd = |args: &[&str]| std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem")).args(args).output().unwrap();
+    let cmd = |args: &[&str]| std::process::Command::new(crate::common::gpu_dem_exe()).args(args).output().unwrap();
     let base = [
         "rate-study",
         "--test",

@@ -163,7 +163,7 @@ fn bad_scene_writes_nothing() {
     let err = fails_writing_nothing("bad", &["specimen", "--scene", p.to_str().unwrap(), "--resolution", "coarse", "--quiet"]);
     assert!(err.contains("bad.ron:4") && err.contains("specimen.porosity"), "{err}");
     // a bad flag too
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_gpu-dem"))
+    let st = std::process::Command::new(crate::common::gpu_dem_exe())
         .args(["bending", "--resolution", "tiny"])
         .output()
         .unwrap();

@@ -62,21 +62,11 @@ pub fn gpu_dem_exe() -> std::path::PathBuf {
     std::env::var_os("GPU_DEM_EXE").map_or_else(|| env!("CARGO_BIN_EXE_gpu-dem").into(), Into::into)
 }
 
-/// The project folder the program runs in: the working directory (cargo runs a test binary in the
-/// package root; `.ci/device-check` runs the copied suite in the copied tree's root).
-pub fn project_dir() -> std::path::PathBuf {
-    std::env::current_dir().unwrap()
-}
-
-/// Runs the gpu-dem program in the project folder with `args` and `--out out`.
+/// Runs the gpu-dem program with `args` and `--out out` in the working directory, the project
+/// folder (cargo runs a test binary in the package root; `.ci/device-check` runs the copied suite in
+/// the copied tree's root).
 pub fn gpu_dem_out(args: &[&str], out: &Path) -> std::process::Output {
-    std::process::Command::new(gpu_dem_exe())
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .current_dir(project_dir())
-        .output()
-        .unwrap()
+    std::process::Command::new(gpu_dem_exe()).args(args).arg("--out").arg(out).output().unwrap()
 }
 
 /// The coarse coX100 bending job (seed 1) at 1.5 x its critical time step, run on `factory` with
