@@ -121,6 +121,7 @@ fn nothing_is_written_on_a_bad_file() {
         out: Some(out.clone()),
         hold_out: None,
         free: vec![],
+        hold: vec![],
         z_tol: 0.5,
         max_iter: 1,
         max_evals: 1,
@@ -134,6 +135,7 @@ fn nothing_is_written_on_a_bad_file() {
         via: None,
         via_rounds: 1,
         via_jacobian: gpu_dem::calibrate::cli::ViaJacobian::Fresh,
+        via_start: gpu_dem::calibrate::cli::ViaStart::Fit,
         eval: Default::default(),
     };
     let e = gpu_dem::calibrate::cli::run_calibrate(&a).unwrap_err().to_string();
@@ -154,6 +156,41 @@ fn nothing_is_written_on_a_bad_file() {
         assert!(e.contains(msg), "{e}");
         assert!(!dir.join("out").exists());
     }
+    // a --hold that does not fit the plan fails before anything runs
+    for (hold, free, msg) in [
+        (
+            "particles.Ni.modulus_pa@R2",
+            vec![],
+            "--hold particles.Ni.modulus_pa@R2: not a free parameter of step R2",
+        ),
+        ("particles.WC.modulus_pa@R9", vec![], "--hold particles.WC.modulus_pa@R9: no step R9"),
+        (
+            "extensions.additive_porosity_per_wt.wc",
+            vec!["extensions.additive_porosity_per_wt.wc@R2".to_string()],
+            "the same parameter is given to --free",
+        ),
+    ] {
+        let b = gpu_dem::calibrate::cli::CalibrateArgs {
+            measured: "data/chen2018-measured.csv".into(),
+            hold: vec![hold.to_string()],
+            free,
+            ..a.clone()
+        };
+        let e = gpu_dem::calibrate::cli::run_calibrate(&b).unwrap_err().to_string();
+        assert!(e.contains(msg), "{e}");
+        assert!(!dir.join("out").exists());
+    }
+    // --via-start check needs a corrected fit after it
+    let b = gpu_dem::calibrate::cli::CalibrateArgs {
+        measured: "data/chen2018-measured.csv".into(),
+        via: Some(Resolution::Coarse),
+        via_rounds: 0,
+        via_start: gpu_dem::calibrate::cli::ViaStart::Check,
+        ..a.clone()
+    };
+    let e = gpu_dem::calibrate::cli::run_calibrate(&b).unwrap_err().to_string();
+    assert!(e.contains("--via-start check: needs --via-rounds 1"), "{e}");
+    assert!(!dir.join("out").exists());
     // --via must be cheaper than --resolution (default coarse)
     let b = gpu_dem::calibrate::cli::CalibrateArgs {
         measured: "data/chen2018-measured.csv".into(),
@@ -367,6 +404,108 @@ fn central_differences_see_a_one_sided_response() {
     // the Jacobian used two points per parameter
     let n = r.trace.iter().filter(|t| t.role == "jacobian").count();
     assert!(n >= 2 && n % 2 == 0, "{n} Jacobian points");
+}
+
+#[test]
+fn mixed_differences_take_two_points_only_where_a_response_can_be_one_sided() {
+    // x[0] a smooth (linear) parameter, x[1] a strength acting on one side only; the data want
+    // x = (0.3, -0.5)
+    let model = |x: &[f64]| vec![(x[0] - 0.3) / 0.1, (x[1].min(0.0) + 0.5) / 0.05];
+    let mut batch = |pts: &[Vec<f64>]| pts.iter().map(|p| Some(model(p))).collect::<Vec<_>>();
+    let o = OptOptions {
+        z_tol: 0.1,
+        max_iter: 10,
+        max_evals: 40,
+        central_columns: vec![false, true],
+        ..Default::default()
+    };
+    assert_eq!(o.jacobian_points(2), 3);
+    assert!(!o.central_at(0) && o.central_at(1));
+    let r = levenberg_marquardt(&mut batch, &[0.0, 0.0], &o);
+    // the first Jacobian: one forward point for x[0], two for x[1]
+    let first: Vec<&Vec<f64>> = r.trace.iter().skip(1).take_while(|t| t.role == "jacobian").map(|t| &t.x).collect();
+    assert_eq!(first.len(), 3, "{r:?}");
+    assert_eq!(first[0], &vec![0.1, 0.0]);
+    assert_eq!((first[1][1] > 0.0, first[2][1] < 0.0), (true, true), "{first:?}");
+    // it sees both responses and meets the data
+    assert!(r.residuals.iter().all(|z| z.abs() <= 0.1), "{r:?}");
+    assert!((r.x[0] - 0.3).abs() < 0.02 && (r.x[1] + 0.5).abs() < 0.01, "{:?}", r.x);
+    // an empty list means `central` for every column
+    let all = OptOptions {
+        central: true,
+        ..Default::default()
+    };
+    assert_eq!(all.jacobian_points(3), 6);
+    assert_eq!(OptOptions::default().jacobian_points(3), 3);
+    // which parameters count as one-sided
+    for (name, one_sided) in [
+        ("pairs.Co-Co.contact_bond_strength_pa", true),
+        ("pairs.*.parallel_bond_strength_pa", true),
+        ("pairs.Co-WC.parallel_bond_normal_strength_pa", true),
+        ("pairs.Co-WC.parallel_bond_shear_strength_pa", true),
+        ("extensions.interface_strength_factor.wc", true),
+        ("particles.Co.modulus_pa", false),
+        ("particles.WC.friction", false),
+        ("pairs.*.parallel_bond_modulus_pa", false),
+        ("extensions.additive_porosity_per_wt.wc", false),
+    ] {
+        assert_eq!(Param::parse(name).unwrap().one_sided(), one_sided, "{name}");
+    }
+}
+
+#[test]
+fn held_parameters_leave_the_plan() {
+    let m = measured::load_measured(Path::new("data/chen2018-measured.csv")).unwrap();
+    let cfg0 = CalibrationConfig::default();
+    let rows = calibrate::kept_rows(&m, &cfg0.hold_out);
+    let base = calibrate::plan(&rows, &cfg0).unwrap();
+    let pbn = Param::parse("pairs.Co-WC.parallel_bond_normal_strength_pa").unwrap();
+    let r2 = |steps: &[calibrate::StepPlan]| steps.iter().find(|s| s.name == "R2").unwrap().clone();
+    assert!(r2(&base).free.contains(&pbn));
+    // held in R2: out of its free list, listed as held with the reason
+    let cfg = CalibrationConfig {
+        hold: vec![(pbn.clone(), Some("R2".into()))],
+        ..Default::default()
+    };
+    let held = calibrate::plan(&rows, &cfg).unwrap();
+    let s = r2(&held);
+    assert!(!s.free.contains(&pbn));
+    assert_eq!(s.free.len() + 1, r2(&base).free.len());
+    assert!(
+        s.held.iter().any(|h| h.parameter == pbn.name() && h.reason == calibrate::HOLD_REASON),
+        "{:?}",
+        s.held
+    );
+    // the other steps are as planned
+    for (a, b) in base.iter().zip(&held).filter(|(a, _)| a.name != "R2") {
+        assert_eq!(a.free, b.free, "{}", a.name);
+    }
+    // without a step: every step that frees it (R1 frees the Co modulus)
+    let co = Param::ParticleModulus(Kind::Co);
+    let cfg = CalibrationConfig {
+        hold: vec![(co.clone(), None)],
+        ..Default::default()
+    };
+    let held = calibrate::plan(&rows, &cfg).unwrap();
+    assert!(held.iter().all(|s| !s.free.contains(&co)));
+    // the joint strategy's one step takes it too
+    let cfg = CalibrationConfig {
+        strategy: Strategy::Joint,
+        hold: vec![(pbn.clone(), None)],
+        ..Default::default()
+    };
+    let joint = calibrate::plan(&rows, &cfg).unwrap();
+    assert!(joint.len() == 1 && !joint[0].free.contains(&pbn));
+    // errors name the flag
+    let cfg = CalibrationConfig {
+        hold: vec![(pbn, Some("R1".into()))],
+        ..Default::default()
+    };
+    let e = calibrate::plan(&rows, &cfg).unwrap_err().to_string();
+    assert!(
+        e.contains("--hold pairs.Co-WC.parallel_bond_normal_strength_pa@R1: not a free parameter of step R1 (free: R1: "),
+        "{e}"
+    );
 }
 
 #[test]
@@ -622,6 +761,50 @@ fn recovers_known_parameters_from_synthetic_data() {
     assert!((ni - cal.result.get(&co) / paper.get(&co)).abs() < 1e-9);
     assert!(cal.notes.iter().any(|n| n.contains("no calibration data for R2")));
     eprintln!("synthetic recovery: {} simulations, {:.1} s", cal.simulations, t0.elapsed().as_secs_f64());
+}
+
+#[test]
+fn mixed_differences_in_a_calibration_step() {
+    // R1 on synthetic CoX100 data (one seed of each test, the small specimens): with
+    // `mixed_differences` the step's first Jacobian takes two points for each of its two
+    // strengths and one for the Co modulus, and the report says which
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let paper = ParamSet::new(ls.materials.clone());
+    let co = Param::ParticleModulus(Kind::Co);
+    let mut truth = paper.clone();
+    truth.set(&co, 0.8 * paper.get(&co));
+    let settings = EvalSettings::new(Resolution::Coarse, vec![1], 1);
+    let ev = Evaluator::new(ls.clone(), paper.materials.clone(), settings).unwrap();
+    let (c100, case) = cox100_case();
+    let (_, data) = synthetic_data(&ev, &truth, c100, &case);
+    let cfg = CalibrationConfig {
+        baseline: false,
+        mixed_differences: true,
+        opt: OptOptions {
+            z_tol: 0.25,
+            max_iter: 1,
+            max_evals: 8,
+            fd_step: 0.1,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let cal = calibrate::calibrate(&ev, &paper, &data, &[], &cfg).unwrap();
+    let r1 = &cal.steps[0];
+    let kinds: Vec<(String, String)> = r1.free.iter().cloned().zip(r1.differences.iter().cloned()).collect();
+    for (p, d) in &kinds {
+        let want = if p == &co.name() { "forward" } else { "central" };
+        assert_eq!(d, want, "{kinds:?}");
+    }
+    let first = r1.trace.iter().skip(1).take_while(|t| t.role == "jacobian").count();
+    assert_eq!(first, 5, "{:?}", r1.trace.iter().map(|t| &t.role).collect::<Vec<_>>());
+    let md = report::calibration_markdown(&cal, Path::new("mixed.ron"));
+    assert!(
+        md.contains("- Jacobian differences: ") && md.contains(&format!("{} forward", co.name())),
+        "{md}"
+    );
+    // the step then moved towards the truth's modulus
+    assert!(cal.result.get(&co) < paper.get(&co), "{}", cal.result.get(&co) / paper.get(&co));
 }
 
 #[test]
@@ -984,6 +1167,7 @@ fn multi_fidelity_fits_the_fine_model_through_the_cheap_one() {
     assert!((e - 1.0).abs() <= 0.1, "Co modulus {e:.3} of the truth");
     eprintln!("multi-fidelity: {} simulations, {:.1} s", cal.simulations, t0.elapsed().as_secs_f64());
     carried_jacobian_correction_meets_the_data(&fc);
+    start_checked_correction_meets_the_data(&fc);
 }
 
 /// `carry_jacobians`: the corrected fit starts from the first fit's last Jacobian, its rows
@@ -1013,6 +1197,64 @@ fn carried_jacobian_correction_meets_the_data(fc: &FidelityCase) {
         corrected.evaluations
     );
     assert!(fl.rounds[1].fine_objective < fl.rounds[0].fine_objective / 5.0, "{:?}", fl.rounds);
+}
+
+/// `via_check_start` (`--via-start check`): round 0 is the start table itself, checked at both
+/// resolutions with no coarse fit; the first coarse fit is already the corrected one and meets
+/// the quick data (the data and evaluators of the test above).
+fn start_checked_correction_meets_the_data(fc: &FidelityCase) {
+    let cfg = CalibrationConfig {
+        via_check_start: true,
+        ..fc.cfg.clone()
+    };
+    let e = calibrate::fidelity::calibrate_via(&fc.fine, &fc.cheap, &fc.paper, &fc.data, &[], &cfg, 0).unwrap_err();
+    assert!(e.to_string().contains("--via-start check: needs --via-rounds 1"), "{e}");
+    let cal = calibrate::fidelity::calibrate_via(&fc.fine, &fc.cheap, &fc.paper, &fc.data, &[], &cfg, 1).unwrap();
+    let fl = cal.fidelity.as_ref().expect("a multi-fidelity log");
+    assert!(fl.start_checked);
+    assert_eq!(fl.rounds.len(), 2);
+    // round 0 is the start table: its quick objective is the quick model's at the paper's values
+    let quick0 = fc
+        .fine
+        .evaluate(std::slice::from_ref(&fc.paper), &calibrate::cases_for(&cal_targets(&fc.data)))
+        .remove(0);
+    let z0: Vec<f64> = cal_targets(&fc.data)
+        .iter()
+        .map(|t| (calibrate::lookup(&quick0, &t.composition, t.property).unwrap().mean - t.mean) / t.sigma)
+        .collect();
+    let obj0: f64 = z0.iter().map(|z| z * z).sum();
+    assert!(
+        (fl.rounds[0].fine_objective - obj0).abs() <= 1e-12 * obj0,
+        "{} against {obj0}",
+        fl.rounds[0].fine_objective
+    );
+    // every fitted step is a corrected one, and there is one per step with data
+    let fitted: Vec<_> = cal.steps.iter().filter(|s| s.fitted).collect();
+    assert_eq!(fitted.len(), 1, "{:?}", cal.steps.iter().map(|s| &s.name).collect::<Vec<_>>());
+    assert!(fitted[0].name.contains("correction 1"), "{}", fitted[0].name);
+    assert!(cal.notes[0].contains("round 0 checked the start table"), "{}", cal.notes[0]);
+    let md = report::calibration_markdown(&cal, Path::new("synthetic.ron"));
+    assert!(md.contains("--via-start check"), "{md}");
+    eprintln!(
+        "start checked: rounds {:?}, {} simulations",
+        fl.rounds.iter().map(|r| r.fine_objective).collect::<Vec<_>>(),
+        cal.simulations
+    );
+    // measured: 124.4 at the start table, 26.9 after the one corrected fit. That is weaker than
+    // the default's correction (122.0 to 10.3 above): the ratios here were measured at the
+    // paper's values, 20-25% from the truth, and the quick / coarse ratio of these small
+    // specimens moves with the parameters (UCS 1.13 at the start, 1.26 at the fitted point)
+    assert_eq!(fl.chosen_round, 1);
+    assert!(fl.rounds[1].fine_objective < fl.rounds[0].fine_objective / 3.0, "{:?}", fl.rounds);
+}
+
+fn cal_targets(m: &MeasuredSet) -> Vec<calibrate::Target> {
+    let cfg = CalibrationConfig::default();
+    calibrate::plan(&calibrate::kept_rows(m, &cfg.hold_out), &cfg)
+        .unwrap()
+        .into_iter()
+        .flat_map(|s| s.targets)
+        .collect()
 }
 
 /// A one-thread CPU solver that notes its strength use (as the evaluator's jobs run).

@@ -99,6 +99,11 @@ pub struct CalibrateArgs {
     /// (default: the last step with data).
     #[arg(long = "free", value_name = "PARAM[@STEP]")]
     pub free: Vec<String>,
+    /// Hold a parameter the plan frees at its step's start value (repeatable; `@R2` picks the
+    /// step, default every step that frees it), e.g. a strength the data do not identify:
+    /// `--hold pairs.Co-WC.parallel_bond_normal_strength_pa@R2`.
+    #[arg(long = "hold", value_name = "PARAM[@STEP]")]
+    pub hold: Vec<String>,
     /// Stop when every |z| is at most this.
     #[arg(long, default_value_t = 0.5)]
     pub z_tol: f64,
@@ -112,7 +117,8 @@ pub struct CalibrateArgs {
     #[arg(long, default_value_t = 0.1)]
     pub fd_step: f64,
     /// Finite differences of the Levenberg-Marquardt Jacobian: central (2 points per free
-    /// parameter; sees a strength that acts on one side only) or forward (1 point).
+    /// parameter; sees a strength that acts on one side only), forward (1 point), or mixed
+    /// (central for the bond strengths, forward for moduli, friction and scene coefficients).
     #[arg(long, value_enum, default_value_t = JacobianScheme::Central)]
     pub jacobian: JacobianScheme,
     /// Moduli and strengths stay within this factor of the start table's values (friction in
@@ -146,6 +152,12 @@ pub struct CalibrateArgs {
     /// differences until two steps in a row fail).
     #[arg(long, value_enum, default_value_t = ViaJacobian::Fresh, requires = "via")]
     pub via_jacobian: ViaJacobian,
+    /// With --via: what round 0 is. `fit`: a first fit on the cheap resolution, then its check;
+    /// `check`: the start table itself checked at both resolutions, so the first cheap fit is
+    /// already corrected (for a start table that is a cheap-resolution calibration: one cheap
+    /// fit fewer). Needs --via-rounds 1 or more.
+    #[arg(long, value_enum, default_value_t = ViaStart::Fit, requires = "via")]
+    pub via_start: ViaStart,
     #[command(flatten)]
     pub eval: EvalArgs,
 }
@@ -157,11 +169,19 @@ pub enum ViaJacobian {
     Carry,
 }
 
+/// What round 0 of a multi-fidelity calibration is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ViaStart {
+    Fit,
+    Check,
+}
+
 /// Finite-difference scheme of the Jacobian.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum JacobianScheme {
     Central,
     Forward,
+    Mixed,
 }
 
 /// Parses `--bound PARAM=LO:HI`.
@@ -394,11 +414,20 @@ fn reference_rows(explicit: Option<&Path>, measured: &Path) -> Result<Vec<Simula
 
 /// Parses `--free PARAM[@STEP]`.
 pub fn parse_free(s: &str) -> Result<(Param, Option<String>)> {
+    parse_param_at("--free", s)
+}
+
+/// Parses `--hold PARAM[@STEP]`.
+pub fn parse_hold(s: &str) -> Result<(Param, Option<String>)> {
+    parse_param_at("--hold", s)
+}
+
+fn parse_param_at(flag: &str, s: &str) -> Result<(Param, Option<String>)> {
     let (p, step) = match s.rsplit_once('@') {
         Some((p, st)) => (p, Some(st.trim().to_string())),
         None => (s, None),
     };
-    Ok((Param::parse(p).map_err(|e| anyhow::anyhow!("--free {s}: {e}"))?, step))
+    Ok((Param::parse(p).map_err(|e| anyhow::anyhow!("{flag} {s}: {e}"))?, step))
 }
 
 /// Runs `gpu-dem calibrate`.
@@ -412,6 +441,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         None => r.base.materials.clone(),
     };
     let extra_free = a.free.iter().map(|s| parse_free(s)).collect::<Result<Vec<_>>>()?;
+    let hold = a.hold.iter().map(|s| parse_hold(s)).collect::<Result<Vec<_>>>()?;
     let bounds = a.bound.iter().map(|s| parse_bound(s)).collect::<Result<Vec<_>>>()?;
     anyhow::ensure!(
         a.bound_factor > 1.0,
@@ -420,6 +450,10 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
     );
     check_fd_step(a.fd_step)?;
     check_std_fallback(a.std_fallback)?;
+    anyhow::ensure!(
+        a.via_start == ViaStart::Fit || a.via_rounds >= 1,
+        "--via-start check: needs --via-rounds 1 or more (round 0 only checks the start table; the corrected fits follow)"
+    );
     let hold_out = match a.hold_out.as_deref() {
         Some(list) => explicit_hold_out(list, &measured)?,
         None => PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
@@ -437,6 +471,8 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         },
         hold_out,
         extra_free,
+        hold,
+        mixed_differences: a.jacobian == JacobianScheme::Mixed,
         std_fallback_rel: a.std_fallback,
         baseline: !a.no_baseline,
         progress: !a.eval.quiet,
@@ -444,7 +480,13 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         bounds,
         warm_jacobians: Vec::new(),
         carry_jacobians: a.via_jacobian == ViaJacobian::Carry,
+        via_check_start: a.via_start == ViaStart::Check,
     };
+    // a --free or --hold that does not fit the plan fails here, before any simulation
+    let rows = super::kept_rows(&measured, &cfg.hold_out);
+    if !rows.is_empty() {
+        super::plan(&rows, &cfg)?;
+    }
     let cheap = match a.via {
         Some(v) => {
             super::fidelity::ensure_cheaper(v, r.settings.resolution)?;

@@ -10,7 +10,9 @@
 //! with `carry_jacobians` from the previous fit's Jacobians (a row of the corrected z-scores is the
 //! old row times the ratio, so only the change of the ratio is applied), which spares their
 //! finite differences. The fine point with the lowest objective is the result, and every
-//! reported value is a fine one.
+//! reported value is a fine one. With `via_check_start` round 0 is the start table itself,
+//! checked at both resolutions without a cheap fit, so the first cheap fit is already a
+//! corrected one.
 
 use super::eval::{CaseResult, Evaluator};
 use super::params::{Param, ParamSet};
@@ -71,11 +73,16 @@ pub struct FidelityLog {
     pub cheap_simulations: usize,
     /// The corrected fits started from the previous fit's Jacobians (`--via-jacobian carry`).
     pub carried_jacobians: bool,
+    /// Round 0 was the start table, checked without a cheap fit (`--via-start check`).
+    pub start_checked: bool,
 }
 
 /// A fine-checked point: its fine objective, round, parameters, fine results and the statuses of
-/// the cheap fit that found it.
-type Checked = (f64, usize, ParamSet, Vec<CaseResult>, Vec<ParamChange>);
+/// the cheap fit that found it (None: the start table, checked without a fit).
+type Checked = (f64, usize, ParamSet, Vec<CaseResult>, Option<Vec<ParamChange>>);
+
+/// Status of every parameter when the start table, checked without a fit, is the result.
+const START_STATUS: &str = "start value (the start table's fine check was the best point)";
 
 /// The measured set with each fitted row divided by its factor (mean and std): what the cheap
 /// model must reproduce for `cheap x factor` to meet the measurement.
@@ -160,11 +167,20 @@ pub fn calibrate_via(
         ..cfg.clone()
     };
     let (fine_name, cheap_name) = (fine.settings.resolution.name(), cheap.settings.resolution.name());
-    let mut cal = calibrate(cheap, start, measured, reference, &cheap_cfg)?;
+    anyhow::ensure!(
+        !cfg.via_check_start || rounds >= 1,
+        "--via-start check: needs --via-rounds 1 or more (round 0 only checks the start table; the corrected fits follow)"
+    );
+    // round 0's fit: none when the start table itself is checked
+    let mut cal: Option<Calibration> = if cfg.via_check_start {
+        None
+    } else {
+        Some(calibrate(cheap, start, measured, reference, &cheap_cfg)?)
+    };
     let mut steps = Vec::new();
     // the notes on fitted scene values and seed noise are made again for the result (fine values)
     let own = |n: &String| !n.starts_with(super::FITTED_SETS_NOTE) && !n.starts_with(super::SEED_NOISE_NOTE);
-    let mut notes: Vec<String> = cal.notes.iter().filter(|n| own(n)).cloned().collect();
+    let mut notes: Vec<String> = cal.iter().flat_map(|c| c.notes.iter()).filter(|n| own(n)).cloned().collect();
     let mut log: Vec<FidelityRound> = Vec::new();
     let mut best: Option<Checked> = None;
     let sims = || fine.simulations() + cheap.simulations();
@@ -172,25 +188,36 @@ pub fn calibrate_via(
     // the factors the current cheap fit was made with (none for the first)
     let mut applied = vec![1.0; targets.len()];
     for k in 0..=rounds {
-        let tag = if k == 0 {
-            cheap_name.to_string()
-        } else {
-            format!("{cheap_name}, correction {k}")
+        let tag = match (k, &cal) {
+            (0, None) => "start table".to_string(),
+            (0, Some(_)) => cheap_name.to_string(),
+            _ => format!("{cheap_name}, correction {k}"),
         };
-        steps.extend(cal.steps.iter().cloned().map(|mut s| {
-            s.name = format!("{} ({tag})", s.name);
-            s
-        }));
-        let p = cal.result.clone();
+        if let Some(c) = &cal {
+            steps.extend(c.steps.iter().cloned().map(|mut s| {
+                s.name = format!("{} ({tag})", s.name);
+                s
+            }));
+        }
+        let p = cal.as_ref().map(|c| c.result.clone()).unwrap_or_else(|| start.clone());
         let fr = fine.evaluate(std::slice::from_ref(&p), &cases).remove(0);
         let cr = cheap.evaluate(std::slice::from_ref(&p), &cases).remove(0);
         let z = residuals(&targets, &fr);
         let objective = optim::objective(&z);
-        let cheap_objective = cal.steps.iter().filter(|s| s.fitted).map(|s| s.objective_end).sum::<f64>();
+        let cheap_objective = match &cal {
+            Some(c) => c.steps.iter().filter(|s| s.fitted).map(|s| s.objective_end).sum::<f64>(),
+            // the cheap model's own objective at the start table (nothing fitted)
+            None => optim::objective(&residuals(&targets, &cr)),
+        };
         let factors = factors_at(&targets, &fr, &cr);
         if cfg.progress {
+            let what = if cal.is_some() {
+                format!("the {tag} fit")
+            } else {
+                "the start table".to_string()
+            };
             eprintln!(
-                "{fine_name} check of the {tag} fit: objective {objective:.3} (the {cheap_name} fit's {cheap_objective:.3}), {:.0} s",
+                "{fine_name} check of {what}: objective {objective:.3} (the {cheap_name} objective {cheap_objective:.3}), {:.0} s",
                 t0.elapsed().as_secs_f64()
             );
         }
@@ -204,10 +231,10 @@ pub fn calibrate_via(
         });
         (round_t, round_sims) = (std::time::Instant::now(), sims());
         if best.as_ref().is_none_or(|b| objective < b.0) {
-            best = Some((objective, k, p.clone(), fr.clone(), cal.parameters.clone()));
+            best = Some((objective, k, p.clone(), fr.clone(), cal.as_ref().map(|c| c.parameters.clone())));
         }
         let converged = z.is_some_and(|z| z.iter().all(|z| z.abs() <= cfg.opt.z_tol));
-        if converged || k == rounds {
+        if (converged && cal.is_some()) || k == rounds {
             break;
         }
         let Some(factors) = factors else {
@@ -219,35 +246,53 @@ pub fn calibrate_via(
         // the corrected fit starts where this one ended, and with `carry_jacobians` from its
         // Jacobians (rescaled): no finite differences at its start
         let next_cfg = CalibrationConfig {
-            warm_jacobians: if cfg.carry_jacobians {
-                carried_jacobians(&cal, &targets, &applied, &factors)
-            } else {
-                Vec::new()
+            warm_jacobians: match &cal {
+                Some(c) if cfg.carry_jacobians => carried_jacobians(c, &targets, &applied, &factors),
+                _ => Vec::new(),
             },
             ..cheap_cfg.clone()
         };
         applied = factors.iter().map(|f| f.factor).collect();
-        cal = calibrate(cheap, &p, &mapped(measured, &factors, &targets), reference, &next_cfg)?;
-        for n in &cal.notes {
+        let c = calibrate(cheap, &p, &mapped(measured, &factors, &targets), reference, &next_cfg)?;
+        for n in &c.notes {
             if !notes.contains(n) && own(n) {
                 notes.push(n.clone());
             }
         }
+        cal = Some(c);
     }
+    let Some(cal) = cal else {
+        anyhow::bail!("multi-fidelity: no {cheap_name} fit ran: a {fine_name} or {cheap_name} simulation at the start table failed");
+    };
     let (objective, chosen, result, fin, statuses) = best.expect("round 0 ran");
     if let Some(e) = fin.iter().find_map(|r| r.error.clone()) {
         notes.push(format!("a simulation at the calibrated parameters failed: {e}"));
     }
+    let statuses = statuses.unwrap_or_else(|| {
+        cal.parameters
+            .iter()
+            .cloned()
+            .map(|mut c| {
+                c.status = START_STATUS.into();
+                c
+            })
+            .collect()
+    });
     let carry = if cfg.carry_jacobians {
         " (each corrected fit starting from the previous fit's Jacobians, rescaled by the ratios)"
     } else {
         ""
     };
+    let first = if cfg.via_check_start {
+        format!("round 0 checked the start table at both resolutions without a {cheap_name} fit; ")
+    } else {
+        String::new()
+    };
     notes.insert(
         0,
         format!(
             "multi-fidelity: the optimiser ran on {cheap_name} specimens, each of its fits checked by one {fine_name} evaluation; \
-             the {cheap_name} values were corrected by the {fine_name}/{cheap_name} ratio measured at the previous point{carry}; \
+             {first}the {cheap_name} values were corrected by the {fine_name}/{cheap_name} ratio measured at the previous point{carry}; \
              the result is the point of round {chosen} (the {fine_name} objective {objective:.3}); every value reported is {fine_name}"
         ),
     );
@@ -284,6 +329,7 @@ pub fn calibrate_via(
             fine_simulations: fine.simulations(),
             cheap_simulations: cheap.simulations(),
             carried_jacobians: cfg.carry_jacobians,
+            start_checked: cfg.via_check_start,
         }),
         start: start.clone(),
         result,

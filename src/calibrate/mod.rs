@@ -78,6 +78,15 @@ pub struct CalibrationConfig {
     /// Extra free parameters (e.g. `Param::Scene("extensions.interface_strength_factor.wc")`),
     /// with the step that fits them in the stepwise strategy (None: the last step with data).
     pub extra_free: Vec<(Param, Option<String>)>,
+    /// Parameters the plan would free that are held at their step's start value instead, with the
+    /// step named (None: every step that frees it): a direction the data do not identify
+    /// (docs/CALIBRATION.md, the Co-WC strengths) costs Jacobian points and lets the optimiser
+    /// wander.
+    pub hold: Vec<(Param, Option<String>)>,
+    /// Levenberg-Marquardt: central differences for the parameters that can respond on one side
+    /// only ([`Param::one_sided`]: the bond strengths) and forward ones for the rest, instead of
+    /// `opt.central` for all.
+    pub mixed_differences: bool,
     /// Relative sigma used where a row has no (or a zero) standard deviation.
     pub std_fallback_rel: f64,
     /// Also simulate every calibration composition at the start parameters (the "before" column).
@@ -96,6 +105,10 @@ pub struct CalibrationConfig {
     /// Multi-fidelity: each corrected fit starts from the previous fit's Jacobians (rescaled by
     /// the ratios) instead of finite differences.
     pub carry_jacobians: bool,
+    /// Multi-fidelity: round 0 checks the start table itself at the fine resolution (its ratios
+    /// correct the first cheap fit) instead of fitting the cheap model first. For a start table
+    /// that is already a cheap-resolution calibration it spares one whole cheap fit.
+    pub via_check_start: bool,
 }
 
 /// A step's Jacobian of the z-scores with respect to the optimiser coordinates of its free
@@ -118,6 +131,8 @@ impl Default for CalibrationConfig {
             opt: OptOptions::default(),
             hold_out: PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
             extra_free: Vec::new(),
+            hold: Vec::new(),
+            mixed_differences: false,
             std_fallback_rel: 0.05,
             baseline: true,
             progress: false,
@@ -125,6 +140,7 @@ impl Default for CalibrationConfig {
             bounds: Vec::new(),
             warm_jacobians: Vec::new(),
             carry_jacobians: false,
+            via_check_start: false,
         }
     }
 }
@@ -407,6 +423,58 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
     steps
 }
 
+/// Reason recorded for a parameter held by [`CalibrationConfig::hold`].
+pub const HOLD_REASON: &str = "held at the step's start value by --hold";
+
+/// Takes the parameters of `cfg.hold` out of the free lists of their steps (and lists them as
+/// held); an error names a parameter that is not free where the hold asks for it, or that
+/// `--free` frees too.
+fn apply_holds(steps: &mut [StepPlan], cfg: &CalibrationConfig) -> anyhow::Result<()> {
+    let free_lists = |steps: &[StepPlan]| -> String {
+        steps
+            .iter()
+            .filter(|s| !s.free.is_empty())
+            .map(|s| format!("{}: {}", s.name, s.free.iter().map(|p| p.name()).collect::<Vec<_>>().join(", ")))
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+    for (p, at) in &cfg.hold {
+        let flag = match at {
+            Some(a) => format!("--hold {}@{a}", p.name()),
+            None => format!("--hold {}", p.name()),
+        };
+        anyhow::ensure!(
+            !cfg.extra_free.iter().any(|(q, _)| q == p),
+            "{flag}: the same parameter is given to --free; hold it or free it, not both"
+        );
+        if let Some(a) = at {
+            anyhow::ensure!(
+                steps.iter().any(|s| &s.name == a),
+                "{flag}: no step {a} (steps: {})",
+                steps.iter().map(|s| s.name.clone()).collect::<Vec<_>>().join(", ")
+            );
+        }
+        let mut found = false;
+        for s in steps.iter_mut().filter(|s| at.as_ref().is_none_or(|a| &s.name == a)) {
+            if let Some(k) = s.free.iter().position(|q| q == p) {
+                s.free.remove(k);
+                s.held.push(Held {
+                    parameter: p.name(),
+                    reason: HOLD_REASON.into(),
+                });
+                found = true;
+            }
+        }
+        anyhow::ensure!(
+            found,
+            "{flag}: not a free parameter {} (free: {})",
+            at.as_ref().map(|a| format!("of step {a}")).unwrap_or_else(|| "of any step".into()),
+            free_lists(steps)
+        );
+    }
+    Ok(())
+}
+
 /// Summary of one step's optimisation.
 #[derive(Debug, Clone, Serialize)]
 pub struct StepOutcome {
@@ -424,6 +492,10 @@ pub struct StepOutcome {
     pub objective_start: f64,
     pub objective_end: f64,
     pub stop_reason: String,
+    /// The finite differences of the Levenberg-Marquardt Jacobian per free parameter (`central`
+    /// or `forward`, in the order of `free`); empty for Nelder-Mead or a step not fitted.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub differences: Vec<String>,
     pub simulations: usize,
     pub wall_seconds: f64,
     /// The bounds of the free parameters and whether the fit ended on one.
@@ -565,7 +637,7 @@ fn all_params() -> Vec<Param> {
 }
 
 /// The rows of a measured set whose compositions are not in `exclude` (hold-out or fitted).
-fn kept_rows<'a>(measured: &'a MeasuredSet, exclude: &[String]) -> Vec<&'a MeasuredRow> {
+pub fn kept_rows<'a>(measured: &'a MeasuredSet, exclude: &[String]) -> Vec<&'a MeasuredRow> {
     measured
         .rows
         .iter()
@@ -703,6 +775,9 @@ fn fit_step(
             (lx, p.coordinate_of(*v, hi).max(lx))
         })
         .unzip();
+    if cfg.mixed_differences {
+        opt.central_columns = free.iter().map(|p| p.one_sided()).collect();
+    }
     let x0 = vec![0.0; free.len()];
     let r = match cfg.optimizer {
         Optimizer::Lm => optim::levenberg_marquardt_from(&mut f, &x0, warm, &opt),
@@ -731,36 +806,14 @@ fn fit_step(
     (point(&r.x), r, bounds)
 }
 
-/// Runs a calibration. `start` is the starting point (usually the paper's materials); the
-/// evaluator's reference materials build the specimens. `reference` values (the paper's own
-/// simulated values) only fill a column of the report.
-pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, reference: &[SimulatedRow], cfg: &CalibrationConfig) -> anyhow::Result<Calibration> {
-    let t0 = std::time::Instant::now();
-    let mut notes = Vec::new();
-    for h in unmatched_hold_outs(&cfg.hold_out, measured) {
-        notes.push(format!("hold-out `{h}` matches no composition of {}", measured.file));
-    }
-    let rows = kept_rows(measured, &cfg.hold_out);
-    anyhow::ensure!(
-        !rows.is_empty(),
-        "{}: every row is held out (hold-out: {}), nothing to calibrate on",
-        measured.file,
-        cfg.hold_out.join(", ")
-    );
-    let mut start = start.clone();
-    // extra scene parameters start at the base scene's value
-    for (p, _) in &cfg.extra_free {
-        if let Param::Scene(path) = p {
-            if !start.get(p).is_finite() {
-                let v = scene_value(&ev.base.scene, path)?;
-                start.set(p, v);
-            }
-        }
-    }
+/// The steps of a calibration of `rows` under `cfg`: the strategy's plan with `cfg.extra_free`
+/// added and `cfg.hold` taken out. Errors name a `--free` or `--hold` that does not fit the plan;
+/// `gpu-dem calibrate` calls this before anything runs.
+pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Vec<StepPlan>> {
     let mut steps = match cfg.strategy {
-        Strategy::Stepwise => paper_steps(&rows, cfg.std_fallback_rel),
+        Strategy::Stepwise => paper_steps(rows, cfg.std_fallback_rel),
         Strategy::Joint => {
-            let st = paper_steps(&rows, cfg.std_fallback_rel);
+            let st = paper_steps(rows, cfg.std_fallback_rel);
             let mut j = StepPlan {
                 name: "joint".into(),
                 description: "all free parameters at once on all calibration data".into(),
@@ -805,6 +858,37 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         );
         steps[idx].free.push(p.clone());
     }
+    apply_holds(&mut steps, cfg)?;
+    Ok(steps)
+}
+
+/// Runs a calibration. `start` is the starting point (usually the paper's materials); the
+/// evaluator's reference materials build the specimens. `reference` values (the paper's own
+/// simulated values) only fill a column of the report.
+pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, reference: &[SimulatedRow], cfg: &CalibrationConfig) -> anyhow::Result<Calibration> {
+    let t0 = std::time::Instant::now();
+    let mut notes = Vec::new();
+    for h in unmatched_hold_outs(&cfg.hold_out, measured) {
+        notes.push(format!("hold-out `{h}` matches no composition of {}", measured.file));
+    }
+    let rows = kept_rows(measured, &cfg.hold_out);
+    anyhow::ensure!(
+        !rows.is_empty(),
+        "{}: every row is held out (hold-out: {}), nothing to calibrate on",
+        measured.file,
+        cfg.hold_out.join(", ")
+    );
+    let mut start = start.clone();
+    // extra scene parameters start at the base scene's value
+    for (p, _) in &cfg.extra_free {
+        if let Param::Scene(path) = p {
+            if !start.get(p).is_finite() {
+                let v = scene_value(&ev.base.scene, path)?;
+                start.set(p, v);
+            }
+        }
+    }
+    let steps = plan(&rows, cfg)?;
     // validate the scene parameters once
     if let Some(t) = rows.first() {
         ev.scene_for(&start, &t.composition_name, &t.composition).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -841,6 +925,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             objective_start: f64::NAN,
             objective_end: f64::NAN,
             stop_reason: String::new(),
+            differences: Vec::new(),
             simulations: 0,
             wall_seconds: 0.0,
             bounds: Vec::new(),
@@ -899,6 +984,16 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             out.objective_start = r.trace.first().map(|t| t.objective).unwrap_or(f64::NAN);
             out.objective_end = r.objective;
             out.stop_reason = r.stop_reason.clone();
+            if cfg.optimizer == Optimizer::Lm {
+                out.differences = s
+                    .free
+                    .iter()
+                    .map(|p| {
+                        let central = if cfg.mixed_differences { p.one_sided() } else { cfg.opt.central };
+                        if central { "central" } else { "forward" }.to_string()
+                    })
+                    .collect();
+            }
             out.trace = r.trace;
         }
         out.simulations = ev.simulations() - sims0;

@@ -33,6 +33,11 @@ pub struct OptOptions {
     /// strength can respond on one side only (raising a bond's strength changes nothing while
     /// another bond is the weakest link; lowering it does), which a forward difference misses.
     pub central: bool,
+    /// Per-parameter choice of central differences (same length as `x`): where given it
+    /// replaces `central` column by column, so that only the parameters that can respond on one
+    /// side (bond strengths) pay for two points. Empty: `central` for every column.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub central_columns: Vec<bool>,
     /// Box bounds on `x` (same length as `x`, or empty: unbounded). A step is projected into
     /// the box; a parameter at a bound that the step pushes outward is held for that step.
     pub lower: Vec<f64>,
@@ -48,6 +53,7 @@ impl Default for OptOptions {
             fd_step: 0.1,
             max_step: std::f64::consts::LN_2,
             central: false,
+            central_columns: Vec::new(),
             lower: Vec::new(),
             upper: Vec::new(),
         }
@@ -94,6 +100,15 @@ impl OptOptions {
     }
     fn hi(&self, j: usize) -> f64 {
         self.upper.get(j).copied().unwrap_or(f64::INFINITY)
+    }
+    /// Whether column `j` of the Jacobian takes central differences.
+    pub fn central_at(&self, j: usize) -> bool {
+        self.central_columns.get(j).copied().unwrap_or(self.central)
+    }
+    /// Points one finite-difference Jacobian of `n` columns evaluates (at most: a column on a
+    /// bound takes one point).
+    pub fn jacobian_points(&self, n: usize) -> usize {
+        (0..n).map(|j| if self.central_at(j) { 2 } else { 1 }).sum()
     }
     /// `x` projected into the box.
     pub fn project(&self, x: &[f64]) -> Vec<f64> {
@@ -164,9 +179,9 @@ impl Recorder<'_, '_> {
     }
 }
 
-/// Finite-difference Jacobian around `x` with residuals `r` (one batch): forward differences
-/// (backward where `x + h` leaves the box), or central ones clipped to the box (a one-sided
-/// difference where `x` sits on a bound). A failed point gives a zero column (the parameter is
+/// Finite-difference Jacobian around `x` with residuals `r` (one batch): per column (see
+/// [`OptOptions::central_at`]) forward differences (backward where `x + h` leaves the box), or
+/// central ones clipped to the box (a one-sided difference where `x` sits on a bound). A failed point gives a zero column (the parameter is
 /// then not moved by Gauss-Newton).
 fn jacobian(rec: &mut Recorder, x: &[f64], r: &[f64], o: &OptOptions) -> Vec<Vec<f64>> {
     let n = x.len();
@@ -178,7 +193,7 @@ fn jacobian(rec: &mut Recorder, x: &[f64], r: &[f64], o: &OptOptions) -> Vec<Vec
         let up = (x[j] + h).min(o.hi(j));
         let down = (x[j] - h).max(o.lo(j));
         let mut offs = Vec::new();
-        if o.central {
+        if o.central_at(j) {
             for v in [up, down] {
                 if v != x[j] {
                     offs.push(v);
@@ -394,7 +409,7 @@ pub fn levenberg_marquardt_from(f: &mut BatchFn, x0: &[f64], jac0: Option<&[Vec<
         } else {
             lambda = (lambda * 5.0).max(1e-2);
             fails += 1;
-            let jac_points = if o.central { 2 * n } else { n };
+            let jac_points = o.jacobian_points(n);
             if fails >= 2 && rec.trace.len() + jac_points < o.max_evals {
                 jac = jacobian(&mut rec, &x, &r, o);
                 if adopt_best(&rec.trace, &mut x, &mut r, &mut obj) {

@@ -105,6 +105,22 @@ impl Param {
         matches!(self, Param::ParticleFriction(_))
     }
 
+    /// Whether a test can respond to this parameter on one side only: a bond strength (or a
+    /// scene factor on strengths, a path that names a strength) changes nothing while another bond
+    /// is the weakest link, and everything once it is lowered below it. `--jacobian mixed` takes
+    /// central differences for these and forward ones for the smooth rest (moduli, friction,
+    /// porosity and the other scene coefficients).
+    pub fn one_sided(&self) -> bool {
+        match self {
+            Param::ContactBondStrength(_)
+            | Param::ParallelBondStrength
+            | Param::PairParallelBondNormalStrength(_)
+            | Param::PairParallelBondShearStrength(_) => true,
+            Param::Scene(p) => p.contains("strength"),
+            Param::ParticleModulus(_) | Param::ParticleFriction(_) | Param::ParallelBondModulus => false,
+        }
+    }
+
     /// The value at optimiser coordinate `x` from the step's start value `v0`.
     pub fn value_at(&self, v0: f64, x: f64) -> f64 {
         if self.linear_scale() {

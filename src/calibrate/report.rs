@@ -217,6 +217,10 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
         for h in &st.held {
             s += &format!("- held: {}: {}\n", h.parameter, h.reason);
         }
+        if !st.differences.is_empty() {
+            let d: Vec<String> = st.free.iter().zip(&st.differences).map(|(p, d)| format!("{p} {d}")).collect();
+            s += &format!("- Jacobian differences: {}\n", d.join("; "));
+        }
         if st.fitted {
             s += &format!(
                 "- {} iterations, {} parameter points, {} simulations, {:.0} s; objective (sum of z^2) {} -> {}; stop: {}\n",
@@ -260,6 +264,12 @@ fn fidelity_markdown(fl: &super::fidelity::FidelityLog) -> String {
             "The corrected fits took finite differences at their start (`--via-jacobian fresh`)."
         }
     );
+    if fl.start_checked {
+        s += &format!(
+            "Round 0 is the start table, checked at both resolutions without a {} fit (`--via-start check`); its {} objective is the start table's own.\n\n",
+            fl.cheap_resolution, fl.cheap_resolution
+        );
+    }
     s += &format!(
         "| round | {} fit objective | {} objective | simulations | wall (s) |\n|---|---:|---:|---:|---:|\n",
         fl.cheap_resolution, fl.fine_resolution
