@@ -1203,8 +1203,11 @@ fn carried_jacobian_correction_meets_the_data(fc: &FidelityCase) {
 /// resolutions with no coarse fit; the first coarse fit is already the corrected one and meets
 /// the quick data (the data and evaluators of the test above).
 fn start_checked_correction_meets_the_data(fc: &FidelityCase) {
+    // with a scene value free (one that CoX100 does not feel): the report gives its start
+    let porosity = Param::parse("extensions.additive_porosity_per_wt.wc").unwrap();
     let cfg = CalibrationConfig {
         via_check_start: true,
+        extra_free: vec![(porosity.clone(), Some("R1".into()))],
         ..fc.cfg.clone()
     };
     let e = calibrate::fidelity::calibrate_via(&fc.fine, &fc.cheap, &fc.paper, &fc.data, &[], &cfg, 0).unwrap_err();
@@ -1235,6 +1238,8 @@ fn start_checked_correction_meets_the_data(fc: &FidelityCase) {
     assert!(cal.notes[0].contains("round 0 checked the start table"), "{}", cal.notes[0]);
     let md = report::calibration_markdown(&cal, Path::new("synthetic.ron"));
     assert!(md.contains("--via-start check"), "{md}");
+    let row = cal.parameters.iter().find(|c| c.parameter == porosity.name()).expect("the scene value's row");
+    assert_eq!((row.before, row.after), (0.0, 0.0), "{row:?}");
     eprintln!(
         "start checked: rounds {:?}, {} simulations",
         fl.rounds.iter().map(|r| r.fine_objective).collect::<Vec<_>>(),

@@ -305,7 +305,12 @@ pub fn calibrate_via(
         .into_iter()
         .map(|mut c| {
             if let Ok(p) = Param::parse(&c.parameter) {
-                (c.before, c.after) = (start.get(&p), result.get(&p));
+                // a fitted scene value the start table does not hold starts at the scene's value
+                let before = match (&p, start.get(&p)) {
+                    (Param::Scene(path), v) if !v.is_finite() => super::scene_value(&fine.base.scene, path).unwrap_or(v),
+                    (_, v) => v,
+                };
+                (c.before, c.after) = (before, result.get(&p));
                 c.ratio = c.after / c.before;
             }
             c
