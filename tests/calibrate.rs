@@ -1240,6 +1240,9 @@ fn start_checked_correction_meets_the_data(fc: &FidelityCase) {
     assert!(md.contains("--via-start check"), "{md}");
     let row = cal.parameters.iter().find(|c| c.parameter == porosity.name()).expect("the scene value's row");
     assert_eq!((row.before, row.after), (0.0, 0.0), "{row:?}");
+    // a free value that starts at 0 cannot move on the log scale, and the notes say so
+    let zero = format!("--free {} starts at 0", porosity.name());
+    assert!(cal.notes.iter().any(|n| n.starts_with(&zero)), "{:?}", cal.notes);
     eprintln!(
         "start checked: rounds {:?}, {} simulations",
         fl.rounds.iter().map(|r| r.fine_objective).collect::<Vec<_>>(),

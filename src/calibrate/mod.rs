@@ -888,6 +888,16 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
             }
         }
     }
+    // the optimiser moves moduli, strengths and scene values on a log scale (`v0 exp(x)`): one
+    // that starts at 0 cannot move, and the report says so instead of calling it fitted
+    for (p, _) in &cfg.extra_free {
+        if !p.linear_scale() && start.get(p) == 0.0 {
+            notes.push(format!(
+                "--free {} starts at 0, where the optimiser's log scale cannot move it: it stays 0; give it a start above 0 (--set, or the materials file) to fit it",
+                p.name()
+            ));
+        }
+    }
     let steps = plan(&rows, cfg)?;
     // validate the scene parameters once
     if let Some(t) = rows.first() {
