@@ -450,10 +450,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
     );
     check_fd_step(a.fd_step)?;
     check_std_fallback(a.std_fallback)?;
-    anyhow::ensure!(
-        a.via_start == ViaStart::Fit || a.via_rounds >= 1,
-        "--via-start check: needs --via-rounds 1 or more (round 0 only checks the start table; the corrected fits follow)"
-    );
+    super::fidelity::ensure_rounds_after_start_check(a.via_start == ViaStart::Check, a.via_rounds)?;
     let hold_out = match a.hold_out.as_deref() {
         Some(list) => explicit_hold_out(list, &measured)?,
         None => PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),

@@ -34,6 +34,16 @@ pub fn ensure_cheaper(cheap: Resolution, fine: Resolution) -> anyhow::Result<()>
     Ok(())
 }
 
+/// `--via-start check` needs a corrected fit after round 0's check: `rounds` of at least 1 (the
+/// check of `calibrate --via` before anything runs, and of [`calibrate_via`]).
+pub fn ensure_rounds_after_start_check(check_start: bool, rounds: usize) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !check_start || rounds >= 1,
+        "--via-start check: needs --via-rounds 1 or more (round 0 only checks the start table; the corrected fits follow)"
+    );
+    Ok(())
+}
+
 /// The bias of the cheap model at one point for one target.
 #[derive(Debug, Clone, Serialize)]
 pub struct FidelityFactor {
@@ -151,6 +161,7 @@ pub fn calibrate_via(
     cfg: &CalibrationConfig,
     rounds: usize,
 ) -> anyhow::Result<Calibration> {
+    ensure_rounds_after_start_check(cfg.via_check_start, rounds)?;
     let t0 = std::time::Instant::now();
     let targets: Vec<Target> = super::kept_rows(measured, &cfg.hold_out)
         .into_iter()
@@ -167,10 +178,6 @@ pub fn calibrate_via(
         ..cfg.clone()
     };
     let (fine_name, cheap_name) = (fine.settings.resolution.name(), cheap.settings.resolution.name());
-    anyhow::ensure!(
-        !cfg.via_check_start || rounds >= 1,
-        "--via-start check: needs --via-rounds 1 or more (round 0 only checks the start table; the corrected fits follow)"
-    );
     // round 0's fit: none when the start table itself is checked
     let mut cal: Option<Calibration> = if cfg.via_check_start {
         None
@@ -188,10 +195,10 @@ pub fn calibrate_via(
     // the factors the current cheap fit was made with (none for the first)
     let mut applied = vec![1.0; targets.len()];
     for k in 0..=rounds {
-        let tag = match (k, &cal) {
-            (0, None) => "start table".to_string(),
-            (0, Some(_)) => cheap_name.to_string(),
-            _ => format!("{cheap_name}, correction {k}"),
+        let tag = if k == 0 {
+            cheap_name.to_string()
+        } else {
+            format!("{cheap_name}, correction {k}")
         };
         if let Some(c) = &cal {
             steps.extend(c.steps.iter().cloned().map(|mut s| {
@@ -301,16 +308,13 @@ pub fn calibrate_via(
     notes.extend(super::seed_noise_note(&rows));
     let fitted_sets = super::fitted_sets_of(&result);
     notes.extend(super::fitted_sets_note(&fitted_sets));
+    // a fitted scene value the start table does not hold starts at the scene's value
+    let scene_start = super::with_scene_starts(start, cfg, &fine.base.scene)?;
     let parameters = statuses
         .into_iter()
         .map(|mut c| {
             if let Ok(p) = Param::parse(&c.parameter) {
-                // a fitted scene value the start table does not hold starts at the scene's value
-                let before = match (&p, start.get(&p)) {
-                    (Param::Scene(path), v) if !v.is_finite() => super::scene_value(&fine.base.scene, path).unwrap_or(v),
-                    (_, v) => v,
-                };
-                (c.before, c.after) = (before, result.get(&p));
+                (c.before, c.after) = (scene_start.get(&p), result.get(&p));
                 c.ratio = c.after / c.before;
             }
             c

@@ -123,6 +123,18 @@ pub struct StepJacobian {
     pub rows: Vec<Vec<f64>>,
 }
 
+impl CalibrationConfig {
+    /// Whether the Levenberg-Marquardt Jacobian takes central differences for `p`: the bond
+    /// strengths alone under `mixed_differences`, otherwise `opt.central` for every parameter.
+    pub fn central_for(&self, p: &Param) -> bool {
+        if self.mixed_differences {
+            p.one_sided()
+        } else {
+            self.opt.central
+        }
+    }
+}
+
 impl Default for CalibrationConfig {
     fn default() -> Self {
         CalibrationConfig {
@@ -423,6 +435,11 @@ pub fn paper_steps(rows: &[&MeasuredRow], fallback: f64) -> Vec<StepPlan> {
     steps
 }
 
+/// The steps' names, for the errors of `--free` and `--hold`.
+fn step_names(steps: &[StepPlan]) -> String {
+    steps.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
+}
+
 /// Reason recorded for a parameter held by [`CalibrationConfig::hold`].
 pub const HOLD_REASON: &str = "held at the step's start value by --hold";
 
@@ -448,11 +465,7 @@ fn apply_holds(steps: &mut [StepPlan], cfg: &CalibrationConfig) -> anyhow::Resul
             "{flag}: the same parameter is given to --free; hold it or free it, not both"
         );
         if let Some(a) = at {
-            anyhow::ensure!(
-                steps.iter().any(|s| &s.name == a),
-                "{flag}: no step {a} (steps: {})",
-                steps.iter().map(|s| s.name.clone()).collect::<Vec<_>>().join(", ")
-            );
+            anyhow::ensure!(steps.iter().any(|s| &s.name == a), "{flag}: no step {a} (steps: {})", step_names(steps));
         }
         let mut found = false;
         for s in steps.iter_mut().filter(|s| at.as_ref().is_none_or(|a| &s.name == a)) {
@@ -775,9 +788,7 @@ fn fit_step(
             (lx, p.coordinate_of(*v, hi).max(lx))
         })
         .unzip();
-    if cfg.mixed_differences {
-        opt.central_columns = free.iter().map(|p| p.one_sided()).collect();
-    }
+    opt.central_columns = free.iter().map(|p| cfg.central_for(p)).collect();
     let x0 = vec![0.0; free.len()];
     let r = match cfg.optimizer {
         Optimizer::Lm => optim::levenberg_marquardt_from(&mut f, &x0, warm, &opt),
@@ -841,13 +852,10 @@ pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Ve
     // extra free parameters
     for (p, at) in &cfg.extra_free {
         let idx = match at {
-            Some(name) => steps.iter().position(|s| &s.name == name).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--free {}@{name}: no step {name} (steps: {})",
-                    p.name(),
-                    steps.iter().map(|s| s.name.clone()).collect::<Vec<_>>().join(", ")
-                )
-            })?,
+            Some(name) => steps
+                .iter()
+                .position(|s| &s.name == name)
+                .ok_or_else(|| anyhow::anyhow!("--free {}@{name}: no step {name} (steps: {})", p.name(), step_names(&steps)))?,
             None => steps.iter().rposition(|s| !s.targets.is_empty()).unwrap_or(0),
         };
         anyhow::ensure!(
@@ -860,6 +868,20 @@ pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Ve
     }
     apply_holds(&mut steps, cfg)?;
     Ok(steps)
+}
+
+/// `start` with each free scene value (`cfg.extra_free`) that it does not hold set to the
+/// scene's value: where a calibration of such a value starts.
+pub fn with_scene_starts(start: &ParamSet, cfg: &CalibrationConfig, scene: &crate::scene::Scene) -> anyhow::Result<ParamSet> {
+    let mut start = start.clone();
+    for (p, _) in &cfg.extra_free {
+        if let Param::Scene(path) = p {
+            if !start.get(p).is_finite() {
+                start.set(p, scene_value(scene, path)?);
+            }
+        }
+    }
+    Ok(start)
 }
 
 /// Runs a calibration. `start` is the starting point (usually the paper's materials); the
@@ -878,16 +900,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         measured.file,
         cfg.hold_out.join(", ")
     );
-    let mut start = start.clone();
-    // extra scene parameters start at the base scene's value
-    for (p, _) in &cfg.extra_free {
-        if let Param::Scene(path) = p {
-            if !start.get(p).is_finite() {
-                let v = scene_value(&ev.base.scene, path)?;
-                start.set(p, v);
-            }
-        }
-    }
+    let start = with_scene_starts(start, cfg, &ev.base.scene)?;
     // the optimiser moves moduli, strengths and scene values on a log scale (`v0 exp(x)`): one
     // that starts at 0 cannot move, and the report says so instead of calling it fitted
     for (p, _) in &cfg.extra_free {
@@ -998,10 +1011,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
                 out.differences = s
                     .free
                     .iter()
-                    .map(|p| {
-                        let central = if cfg.mixed_differences { p.one_sided() } else { cfg.opt.central };
-                        if central { "central" } else { "forward" }.to_string()
-                    })
+                    .map(|p| if cfg.central_for(p) { "central" } else { "forward" }.to_string())
                     .collect();
             }
             out.trace = r.trace;

@@ -181,8 +181,8 @@ impl Recorder<'_, '_> {
 
 /// Finite-difference Jacobian around `x` with residuals `r` (one batch): per column (see
 /// [`OptOptions::central_at`]) forward differences (backward where `x + h` leaves the box), or
-/// central ones clipped to the box (a one-sided difference where `x` sits on a bound). A failed point gives a zero column (the parameter is
-/// then not moved by Gauss-Newton).
+/// central ones clipped to the box (a one-sided difference where `x` sits on a bound). A failed
+/// point gives a zero column (the parameter is then not moved by Gauss-Newton).
 fn jacobian(rec: &mut Recorder, x: &[f64], r: &[f64], o: &OptOptions) -> Vec<Vec<f64>> {
     let n = x.len();
     let h = o.fd_step;
