@@ -397,6 +397,8 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
         "time_step_s": jo.dt_s,
         "density_scaling_added_mass": jo.added_mass,
         "stop_reason": run.stop,
+        "stop_min_break_events": run.min_break_events,
+        "no_failure_within_cap": run.no_failure_within_cap,
         "wall_seconds": wall,
         "genesis_seconds": jo.genesis_seconds,
         "loading_seconds": loading_seconds,
@@ -486,6 +488,14 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
         v["broken_bonds"]["shear"],
         v["stop_reason"].as_str().unwrap_or("?")
     );
+    if v["no_failure_within_cap"].as_bool() == Some(true) {
+        let cap = if v["test"] == "bending" {
+            "bending.max_deflection_m"
+        } else {
+            "compression.max_strain"
+        };
+        println!("  warning: the specimen had not failed at the travel cap ({cap}): the strength is the largest force reached, a lower bound; raise the cap");
+    }
     println!(
         "  steps {}  dt {:.3e} s (density scaling +{:.1}% mass)  wall {:.1} s  {:.3e} particle-steps/s",
         v["steps"],

@@ -89,12 +89,15 @@ pub struct BendingSpec {
     pub speed_m_s: f64,
     /// Stop when, after the peak, the force falls below this fraction of the peak.
     pub stop_force_fraction: f64,
-    /// Stop at this roller travel, m.
+    /// Stop at this roller travel, m. 6 mm by default (3 mm until 2026-12-23: calibrated beams
+    /// peak at 2.2-2.9 mm, and a fit's step to stronger bonds took some past it, so their TRS was
+    /// the force at the cap; a run that reaches the cap before its failure is reported as such).
     pub max_deflection_m: f64,
     /// The roller's speed ramps up linearly over this much travel, m (0: 1% of
-    /// `max_deflection_m`: 3e-5 m at the default cap, the same bits as an explicit 3e-5). Set it
-    /// when changing the cap, so that the cap stays a stop rule and the loading history (and with
-    /// it E) stays the same.
+    /// `max_deflection_m`). Default 3e-5 m, the bits of 1% of the 3 mm cap that was the default
+    /// before 2026-12-23, so every test that stopped before 3 mm is the same run bit for bit.
+    /// Set it when changing the cap, so that the cap stays a stop rule and the loading history
+    /// (and with it E) stays the same.
     pub ramp_travel_m: f64,
     /// A force drop ends the test only once the force has stayed below `stop_force_fraction` of
     /// the peak over this much roller travel, m (0: at the first sample below it). Set it where a
@@ -130,8 +133,8 @@ impl Default for BendingSpec {
             roller_friction: 0.0,
             speed_m_s: 0.1,
             stop_force_fraction: 0.6,
-            max_deflection_m: 3.0e-3,
-            ramp_travel_m: 0.0,
+            max_deflection_m: 6.0e-3,
+            ramp_travel_m: 3.0e-5,
             drop_hold_m: 0.0,
             e_fit_from_n: 0.0,
             e_fit_to_n: 0.0,

@@ -94,3 +94,41 @@ fn hex_beam_bending_modulus_matches_timoshenko() {
     assert!(rel(e_formula, e_expected) < 0.05, "bending E {e_formula} vs {e_expected}");
     assert!(rel(e_formula, e_lattice) > 0.08, "the shear correction matters at L/h = 25/6");
 }
+
+/// The failure guard of a bending test counts the bonds across the mid-span section. In a
+/// hexagonal beam of R rows of C disks (odd rows shifted by a radius) a vertical line that passes
+/// through no centre crosses one bond in each row and one diagonal between each pair of rows (the
+/// two rows' centres, merged in x order, form a zigzag whose steps are the diagonal bonds):
+/// 2R - 1 of the lattice's 3RC - 2R - 2C + 1 bonds. The guard is that count where it is below 5%
+/// of the bonds (the 30 x 6 mm beam of 144 um disks), and 5% of the bonds where that is fewer (a
+/// beam 8 disks long and 10 rows deep); compression keeps 5% of the bonds, and neither goes below
+/// the 10 events of any failure.
+#[test]
+fn bending_failure_guard_counts_the_bonds_across_the_mid_span_section() {
+    use gpu_dem::lab::LoadingParams;
+    let t = table();
+    let r = 144e-6;
+    let guard = |cols: usize, rows: usize, section: bool| {
+        let mut sys = bonded_system(hexagonal_particles(cols, rows, r, &t), &t, 0.01, 0.7);
+        assert_eq!(
+            sys.bonds.len(),
+            3 * cols * rows - 2 * rows - 2 * cols + 1,
+            "bonds of the {cols} x {rows} lattice"
+        );
+        let g = bending::add_rollers(&mut sys, 0.8 * 2.0 * r * cols as f64, 1e-3, 0.0);
+        let lp = LoadingParams::downward(bending::LOAD_ROLLER, 0.1, 50, 0.6, 3e-3, true, "guard");
+        let lp = if section { lp.with_section(g.mid_x_m) } else { lp };
+        (lp.min_break_events(&sys), sys.bonds.len())
+    };
+    let five_pct = |bonds: usize| (0.05 * bonds as f64).ceil() as usize;
+    let (cols, rows) = fit_box(30e-3, 6e-3, r);
+    let (n, bonds) = guard(cols, rows, true);
+    assert!(2 * rows - 1 < five_pct(bonds), "{rows} rows, {bonds} bonds");
+    assert_eq!(n, 2 * rows - 1, "{cols} x {rows}");
+    assert_eq!(guard(cols, rows, false).0, five_pct(bonds));
+    let (n, bonds) = guard(8, 10, true);
+    assert!(five_pct(bonds) < 2 * 10 - 1 && five_pct(bonds) > 10, "{bonds} bonds");
+    assert_eq!(n, five_pct(bonds));
+    let (n, _) = guard(8, 4, true);
+    assert_eq!(n, 10);
+}

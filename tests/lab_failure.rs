@@ -256,9 +256,11 @@ fn rate_study_of_coarse_compression_is_the_plain_test_at_each_speed() {
 /// The travel cap is a stop rule: with the speed ramp set (`compression.ramp_strain`), a test
 /// capped early follows the longer test's load curve bit for bit up to its cap, so a short run of
 /// a large specimen measures the same rise as the longer one. Left to its default (1% of the cap),
-/// the ramp follows the cap and the curve is another one. The bending default's ramp is exactly
-/// an explicit `bending.ramp_travel_m=3e-5`, so a beam capped with it is the whole default test's
-/// start (docs/REPRODUCTION.md, the full-size rise).
+/// the ramp follows the cap and the curve is another one. The bending default's ramp is an
+/// explicit 3e-5 m, the bits of 1% of the 3 mm cap that was the default before 2026-12-23 (so
+/// tests that stopped before 3 mm are the runs they were), and a beam capped with
+/// `bending.ramp_travel_m=3e-5` is the whole default test's start (docs/REPRODUCTION.md, the
+/// full-size rise).
 #[test]
 fn a_travel_cap_with_the_ramp_set_is_a_stop_rule() {
     let set = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
@@ -282,9 +284,12 @@ fn a_travel_cap_with_the_ramp_set_is_a_stop_rule() {
     assert_ne!(c[5..10], s[5..10]);
     let ls = load_scene("coX100", &[], None).unwrap();
     let b = &ls.scene.bending;
+    assert_eq!(b.max_deflection_m, 6e-3);
+    assert_eq!(b.ramp_travel_m.to_bits(), 3e-5f64.to_bits());
+    let old_default = gpu_dem::lab::LoadingParams::downward(0, b.speed_m_s, b.sample_every, b.stop_force_fraction, 3e-3, true, "x");
+    assert_eq!(old_default.ramp_travel_m.to_bits(), 3e-5f64.to_bits());
     let lp = gpu_dem::lab::LoadingParams::downward(0, b.speed_m_s, b.sample_every, b.stop_force_fraction, b.max_deflection_m, true, "x");
-    assert_eq!(lp.ramp_travel_m.to_bits(), 3e-5f64.to_bits());
-    assert_eq!(lp.with_ramp(3e-5).ramp_travel_m.to_bits(), 3e-5f64.to_bits());
+    assert_eq!(lp.with_ramp(b.ramp_travel_m).ramp_travel_m.to_bits(), 3e-5f64.to_bits());
 }
 
 /// The bending E fit over a window in force (`bending.e_fit_from_n`, `e_fit_to_n`): the fit takes

@@ -428,7 +428,7 @@ fn drop_holds_are_range_checked() {
     let p = tmp_scene("hold.ron", "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))");
     let path = p.to_str().unwrap();
     for (f, bad, good) in [
-        ("bending.drop_hold_m", ["-1e-5", "3e-3", "1"], "5e-5"),
+        ("bending.drop_hold_m", ["-1e-5", "6e-3", "1"], "5e-5"),
         ("compression.drop_hold_strain", ["-0.001", "0.4", "2"], "0.002"),
     ] {
         for b in bad {

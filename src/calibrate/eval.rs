@@ -456,6 +456,18 @@ impl Evaluator {
 
     fn values_of(ls: &LoadedScene, test: Test, seed: u64, out: Result<job::JobOutput, job::JobError>) -> Result<JobValues, String> {
         let out = out.map_err(|e| format!("{} of {} (seed {seed}): {e}", test.name(), ls.scene.name))?;
+        if out.run.no_failure_within_cap {
+            // the largest force reached is a lower bound of the strength: no value for a fit
+            let cap = match test {
+                Test::Bending => format!("bending.max_deflection_m = {} m", ls.scene.bending.max_deflection_m),
+                Test::Compression => format!("compression.max_strain = {}", ls.scene.compression.max_strain),
+            };
+            return Err(format!(
+                "{} of {} (seed {seed}): no failure within the travel cap ({cap}), so its strength would be a lower bound; raise the cap with --set",
+                test.name(),
+                ls.scene.name
+            ));
+        }
         let v = JobValues {
             strength_mpa: out.measured.strength_mpa(),
             e_gpa: out.measured.e_gpa(),

@@ -214,7 +214,8 @@ pub fn prepare(
                 &format!("bending {}", s.name),
             )
             .with_ramp(s.bending.ramp_travel_m)
-            .with_drop_hold(s.bending.drop_hold_m);
+            .with_drop_hold(s.bending.drop_hold_m)
+            .with_section(g.mid_x_m);
             let probe = Box::new(bending::BendingProbe::new(&sys, &g));
             (Geometry::Bending(g), lp, probe)
         }

@@ -57,6 +57,13 @@ pub struct LoadingRun {
     pub peak_system: System,
     pub end_system: System,
     pub stop: StopReason,
+    /// The break events a force drop needed to count as the failure
+    /// ([`LoadingParams::min_break_events`]).
+    pub min_break_events: usize,
+    /// The run reached its travel cap with the force still at or above the stop fraction of the
+    /// peak: no failure within the cap, so its strength (the largest force reached) is a lower
+    /// bound of the specimen's.
+    pub no_failure_within_cap: bool,
     /// Bounding box of the specimen and walls before loading (xmin, ymin, xmax, ymax), m.
     pub initial_bounds: [f64; 4],
     pub steps: u64,
@@ -139,6 +146,13 @@ pub struct LoadingParams {
     /// both counted from the sample where the force first reached half the peak: bonds so weak
     /// that they break as the loading starts are no part of the failure.
     pub min_broken_fraction: f64,
+    /// A bending test's mid-span x, m: there the failure is a crack through the beam's height,
+    /// and the fraction above is capped at the number of bonds that cross the vertical line at
+    /// this x in the specimen as loaded. A crack's bond count grows with the beam's height in
+    /// particle diameters, the bond count with their square: 5% of a quick beam's 28,000 bonds
+    /// is several times what its crack breaks, so a broken quick beam ran on to the travel cap.
+    /// `None` (compression): the fraction alone.
+    pub section_x_m: Option<f64>,
     /// Speeds above this (m/s) mean particles are flying off.
     pub max_particle_speed_m_s: f64,
     /// The specimen's kinetic plus bond strain energy ([`System::energy`]) above this multiple
@@ -181,12 +195,34 @@ impl LoadingParams {
             drop_hold_travel_m: 0.0,
             min_broken: 10,
             min_broken_fraction: 0.05,
+            section_x_m: None,
             max_particle_speed_m_s: 1e3 * speed_m_s.max(1e-3) + 50.0,
             max_energy_ratio: 2.0,
             snapshots: true,
             quiet,
             label: label.into(),
         }
+    }
+
+    /// A bending test: the failure guard is capped at the bonds crossing the section at
+    /// `mid_x_m` (see [`LoadingParams::section_x_m`]).
+    pub fn with_section(mut self, mid_x_m: f64) -> LoadingParams {
+        self.section_x_m = Some(mid_x_m);
+        self
+    }
+
+    /// The break events a failure needs in `sys` (the specimen as loaded, before the first
+    /// step): [`LoadingParams::min_broken`], and the fraction of the bond count, capped in
+    /// bending at the bonds whose particles' centres lie on either side of the mid-span line
+    /// (every bond counts, intact or not, so the count does not depend on the state).
+    pub fn min_break_events(&self, sys: &crate::state::System) -> usize {
+        let mut by_fraction = (self.min_broken_fraction * sys.bonds.len() as f64).ceil() as usize;
+        if let Some(x) = self.section_x_m {
+            let p = &sys.particles;
+            let crossing = sys.bonds.iter().filter(|b| (p.x[b.i as usize] < x) != (p.x[b.j as usize] < x)).count();
+            by_fraction = by_fraction.min(crossing);
+        }
+        self.min_broken.max(by_fraction)
     }
 
     /// The speed ramp over `ramp_travel_m` of travel; 0 keeps the default, 1% of the travel cap
@@ -360,7 +396,7 @@ impl Loading {
         let ramp_time = if speed > 0.0 { 2.0 * lp.ramp_travel_m / speed } else { 0.0 };
         let peak_system = rig.system()?.clone();
         let dt_guess = peak_system.settings.dt_s;
-        let min_events = lp.min_broken.max((lp.min_broken_fraction * peak_system.bonds.len() as f64).ceil() as usize);
+        let min_events = lp.min_break_events(&peak_system);
         let initial_bounds = crate::render::scene_bounds(&peak_system);
         let watched = probe.particles();
         rig.watch(&watched);
@@ -633,6 +669,8 @@ impl Loading {
         if self.lp.snapshots && self.peak_system.step < self.curve[self.peak_index].step && self.pending_snapshot {
             self.peak_system = end_system.clone();
         }
+        let no_failure_within_cap = self.stop != Some(StopReason::ForceDrop)
+            && self.curve.last().expect("sample 0").force_n >= self.lp.stop_force_fraction * self.curve[self.peak_index].force_n;
         Ok(LoadingRun {
             curve: self.curve,
             events: self.events,
@@ -640,6 +678,8 @@ impl Loading {
             peak_system: self.peak_system,
             end_system,
             stop: self.stop.unwrap_or(StopReason::DisplacementCap),
+            min_break_events: self.min_events,
+            no_failure_within_cap,
             initial_bounds: self.initial_bounds,
             steps: rig.steps() - self.step0,
             wall_seconds: self.prior_seconds + self.t0.elapsed().as_secs_f64(),
