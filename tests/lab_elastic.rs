@@ -99,10 +99,10 @@ fn hex_beam_bending_modulus_matches_timoshenko() {
 /// hexagonal beam of R rows of C disks (odd rows shifted by a radius) a vertical line that passes
 /// through no centre crosses one bond in each row and one diagonal between each pair of rows (the
 /// two rows' centres, merged in x order, form a zigzag whose steps are the diagonal bonds):
-/// 2R - 1 of the lattice's 3RC - 2R - 2C + 1 bonds. The guard is that count where it is below 5%
-/// of the bonds (the 30 x 6 mm beam of 144 um disks), and 5% of the bonds where that is fewer (a
-/// beam 8 disks long and 10 rows deep); compression keeps 5% of the bonds, and neither goes below
-/// the 10 events of any failure.
+/// 2R - 1 of the lattice's 3RC - 2R - 2C + 1 bonds. The guard is four events per such bond where
+/// that is below 5% of the bonds (the 30 x 6 mm beam of 144 um disks), and 5% of the bonds where
+/// that is fewer (a beam 8 disks long and 10 rows deep); compression keeps 5% of the bonds, and
+/// neither goes below the 10 events of any failure.
 #[test]
 fn bending_failure_guard_counts_the_bonds_across_the_mid_span_section() {
     use gpu_dem::lab::LoadingParams;
@@ -123,11 +123,13 @@ fn bending_failure_guard_counts_the_bonds_across_the_mid_span_section() {
     let five_pct = |bonds: usize| (0.05 * bonds as f64).ceil() as usize;
     let (cols, rows) = fit_box(30e-3, 6e-3, r);
     let (n, bonds) = guard(cols, rows, true);
-    assert!(2 * rows - 1 < five_pct(bonds), "{rows} rows, {bonds} bonds");
-    assert_eq!(n, 2 * rows - 1, "{cols} x {rows}");
+    let per_bond = gpu_dem::lab::SECTION_EVENTS_PER_BOND;
+    assert_eq!(per_bond, 4);
+    assert!(per_bond * (2 * rows - 1) < five_pct(bonds), "{rows} rows, {bonds} bonds");
+    assert_eq!(n, per_bond * (2 * rows - 1), "{cols} x {rows}");
     assert_eq!(guard(cols, rows, false).0, five_pct(bonds));
     let (n, bonds) = guard(8, 10, true);
-    assert!(five_pct(bonds) < 2 * 10 - 1 && five_pct(bonds) > 10, "{bonds} bonds");
+    assert!(five_pct(bonds) < per_bond * (2 * 10 - 1) && five_pct(bonds) > 10, "{bonds} bonds");
     assert_eq!(n, five_pct(bonds));
     let (n, _) = guard(8, 4, true);
     assert_eq!(n, 10);

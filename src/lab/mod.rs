@@ -121,6 +121,15 @@ impl LoadingRun {
     }
 }
 
+/// Break events per bond across a bending beam's mid-span section that a failure needs (when
+/// fewer than the fraction of all bonds): a crack through the beam breaks both parts of each bond
+/// it crosses (contact and parallel bond) on a path longer than the straight section. The
+/// failures measured broke more: 6.3 times the section's bonds on a quick CoX90-WC10 beam, 18 to
+/// 25 times on the tests' 12 x 3 mm beams. At 1 the tests' small beams with a hidden weak WC
+/// interface or porosity stopped at drops they would have recovered from (two diagnosis scenarios
+/// named other causes); at 4 their guard is the fraction of all bonds, as before (docs/LAB.md).
+pub const SECTION_EVENTS_PER_BOND: usize = 4;
+
 /// Loop parameters.
 pub struct LoadingParams {
     /// Index of the driven wall.
@@ -147,11 +156,11 @@ pub struct LoadingParams {
     /// that they break as the loading starts are no part of the failure.
     pub min_broken_fraction: f64,
     /// A bending test's mid-span x, m: there the failure is a crack through the beam's height,
-    /// and the fraction above is capped at the number of bonds that cross the vertical line at
-    /// this x in the specimen as loaded. A crack's bond count grows with the beam's height in
-    /// particle diameters, the bond count with their square: 5% of a quick beam's 28,000 bonds
-    /// is several times what its crack breaks, so a broken quick beam ran on to the travel cap.
-    /// `None` (compression): the fraction alone.
+    /// and the fraction above is capped at [`SECTION_EVENTS_PER_BOND`] times the number of bonds
+    /// that cross the vertical line at this x in the specimen as loaded. A crack's bond count
+    /// grows with the beam's height in particle diameters, the bond count with their square: 5%
+    /// of a quick beam's 26,500 bonds is twice what its crack broke, so a broken quick beam ran
+    /// on to the travel cap. `None` (compression): the fraction alone.
     pub section_x_m: Option<f64>,
     /// Speeds above this (m/s) mean particles are flying off.
     pub max_particle_speed_m_s: f64,
@@ -213,14 +222,15 @@ impl LoadingParams {
 
     /// The break events a failure needs in `sys` (the specimen as loaded, before the first
     /// step): [`LoadingParams::min_broken`], and the fraction of the bond count, capped in
-    /// bending at the bonds whose particles' centres lie on either side of the mid-span line
-    /// (every bond counts, intact or not, so the count does not depend on the state).
+    /// bending at [`SECTION_EVENTS_PER_BOND`] times the bonds whose particles' centres lie on
+    /// either side of the mid-span line (every bond counts, intact or not, so the count does not
+    /// depend on the state).
     pub fn min_break_events(&self, sys: &crate::state::System) -> usize {
         let mut by_fraction = (self.min_broken_fraction * sys.bonds.len() as f64).ceil() as usize;
         if let Some(x) = self.section_x_m {
             let p = &sys.particles;
             let crossing = sys.bonds.iter().filter(|b| (p.x[b.i as usize] < x) != (p.x[b.j as usize] < x)).count();
-            by_fraction = by_fraction.min(crossing);
+            by_fraction = by_fraction.min(SECTION_EVENTS_PER_BOND * crossing);
         }
         self.min_broken.max(by_fraction)
     }
