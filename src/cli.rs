@@ -442,12 +442,13 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
         report::remove_stale_temporaries(&ck_path);
     }
     if !c.run.quiet {
-        print_summary(&v, &out);
+        print_summary(&v, &out, &test.travel_cap(&ls.scene));
     }
     Ok(())
 }
 
-fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
+/// The one-screen summary of a lab run's `result.json` fields; `cap` names its travel cap.
+fn print_summary(v: &serde_json::Value, out: &std::path::Path, cap: &str) {
     let f = |k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
     println!(
         "{} of {} ({}), {} resolution, seed {}, backend {}",
@@ -489,11 +490,6 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path) {
         v["stop_reason"].as_str().unwrap_or("?")
     );
     if v["no_failure_within_cap"].as_bool() == Some(true) {
-        let cap = if v["test"] == "bending" {
-            "bending.max_deflection_m"
-        } else {
-            "compression.max_strain"
-        };
         println!("  warning: the specimen had not failed at the travel cap ({cap}): the strength is the largest force reached, a lower bound; raise the cap");
     }
     println!(

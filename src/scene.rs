@@ -89,9 +89,9 @@ pub struct BendingSpec {
     pub speed_m_s: f64,
     /// Stop when, after the peak, the force falls below this fraction of the peak.
     pub stop_force_fraction: f64,
-    /// Stop at this roller travel, m. 6 mm by default (3 mm until 2026-12-23: calibrated beams
-    /// peak at 2.2-2.9 mm, and a fit's step to stronger bonds took some past it, so their TRS was
-    /// the force at the cap; a run that reaches the cap before its failure is reported as such).
+    /// Stop at this roller travel, m. 6 mm by default (3 mm until 2026-12-23: beams with the
+    /// calibrated tables peak at up to 3.5-4.6 mm, and under 3 mm their TRS was the force at the
+    /// cap; a run that reaches the cap before its failure is reported as such).
     pub max_deflection_m: f64,
     /// The roller's speed ramps up linearly over this much travel, m (0: 1% of
     /// `max_deflection_m`). Default 3e-5 m, the bits of 1% of the 3 mm cap that was the default

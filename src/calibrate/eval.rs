@@ -458,14 +458,11 @@ impl Evaluator {
         let out = out.map_err(|e| format!("{} of {} (seed {seed}): {e}", test.name(), ls.scene.name))?;
         if out.run.no_failure_within_cap {
             // the largest force reached is a lower bound of the strength: no value for a fit
-            let cap = match test {
-                Test::Bending => format!("bending.max_deflection_m = {} m", ls.scene.bending.max_deflection_m),
-                Test::Compression => format!("compression.max_strain = {}", ls.scene.compression.max_strain),
-            };
             return Err(format!(
-                "{} of {} (seed {seed}): no failure within the travel cap ({cap}), so its strength would be a lower bound; raise the cap with --set",
+                "{} of {} (seed {seed}): no failure within the travel cap ({}), so its strength would be a lower bound; raise the cap with --set",
                 test.name(),
-                ls.scene.name
+                ls.scene.name,
+                test.travel_cap(&ls.scene)
             ));
         }
         let v = JobValues {

@@ -47,6 +47,13 @@ impl Test {
             Test::Compression => "UCS",
         }
     }
+    /// The scene field of its travel cap, with the value `scene` gives it.
+    pub fn travel_cap(self, scene: &crate::scene::Scene) -> String {
+        match self {
+            Test::Bending => format!("bending.max_deflection_m = {} m", scene.bending.max_deflection_m),
+            Test::Compression => format!("compression.max_strain = {}", scene.compression.max_strain),
+        }
+    }
 }
 
 /// Measurements of either test.
