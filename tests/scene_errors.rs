@@ -439,3 +439,56 @@ fn drop_holds_are_range_checked() {
         assert!(load_scene(path, &[format!("{f}={good}")], None).is_ok(), "{f}={good}");
     }
 }
+
+/// A beam that has not failed at its travel cap gives only a lower bound of its TRS: the lab run
+/// marks it (`no_failure_within_cap`), and a fitting command refuses it by the cap's field
+/// instead of using it (`predict` fails, and its `--out` file records the error with no value).
+/// The tests' 12 x 3 mm CoX100 beam peaks at about 1.1 mm; capped at 0.2 mm it has not failed,
+/// and with the default cap it fails and is not marked.
+#[test]
+fn a_beam_unfailed_at_its_cap_is_marked_and_refused_by_the_fitting_commands() {
+    use gpu_dem::lab::job::{self, Test};
+    let small = gpu_dem::calibrate::eval::small_specimen_sets();
+    let capped: Vec<String> = small.iter().cloned().chain(["bending.max_deflection_m=2e-4".to_string()]).collect();
+    let solver = |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+        Ok(Box::new(gpu_dem::solver::cpu::CpuSolver::with_threads(sys, Some(1))))
+    };
+    let run = |sets: &[String]| {
+        let ls = load_scene("coX100", sets, None).unwrap();
+        job::run_job(&ls, Test::Bending, gpu_dem::scene::Resolution::Coarse, 1, &solver, true)
+            .unwrap()
+            .run
+    };
+    let r = run(&capped);
+    assert_eq!(r.stop, gpu_dem::lab::StopReason::DisplacementCap);
+    assert!(r.no_failure_within_cap);
+    let r = run(&small);
+    assert_eq!(r.stop, gpu_dem::lab::StopReason::ForceDrop);
+    assert!(!r.no_failure_within_cap);
+    let mut args = vec![
+        "predict",
+        "--materials",
+        "scenes/materials.ron",
+        "--composition",
+        "cox=100",
+        "--resolution",
+        "coarse",
+        "--seeds",
+        "1",
+        "--quiet",
+    ];
+    for s in &capped {
+        args.extend(["--set", s.as_str()]);
+    }
+    let out = std::env::temp_dir().join(format!("gpu-dem-unfailed-cap-{}.json", std::process::id()));
+    let _ = std::fs::remove_file(&out);
+    let st = crate::common::gpu_dem_out(&args, &out);
+    let refusal = "no failure within the travel cap (bending.max_deflection_m = 0.0002 m)";
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(!st.status.success(), "{args:?} succeeded");
+    assert!(err.contains(refusal), "{err}");
+    let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&out);
+    assert!(p["error"].as_str().is_some_and(|e| e.contains(refusal)), "{p}");
+    assert_eq!(p["properties"].as_array().map(|v| v.len()), Some(0), "{p}");
+}
