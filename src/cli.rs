@@ -518,7 +518,14 @@ fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job:
     use crate::{plot, render, vtk as vtkio};
     let run = &jo.run;
     // frame the specimen as it was before loading: ejected fragments must not shrink the picture
-    let b = run.initial_bounds;
+    let mut b = run.initial_bounds;
+    if test == Test::Bending {
+        // a beam sags below its support rollers once its deflection passes their diameter: lower
+        // the frame to the end's lowest particle, but by no more than the roller's travel (a
+        // fragment falling away must not stretch the picture)
+        let travel = run.curve.last().map_or(0.0, |s| s.travel_m.max(0.0));
+        b[1] = b[1].min(run.end_system.bounds()[1].max(b[1] - travel));
+    }
     let m = 0.03 * (b[2] - b[0]).max(b[3] - b[1]);
     let view = render::View::from_box([b[0] - m, b[1] - m, b[2] + m, b[3] + m], 3000, 2400);
     let peak_step = run.peak_system.step;
