@@ -514,20 +514,26 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path, cap: &str) {
 }
 
 /// Crack-pattern images at the peak and the end (same view), the load-curve plot, and VTK files.
-fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job::JobOutput, vtk: bool, bonds: crate::render::CrackBonds) -> Result<()> {
+/// The view of a lab run's crack pictures: the frame of [`crate::render::crack_frame`] (in
+/// bending reaching out to the end's particles by at most the roller's travel; in compression
+/// the specimen and platens before loading, so fragments ejected sideways do not shrink the
+/// picture), with a margin of 3% of its larger side, 3000 pixels wide.
+pub fn crack_view(test: Test, run: &crate::lab::LoadingRun) -> crate::render::View {
+    let reach = match test {
+        Test::Bending => run.curve.last().map_or(0.0, |s| s.travel_m.max(0.0)),
+        Test::Compression => 0.0,
+    };
+    let b = crate::render::crack_frame(run.initial_bounds, run.end_system.bounds(), reach);
+    let m = 0.03 * (b[2] - b[0]).max(b[3] - b[1]);
+    crate::render::View::from_box([b[0] - m, b[1] - m, b[2] + m, b[3] + m], 3000, 2400)
+}
+
+/// The pictures of a lab run in `out`: `crack_peak.png`, `crack_end.png` (in [`crack_view`]),
+/// `curve.png`, and with `vtk` the particles and bonds at the peak and at the end.
+pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &job::JobOutput, vtk: bool, bonds: crate::render::CrackBonds) -> Result<()> {
     use crate::{plot, render, vtk as vtkio};
     let run = &jo.run;
-    // frame the specimen as it was before loading: ejected fragments must not shrink the picture
-    let mut b = run.initial_bounds;
-    if test == Test::Bending {
-        // a beam sags below its support rollers once its deflection passes their diameter: lower
-        // the frame to the end's lowest particle, but by no more than the roller's travel (a
-        // fragment falling away must not stretch the picture)
-        let travel = run.curve.last().map_or(0.0, |s| s.travel_m.max(0.0));
-        b[1] = b[1].min(run.end_system.bounds()[1].max(b[1] - travel));
-    }
-    let m = 0.03 * (b[2] - b[0]).max(b[3] - b[1]);
-    let view = render::View::from_box([b[0] - m, b[1] - m, b[2] + m, b[3] + m], 3000, 2400);
+    let view = crack_view(test, run);
     let peak_step = run.peak_system.step;
     let at_peak: Vec<_> = run.events.iter().filter(|e| e.step <= peak_step).cloned().collect();
     let name = ls.scene.composition.label();

@@ -201,6 +201,24 @@ fn row_height(font_px: u32) -> u32 {
     font_px * 8 / 5
 }
 
+/// The frame of a test's crack pictures: `initial` (the specimen and walls before loading, m)
+/// with each side moved out to `end` (the particles' bounds at the end), but by at most `reach`
+/// (m). In bending `reach` is the loading roller's travel: a beam that sags below its supports,
+/// or whose halves swing their outer corners out, stays whole in the picture, while a fragment
+/// thrown or falling away cannot stretch the frame by more than the test moved. `reach` 0 (or
+/// a non-finite `end`, as for a specimen with no particles) gives `initial`.
+pub fn crack_frame(initial: [f64; 4], end: [f64; 4], reach: f64) -> [f64; 4] {
+    let r = if reach.is_finite() { reach.max(0.0) } else { 0.0 };
+    let lower = |b: f64, e: f64| if e.is_finite() { b.min(e.max(b - r)) } else { b };
+    let upper = |b: f64, e: f64| if e.is_finite() { b.max(e.min(b + r)) } else { b };
+    [
+        lower(initial[0], end[0]),
+        lower(initial[1], end[1]),
+        upper(initial[2], end[2]),
+        upper(initial[3], end[3]),
+    ]
+}
+
 /// Bounding box of particles (with radii) and walls: rollers entirely, line walls by their anchor
 /// point when it lies near the particles (lines are infinite and get clipped to the view).
 pub fn scene_bounds(sys: &System) -> [f64; 4] {

@@ -766,3 +766,83 @@ fn progress_lines_when_stderr_is_not_a_terminal() {
         assert!(!dir.exists(), "--log-every {bad} wrote {}", dir.display());
     }
 }
+
+/// The crack frame reaches out from the frame before loading towards the end's particles, by
+/// at most the test's travel on each side: a sagging beam is framed whole, a falling fragment
+/// stretches the frame by the travel and no more, and a run with no reach keeps its frame.
+#[test]
+fn crack_frame_reaches_the_end_particles_by_at_most_the_travel() {
+    let initial = [-0.016, -0.001, 0.016, 0.008];
+    // a beam that sagged 1.2 mm below the supports and swung its corners 0.4 mm out
+    let sagged = [-0.0164, -0.0022, 0.0164, 0.007];
+    assert_eq!(render::crack_frame(initial, sagged, 0.0025), sagged_union(initial, sagged));
+    // a fragment fallen 1 m: the frame goes down by the travel only
+    let fallen = [-0.015, -1.0, 0.015, 0.007];
+    let f = render::crack_frame(initial, fallen, 0.0025);
+    assert_eq!(f, [initial[0], initial[1] - 0.0025, initial[2], initial[3]]);
+    // no reach (compression), no particles, a NaN travel: the frame before loading
+    assert_eq!(render::crack_frame(initial, sagged, 0.0), initial);
+    let none = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    assert_eq!(render::crack_frame(initial, none, 0.0025), initial);
+    assert_eq!(render::crack_frame(initial, sagged, f64::NAN), initial);
+    // particles inside the frame before loading leave it as it was
+    assert_eq!(render::crack_frame(initial, [-0.01, 0.0, 0.01, 0.006], 0.0025), initial);
+}
+
+fn sagged_union(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+    [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])]
+}
+
+/// A beam driven well past its failure sags below its support rollers, whose bottom was the
+/// frame before loading; the end crack picture (written as `gpu-dem bending` writes it) shows
+/// its lowest particle with plot background below it, and every particle at the end lies in
+/// the view. The 12 x 3 mm coarse CoX100 beam of the small test configuration breaks at about
+/// 1.1 mm; a force drop is not allowed to end it before its 2.2 mm travel cap, where its halves
+/// hang about 1.2 mm below the rollers' bottom (rollers of 0.5 mm radius).
+#[test]
+fn crack_end_png_shows_a_beam_sagged_below_its_supports() {
+    use gpu_dem::lab::job::{self, Test};
+    let mut sets = gpu_dem::calibrate::eval::small_specimen_sets();
+    sets.extend(["bending.max_deflection_m=2.2e-3".to_string(), "bending.drop_hold_m=2.1e-3".to_string()]);
+    let ls = gpu_dem::scene::load_scene("coX100", &sets, None).unwrap();
+    let solver = |sys: System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+        Ok(Box::new(gpu_dem::solver::cpu::CpuSolver::with_threads(sys, Some(1))))
+    };
+    let jo = job::run_job(&ls, Test::Bending, gpu_dem::scene::Resolution::Coarse, 1, &solver, true).unwrap();
+    let run = &jo.run;
+    assert_eq!(run.stop, gpu_dem::lab::StopReason::DisplacementCap);
+    let travel = run.curve.last().unwrap().travel_m;
+    let end = run.end_system.bounds();
+    let init = run.initial_bounds;
+    // the case the frame is for: the beam ended well below the frame before loading
+    assert!(end[1] < init[1] - 0.5e-3, "end bottom {} m, frame before loading {} m", end[1], init[1]);
+    let view = gpu_dem::cli::crack_view(Test::Bending, run);
+    let rect = view.plot_rect();
+    let inside = |x: f64, y: f64| {
+        let (px, py) = view.to_px(x, y);
+        px > rect[0] as f64 + 1.0 && px < rect[2] as f64 - 1.0 && py > rect[1] as f64 + 1.0 && py < rect[3] as f64 - 1.0
+    };
+    assert!(inside(end[0], end[1]) && inside(end[2], end[3]), "end bounds {end:?} outside the view {view:?}");
+    // and no lower than the roller's travel (with the picture's margins) below the frame before loading
+    let size = (init[2] - init[0]).max(init[3] - init[1]) + 2.0 * travel;
+    assert!(view.ymin_m > init[1] - travel - 0.1 * size, "view bottom {} m", view.ymin_m);
+    let dir = out_dir("sagged-beam");
+    gpu_dem::cli::write_pictures(&dir, &ls, Test::Bending, &jo, false, render::CrackBonds::default()).unwrap();
+    let img = load(&dir.join("crack_end.png"));
+    assert_eq!((img.width(), img.height()), (view.width_px, view.height_px));
+    let p = &run.end_system.particles;
+    let low = (0..p.len()).min_by(|&a, &b| (p.y[a] - p.radius[a]).total_cmp(&(p.y[b] - p.radius[b]))).unwrap();
+    let (cx, cy) = view.to_px(p.x[low], p.y[low]);
+    assert_ne!(img.get_pixel(cx as u32, cy as u32).0, render::PLOT_BACKGROUND, "lowest particle not drawn");
+    // below the lowest particle's bottom edge, down to the plot area's bottom: background only
+    let (_, bottom) = view.to_px(p.x[low], end[1]);
+    let (x0, _) = view.to_px(end[0], 0.0);
+    let (x1, _) = view.to_px(end[2], 0.0);
+    let below = ((bottom + 2.0) as u32..rect[3] - 1).count();
+    assert!(below >= 5, "{below} rows of margin below the beam");
+    for y in (bottom + 2.0) as u32..rect[3] - 1 {
+        for x in (x0.max(rect[0] as f64 + 1.0)) as u32..(x1.min(rect[2] as f64 - 1.0)) as u32 {
+            assert_eq!(img.get_pixel(x, y).0, render::PLOT_BACKGROUND, "pixel ({x}, {y}) below the beam's bottom");
+        }
+    }
+}
