@@ -69,6 +69,23 @@ pub struct ParticleMaterial {
     pub friction: f64,
 }
 
+impl ParticleMaterial {
+    /// Range checks; the error names the field under `path` (`particles.Co`).
+    fn check(&self, path: &str) -> Result<(), (String, String)> {
+        let field = |f: &str| format!("{path}.{f}");
+        if !(self.density_kg_m3 > 0.0 && self.density_kg_m3.is_finite()) {
+            return Err((field("density_kg_m3"), "must be a positive number".into()));
+        }
+        if !(self.modulus_pa > 0.0 && self.modulus_pa.is_finite()) {
+            return Err((field("modulus_pa"), "must be a positive number".into()));
+        }
+        if !(self.friction >= 0.0 && self.friction.is_finite()) {
+            return Err((field("friction"), "must be >= 0".into()));
+        }
+        Ok(())
+    }
+}
+
 /// Bond micro-parameters of one unordered pair of kinds (paper Table 6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -125,6 +142,23 @@ pub struct Materials {
     /// survive the text extraction of Table 6; default 1.0, the usual choice.
     #[serde(default = "default_lambda")]
     pub parallel_bond_radius_multiplier: f64,
+    /// What genesis packs every disk as in steps 1-3 (before the kinds are assigned), where that
+    /// is not this table's Co particle and `contact_stiffness_ratio`. `gpu-dem calibrate` writes
+    /// its start table's here: it packs each specimen once with the start table and gives it
+    /// each point's materials after, so a table it fitted builds those same specimens again
+    /// (`predict`, `validate`, the lab commands) only when packed as the start table was. Absent
+    /// (the usual case): the table's own Co.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub genesis: Option<GenesisMaterial>,
+}
+
+/// The particle genesis packs as ([`Materials::genesis`]): the packing's stiffness, mass and
+/// friction, and so its locked-in stress and its geometry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GenesisMaterial {
+    pub particle: ParticleMaterial,
+    pub contact_stiffness_ratio: f64,
 }
 
 fn default_kappa() -> f64 {
@@ -142,9 +176,35 @@ pub struct MaterialTable {
     pub kappa: f64,
     pub kappa_bar: f64,
     pub lambda: f64,
+    /// [`Materials::genesis`]: the particle and kappa genesis packs with, if not Co's.
+    pub genesis: Option<(ParticleMaterial, f64)>,
+}
+
+impl MaterialTable {
+    /// The table genesis packs with (steps 1-3): this one with its Co particle and kappa
+    /// replaced by the genesis entry, if it has one.
+    pub fn for_genesis(&self) -> MaterialTable {
+        let mut t = self.clone();
+        if let Some((p, kappa)) = &self.genesis {
+            t.particle[Kind::Co as usize] = p.clone();
+            t.kappa = *kappa;
+        }
+        t
+    }
 }
 
 impl Materials {
+    /// What genesis packs this table's specimens as: its `genesis` entry, else its Co particle
+    /// and kappa (None if it has no Co).
+    pub fn genesis_material(&self) -> Option<GenesisMaterial> {
+        self.genesis.clone().or_else(|| {
+            self.particles.get(Kind::Co.name()).map(|p| GenesisMaterial {
+                particle: p.clone(),
+                contact_stiffness_ratio: self.contact_stiffness_ratio,
+            })
+        })
+    }
+
     /// Looks up a pair by either spelling ("Co-WC" or "WC-Co").
     pub fn find_pair(&self, a: Kind, b: Kind) -> Option<&PairMaterial> {
         let k1 = format!("{}-{}", a.name(), b.name());
@@ -160,16 +220,7 @@ impl Materials {
                 .particles
                 .get(k.name())
                 .ok_or_else(|| (format!("particles.{}", k.name()), format!("missing particle kind {}", k.name())))?;
-            let path = |f: &str| format!("particles.{}.{}", k.name(), f);
-            if !(p.density_kg_m3 > 0.0 && p.density_kg_m3.is_finite()) {
-                return Err((path("density_kg_m3"), "must be a positive number".into()));
-            }
-            if !(p.modulus_pa > 0.0 && p.modulus_pa.is_finite()) {
-                return Err((path("modulus_pa"), "must be a positive number".into()));
-            }
-            if !(p.friction >= 0.0 && p.friction.is_finite()) {
-                return Err((path("friction"), "must be >= 0".into()));
-            }
+            p.check(&format!("particles.{}", k.name()))?;
             particles.push(p.clone());
         }
         for key in self.pairs.keys() {
@@ -213,12 +264,19 @@ impl Materials {
                 return Err((f.to_string(), "must be a positive number".into()));
             }
         }
+        if let Some(g) = &self.genesis {
+            g.particle.check("genesis.particle")?;
+            if !(g.contact_stiffness_ratio > 0.0 && g.contact_stiffness_ratio.is_finite()) {
+                return Err(("genesis.contact_stiffness_ratio".into(), "must be a positive number".into()));
+            }
+        }
         Ok(MaterialTable {
             particle: [particles[0].clone(), particles[1].clone(), particles[2].clone()],
             pair: pairs.into_iter().map(|p| p.unwrap()).collect::<Vec<_>>().try_into().unwrap(),
             kappa: self.contact_stiffness_ratio,
             kappa_bar: self.parallel_bond_stiffness_ratio,
             lambda: self.parallel_bond_radius_multiplier,
+            genesis: self.genesis.as_ref().map(|g| (g.particle.clone(), g.contact_stiffness_ratio)),
         })
     }
 }

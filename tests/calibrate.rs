@@ -1460,3 +1460,66 @@ fn evaluator_reuses_a_run_for_strengths_it_never_came_near() {
     evd.evaluate(&points[..2], cs);
     assert_eq!((evd.simulations(), evd.reused_runs()), (3, 1));
 }
+
+/// A calibration packs each specimen once with its start table and gives it each point's
+/// materials after; a table it fitted records the start's packing particle (`genesis`), and an
+/// evaluator that packs with that table (as `predict`, `validate` and the lab commands do)
+/// builds the same specimens again and reads the fitted point's values bit for bit. Without the
+/// record the fitted table packs with its own (softer) Co and reads other values. The record is
+/// left out where the fitted Co is the start's, survives the materials file, and a bad entry is
+/// refused by its field.
+#[test]
+fn a_fitted_table_packs_the_specimens_it_was_fitted_on() {
+    let ls = load_scene("coX90wc10.ron", &small_sets(), None).unwrap();
+    let start = ls.materials.clone();
+    let mut fitted = ParamSet::new(start.clone());
+    fitted.set(&Param::ParticleModulus(Kind::Co), 0.8 * start.particles["Co"].modulus_pa);
+    fitted.set(&Param::ParticleModulus(Kind::WC), 0.7 * start.particles["WC"].modulus_pa);
+    let case = Case {
+        name: "CoX90-WC10".into(),
+        composition: ls.scene.composition,
+        properties: vec![Property::Trs, Property::Ucs, Property::E],
+    };
+    let settings = || EvalSettings::new(Resolution::Coarse, vec![1, 2], 2);
+    let values = |reference: &gpu_dem::material::Materials, point: &ParamSet| {
+        let ev = Evaluator::new(ls.clone(), reference.clone(), settings()).unwrap();
+        let r = ev.evaluate(std::slice::from_ref(point), std::slice::from_ref(&case));
+        assert!(r[0][0].error.is_none(), "{:?}", r[0][0].error);
+        r[0][0].properties.iter().map(|(p, s)| (*p, s.values.clone())).collect::<Vec<_>>()
+    };
+    // the calibration's view of the fitted point: specimens of the start table
+    let in_calibration = values(&start, &fitted);
+    // the fitted table alone packs with its own Co: other specimens, other values
+    assert_ne!(values(&fitted.materials, &fitted), in_calibration);
+    // with the record, the same specimens and values
+    let mut recorded = fitted.clone();
+    let note = calibrate::record_genesis(&mut recorded.materials, &start).expect("a note");
+    assert!(note.starts_with(calibrate::GENESIS_NOTE), "{note}");
+    let g = recorded.materials.genesis.clone().expect("recorded");
+    assert_eq!(g.particle, start.particles["Co"]);
+    assert_eq!(g.contact_stiffness_ratio, start.contact_stiffness_ratio);
+    assert_eq!(values(&recorded.materials, &recorded), in_calibration);
+    // recording again (a fit started from a fitted table) keeps the first start's packing
+    let mut again = recorded.clone();
+    again.set(&Param::ParticleModulus(Kind::Co), 0.9 * start.particles["Co"].modulus_pa);
+    calibrate::record_genesis(&mut again.materials, &recorded.materials);
+    assert_eq!(again.materials.genesis, Some(g.clone()));
+    // no record where the packing particle is the fitted table's own
+    let mut same = ParamSet::new(start.clone());
+    same.set(&Param::ParticleModulus(Kind::WC), 0.7 * start.particles["WC"].modulus_pa);
+    assert!(calibrate::record_genesis(&mut same.materials, &start).is_none());
+    assert!(same.materials.genesis.is_none());
+    // the materials file keeps it, and loads back as the same table
+    let text = report::materials_ron(&recorded.materials, &["test".to_string()]).unwrap();
+    assert!(text.contains("genesis"), "{text}");
+    let back: gpu_dem::material::Materials = ron::from_str(&text).unwrap();
+    assert_eq!(back, recorded.materials);
+    assert_eq!(back.table().unwrap().for_genesis().particle[Kind::Co as usize], start.particles["Co"]);
+    // a bad entry is refused by its field
+    let mut bad = recorded.materials.clone();
+    bad.genesis.as_mut().unwrap().particle.modulus_pa = -1.0;
+    assert_eq!(bad.table().unwrap_err().0, "genesis.particle.modulus_pa");
+    bad.genesis.as_mut().unwrap().particle.modulus_pa = 1e10;
+    bad.genesis.as_mut().unwrap().contact_stiffness_ratio = 0.0;
+    assert_eq!(bad.table().unwrap_err().0, "genesis.contact_stiffness_ratio");
+}

@@ -186,7 +186,7 @@ pub fn calibrate_via(
     };
     let mut steps = Vec::new();
     // the notes on fitted scene values and seed noise are made again for the result (fine values)
-    let own = |n: &String| !n.starts_with(super::FITTED_SETS_NOTE) && !n.starts_with(super::SEED_NOISE_NOTE);
+    let own = |n: &String| !n.starts_with(super::FITTED_SETS_NOTE) && !n.starts_with(super::SEED_NOISE_NOTE) && !n.starts_with(super::GENESIS_NOTE);
     let mut notes: Vec<String> = cal.iter().flat_map(|c| c.notes.iter()).filter(|n| own(n)).cloned().collect();
     let mut log: Vec<FidelityRound> = Vec::new();
     let mut best: Option<Checked> = None;
@@ -271,7 +271,8 @@ pub fn calibrate_via(
     let Some(cal) = cal else {
         anyhow::bail!("multi-fidelity: no {cheap_name} fit ran: a {fine_name} or {cheap_name} simulation at the start table failed");
     };
-    let (objective, chosen, result, fin, statuses) = best.expect("round 0 ran");
+    let (objective, chosen, mut result, fin, statuses) = best.expect("round 0 ran");
+    let genesis_note = super::record_genesis(&mut result.materials, &fine.reference);
     if let Some(e) = fin.iter().find_map(|r| r.error.clone()) {
         notes.push(format!("a simulation at the calibrated parameters failed: {e}"));
     }
@@ -308,6 +309,7 @@ pub fn calibrate_via(
     notes.extend(super::seed_noise_note(&rows));
     let fitted_sets = super::fitted_sets_of(&result);
     notes.extend(super::fitted_sets_note(&fitted_sets));
+    notes.extend(genesis_note);
     // a fitted scene value the start table does not hold starts at the scene's value
     let scene_start = super::with_scene_starts(start, cfg, &fine.base.scene)?;
     let parameters = statuses

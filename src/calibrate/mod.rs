@@ -1049,6 +1049,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         .collect();
     let fitted_sets = fitted_sets_of(&cur);
     notes.extend(fitted_sets_note(&fitted_sets));
+    notes.extend(record_genesis(&mut cur.materials, &ev.reference));
     let mut fit_compositions: Vec<String> = Vec::new();
     for c in &all_cases {
         fit_compositions.push(c.name.clone());
@@ -1246,6 +1247,28 @@ pub fn predict(ev: &Evaluator, ps: &ParamSet, c: &Composition, props: &[Property
         wall_seconds: t0.elapsed().as_secs_f64(),
         error: r.error,
     }
+}
+
+/// How the note of [`record_genesis`] begins.
+pub const GENESIS_NOTE: &str = "the table's `genesis` entry records the start table's packing particle";
+
+/// Records in a fitted table what its specimens were packed as, [`Materials::genesis`]: the
+/// evaluator's reference (start) table's genesis particle, where it differs from the fitted
+/// table's own Co and kappa, so that the fitted table builds the specimens it was fitted on
+/// again. Returns the note the report makes of it.
+pub fn record_genesis(fitted: &mut Materials, reference: &Materials) -> Option<String> {
+    fitted.genesis = None;
+    let g = reference.genesis_material();
+    if g == fitted.genesis_material() {
+        return None;
+    }
+    fitted.genesis = g;
+    fitted.genesis.as_ref().map(|g| {
+        format!(
+            "{GENESIS_NOTE} (modulus {:.6e} Pa, density {} kg/m3, friction {}, kappa {}): the specimens were packed with it and given each point's materials after, and a scene using the table packs them so again",
+            g.particle.modulus_pa, g.particle.density_kg_m3, g.particle.friction, g.contact_stiffness_ratio
+        )
+    })
 }
 
 /// Materials of a calibration result.

@@ -1383,7 +1383,12 @@ impl Diagnoser {
                 }
             }
         }
-        let set_of = |mi: usize, x: &[f64]| self.param_set(&base, &ties, &cands, &model_point(nb, mi, x));
+        // the fitted tables record the packing of the specimens they were fitted on
+        let set_of = |mi: usize, x: &[f64]| {
+            let mut ps = self.param_set(&base, &ties, &cands, &model_point(nb, mi, x));
+            crate::calibrate::record_genesis(&mut ps.materials, &self.ev.reference);
+            ps
+        };
         let baseline_set = Some(set_of(0, &direct_pts[0].1));
         let extended_set = best.map(|b| (set_of(direct_pts[1].0, &direct_pts[1].1), cands[b].switch));
         let (cause, confidence, gain) = match named {

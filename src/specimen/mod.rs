@@ -170,6 +170,9 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
                     "effective porosity {eff} (with additive-porosity) is outside (0, 1)"
                 )));
             }
+            // packed as the table's genesis particle (its Co unless it names another); the
+            // kinds and bonds of step 4 take the table itself
+            let gt = ls.table.for_genesis();
             let g = generate::GenesisParams {
                 width_m: w,
                 height_m: h,
@@ -179,10 +182,10 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
                 balance_force_ratio: s.specimen.balance_force_ratio,
                 floater_min_contacts: s.specimen.floater_min_contacts,
                 contact_gap_ratio: gap,
-                kappa: ls.table.kappa,
+                kappa: gt.kappa,
                 lattice_jitter: s.specimen.lattice_jitter,
             };
-            let packed = generate::pack_random(&g, &mut rng, &ls.table)?;
+            let packed = generate::pack_random(&g, &mut rng, &gt)?;
             (
                 packed.particles,
                 (packed.steps, packed.unbalanced_force_ratio, packed.locked_in_stress_pa, packed.floaters_deleted),
