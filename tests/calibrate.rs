@@ -1523,3 +1523,81 @@ fn a_fitted_table_packs_the_specimens_it_was_fitted_on() {
     bad.genesis.as_mut().unwrap().contact_stiffness_ratio = 0.0;
     assert_eq!(bad.table().unwrap_err().0, "genesis.contact_stiffness_ratio");
 }
+
+/// End to end through the commands: `calibrate` on CoX100 compression data that want a softer
+/// Co than the paper's, then `predict` with the table it wrote (its report beside it gives the
+/// protocol) reads the report's simulated UCS and E bit for bit, because the table's `genesis`
+/// entry packs the specimens the calibration used.
+#[test]
+fn predict_with_a_calibrated_table_reads_its_report() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibrated-predict");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let ev = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![1, 2], 2)).unwrap();
+    let case = Case {
+        name: "CoX100".into(),
+        composition: ls.scene.composition,
+        properties: vec![Property::Ucs, Property::E],
+    };
+    let r = ev.evaluate(&[ParamSet::new(ls.materials.clone())], std::slice::from_ref(&case));
+    let (ucs, e) = (r[0][0].properties[&Property::Ucs].mean, r[0][0].properties[&Property::E].mean);
+    let csv = format!(
+        "{HEADER}CoX100,100,0,0,ucs_mpa,{ucs},{},5,synthetic\nCoX100,100,0,0,e_gpa,{},{},5,synthetic\n",
+        0.05 * ucs,
+        0.8 * e,
+        0.02 * e
+    );
+    std::fs::write(dir.join("m.csv"), csv).unwrap();
+    let table = dir.join("fit.ron");
+    let mut args: Vec<String> = ["calibrate", "--measured"].map(String::from).to_vec();
+    args.push(dir.join("m.csv").display().to_string());
+    args.extend(
+        [
+            "--resolution",
+            "coarse",
+            "--seeds",
+            "2",
+            "--max-iter",
+            "2",
+            "--threads",
+            "2",
+            "--no-baseline",
+            "--quiet",
+            "--out",
+        ]
+        .map(String::from),
+    );
+    args.push(table.display().to_string());
+    for s in small_sets() {
+        args.extend(["--set".to_string(), s]);
+    }
+    let st = std::process::Command::new(crate::common::gpu_dem_exe())
+        .args(&args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let fitted: gpu_dem::material::Materials = ron::from_str(&std::fs::read_to_string(&table).unwrap()).unwrap();
+    assert!(fitted.particles["Co"].modulus_pa < 0.95 * ls.materials.particles["Co"].modulus_pa, "{fitted:?}");
+    assert_eq!(fitted.genesis.as_ref().map(|g| &g.particle), Some(&ls.materials.particles["Co"]));
+    let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("fit.report.json")).unwrap()).unwrap();
+    let simulated = |key: &str| row_value(&rep["targets"], key, "simulated");
+    let out = dir.join("p.json");
+    let t = table.display().to_string();
+    let st = crate::common::gpu_dem_out(
+        &["predict", "--materials", &t, "--composition", "cox=100", "--properties", "ucs,e", "--quiet"],
+        &out,
+    );
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let predicted = |key: &str| row_value(&p["properties"], key, "mean");
+    assert_eq!(predicted("ucs_mpa"), simulated("ucs_mpa"), "{p}");
+    assert_eq!(predicted("e_gpa"), simulated("e_gpa"), "{p}");
+}
+
+/// `field` of the row of a JSON list whose `property` is `key`.
+fn row_value(rows: &serde_json::Value, key: &str, field: &str) -> f64 {
+    let row = rows.as_array().unwrap().iter().find(|t| t["property"] == key);
+    row.and_then(|t| t[field].as_f64()).unwrap_or_else(|| panic!("no {field} of {key} in {rows}"))
+}
