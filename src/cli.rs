@@ -513,7 +513,6 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path, cap: &str) {
     println!("  output: {}", out.display());
 }
 
-/// Crack-pattern images at the peak and the end (same view), the load-curve plot, and VTK files.
 /// The view of a lab run's crack pictures: the frame of [`crate::render::crack_frame`] (in
 /// bending reaching out to the end's particles by at most the roller's travel; in compression
 /// the specimen and platens before loading, so fragments ejected sideways do not shrink the

@@ -177,7 +177,7 @@ pub struct MaterialTable {
     pub kappa_bar: f64,
     pub lambda: f64,
     /// [`Materials::genesis`]: the particle and kappa genesis packs with, if not Co's.
-    pub genesis: Option<(ParticleMaterial, f64)>,
+    pub genesis: Option<GenesisMaterial>,
 }
 
 impl MaterialTable {
@@ -185,9 +185,9 @@ impl MaterialTable {
     /// replaced by the genesis entry, if it has one.
     pub fn for_genesis(&self) -> MaterialTable {
         let mut t = self.clone();
-        if let Some((p, kappa)) = &self.genesis {
-            t.particle[Kind::Co as usize] = p.clone();
-            t.kappa = *kappa;
+        if let Some(g) = &self.genesis {
+            t.particle[Kind::Co as usize] = g.particle.clone();
+            t.kappa = g.contact_stiffness_ratio;
         }
         t
     }
@@ -276,7 +276,7 @@ impl Materials {
             kappa: self.contact_stiffness_ratio,
             kappa_bar: self.parallel_bond_stiffness_ratio,
             lambda: self.parallel_bond_radius_multiplier,
-            genesis: self.genesis.as_ref().map(|g| (g.particle.clone(), g.contact_stiffness_ratio)),
+            genesis: self.genesis.clone(),
         })
     }
 }

@@ -1550,33 +1550,14 @@ fn predict_with_a_calibrated_table_reads_its_report() {
     );
     std::fs::write(dir.join("m.csv"), csv).unwrap();
     let table = dir.join("fit.ron");
-    let mut args: Vec<String> = ["calibrate", "--measured"].map(String::from).to_vec();
-    args.push(dir.join("m.csv").display().to_string());
-    args.extend(
-        [
-            "--resolution",
-            "coarse",
-            "--seeds",
-            "2",
-            "--max-iter",
-            "2",
-            "--threads",
-            "2",
-            "--no-baseline",
-            "--quiet",
-            "--out",
-        ]
-        .map(String::from),
-    );
-    args.push(table.display().to_string());
-    for s in small_sets() {
-        args.extend(["--set".to_string(), s]);
+    let csv_path = dir.join("m.csv").display().to_string();
+    let sets = small_sets();
+    let mut args = vec!["calibrate", "--measured", &csv_path, "--resolution", "coarse", "--seeds", "2"];
+    args.extend(["--max-iter", "2", "--threads", "2", "--no-baseline", "--quiet"]);
+    for s in &sets {
+        args.extend(["--set", s.as_str()]);
     }
-    let st = std::process::Command::new(crate::common::gpu_dem_exe())
-        .args(&args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
+    let st = crate::common::gpu_dem_out(&args, &table);
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let fitted: gpu_dem::material::Materials = ron::from_str(&std::fs::read_to_string(&table).unwrap()).unwrap();
     assert!(fitted.particles["Co"].modulus_pa < 0.95 * ls.materials.particles["Co"].modulus_pa, "{fitted:?}");

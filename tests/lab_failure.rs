@@ -381,9 +381,7 @@ fn weak_bonds_broken_as_loading_starts_are_no_failure() {
     .collect();
     let ls = load_scene("coX100", &sets, Some(&path)).unwrap();
     let _ = std::fs::remove_file(&path);
-    let solver = |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-        Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
-    };
+    let solver = crate::common::one_thread_solver;
     let out = job::run_job(&ls, Test::Compression, Resolution::Coarse, 1, &solver, true).unwrap();
     let r = &out.run;
     let bonds = r.peak_system.bonds.len();
@@ -434,9 +432,7 @@ fn a_force_drop_that_recovers_is_no_failure_with_a_drop_hold() {
             .map(|s| s.to_string())
             .collect();
         let ls = load_scene("coX90wc10", &sets, None).unwrap();
-        let solver = |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-            Ok(Box::new(CpuSolver::with_threads(sys, Some(1))))
-        };
+        let solver = crate::common::one_thread_solver;
         let sp = gpu_dem::specimen::build(&ls, gpu_dem::specimen::SpecimenShape::Compression, Resolution::Coarse, 1).unwrap();
         let prepared = job::prepare(&ls, Test::Compression, sp.system, sp.stats, true, 0.0).unwrap();
         // the hold in travel, from the strain and the built block's height, as the job sets it

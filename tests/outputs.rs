@@ -805,10 +805,15 @@ fn crack_end_png_shows_a_beam_sagged_below_its_supports() {
     let mut sets = gpu_dem::calibrate::eval::small_specimen_sets();
     sets.extend(["bending.max_deflection_m=2.2e-3".to_string(), "bending.drop_hold_m=2.1e-3".to_string()]);
     let ls = gpu_dem::scene::load_scene("coX100", &sets, None).unwrap();
-    let solver = |sys: System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-        Ok(Box::new(gpu_dem::solver::cpu::CpuSolver::with_threads(sys, Some(1))))
-    };
-    let jo = job::run_job(&ls, Test::Bending, gpu_dem::scene::Resolution::Coarse, 1, &solver, true).unwrap();
+    let jo = job::run_job(
+        &ls,
+        Test::Bending,
+        gpu_dem::scene::Resolution::Coarse,
+        1,
+        &crate::common::one_thread_solver,
+        true,
+    )
+    .unwrap();
     let run = &jo.run;
     assert_eq!(run.stop, gpu_dem::lab::StopReason::DisplacementCap);
     let travel = run.curve.last().unwrap().travel_m;

@@ -450,14 +450,18 @@ fn a_beam_unfailed_at_its_cap_is_marked_and_refused_by_the_fitting_commands() {
     use gpu_dem::lab::job::{self, Test};
     let small = gpu_dem::calibrate::eval::small_specimen_sets();
     let capped: Vec<String> = small.iter().cloned().chain(["bending.max_deflection_m=2e-4".to_string()]).collect();
-    let solver = |sys: gpu_dem::state::System| -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
-        Ok(Box::new(gpu_dem::solver::cpu::CpuSolver::with_threads(sys, Some(1))))
-    };
     let run = |sets: &[String]| {
         let ls = load_scene("coX100", sets, None).unwrap();
-        job::run_job(&ls, Test::Bending, gpu_dem::scene::Resolution::Coarse, 1, &solver, true)
-            .unwrap()
-            .run
+        job::run_job(
+            &ls,
+            Test::Bending,
+            gpu_dem::scene::Resolution::Coarse,
+            1,
+            &crate::common::one_thread_solver,
+            true,
+        )
+        .unwrap()
+        .run
     };
     let r = run(&capped);
     assert_eq!(r.stop, gpu_dem::lab::StopReason::DisplacementCap);

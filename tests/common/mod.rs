@@ -62,6 +62,11 @@ pub fn gpu_dem_exe() -> std::path::PathBuf {
     std::env::var_os("GPU_DEM_EXE").map_or_else(|| env!("CARGO_BIN_EXE_gpu-dem").into(), Into::into)
 }
 
+/// A lab job's solver: the CPU path on one thread, whatever `RAYON_NUM_THREADS` says.
+pub fn one_thread_solver(sys: System) -> Result<Box<dyn gpu_dem::solver::Solver>, gpu_dem::solver::SolverError> {
+    Ok(Box::new(gpu_dem::solver::cpu::CpuSolver::with_threads(sys, Some(1))))
+}
+
 /// Runs the gpu-dem program with `args` and `--out out` in the working directory, the project
 /// folder (cargo runs a test binary in the package root; `.ci/device-check` runs the copied suite in
 /// the copied tree's root).
