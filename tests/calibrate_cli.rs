@@ -5,7 +5,7 @@
 //! `GPU_DEM_CAL="calibrate --measured data/chen2018-measured.csv ..." cargo test --release --test suite calibrate_cli:: -- --ignored --nocapture`
 
 use clap::{Parser, Subcommand};
-use gpu_dem::calibrate::cli::{run_calibrate, run_predict, run_validate, CalibrateArgs, PredictArgs, ValidateArgs};
+use gpu_dem::calibrate::cli::{run_calibrate, run_predict, run_validate, validation_exclusions, CalibrateArgs, PredictArgs, ValidateArgs};
 
 #[derive(Parser, Debug)]
 struct Cli {
@@ -84,6 +84,40 @@ fn subcommands_parse() {
         }
         _ => panic!(),
     }
+}
+
+/// Which compositions `validate` predicts, and what its report calls the others: the report's
+/// fitted ones by default, the named ones with --hold-out (a fitted one named is a re-reading of
+/// the fit, and the notes say so), the paper's Table 8 without a report.
+#[test]
+fn validate_predicts_the_named_compositions_and_says_why_the_others_are_left_out() {
+    let m = gpu_dem::measured::load_measured(std::path::Path::new("data/chen2018-measured.csv")).unwrap();
+    let fitted: Vec<String> = ["CoX100", "CoX97-WC3", "CoX95-WC5", "CoX90-WC10"].iter().map(|s| s.to_string()).collect();
+    let table8 = ["CoX90-WC5-Ni5".to_string(), "CoX80-WC10-Ni10".to_string()];
+
+    let by_report = validation_exclusions(Some(&fitted), None, &m);
+    assert_eq!(by_report.exclude, fitted);
+    assert_eq!(by_report.because, "used for fitting");
+    assert!(by_report.notes.is_empty());
+
+    // the fitted rows re-read: Table 8 is left out because it was not named, not because it was fitted
+    let reread = validation_exclusions(Some(&fitted), Some("CoX100,CoX90-WC10"), &m);
+    assert_eq!(reread.exclude, vec!["CoX97-WC3", "CoX95-WC5", "CoX90-WC5-Ni5", "CoX80-WC10-Ni10"]);
+    assert_eq!(reread.because, "not named by --hold-out");
+    assert_eq!(reread.notes.len(), 1);
+    assert!(reread.notes[0].starts_with("CoX100, CoX90-WC10 were used for fitting"), "{:?}", reread.notes);
+
+    // a held-out composition named: a validation, no note
+    let named = validation_exclusions(Some(&fitted), Some("CoX80-WC10-Ni10"), &m);
+    assert!(named.exclude.contains(&"CoX90-WC5-Ni5".to_string()) && !named.exclude.contains(&"CoX80-WC10-Ni10".to_string()));
+    assert!(named.notes.is_empty());
+
+    // no report: the paper's Table 8
+    let bare = validation_exclusions(None, None, &m);
+    assert_eq!(bare.exclude, fitted);
+    assert_eq!(bare.because, "not in the paper's Table 8");
+    assert!(bare.notes.is_empty());
+    assert!(table8.iter().all(|c| !bare.exclude.contains(c)));
 }
 
 #[test]

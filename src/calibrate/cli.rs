@@ -214,10 +214,13 @@ pub struct ValidateArgs {
     #[arg(long)]
     pub measured: PathBuf,
     /// Calibration report (default: X.report.json beside the materials file X.ron). Its list of
-    /// fitted compositions is excluded; without a report, only --hold-out is predicted.
+    /// fitted compositions is excluded unless --hold-out names them; without a report, only
+    /// --hold-out (default the paper's Table 8) is predicted.
     #[arg(long)]
     pub report: Option<PathBuf>,
-    /// Without a calibration report: the compositions to predict (default: the paper's Table 8).
+    /// The compositions to predict (default: those the calibration report did not fit; without
+    /// a report, the paper's Table 8). Naming fitted ones re-reads the fit on them (for example
+    /// with more --seeds), and the report says so.
     #[arg(long)]
     pub hold_out: Option<String>,
     /// Output path without extension (default: X.validation beside the materials file).
@@ -586,6 +589,57 @@ pub fn check_std_fallback(rel: f64) -> Result<()> {
     Ok(())
 }
 
+/// Which compositions `validate` leaves out, why, and what the report should say about the
+/// ones it predicts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidationExclusions {
+    pub exclude: Vec<String>,
+    /// [`super::Validation::excluded_because`].
+    pub because: String,
+    pub notes: Vec<String>,
+}
+
+/// The compositions `validate` leaves out. Without `--hold-out`: those the calibration report
+/// lists as fitted (`fitted`), or without a report all but the paper's Table 8. With it: all but
+/// the ones it names, fitted or not; predicting a fitted composition again (with more seeds,
+/// say) re-reads the fit, and the report says so instead of calling it a validation.
+pub fn validation_exclusions(fitted: Option<&[String]>, hold_out: Option<&str>, measured: &measured::MeasuredSet) -> ValidationExclusions {
+    if let (Some(f), None) = (fitted, hold_out) {
+        return ValidationExclusions {
+            exclude: f.to_vec(),
+            because: super::EXCLUDED_AS_FITTED.into(),
+            notes: Vec::new(),
+        };
+    }
+    let named = hold_out.is_some();
+    let hold = hold_out
+        .map(parse_list)
+        .unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect());
+    let (mut exclude, mut refit) = (Vec::new(), Vec::new());
+    for (n, c) in measured.compositions() {
+        if !super::is_held_out(&hold, &n, &c) {
+            exclude.push(n);
+        } else if fitted.is_some_and(|f| f.iter().any(|x| *x == n || *x == c.label())) {
+            refit.push(n);
+        }
+    }
+    let notes = if refit.is_empty() {
+        Vec::new()
+    } else {
+        vec![format!(
+            "{} {} used for fitting (the calibration report): {} rows here re-read the fit on these specimens, they do not validate it",
+            refit.join(", "),
+            if refit.len() == 1 { "was" } else { "were" },
+            if refit.len() == 1 { "its" } else { "their" }
+        )]
+    };
+    ValidationExclusions {
+        exclude,
+        because: if named { "not named by --hold-out" } else { "not in the paper's Table 8" }.into(),
+        notes,
+    }
+}
+
 /// Runs `gpu-dem validate`.
 pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     let measured = measured::load_measured(&a.measured)?;
@@ -597,27 +651,15 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     let (materials, _) = load_materials(&a.materials)?;
     let rep = read_report(a.report.as_deref(), &a.materials)?;
     let r = resolve(&a.eval, &rep, Some(&a.materials))?;
-    // the compositions to exclude: those fitted (from the report), else all but the hold-out
-    let exclude: Vec<String> = if rep.found.is_some() && a.hold_out.is_none() {
-        rep.fit_compositions.clone()
-    } else {
-        let hold = a
-            .hold_out
-            .as_deref()
-            .map(parse_list)
-            .unwrap_or_else(|| PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect());
-        measured
-            .compositions()
-            .into_iter()
-            .filter(|(n, c)| !super::is_held_out(&hold, n, c))
-            .map(|(n, _)| n)
-            .collect()
-    };
+    let fitted = rep.found.is_some().then_some(rep.fit_compositions.as_slice());
+    let which = validation_exclusions(fitted, a.hold_out.as_deref(), &measured);
     let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
     // one point: nothing to reuse across strengths
     ev.set_strength_reuse(false);
-    let mut v = super::validate(&ev, &ParamSet::new(materials), &measured, &exclude, &reference, a.std_fallback);
+    let mut v = super::validate(&ev, &ParamSet::new(materials), &measured, &which.exclude, &reference, a.std_fallback);
     v.materials_file = a.materials.display().to_string();
+    v.excluded_because = which.because;
+    v.notes.splice(0..0, which.notes);
     let out = a.out.clone().unwrap_or_else(|| report::sidecar(&a.materials, ".validation"));
     let written = report::write_validation(&v, &out)?;
     if !a.eval.quiet {

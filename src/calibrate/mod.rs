@@ -1136,11 +1136,17 @@ pub struct Validation {
     pub materials_file: String,
     pub settings: eval::EvalSettings,
     pub excluded: Vec<String>,
+    /// Why the `excluded` compositions were not predicted ("used for fitting" unless the
+    /// command named the compositions to predict).
+    pub excluded_because: String,
     pub rows: Vec<Comparison>,
     pub simulations: usize,
     pub wall_seconds: f64,
     pub notes: Vec<String>,
 }
+
+/// [`Validation::excluded_because`] of the compositions a calibration report lists as fitted.
+pub const EXCLUDED_AS_FITTED: &str = "used for fitting";
 
 /// Predicts every row of `measured` whose composition is not in `exclude` (the fitted ones).
 pub fn validate(ev: &Evaluator, ps: &ParamSet, measured: &MeasuredSet, exclude: &[String], reference: &[SimulatedRow], fallback: f64) -> Validation {
@@ -1179,6 +1185,7 @@ pub fn validate(ev: &Evaluator, ps: &ParamSet, measured: &MeasuredSet, exclude: 
         materials_file: String::new(),
         settings: ev.settings.clone(),
         excluded: exclude.to_vec(),
+        excluded_because: EXCLUDED_AS_FITTED.into(),
         rows,
         simulations: ev.simulations(),
         wall_seconds: t0.elapsed().as_secs_f64(),

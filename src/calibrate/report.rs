@@ -335,7 +335,8 @@ pub fn validation_markdown(v: &Validation) -> String {
     let mut s = "# Validation\n\n".to_string();
     s += &format!("- materials `{}`; measured data `{}`\n", v.materials_file, v.measured_file);
     s += &format!(
-        "- excluded (used for fitting): {}\n",
+        "- excluded ({}): {}\n",
+        v.excluded_because,
         if v.excluded.is_empty() { "none".into() } else { v.excluded.join(", ") }
     );
     s += &format!(
