@@ -619,7 +619,7 @@ pub fn validation_exclusions(fitted: Option<&[String]>, hold_out: Option<&str>, 
     for (n, c) in measured.compositions() {
         if !super::is_held_out(&hold, &n, &c) {
             exclude.push(n);
-        } else if fitted.is_some_and(|f| f.iter().any(|x| *x == n || *x == c.label())) {
+        } else if fitted.is_some_and(|f| super::is_held_out(f, &n, &c)) {
             refit.push(n);
         }
     }
