@@ -78,7 +78,7 @@ pub struct Common {
     /// When stderr is not a terminal (a log file, nohup, CI), print a plain progress line to it at
     /// most every this many seconds (steps, travel, force, peak, broken bonds); 0: none. On a
     /// terminal the progress bar shows instead.
-    #[arg(long, value_name = "SECONDS", default_value_t = crate::progress::DEFAULT_LOG_EVERY_S)]
+    #[arg(long, allow_negative_numbers = true, value_name = "SECONDS", default_value_t = crate::progress::DEFAULT_LOG_EVERY_S)]
     pub log_every: f64,
 }
 
@@ -155,11 +155,11 @@ pub struct RateStudyArgs {
     #[arg(long, value_enum, default_value = "coarse")]
     pub resolution: Resolution,
     /// Loading speeds, m/s, comma-separated (at least two); every speed loads the same specimen.
-    #[arg(long, value_delimiter = ',', default_value = "0.8,0.4,0.2,0.1,0.05")]
+    #[arg(long, allow_hyphen_values = true, value_delimiter = ',', default_value = "0.8,0.4,0.2,0.1,0.05")]
     pub speeds: Vec<f64>,
     /// A speed is quasi-static when the strength at it and at every slower speed lies within
     /// this many % of the slowest speed's.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1.0)]
     pub tolerance_pct: f64,
     /// Specimens: seeds S, S+1, ..., S+N-1 from the seed (--seed or the scene's); every speed
     /// loads the same specimens, and a speed's change is the mean of each specimen's own.

@@ -214,6 +214,11 @@ impl Materials {
 
     /// Resolves names into the indexed table; returns the missing or invalid field path on error.
     pub fn table(&self) -> Result<MaterialTable, (String, String)> {
+        for key in self.particles.keys() {
+            if Kind::parse(key).is_none() {
+                return Err((format!("particles.{key}"), "unknown particle kind (expected Co, WC or Ni)".into()));
+            }
+        }
         let mut particles = Vec::new();
         for k in Kind::ALL {
             let p = self
@@ -230,6 +235,13 @@ impl Materials {
                 .unwrap_or(false);
             if !ok {
                 return Err((format!("pairs.{key}"), "unknown pair name (expected two of Co, WC, Ni joined by '-')".into()));
+            }
+            // both spellings of one pair: which one holds would be a silent choice
+            if let Some((a, b)) = key.split_once('-') {
+                let other = format!("{b}-{a}");
+                if a != b && self.pairs.contains_key(&other) {
+                    return Err((format!("pairs.{key}"), format!("the pair is given twice, as {key} and as {other}: keep one")));
+                }
             }
         }
         let mut pairs: Vec<Option<PairMaterial>> = vec![None; 6];

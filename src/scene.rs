@@ -444,9 +444,69 @@ pub fn resolve_scene_path(name: &str) -> Result<PathBuf, SceneError> {
     })
 }
 
+/// RON text with its comments (`// ...` to the end of the line, `/* ... */`, nested) replaced by
+/// spaces, line breaks kept, so that byte offsets and line numbers stay those of the text;
+/// string literals are left alone.
+fn blank_ron_comments(text: &str) -> String {
+    let b = text.as_bytes();
+    let mut out = b.to_vec();
+    let (mut i, mut depth, mut in_str) = (0usize, 0usize, false);
+    while i < b.len() {
+        let two = (b[i], b.get(i + 1).copied().unwrap_or(0));
+        if depth > 0 {
+            if two == (b'*', b'/') {
+                depth -= 1;
+                out[i] = b' ';
+                out[i + 1] = b' ';
+                i += 2;
+                continue;
+            }
+            if two == (b'/', b'*') {
+                depth += 1;
+                out[i] = b' ';
+                out[i + 1] = b' ';
+                i += 2;
+                continue;
+            }
+            if b[i] != b'\n' {
+                out[i] = b' ';
+            }
+            i += 1;
+        } else if in_str {
+            match b[i] {
+                b'\\' => i += 2,
+                b'"' => {
+                    in_str = false;
+                    i += 1;
+                }
+                _ => i += 1,
+            }
+        } else if two == (b'/', b'/') {
+            while i < b.len() && b[i] != b'\n' {
+                out[i] = b' ';
+                i += 1;
+            }
+        } else if two == (b'/', b'*') {
+            depth = 1;
+            out[i] = b' ';
+            out[i + 1] = b' ';
+            i += 2;
+        } else {
+            in_str = b[i] == b'"';
+            i += 1;
+        }
+    }
+    // only ASCII bytes were replaced, each by a space: still UTF-8, except where a comment held
+    // a multi-byte character, whose bytes all became spaces
+    String::from_utf8(out).unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned())
+}
+
 /// Line (1-based) of `field` (a dotted path) in RON text: the last segment's first key occurrence
 /// after the parent's.
 pub fn find_field_line(text: &str, path: &str) -> Option<usize> {
+    // comments may quote field names: search the text with them blanked (lines kept)
+    let blanked = blank_ron_comments(text);
+    let text = blanked.as_str();
     let mut from = 0usize;
     let mut found = None;
     for seg in path.split('.') {
@@ -635,7 +695,10 @@ impl Scene {
             ));
         }
         if !(b.stop_force_fraction > 0.0 && b.stop_force_fraction < 1.0) {
-            return Err(("bending.stop_force_fraction".into(), "must be in (0, 1)".into()));
+            return Err((
+                "bending.stop_force_fraction".into(),
+                format!("must be in (0, 1), got {}", b.stop_force_fraction),
+            ));
         }
         below_cap("bending.drop_hold_m", b.drop_hold_m, "max_deflection_m", b.max_deflection_m, " m", HOLD_ZERO)?;
         if b.sample_every == 0 {
@@ -645,11 +708,25 @@ impl Scene {
         pos("compression.width_m", c.width_m)?;
         pos("compression.height_m", c.height_m)?;
         pos("compression.speed_m_s", c.speed_m_s)?;
-        pos("compression.max_strain", c.max_strain)?;
+        if !(c.max_strain > 0.0 && c.max_strain < 1.0) {
+            return Err((
+                "compression.max_strain".into(),
+                format!("must be in (0, 1) (at 1 the platens meet), got {}", c.max_strain),
+            ));
+        }
+        if s.packing == Packing::Random {
+            let thinnest = b.height_m.min(b.length_m).min(c.width_m).min(c.height_m);
+            if let Err(m) = check_particles_across(thinnest, s.mean_radius_m, s.radius_ratio, "at full resolution") {
+                return Err(("specimen.mean_radius_m".into(), m));
+            }
+        }
         non_negative("compression.platen_friction", "a friction coefficient", c.platen_friction)?;
         below_cap("compression.ramp_strain", c.ramp_strain, "max_strain", c.max_strain, "", "1% of the cap")?;
         if !(c.stop_force_fraction > 0.0 && c.stop_force_fraction < 1.0) {
-            return Err(("compression.stop_force_fraction".into(), "must be in (0, 1)".into()));
+            return Err((
+                "compression.stop_force_fraction".into(),
+                format!("must be in (0, 1), got {}", c.stop_force_fraction),
+            ));
         }
         below_cap("compression.drop_hold_strain", c.drop_hold_strain, "max_strain", c.max_strain, "", HOLD_ZERO)?;
         if c.sample_every == 0 {
@@ -660,10 +737,10 @@ impl Scene {
             return Err(("solver.damping".into(), format!("local damping must be in [0, 1), got {}", v.damping)));
         }
         if !(v.dt_safety > 0.0 && v.dt_safety <= 1.0) {
-            return Err(("solver.dt_safety".into(), "must be in (0, 1]".into()));
+            return Err(("solver.dt_safety".into(), format!("must be in (0, 1], got {}", v.dt_safety)));
         }
-        if !(v.dt_s >= 0.0) {
-            return Err(("solver.dt_s".into(), "must be >= 0".into()));
+        if !(v.dt_s >= 0.0 && v.dt_s.is_finite()) {
+            return Err(("solver.dt_s".into(), format!("must be finite and >= 0 (0: derived), got {}", v.dt_s)));
         }
         if !(v.max_added_mass >= 0.0 && v.max_added_mass.is_finite()) {
             return Err((
@@ -712,6 +789,24 @@ impl Scene {
             ));
         }
         Ok(())
+    }
+}
+
+/// The fewest diameters of the largest particle that a random packing's thinnest side must hold.
+pub const MIN_PARTICLES_ACROSS: f64 = 3.0;
+
+/// Checks that a side of `side_m` holds [`MIN_PARTICLES_ACROSS`] diameters of the largest particle
+/// (radii uniform in [R_min, R_max] around `mean_radius_m`, R_max / R_min = `radius_ratio`); `at`
+/// says at which resolution, for the message.
+pub fn check_particles_across(side_m: f64, mean_radius_m: f64, radius_ratio: f64, at: &str) -> Result<(), String> {
+    let r_max = 2.0 * mean_radius_m * radius_ratio / (1.0 + radius_ratio);
+    let across = side_m / (2.0 * r_max);
+    if across >= MIN_PARTICLES_ACROSS {
+        Ok(())
+    } else {
+        Err(format!(
+            "mean radius {mean_radius_m} m {at} is too large for the specimen: its thinnest side, {side_m} m, holds {across:.2} diameters of the largest particle (R_max {r_max:.3e} m), fewer than {MIN_PARTICLES_ACROSS}"
+        ))
     }
 }
 
@@ -781,6 +876,19 @@ pub fn load_scene(name: &str, sets: &[String], materials_override: Option<&Path>
         Some(p) => p.to_path_buf(),
         None => path.parent().unwrap_or(Path::new(".")).join(&scene.materials),
     };
+    if materials_override.is_none() && !mpath.is_file() {
+        // the scene names a table that is not there: say which scene, line and field named it
+        let set = sets.iter().any(|s| s.split('=').next() == Some("materials"));
+        return Err(SceneError {
+            file: if set { format!("{file} (after --set)") } else { file },
+            line: if set { None } else { find_field_line(&text, "materials") },
+            field: Some("materials".into()),
+            message: format!(
+                "no material table at {} (a path relative to the scene's folder; the default is materials.ron beside the scene)",
+                mpath.display()
+            ),
+        });
+    }
     let (materials, table) = load_materials(&mpath)?;
     Ok(LoadedScene { scene, path, materials, table })
 }

@@ -100,6 +100,15 @@ fn csv_errors_name_file_line_and_column() {
     assert_eq!(e.column.as_deref(), Some("mean"));
     let e = err_of("");
     assert!(e.to_string().contains("header"), "{e}");
+    // a quote left open would take the rows after it into one field: an error on its line
+    let e = err_of(&format!(
+        "{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,\"Table 7\nCoX100,100,0,0,ucs_mpa,1681,80,10,x\n"
+    ));
+    assert_eq!(e.line, 2);
+    assert!(e.to_string().starts_with("my.csv:2:") && e.to_string().contains("not closed"), "{e}");
+    // quoted fields closed on their line, doubled quotes inside them included, are fine
+    let m = parse_measured(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,\"Table 7, \"\"TRS\"\"\"\n"), "q.csv").unwrap();
+    assert_eq!(m.rows[0].source, "Table 7, \"TRS\"");
     // empty std is allowed (not published), blank lines and # comments are skipped
     let m = parse_measured(&format!("# my lab\n{HEADER}\nX,90,5,5,trs_mpa,1035,,10,Table 8\n"), "ok.csv").unwrap();
     assert_eq!((m.rows[0].std, m.rows[0].line), (None, 4));

@@ -152,6 +152,81 @@ fn field_line_lookup() {
     let text = "(\n  a: (x: 1),\n  b: (\n    x: 2,\n  ),\n)";
     assert_eq!(find_field_line(text, "b.x"), Some(4));
     assert_eq!(find_field_line(text, "a.x"), Some(2));
+    // a comment that quotes a field is not the field; a string that looks like a comment is a string
+    let text = "// bending: (speed_m_s: 1)\n(\n  /* b: (x: 0),\n  */ name: \"a//b\",\n  b: (\n    x: 2,\n  ),\n)";
+    assert_eq!(find_field_line(text, "b.x"), Some(6));
+    assert_eq!(find_field_line(text, "name"), Some(4));
+    let text = "(\n  // bending.speed_m_s: 1\n  bending: (\n    // speed_m_s: 0.1,\n    speed_m_s: -1.0,\n  ),\n)";
+    assert_eq!(find_field_line(text, "bending.speed_m_s"), Some(5));
+}
+
+/// The scene's own file and line name a material table that is not there.
+#[test]
+fn missing_material_table_names_the_scene_line_and_field() {
+    let p = tmp_scene(
+        "nomat.ron",
+        "(\n    name: \"x\",\n    // the table\n    materials: \"nosuch.ron\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n)\n",
+    );
+    let e = load_scene(p.to_str().unwrap(), &[], None).unwrap_err();
+    assert_eq!((e.line, e.field.as_deref()), (Some(4), Some("materials")), "{e}");
+    assert!(
+        e.to_string().contains("nomat.ron:4: field `materials`") && e.to_string().contains("nosuch.ron"),
+        "{e}"
+    );
+    let p = tmp_scene("mat-set.ron", "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))");
+    let e = load_scene(p.to_str().unwrap(), &["materials=nosuch.ron".into()], None).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("materials"), "{e}");
+    assert!(e.file.ends_with("mat-set.ron (after --set)"), "{e}");
+}
+
+/// A particle kind the engine does not know and a pair given under both spellings are errors,
+/// not entries dropped or chosen between without a word.
+#[test]
+fn unknown_kinds_and_doubled_pairs_in_the_material_table() {
+    let m = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron")).unwrap();
+    let mats: gpu_dem::material::Materials = ron::from_str(&m).unwrap();
+    let mut extra = mats.clone();
+    extra.particles.insert("Fe".into(), mats.particles["Co"].clone());
+    let (f, msg) = extra.table().unwrap_err();
+    assert_eq!(f, "particles.Fe");
+    assert!(msg.contains("unknown particle kind"), "{msg}");
+    let mut twice = mats.clone();
+    twice.pairs.insert("WC-Co".into(), mats.pairs["Co-WC"].clone());
+    let (f, msg) = twice.table().unwrap_err();
+    assert_eq!(f, "pairs.Co-WC");
+    assert!(msg.contains("given twice, as Co-WC and as WC-Co"), "{msg}");
+}
+
+/// A radius too large for the specimen is refused by field, at the scene's resolution when the
+/// scene is read and at a coarser one when the specimen is built (it panicked in genesis before).
+#[test]
+fn a_radius_too_large_for_the_specimen_is_refused() {
+    let e = err_of(
+        "huge.ron",
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (\n        mean_radius_m: 0.001,\n    ),\n)\n",
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(5), Some("specimen.mean_radius_m")), "{e}");
+    assert!(
+        e.message.contains("too large for the specimen") && e.message.contains("at full resolution"),
+        "{e}"
+    );
+    // a mean radius of 0.2 mm: 14 of the largest diameters across the 6 mm sides at full size, 2.4 at coarse (x6)
+    let p = tmp_scene(
+        "big.ron",
+        "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0), specimen: (mean_radius_m: 2e-4))",
+    );
+    let ls = load_scene(p.to_str().unwrap(), &[], None).unwrap();
+    let e = gpu_dem::specimen::build(&ls, gpu_dem::specimen::SpecimenShape::Bending, gpu_dem::scene::Resolution::Coarse, 1).unwrap_err();
+    let s = e.to_string();
+    assert!(s.contains("specimen.mean_radius_m") && s.contains("at coarse resolution"), "{s}");
+    // a strain cap of 1 or more would drive the platens through each other
+    let e = err_of(
+        "strain.ron",
+        "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0), compression: (max_strain: 1.0))",
+    );
+    assert_eq!(e.field.as_deref(), Some("compression.max_strain"), "{e}");
+    let e = err_of("dt.ron", "(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0), solver: (dt_s: inf))");
+    assert_eq!(e.field.as_deref(), Some("solver.dt_s"), "{e}");
 }
 
 #[test]
@@ -412,6 +487,22 @@ fn fitting_flags_are_checked_before_any_simulation() {
         ],
     );
     assert!(err.contains("--hold-out: `CoX85-WC15`"), "{err}");
+    // a file without the paper's Table 8 and no --hold-out leaves nothing to predict: an error, no empty report
+    let err = fails_writing_nothing(
+        "val-nothing",
+        &[
+            "validate",
+            "--materials",
+            "scenes/materials.ron",
+            "--measured",
+            "docs/diagnosis/paper-coarse/fitted-rows.csv",
+            "--quiet",
+        ],
+    );
+    assert!(
+        err.contains("docs/diagnosis/paper-coarse/fitted-rows.csv: nothing to validate") && err.contains("not in the paper's Table 8"),
+        "{err}"
+    );
     let err = fails_writing_nothing(
         "diag-fd",
         &["diagnose", "--measured", "data/chen2018-measured.csv", "--fd-step=-0.1", "--quiet"],
@@ -419,6 +510,21 @@ fn fitting_flags_are_checked_before_any_simulation() {
     assert!(err.contains("--fd-step must be a finite step > 0"), "{err}");
     let err = fails_writing_nothing("synth-inf", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "inf", "--quiet"]);
     assert!(err.contains("--noise-pct must be a finite number >= 0"), "{err}");
+    // negative numbers reach the range checks, written with or without `=`
+    let err = fails_writing_nothing("synth-neg", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "-1", "--quiet"]);
+    assert!(err.contains("--noise-pct must be a finite number >= 0, not -1"), "{err}");
+    let err = fails_writing_nothing("bend-log", &["bending", "--scene", "coX100", "--log-every", "-1", "--quiet"]);
+    assert!(err.contains("--log-every: must be a number of seconds >= 0"), "{err}");
+    let err = fails_writing_nothing("rate-neg", &["rate-study", "--scene", "coX100", "--speeds", "-1,0.1", "--quiet"]);
+    assert!(err.contains("--speeds: every speed must be a positive number of m/s, got -1"), "{err}");
+    // a hidden value is checked as a scene value of its own flag, before any simulation
+    let err = fails_writing_nothing("synth-path", &["synth", "--hide", "nosuch.field=1", "--quiet"]);
+    assert!(err.contains("--hide nosuch.field=1: unknown field `nosuch`") && !err.contains("--set"), "{err}");
+    let err = fails_writing_nothing("synth-range", &["synth", "--hide", "weak-interface=-1", "--quiet"]);
+    assert!(
+        err.contains("--hide extensions.interface_strength_factor.wc=-1: field `extensions.interface_strength_factor.wc`"),
+        "{err}"
+    );
 }
 
 /// The drop holds are range-checked by field: not negative and shorter than the test's

@@ -105,7 +105,7 @@ pub struct CalibrateArgs {
     #[arg(long = "hold", value_name = "PARAM[@STEP]")]
     pub hold: Vec<String>,
     /// Stop when every |z| is at most this.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.5)]
     pub z_tol: f64,
     /// Most optimiser iterations per step.
     #[arg(long, default_value_t = 8)]
@@ -114,7 +114,7 @@ pub struct CalibrateArgs {
     #[arg(long, default_value_t = 40)]
     pub max_evals: usize,
     /// Finite-difference step of the Jacobian in log space.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
     pub fd_step: f64,
     /// Finite differences of the Levenberg-Marquardt Jacobian: central (2 points per free
     /// parameter; sees a strength that acts on one side only), forward (1 point), or mixed
@@ -123,14 +123,14 @@ pub struct CalibrateArgs {
     pub jacobian: JacobianScheme,
     /// Moduli and strengths stay within this factor of the start table's values (friction in
     /// [0.01, 1]); `inf` lifts the default bounds.
-    #[arg(long, default_value_t = crate::calibrate::DEFAULT_BOUND_FACTOR)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = crate::calibrate::DEFAULT_BOUND_FACTOR)]
     pub bound_factor: f64,
     /// Bounds of one parameter in absolute units, replacing its default (repeatable), e.g.
     /// `--bound particles.WC.modulus_pa=1e11:1e12`.
     #[arg(long = "bound", value_name = "PARAM=LO:HI")]
     pub bound: Vec<String>,
     /// Relative sigma for rows without a standard deviation.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.05)]
     pub std_fallback: f64,
     /// Skip the simulations at the start parameters (the report's "at start" column).
     #[arg(long)]
@@ -226,7 +226,7 @@ pub struct ValidateArgs {
     /// Output path without extension (default: X.validation beside the materials file).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.05)]
     pub std_fallback: f64,
     #[arg(long)]
     pub reference: Option<PathBuf>,
@@ -653,6 +653,13 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     let r = resolve(&a.eval, &rep, Some(&a.materials))?;
     let fitted = rep.found.is_some().then_some(rep.fit_compositions.as_slice());
     let which = validation_exclusions(fitted, a.hold_out.as_deref(), &measured);
+    if super::kept_rows(&measured, &which.exclude).is_empty() {
+        anyhow::bail!(
+            "{}: nothing to validate: every composition of the file is left out ({}); name the ones to predict with --hold-out",
+            measured.file,
+            which.because
+        );
+    }
     let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
     // one point: nothing to reuse across strengths
     ev.set_strength_reuse(false);
@@ -695,12 +702,13 @@ pub fn run_predict(a: &PredictArgs) -> Result<()> {
     ev.set_strength_reuse(false);
     let mut p = super::predict(&ev, &ParamSet::new(materials), &c, &props);
     p.materials_file = a.materials.display().to_string();
-    if let Some(out) = &a.out {
-        crate::report::write_json(out, &p)?;
-    }
     print!("{}", report::prediction_text(&p));
+    // a failed prediction writes nothing
     if let Some(e) = &p.error {
         anyhow::bail!("prediction failed: {e}");
+    }
+    if let Some(out) = &a.out {
+        crate::report::write_json(out, &p)?;
     }
     Ok(())
 }

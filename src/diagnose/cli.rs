@@ -30,10 +30,10 @@ pub struct DiagnoseArgs {
     #[arg(long, value_delimiter = ',')]
     pub candidates: Vec<String>,
     /// Minimum delta AICc to name a cause.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 4.0)]
     pub min_delta_aicc: f64,
     /// Minimum relative reduction of the held-out error to name a cause.
-    #[arg(long, default_value_t = 0.15)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.15)]
     pub min_gain: f64,
     /// Bootstrap replicates of the null (thresholds).
     #[arg(long, default_value_t = 400)]
@@ -48,7 +48,7 @@ pub struct DiagnoseArgs {
     pub relinearise: usize,
     /// Rounds after the first re-linearise only the candidates within this AICc of the best one
     /// (and those nested with them); `inf`: every candidate every round.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 100.0)]
     pub relinearise_keep_aicc: f64,
     /// Uncertainties with the seed covariance across rows: rows simulated on the same specimens
     /// (the shared seeds' packings serve every composition; UCS and E come from the same blocks)
@@ -58,7 +58,7 @@ pub struct DiagnoseArgs {
     #[arg(long)]
     pub seed_covariance: bool,
     /// Forward-difference step of the base parameters (log units).
-    #[arg(long, default_value_t = 0.15)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.15)]
     pub fd_step: f64,
     /// Specimens per row where the file gives none (standard error = std / sqrt(specimens)).
     #[arg(long, default_value_t = 10)]
@@ -91,7 +91,7 @@ pub struct SynthArgs {
     /// Measurement noise per specimen, % of the mean. The file's std is this noise together
     /// with the packing scatter of the simulated specimens (with several seeds), the scatter a
     /// laboratory reports.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 5.0)]
     pub noise_pct: f64,
     /// Specimens per row (the mean carries measurement noise of noise / sqrt(specimens)).
     #[arg(long, default_value_t = 10)]
@@ -116,6 +116,25 @@ pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Di
     let settings = crate::calibrate::cli::eval_settings(e, None, &[], &[], false)?;
     let reference = ls.materials.clone();
     Diagnoser::new(ls, reference, settings)
+}
+
+/// Checks the hidden effect's scene values on the base scene of every composition before any
+/// simulation: an error names the `--hide` value and the field.
+fn check_hidden(e: &EvalArgs, materials: Option<&std::path::Path>, hidden: &super::Hidden, comps: &[crate::material::Composition]) -> Result<()> {
+    let scene = e.scene.clone().unwrap_or_else(|| "coX100.ron".into());
+    let ls = load_scene(&scene, &e.sets, materials).map_err(|x| anyhow::anyhow!("{x}"))?;
+    for (path, v) in &hidden.overrides {
+        let set = format!("{path}={v}");
+        let mut base = ls.scene.clone();
+        for c in comps {
+            base.composition = *c;
+            let s = crate::scene::apply_overrides(&base, std::slice::from_ref(&set)).map_err(|x| anyhow::anyhow!("--hide {path}={v}: {}", x.message))?;
+            if let Err((f, m)) = s.validate() {
+                anyhow::bail!("--hide {path}={v}: field `{f}` ({}): {m}", c.label());
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Runs `gpu-dem diagnose`.
@@ -224,6 +243,7 @@ pub fn run_synth(a: &SynthArgs) -> Result<()> {
         "--noise-pct must be a finite number >= 0, not {}",
         a.noise_pct
     );
+    check_hidden(&a.eval, a.materials.as_deref(), &hidden, &comps)?;
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let text = synth(&d, &comps, &hidden, a.noise_pct, a.specimens, a.seed)?;
     // the file must read back as measured data, checked before anything is written

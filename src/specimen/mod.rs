@@ -147,6 +147,11 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
         SpecimenShape::Compression => (s.compression.width_m, s.compression.height_m),
     };
     let mean_r = s.specimen.mean_radius_m * resolution.radius_scale();
+    if s.specimen.packing == Packing::Random {
+        let at = format!("at {} resolution", resolution.name());
+        crate::scene::check_particles_across(w.min(h), mean_r, s.specimen.radius_ratio, &at)
+            .map_err(|m| GenesisError::Invalid(format!("specimen.mean_radius_m: {m}")))?;
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let gap = s.specimen.bond_gap_ratio;
     let (mut particles, mut stats_extra) = match s.specimen.packing {
