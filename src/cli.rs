@@ -202,6 +202,7 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
     let ls = c.load()?;
     let seed = c.seed(&ls);
     let out = c.run.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("specimen-{}", ls.scene.name)));
+    report::check_out_path(&out, report::OutKind::Folder).map_err(anyhow::Error::msg)?;
     let t0 = std::time::Instant::now();
     let shape = match shape {
         ShapeArg::Bending => SpecimenShape::Bending,
@@ -338,6 +339,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
         anyhow::bail!("--checkpoint-every / --resume: checkpoints are written by the CPU path only; use --backend cpu (or auto)");
     }
     let out = c.run.out.clone().unwrap_or_else(|| report::new_run_dir(&format!("{tname}-{}", ls.scene.name)));
+    report::check_out_path(&out, report::OutKind::Folder).map_err(anyhow::Error::msg)?;
     let ck_path = out.join("checkpoint.bin");
     if ck.resume && !ck_path.is_file() {
         anyhow::bail!("--resume: {} does not exist (nothing to go on from)", ck_path.display());
@@ -642,6 +644,7 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| report::new_run_dir(&format!("rate-{tname}-{}", ls.scene.name)));
+    report::check_out_path(&out, report::OutKind::Folder).map_err(anyhow::Error::msg)?;
     let quiet = a.run.quiet;
     if !quiet {
         eprintln!(

@@ -44,6 +44,51 @@ pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> std::io::Result<()
     write_atomic(path, (s + "\n").as_bytes())
 }
 
+/// What an output path names: a folder of files or one file (whose siblings may be written too).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutKind {
+    Folder,
+    File,
+}
+
+/// Checks, before any simulation, that an output path can be written: a folder is not an existing
+/// file (a file not an existing folder), the nearest existing folder above it is a folder, and a
+/// file can be created there (a probe file, removed at once). Creates nothing that stays: a long
+/// run does not find out at its end that its `--out` was unusable.
+pub fn check_out_path(path: &Path, kind: OutKind) -> Result<(), String> {
+    let shown = path.display();
+    match kind {
+        OutKind::Folder if path.is_file() => return Err(format!("--out {shown}: is a file, not a folder")),
+        OutKind::File if path.is_dir() => return Err(format!("--out {shown}: is a folder, not a file")),
+        _ => {}
+    }
+    let start = match kind {
+        OutKind::Folder => path,
+        OutKind::File => path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")),
+    };
+    let mut at = start;
+    while !at.exists() {
+        match at.parent().filter(|p| !p.as_os_str().is_empty()) {
+            Some(p) => at = p,
+            None => {
+                at = Path::new(".");
+                break;
+            }
+        }
+    }
+    if !at.is_dir() {
+        return Err(format!("--out {shown}: {} is a file, so no folder can be made below it", at.display()));
+    }
+    let probe = at.join(format!(".gpu-dem-write-probe-{}", std::process::id()));
+    match std::fs::File::create(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => Err(format!("--out {shown}: cannot write in {}: {e}", at.display())),
+    }
+}
+
 /// A new run folder `runs/<prefix>-<n>` that does not exist yet.
 pub fn new_run_dir(prefix: &str) -> PathBuf {
     let base = PathBuf::from("runs");

@@ -602,3 +602,36 @@ fn a_beam_unfailed_at_its_cap_is_marked_and_refused_by_the_fitting_commands() {
     assert!(p["error"].as_str().is_some_and(|e| e.contains(refusal)), "{p}");
     assert_eq!(p["properties"].as_array().map(|v| v.len()), Some(0), "{p}");
 }
+
+/// An output path that cannot be written is refused before any simulation: a folder that is a
+/// file, a folder or file below a file; the file in the way is left as it was.
+#[test]
+fn an_unwritable_out_is_refused_before_any_simulation() {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-out-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("a-file");
+    std::fs::write(&file, "keep").unwrap();
+    let below = file.join("sub");
+    let run = |args: &[&str], out: &std::path::Path| {
+        let o = std::process::Command::new(crate::common::gpu_dem_exe())
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let err = run(&["bending", "--scene", "coX100", "--resolution", "coarse", "--quiet"], &file);
+    assert!(err.contains("is a file, not a folder"), "{err}");
+    let err = run(&["compression", "--scene", "coX100", "--resolution", "coarse", "--quiet"], &below);
+    assert!(err.contains("is a file, so no folder can be made below it"), "{err}");
+    let err = run(&["diagnose", "--measured", "data/chen2018-measured.csv", "--quiet"], &below);
+    assert!(err.contains("is a file, so no folder can be made below it"), "{err}");
+    let err = run(&["calibrate", "--measured", "data/chen2018-measured.csv", "--quiet"], &below.join("x.ron"));
+    assert!(err.contains("is a file, so no folder can be made below it"), "{err}");
+    let err = run(&["synth", "--hide", "weak-interface=0.7", "--quiet"], &dir);
+    assert!(err.contains("is a folder, not a file"), "{err}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "only the file in the way is there");
+}

@@ -497,6 +497,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         None => None,
     };
     let out = a.out.clone().unwrap_or_else(|| crate::report::new_run_dir("calibrate").join("materials.ron"));
+    crate::report::check_out_path(&out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
     let mut ev = Evaluator::new(r.base.clone(), start.clone(), r.settings.clone())?;
     // with --via the fine evaluator checks the cheap fits' results, which never differ from each
     // other in strengths alone: no run of it could be reused
@@ -660,6 +661,8 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
             which.because
         );
     }
+    let out = a.out.clone().unwrap_or_else(|| report::sidecar(&a.materials, ".validation"));
+    crate::report::check_out_path(&out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
     let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
     // one point: nothing to reuse across strengths
     ev.set_strength_reuse(false);
@@ -667,7 +670,6 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     v.materials_file = a.materials.display().to_string();
     v.excluded_because = which.because;
     v.notes.splice(0..0, which.notes);
-    let out = a.out.clone().unwrap_or_else(|| report::sidecar(&a.materials, ".validation"));
     let written = report::write_validation(&v, &out)?;
     if !a.eval.quiet {
         if let Some(p) = &rep.found {
@@ -697,18 +699,21 @@ pub fn run_predict(a: &PredictArgs) -> Result<()> {
     let (materials, _) = load_materials(&a.materials)?;
     let rep = read_report(a.report.as_deref(), &a.materials)?;
     let r = resolve(&a.eval, &rep, Some(&a.materials))?;
+    if let Some(out) = &a.out {
+        crate::report::check_out_path(out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
+    }
     let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
     // one point: nothing to reuse across strengths
     ev.set_strength_reuse(false);
     let mut p = super::predict(&ev, &ParamSet::new(materials), &c, &props);
     p.materials_file = a.materials.display().to_string();
-    print!("{}", report::prediction_text(&p));
-    // a failed prediction writes nothing
-    if let Some(e) = &p.error {
-        anyhow::bail!("prediction failed: {e}");
-    }
+    // a failed prediction's file is whole too: it records the refusal (`error`) and no values
     if let Some(out) = &a.out {
         crate::report::write_json(out, &p)?;
+    }
+    print!("{}", report::prediction_text(&p));
+    if let Some(e) = &p.error {
+        anyhow::bail!("prediction failed: {e}");
     }
     Ok(())
 }

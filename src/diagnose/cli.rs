@@ -152,6 +152,8 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         Some(list) => crate::calibrate::cli::explicit_hold_out(list, &data)?,
         None => crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
     };
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs/diagnose"));
+    crate::report::check_out_path(&out, crate::report::OutKind::Folder).map_err(anyhow::Error::msg)?;
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let cfg = DiagnoseConfig {
         fd_step: a.fd_step,
@@ -182,7 +184,6 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         }
         None => d.diagnose(&data, &cfg)?,
     };
-    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs/diagnose"));
     let files = report::write_report(&r, &out).with_context(|| format!("writing {}", out.display()))?;
     println!("cause: {} (confidence {:.2}, held-out gain {:.0}%)", r.cause, r.confidence, 100.0 * r.gain);
     if let Some(v) = &r.fidelity {
@@ -244,6 +245,7 @@ pub fn run_synth(a: &SynthArgs) -> Result<()> {
         a.noise_pct
     );
     check_hidden(&a.eval, a.materials.as_deref(), &hidden, &comps)?;
+    crate::report::check_out_path(&a.out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let text = synth(&d, &comps, &hidden, a.noise_pct, a.specimens, a.seed)?;
     // the file must read back as measured data, checked before anything is written
