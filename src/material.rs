@@ -74,13 +74,13 @@ impl ParticleMaterial {
     fn check(&self, path: &str) -> Result<(), (String, String)> {
         let field = |f: &str| format!("{path}.{f}");
         if !(self.density_kg_m3 > 0.0 && self.density_kg_m3.is_finite()) {
-            return Err((field("density_kg_m3"), "must be a positive number".into()));
+            return Err((field("density_kg_m3"), format!("must be a positive number, got {}", self.density_kg_m3)));
         }
         if !(self.modulus_pa > 0.0 && self.modulus_pa.is_finite()) {
-            return Err((field("modulus_pa"), "must be a positive number".into()));
+            return Err((field("modulus_pa"), format!("must be a positive number, got {}", self.modulus_pa)));
         }
         if !(self.friction >= 0.0 && self.friction.is_finite()) {
-            return Err((field("friction"), "must be >= 0".into()));
+            return Err((field("friction"), format!("must be finite and >= 0, got {}", self.friction)));
         }
         Ok(())
     }
@@ -258,11 +258,14 @@ impl Materials {
                 let path = |f: &str| format!("pairs.{name}.{f}");
                 for (f, v) in PairMaterial::STRENGTH_FIELDS.into_iter().zip(p.strengths_pa()) {
                     if !(v >= 0.0 && v.is_finite()) {
-                        return Err((path(f), "must be >= 0".into()));
+                        return Err((path(f), format!("must be finite and >= 0, got {v}")));
                     }
                 }
                 if !(p.parallel_bond_modulus_pa >= 0.0 && p.parallel_bond_modulus_pa.is_finite()) {
-                    return Err((path("parallel_bond_modulus_pa"), "must be >= 0".into()));
+                    return Err((
+                        path("parallel_bond_modulus_pa"),
+                        format!("must be finite and >= 0, got {}", p.parallel_bond_modulus_pa),
+                    ));
                 }
                 pairs[idx] = Some(p.clone());
             }
@@ -273,13 +276,16 @@ impl Materials {
             ("parallel_bond_radius_multiplier", self.parallel_bond_radius_multiplier),
         ] {
             if !(v > 0.0 && v.is_finite()) {
-                return Err((f.to_string(), "must be a positive number".into()));
+                return Err((f.to_string(), format!("must be a positive number, got {v}")));
             }
         }
         if let Some(g) = &self.genesis {
             g.particle.check("genesis.particle")?;
             if !(g.contact_stiffness_ratio > 0.0 && g.contact_stiffness_ratio.is_finite()) {
-                return Err(("genesis.contact_stiffness_ratio".into(), "must be a positive number".into()));
+                return Err((
+                    "genesis.contact_stiffness_ratio".into(),
+                    format!("must be a positive number, got {}", g.contact_stiffness_ratio),
+                ));
             }
         }
         Ok(MaterialTable {
