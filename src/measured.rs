@@ -141,16 +141,6 @@ struct Table {
     records: Vec<(usize, Vec<String>)>,
 }
 
-/// The line (1-based) of the first quote that is not closed on its own line, if any.
-fn unterminated_quote_line(text: &str) -> Option<usize> {
-    for (i, l) in text.lines().enumerate() {
-        if l.bytes().filter(|&b| b == b'"').count() % 2 == 1 {
-            return Some(i + 1);
-        }
-    }
-    None
-}
-
 fn read_table(text: &str, file: &str, required: &[&str], optional: &[&str]) -> Result<Table, MeasuredError> {
     let err = |line: usize, column: Option<&str>, message: String| MeasuredError {
         file: file.into(),
@@ -165,11 +155,6 @@ fn read_table(text: &str, file: &str, required: &[&str], optional: &[&str]) -> R
         .collect::<Vec<_>>()
         .join("\n");
     let text = text.as_str();
-    // no field of these files holds a line break: a quote still open at the end of its line would
-    // swallow the rows after it into one field
-    if let Some(line) = unterminated_quote_line(text) {
-        return Err(err(line, None, "not valid CSV: a quoted field is not closed on its line".into()));
-    }
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
@@ -194,6 +179,11 @@ fn read_table(text: &str, file: &str, required: &[&str], optional: &[&str]) -> R
                 b[..at].iter().filter(|&&c| c == b'\n').count() + 1
             })
             .unwrap_or(0);
+        // no field of these files holds a line break: a quoted field that is not closed on its
+        // line has swallowed the rows after it
+        if rec.iter().any(|f| f.contains('\n')) {
+            return Err(err(line, None, "not valid CSV: a quoted field is not closed on its line".into()));
+        }
         let fields: Vec<String> = rec.iter().map(|s| s.to_string()).collect();
         if fields.iter().all(|f| f.is_empty()) {
             continue;

@@ -80,7 +80,7 @@ pub fn check_out_path(path: &Path, kind: OutKind) -> Result<(), String> {
         return Err(format!("--out {shown}: {} is a file, so no folder can be made below it", at.display()));
     }
     let probe = at.join(format!(".gpu-dem-write-probe-{}", std::process::id()));
-    match std::fs::File::create(&probe) {
+    match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
         Ok(_) => {
             let _ = std::fs::remove_file(&probe);
             Ok(())

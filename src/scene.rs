@@ -491,14 +491,55 @@ fn blank_ron_comments(text: &str) -> String {
             out[i] = b' ';
             out[i + 1] = b' ';
             i += 2;
+        } else if b[i] == b'"' {
+            in_str = true;
+            i += 1;
+        } else if let Some(end) = raw_string_end(b, i) {
+            // r"..." / r#"..."#: no escapes inside, and a quote ends it only with its hashes
+            i = end;
+        } else if b[i] == b'\'' {
+            // a char literal ('x', '\n', '"', a multi-byte character) is skipped whole
+            let mut j = i + 1;
+            if b.get(j) == Some(&b'\\') {
+                j += 2;
+            } else {
+                j += 1;
+                while j < b.len() && (b[j] & 0xC0) == 0x80 {
+                    j += 1;
+                }
+            }
+            i = if b.get(j) == Some(&b'\'') { j + 1 } else { i + 1 };
         } else {
-            in_str = b[i] == b'"';
             i += 1;
         }
     }
-    // only ASCII bytes were replaced, each by a space: still UTF-8, except where a comment held
-    // a multi-byte character, whose bytes all became spaces
+    // a comment's bytes all became spaces, a multi-byte character's included, and nothing else
+    // changed: the text is still UTF-8
     String::from_utf8(out).unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned())
+}
+
+/// Where a raw string literal starting at `i` (`r"`, `r#"`, ...) ends (the byte after its closing
+/// quote and hashes), if one starts there.
+fn raw_string_end(b: &[u8], i: usize) -> Option<usize> {
+    if b[i] != b'r' || (i > 0 && (b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_')) {
+        return None;
+    }
+    let mut j = i + 1;
+    while b.get(j) == Some(&b'#') {
+        j += 1;
+    }
+    if b.get(j) != Some(&b'"') {
+        return None;
+    }
+    let hashes = j - i - 1;
+    j += 1;
+    while j < b.len() {
+        if b[j] == b'"' && b[j + 1..].iter().take(hashes).filter(|&&c| c == b'#').count() == hashes {
+            return Some(j + 1 + hashes);
+        }
+        j += 1;
+    }
+    Some(b.len())
 }
 
 /// Line (1-based) of `field` (a dotted path) in RON text: the last segment's first key occurrence

@@ -109,6 +109,9 @@ fn csv_errors_name_file_line_and_column() {
     // quoted fields closed on their line, doubled quotes inside them included, are fine
     let m = parse_measured(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,\"Table 7, \"\"TRS\"\"\"\n"), "q.csv").unwrap();
     assert_eq!(m.rows[0].source, "Table 7, \"TRS\"");
+    // a quote inside an unquoted field is a character of it
+    let m = parse_measured(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,Fig. 3 0.25\" bar\n"), "q.csv").unwrap();
+    assert_eq!(m.rows[0].source, "Fig. 3 0.25\" bar");
     // empty std is allowed (not published), blank lines and # comments are skipped
     let m = parse_measured(&format!("# my lab\n{HEADER}\nX,90,5,5,trs_mpa,1035,,10,Table 8\n"), "ok.csv").unwrap();
     assert_eq!((m.rows[0].std, m.rows[0].line), (None, 4));

@@ -158,6 +158,9 @@ fn field_line_lookup() {
     assert_eq!(find_field_line(text, "name"), Some(4));
     let text = "(\n  // bending.speed_m_s: 1\n  bending: (\n    // speed_m_s: 0.1,\n    speed_m_s: -1.0,\n  ),\n)";
     assert_eq!(find_field_line(text, "bending.speed_m_s"), Some(5));
+    // raw strings and char literals are not comments nor unclosed strings
+    let text = "(\n  name: r\"C:\\dir\\\",\n  q: r#\"a \" // b\"#,\n  c: '\"',\n  // x: 0\n  x: 1,\n)";
+    assert_eq!(find_field_line(text, "x"), Some(6));
 }
 
 /// The scene's own file and line name a material table that is not there.
@@ -469,6 +472,13 @@ fn fitting_flags_are_checked_before_any_simulation() {
     assert!(err.contains("--fd-step must be a finite step > 0"), "{err}");
     let err = fails_writing_nothing("cal-std", &[&cal[..], &["--std-fallback", "0"]].concat());
     assert!(err.contains("--std-fallback must be a finite relative sigma > 0"), "{err}");
+    let err = fails_writing_nothing("cal-ztol", &[&cal[..], &["--z-tol", "-0.5"]].concat());
+    assert!(err.contains("--z-tol must be a finite tolerance > 0, not -0.5"), "{err}");
+    let diag = ["diagnose", "--measured", "data/chen2018-measured.csv", "--quiet"];
+    let err = fails_writing_nothing("diag-gain", &[&diag[..], &["--min-gain", "-1"]].concat());
+    assert!(err.contains("--min-gain must be a relative reduction in [0, 1), not -1"), "{err}");
+    let err = fails_writing_nothing("diag-aicc", &[&diag[..], &["--min-delta-aicc", "NaN"]].concat());
+    assert!(err.contains("--min-delta-aicc must be a finite number >= 0"), "{err}");
     let err = fails_writing_nothing("cal-threads", &[&cal[..], &["--threads", "0"]].concat());
     assert!(err.contains("--threads must be at least 1"), "{err}");
     let err = fails_writing_nothing("cal-via-rounds", &[&cal[..], &["--via-rounds", "2"]].concat());

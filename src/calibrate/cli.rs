@@ -453,6 +453,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
     );
     check_fd_step(a.fd_step)?;
     check_std_fallback(a.std_fallback)?;
+    anyhow::ensure!(a.z_tol.is_finite() && a.z_tol > 0.0, "--z-tol must be a finite tolerance > 0, not {}", a.z_tol);
     super::fidelity::ensure_rounds_after_start_check(a.via_start == ViaStart::Check, a.via_rounds)?;
     let hold_out = match a.hold_out.as_deref() {
         Some(list) => explicit_hold_out(list, &measured)?,
@@ -662,7 +663,8 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
         );
     }
     let out = a.out.clone().unwrap_or_else(|| report::sidecar(&a.materials, ".validation"));
-    crate::report::check_out_path(&out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
+    // the files are `<out>.json`, `<out>.md` and the PNGs beside them (report::write_validation)
+    crate::report::check_out_path(&report::validation_json_path(&out), crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
     let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
     // one point: nothing to reuse across strengths
     ev.set_strength_reuse(false);

@@ -358,16 +358,28 @@ pub fn validation_markdown(v: &Validation) -> String {
     s
 }
 
+/// A validation's `--out` less a `.md` or `.json` extension: the stem its files are named after.
+fn validation_stem(out: &Path) -> PathBuf {
+    match out.extension().and_then(|e| e.to_str()) {
+        Some("md" | "json") => out.with_extension(""),
+        _ => out.to_path_buf(),
+    }
+}
+
+/// The JSON file [`write_validation`] writes for `out`.
+pub fn validation_json_path(out: &Path) -> PathBuf {
+    let stem = validation_stem(out);
+    let name = stem.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "validation".into());
+    stem.with_file_name(format!("{name}.json"))
+}
+
 /// Writes `<out>.json`, `<out>.md` and the PNGs (`<out>.validation-strength.png`, ...) of a validation
 /// (out: a path without extension; a `.md` or `.json` one given by the user is dropped, so
 /// `--out X.md` writes `X.md`, `X.json` and `X.validation-strength.png`).
 pub fn write_validation(v: &Validation, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let json = serde_json::to_string_pretty(v)? + "\n";
     let md = validation_markdown(v);
-    let out = match out.extension().and_then(|e| e.to_str()) {
-        Some("md" | "json") => out.with_extension(""),
-        _ => out.to_path_buf(),
-    };
+    let out = validation_stem(out);
     let out = out.as_path();
     // `<out>.validation-strength.png`: not the calibration's `<out>-strength.png` beside it
     let stem = out.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "validation".into());

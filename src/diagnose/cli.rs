@@ -144,6 +144,16 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         "--relinearise-keep-aicc must be >= 0 (inf: every candidate every round), got {}",
         a.relinearise_keep_aicc
     );
+    anyhow::ensure!(
+        a.min_delta_aicc.is_finite() && a.min_delta_aicc >= 0.0,
+        "--min-delta-aicc must be a finite number >= 0, not {}",
+        a.min_delta_aicc
+    );
+    anyhow::ensure!(
+        a.min_gain.is_finite() && a.min_gain >= 0.0 && a.min_gain < 1.0,
+        "--min-gain must be a relative reduction in [0, 1), not {}",
+        a.min_gain
+    );
     let data = measured::load_measured(&a.measured).map_err(|e| anyhow::anyhow!("{e}"))?;
     crate::calibrate::cli::check_fd_step(a.fd_step)?;
     anyhow::ensure!(a.specimens_fallback >= 1, "--specimens-fallback must be at least 1");
