@@ -379,13 +379,13 @@ pub fn validation_json_path(out: &Path) -> PathBuf {
 pub fn write_validation(v: &Validation, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let json = serde_json::to_string_pretty(v)? + "\n";
     let md = validation_markdown(v);
+    // appended, not replaced: `--out paper.validation.md` gives paper.validation.json
+    let jp = validation_json_path(out);
     let out = validation_stem(out);
     let out = out.as_path();
     // `<out>.validation-strength.png`: not the calibration's `<out>-strength.png` beside it
     let stem = out.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "validation".into());
     let mut written = scatter_pngs(&v.rows, &out.with_file_name(format!("{stem}.validation.ron")), "Validation")?;
-    // appended, not replaced: `--out paper.validation.md` gives paper.validation.json
-    let jp = out.with_file_name(format!("{stem}.json"));
     let mp = out.with_file_name(format!("{stem}.md"));
     write_atomic(&jp, json.as_bytes())?;
     write_atomic(&mp, md.as_bytes())?;

@@ -118,14 +118,12 @@ pub fn diagnoser(e: &EvalArgs, materials: Option<&std::path::Path>) -> Result<Di
     Diagnoser::new(ls, reference, settings)
 }
 
-/// Checks the hidden effect's scene values on the base scene of every composition before any
-/// simulation: an error names the `--hide` value and the field.
-fn check_hidden(e: &EvalArgs, materials: Option<&std::path::Path>, hidden: &super::Hidden, comps: &[crate::material::Composition]) -> Result<()> {
-    let scene = e.scene.clone().unwrap_or_else(|| "coX100.ron".into());
-    let ls = load_scene(&scene, &e.sets, materials).map_err(|x| anyhow::anyhow!("{x}"))?;
+/// Checks the hidden effect's scene values on the base scene (`scene`) of every composition
+/// before any simulation: an error names the `--hide` value and the field.
+fn check_hidden(scene: &crate::scene::Scene, hidden: &super::Hidden, comps: &[crate::material::Composition]) -> Result<()> {
     for (path, v) in &hidden.overrides {
         let set = format!("{path}={v}");
-        let mut base = ls.scene.clone();
+        let mut base = scene.clone();
         for c in comps {
             base.composition = *c;
             let s = crate::scene::apply_overrides(&base, std::slice::from_ref(&set)).map_err(|x| anyhow::anyhow!("--hide {path}={v}: {}", x.message))?;
@@ -254,9 +252,10 @@ pub fn run_synth(a: &SynthArgs) -> Result<()> {
         "--noise-pct must be a finite number >= 0, not {}",
         a.noise_pct
     );
-    check_hidden(&a.eval, a.materials.as_deref(), &hidden, &comps)?;
-    crate::report::check_out_path(&a.out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
+    // the diagnoser only loads the scene: nothing is simulated before the checks
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
+    check_hidden(&d.ev.base.scene, &hidden, &comps)?;
+    crate::report::check_out_path(&a.out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
     let text = synth(&d, &comps, &hidden, a.noise_pct, a.specimens, a.seed)?;
     // the file must read back as measured data, checked before anything is written
     measured::parse_measured(&text, &a.out.display().to_string())
