@@ -499,16 +499,7 @@ fn blank_ron_comments(text: &str) -> String {
             i = end;
         } else if b[i] == b'\'' {
             // a char literal ('x', '\n', '"', a multi-byte character) is skipped whole
-            let mut j = i + 1;
-            if b.get(j) == Some(&b'\\') {
-                j += 2;
-            } else {
-                j += 1;
-                while j < b.len() && (b[j] & 0xC0) == 0x80 {
-                    j += 1;
-                }
-            }
-            i = if b.get(j) == Some(&b'\'') { j + 1 } else { i + 1 };
+            i = char_literal_end(b, i);
         } else {
             i += 1;
         }
@@ -516,6 +507,25 @@ fn blank_ron_comments(text: &str) -> String {
     // a comment's bytes all became spaces, a multi-byte character's included, and nothing else
     // changed: the text is still UTF-8
     String::from_utf8(out).unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned())
+}
+
+/// The byte after a char literal that starts with the quote at `i` (`'x'`, `'\\n'`, a multi-byte
+/// character), or `i + 1` when no literal closes there.
+fn char_literal_end(b: &[u8], i: usize) -> usize {
+    let mut j = i + 1;
+    if b.get(j) == Some(&b'\\') {
+        j += 2;
+    } else {
+        j += 1;
+        while j < b.len() && (b[j] & 0xC0) == 0x80 {
+            j += 1;
+        }
+    }
+    if b.get(j) == Some(&b'\'') {
+        j + 1
+    } else {
+        i + 1
+    }
 }
 
 /// Where a raw string literal starting at `i` (`r"`, `r#"`, ...) ends (the byte after its closing
@@ -619,9 +629,93 @@ pub fn apply_overrides(scene: &Scene, sets: &[String]) -> Result<Scene, SceneErr
     Ok(out)
 }
 
-/// The key written on a RON error's line (`key: value`), or the struct field a message names:
-/// what a parse error's `field` reports.
+/// The dotted path of a RON parse error's field: the keys of the sections and map entries around
+/// the error's position (`pairs.Co-Co`, `specimen`), then the field itself (`field_name_of_ron_error`).
 fn field_of_ron_error(text: &str, e: &ron::error::SpannedError) -> Option<String> {
+    let name = field_name_of_ron_error(text, e)?;
+    let mut path = enclosing_ron_keys(text, e.span.start.line, e.span.start.col);
+    path.push(name);
+    Some(path.join("."))
+}
+
+/// The keys that open the sections enclosing a position (1-based line and character column) of RON
+/// text, outermost first: for a position inside `pairs: { "Co-Co": ( ... ) }`'s inner parentheses,
+/// `["pairs", "Co-Co"]`. The innermost section's own keys are not included; sections without a key
+/// (list items, the top-level value) add nothing. Comments, strings and char literals are skipped.
+fn enclosing_ron_keys(text: &str, line: usize, col: usize) -> Vec<String> {
+    let blanked = blank_ron_comments(text);
+    let b = blanked.as_bytes();
+    // byte offset of the position
+    let mut end = b.len();
+    if let Some(start) = line.checked_sub(1).and_then(|l| {
+        if l == 0 {
+            Some(0)
+        } else {
+            blanked.match_indices('\n').nth(l - 1).map(|(i, _)| i + 1)
+        }
+    }) {
+        let rest = &blanked[start..];
+        let line_len = rest.find('\n').unwrap_or(rest.len());
+        let in_line = rest[..line_len].char_indices().nth(col.saturating_sub(1)).map(|(i, _)| i).unwrap_or(line_len);
+        end = start + in_line;
+    }
+    // each open section's latest key
+    let mut stack: Vec<Option<String>> = Vec::new();
+    let mut token: Option<String> = None;
+    let mut i = 0usize;
+    while i < end {
+        let c = b[i];
+        if c == b'"' {
+            let mut j = i + 1;
+            let mut s = Vec::new();
+            while j < b.len() && b[j] != b'"' {
+                if b[j] == b'\\' {
+                    j += 1;
+                }
+                if j < b.len() {
+                    s.push(b[j]);
+                }
+                j += 1;
+            }
+            token = Some(String::from_utf8_lossy(&s).into_owned());
+            i = j + 1;
+        } else if let Some(e) = raw_string_end(b, i) {
+            token = None;
+            i = e;
+        } else if c == b'\'' {
+            token = None;
+            i = char_literal_end(b, i);
+        } else if c.is_ascii_alphanumeric() || c == b'_' {
+            let j = i + b[i..].iter().take_while(|&&c| c.is_ascii_alphanumeric() || c == b'_').count();
+            token = Some(blanked[i..j].to_string());
+            i = j;
+        } else {
+            match c {
+                b':' => {
+                    if let (Some(t), Some(top)) = (token.take(), stack.last_mut()) {
+                        *top = Some(t);
+                    }
+                }
+                b'(' | b'{' | b'[' => stack.push(None),
+                b')' | b'}' | b']' => {
+                    stack.pop();
+                }
+                _ if c.is_ascii_whitespace() => {
+                    i += 1;
+                    continue;
+                }
+                _ => {}
+            }
+            token = None;
+            i += 1;
+        }
+    }
+    stack.pop();
+    stack.into_iter().flatten().collect()
+}
+
+/// The key written on a RON error's line (`key: value`), or the struct field a message names.
+fn field_name_of_ron_error(text: &str, e: &ron::error::SpannedError) -> Option<String> {
     let message = e.code.to_string();
     // ron's messages quote the field they are about: "Unexpected field named `x`", "Unexpected missing field named `x`"
     const NAMED: &str = "field named `";

@@ -364,30 +364,57 @@ fn diagnose_via_a_finer_or_equal_resolution_is_refused() {
     assert!(err.contains("--via-rounds"), "{err}");
 }
 
-/// A RON parse error names the field written on its line (or the field its message names), beside
-/// the file and the line.
+/// A RON parse error names the field written on its line (or the field its message names), by
+/// its whole path (the sections and map entries around it), beside the file and the line.
 #[test]
 fn parse_errors_name_the_field() {
     let e = err_of(
         "typed.ron",
         "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    specimen: (\n        mean_radius_m: \"24e-6\",\n    ),\n)\n",
     );
-    assert_eq!((e.line, e.field.as_deref()), (Some(5), Some("mean_radius_m")), "{e}");
-    assert!(e.to_string().starts_with(&format!("{}:5: field `mean_radius_m`: ", e.file)), "{e}");
+    assert_eq!((e.line, e.field.as_deref()), (Some(5), Some("specimen.mean_radius_m")), "{e}");
+    assert!(e.to_string().starts_with(&format!("{}:5: field `specimen.mean_radius_m`: ", e.file)), "{e}");
     let e = err_of(
         "int.ron",
         "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    bending: (sample_every: 50.5),\n)\n",
     );
-    assert_eq!((e.line, e.field.as_deref()), (Some(4), Some("sample_every")), "{e}");
+    assert_eq!((e.line, e.field.as_deref()), (Some(4), Some("bending.sample_every")), "{e}");
     // a field the file lacks is named by the message
     let e = err_of("nowc.ron", "(\n    name: \"x\",\n    composition: (cox_wt: 100.0),\n)\n");
-    assert_eq!(e.field.as_deref(), Some("wc_wt"), "{e}");
+    assert_eq!(e.field.as_deref(), Some("composition.wc_wt"), "{e}");
     // an unknown key keeps its name
     let e = err_of(
         "unknown2.ron",
         "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    solver: (dampin: 0.7),\n)\n",
     );
-    assert_eq!((e.line, e.field.as_deref()), (Some(4), Some("dampin")), "{e}");
+    assert_eq!((e.line, e.field.as_deref()), (Some(4), Some("solver.dampin")), "{e}");
+    // a field missing from a material table's entry names the entry: `pairs.Co-Co.` or
+    // `particles.Co.`, not the bare field that every entry has; a comment quoting a key is no key
+    let m = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron")).unwrap();
+    let dir = std::env::temp_dir().join(format!("gpu-dem-mat-field-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases = [
+        (
+            "parallel_bond_shear_strength_pa: 3.0e8),\n        \"WC-WC\"",
+            "),\n        // \"Co-Ni\": (\n        \"WC-WC\"",
+            "pairs.Co-Co.parallel_bond_shear_strength_pa",
+        ),
+        ("modulus_pa: 8.0e11, friction: 0.05)", "modulus_pa: 8.0e11)", "particles.WC.friction"),
+        (
+            "\"Ni-Ni\": (contact_bond_normal_strength_pa",
+            "\"Ni-Ni\": (contact_bond_strength_pa",
+            "pairs.Ni-Ni.contact_bond_strength_pa",
+        ),
+    ];
+    for (k, (from, to, field)) in cases.iter().enumerate() {
+        let text = m.replacen(from, to, 1);
+        assert_ne!(text, m, "case {k}: the table did not change");
+        let p = dir.join(format!("m{k}.ron"));
+        std::fs::write(&p, &text).unwrap();
+        let e = gpu_dem::scene::load_materials(&p).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some(*field), "{e}");
+        assert!(e.to_string().contains(&format!("field `{field}`")), "{e}");
+    }
 }
 
 /// The additive porosity and the wall friction coefficients are range-checked with the scene, by
