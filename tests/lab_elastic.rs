@@ -12,18 +12,6 @@ use gpu_dem::solver::Solver;
 use gpu_dem::specimen::hexagonal::{fit_box, hexagonal_particles};
 use gpu_dem::state::System;
 
-/// Normal springs only: no parallel bond, no shear stiffness to speak of, unbreakable glue.
-fn springs_only() -> MaterialTable {
-    let mut t = table();
-    for pm in t.pair.iter_mut() {
-        pm.parallel_bond_modulus_pa = 0.0;
-        pm.contact_bond_normal_strength_pa = 1e20;
-        pm.contact_bond_shear_strength_pa = 1e20;
-    }
-    t.kappa = 1e9;
-    t
-}
-
 fn lattice(w: f64, h: f64, r: f64, t: &MaterialTable) -> System {
     let (c, rows) = fit_box(w, h, r);
     let mut sys = bonded_system(hexagonal_particles(c, rows, r, t), t, 0.01, 0.7);

@@ -1,33 +1,41 @@
-//! Hexagonal packing with normal springs only: plane modulus E = 2 kn / (sqrt(3) t) and Poisson
-//! ratio 1/3 (a triangular lattice of central springs), measured by quasi-static compression
-//! between frictionless platens with a strain gauge on the specimen.
+//! Hexagonal packing of equal disks, measured by quasi-static compression between frictionless
+//! platens with a strain gauge on the specimen, against the closed form of a triangular lattice
+//! of bonds with normal stiffness kn and shear stiffness ks at their contact points (plane
+//! strain energy of the homogeneous strain; the disks do not turn, each being a centre of
+//! symmetry): plane modulus E = 2 sqrt(3) kn (kn + ks) / (t (3 kn + ks)) and Poisson ratio
+//! nu = (kn - ks) / (3 kn + ks). With normal springs only (ks = 0) they are E = 2 kn / (sqrt(3) t)
+//! and nu = 1/3.
 
 use crate::common;
 use common::*;
 use gpu_dem::lab::compression;
+use gpu_dem::material::MaterialTable;
 use gpu_dem::solver::cpu::CpuSolver;
 use gpu_dem::solver::Solver;
 use gpu_dem::specimen::hexagonal::hexagonal_particles;
 
-#[test]
-fn hexagonal_lattice_modulus_and_poisson_ratio() {
-    let mut t = table();
-    // normal springs only: no parallel bond, practically no shear stiffness, unbreakable glue
-    for pm in t.pair.iter_mut() {
-        pm.parallel_bond_modulus_pa = 0.0;
-        pm.contact_bond_normal_strength_pa = 1e20;
-        pm.contact_bond_shear_strength_pa = 1e20;
-    }
-    t.kappa = 1e9;
+/// The closed form of the triangular lattice: (E t, nu) from the bond stiffnesses kn, ks (N/m).
+fn lattice_closed_form(kn: f64, ks: f64) -> (f64, f64) {
+    (2.0 * 3f64.sqrt() * kn * (kn + ks) / (3.0 * kn + ks), (kn - ks) / (3.0 * kn + ks))
+}
+
+/// A hexagonal block of the table's Co disks, every neighbour bonded, squeezed by about 1e-4
+/// strain and held until static: its (E t, nu) from the gauges and the bonds' total normal and
+/// shear stiffness (contact plus parallel bond).
+fn measure_lattice(t: &MaterialTable) -> (f64, f64, f64, f64) {
     let r = 50e-6;
     let (cols, rows) = (24, 28);
-    let p = hexagonal_particles(cols, rows, r, &t);
-    let mut sys = bonded_system(p, &t, 0.01, 0.7);
+    let p = hexagonal_particles(cols, rows, r, t);
+    let mut sys = bonded_system(p, t, 0.01, 0.7);
     sys.settings.kappa = t.kappa;
     let g = compression::add_platens(&mut sys, 0.0);
     sys.set_time_step(0.5, false);
-    let kn = sys.bond_params[0].kn;
-    let e_closed = 2.0 * kn / 3f64.sqrt();
+    let b = &sys.bond_params[0];
+    assert!(
+        sys.bond_params.iter().all(|q| q.kn == b.kn && q.ks == b.ks && q.pb == b.pb),
+        "one bond type in an equal-disk lattice"
+    );
+    let (kn, ks) = (b.kn + b.pb.kn_area_n_m, b.ks + b.pb.ks_area_n_m);
     let probe_sys = sys.clone();
     let p0 = &probe_sys.particles;
     // gauges: bands 3 rows in from each edge, away from the platens and free sides
@@ -59,9 +67,41 @@ fn hexagonal_lattice_modulus_and_poisson_ratio() {
     let stress = f / width;
     let ey = (h0 - (mean(&s, &top, true) - mean(&s, &bottom, true))) / h0;
     let ex = ((mean(&s, &right, false) - mean(&s, &left, false)) - w0) / w0;
-    let e = stress / ey;
-    let nu = ex / ey;
-    eprintln!("E {e:.4e} vs closed form {e_closed:.4e}; nu {nu:.4}");
-    assert!(rel(e, e_closed) < 0.03, "E {e} vs 2 kn / sqrt(3) = {e_closed}");
-    assert!((nu - 1.0 / 3.0).abs() < 0.03, "Poisson ratio {nu} vs 1/3");
+    (stress / ey, ex / ey, kn, ks)
+}
+
+/// Measures the lattice of table `t` and checks it against the closed form within `tol_e`
+/// (relative) and `tol_nu` (absolute).
+fn check_lattice(t: &MaterialTable, tol_e: f64, tol_nu: f64) {
+    let (e, nu, kn, ks) = measure_lattice(t);
+    let (e_closed, nu_closed) = lattice_closed_form(kn, ks);
+    eprintln!("kn {kn:.4e} ks {ks:.4e} N/m: E {e:.4e} vs closed form {e_closed:.4e}; nu {nu:.4} vs {nu_closed:.4}");
+    assert!(rel(e, e_closed) < tol_e, "E {e} vs the closed form {e_closed}");
+    assert!((nu - nu_closed).abs() < tol_nu, "Poisson ratio {nu} vs {nu_closed}");
+}
+
+/// Normal springs only (no parallel bond, ks = kn / 1e9): E = 2 kn / (sqrt(3) t), nu = 1/3.
+#[test]
+fn hexagonal_lattice_modulus_and_poisson_ratio() {
+    check_lattice(&springs_only(), 0.03, 0.03);
+}
+
+/// The paper's bonded model as it is (Tables 5-6: contact springs with ks = kn / kappa, a contact
+/// bond and a parallel bond per pair, its shear stiffness ks_bar A = kn_bar A / kappa_bar), only
+/// unbreakable: the shear stiffness of both parts enters the modulus and lowers the Poisson ratio,
+/// the parallel bonds' bending stiffness does not (no disk turns). Measured 2026-12-24: E within
+/// 0.06% and nu 0.1764 against 0.1765. Tolerances 1% on E and 0.005 on nu (the normal-spring
+/// lattice above reads -0.5% and +0.0016 with the same gauges), tight enough that the test fails
+/// if any one stiffness is lost: without the contact shear spring the closed form moves E by -17%
+/// and nu to 0.317, without the parallel bond's shear spring by -1.5% and to 0.189, without its
+/// normal stiffness by -7.6% and to 0.163.
+#[test]
+fn bonded_lattice_modulus_and_poisson_ratio_with_shear_springs() {
+    let t = unbreakable(table());
+    let b = &t.pair[0];
+    assert!(
+        t.kappa < 10.0 && b.parallel_bond_modulus_pa > 0.0,
+        "the table's shear springs and parallel bonds are not negligible"
+    );
+    check_lattice(&t, 0.01, 0.005);
 }

@@ -13,6 +13,27 @@ pub fn table() -> MaterialTable {
         .1
 }
 
+/// `t` with every contact-bond and parallel-bond strength out of reach.
+pub fn unbreakable(mut t: MaterialTable) -> MaterialTable {
+    for pm in t.pair.iter_mut() {
+        pm.contact_bond_normal_strength_pa = 1e20;
+        pm.contact_bond_shear_strength_pa = 1e20;
+        pm.parallel_bond_normal_strength_pa = 1e20;
+        pm.parallel_bond_shear_strength_pa = 1e20;
+    }
+    t
+}
+
+/// Normal springs only: no parallel bond, no shear stiffness to speak of (kappa 1e9), unbreakable glue.
+pub fn springs_only() -> MaterialTable {
+    let mut t = unbreakable(table());
+    for pm in t.pair.iter_mut() {
+        pm.parallel_bond_modulus_pa = 0.0;
+    }
+    t.kappa = 1e9;
+    t
+}
+
 /// A system from particles, with bonds on all near pairs (gap < gap_ratio R) and no walls.
 pub fn bonded_system(p: Particles, table: &MaterialTable, gap_ratio: f64, damping: f64) -> System {
     let pairs = gpu_dem::specimen::bonds::near_pairs(&p, gap_ratio);
