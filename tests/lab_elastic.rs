@@ -42,13 +42,15 @@ fn hex_block_compression_modulus_equals_lattice_modulus() {
     assert!(rel(e, e_lattice) < 0.04, "E {e} vs 2 kn / sqrt(3) = {e_lattice}");
 }
 
-#[test]
-fn hex_beam_bending_modulus_matches_timoshenko() {
-    let t = springs_only();
-    let mut sys = lattice(30e-3, 6e-3, 144e-6, &t);
+/// Three-point bending of the 30 x 6 mm hexagonal beam of table `t` (L/h = 25/6), loaded
+/// statically: the formula's E from the slope between two held roller depths, and the lattice's
+/// closed-form E and nu (tests/lattice.rs) with the Timoshenko shear-deflection factor.
+fn beam_bending(t: &MaterialTable) -> (f64, f64, f64) {
+    let mut sys = lattice(30e-3, 6e-3, 144e-6, t);
     let g = bending::add_rollers(&mut sys, 25e-3, 1e-3, 0.0);
     sys.set_time_step(0.8, false);
-    let e_lattice = 2.0 * sys.bond_params[0].kn / 3f64.sqrt();
+    let b = &sys.bond_params[0];
+    let (e_lattice, nu) = lattice_closed_form(b.kn + b.pb.kn_area_n_m, b.ks + b.pb.ks_area_n_m);
     let mut probe = bending::BendingProbe::new(&sys, &g);
     let mut s = CpuSolver::new(sys);
     // static loading: push the roller to two depths, hold until at rest, read force and deflection
@@ -69,18 +71,36 @@ fn hex_beam_bending_modulus_matches_timoshenko() {
     }
     let slope = (pts[1].1 - pts[0].1) / (pts[1].0 - pts[0].0);
     let e_formula = gpu_dem::lab::measure::bending_modulus_pa(slope, g.span_m, g.thickness_m, g.height_m);
-    // Timoshenko: delta = F L^3 / (48 E I) + F L / (4 k G A); with E/G = 2 (1 + nu) = 8/3 and the
+    // Timoshenko: delta = F L^3 / (48 E I) + F L / (4 k G A); with E/G = 2 (1 + nu) and the
     // rectangular shear coefficient k = 10 (1 + nu) / (12 + 11 nu) (Cowper) the formula's E is
     // E / (1 + (E / (k G)) (h / L)^2)
-    let nu = 1.0 / 3.0;
     let k = 10.0 * (1.0 + nu) / (12.0 + 11.0 * nu);
     let factor = 1.0 + 2.0 * (1.0 + nu) / k * (g.height_m / g.span_m).powi(2);
     let e_expected = e_lattice / factor;
-    eprintln!("bending: formula E {e_formula:.4e}, Timoshenko-corrected lattice E {e_expected:.4e} (factor {factor:.4}), lattice {e_lattice:.4e}");
+    eprintln!("bending: formula E {e_formula:.4e}, Timoshenko-corrected lattice E {e_expected:.4e} (factor {factor:.4}, nu {nu:.4}), lattice {e_lattice:.4e}");
+    (e_formula, e_expected, e_lattice)
+}
+
+#[test]
+fn hex_beam_bending_modulus_matches_timoshenko() {
+    let (e_formula, e_expected, e_lattice) = beam_bending(&springs_only());
     // tolerance 5%: the beam is 24 rows deep, so its effective height is uncertain by about a
     // radius (1/48 of h enters cubed: ~3%), and the rollers load single particles
     assert!(rel(e_formula, e_expected) < 0.05, "bending E {e_formula} vs {e_expected}");
     assert!(rel(e_formula, e_lattice) > 0.08, "the shear correction matters at L/h = 25/6");
+}
+
+/// The same beam with the paper's bonded model (Tables 5-6, unbreakable): shear springs lower nu
+/// to 0.1765 and with it the Timoshenko factor, and the disks turn (bending is not a homogeneous
+/// strain), so the rotational terms of the shear kinematics and the parallel bonds' moments take
+/// part, which the homogeneous lattice of tests/lattice.rs cannot see. The same 5% tolerance;
+/// measured 2026-12-24: -4.3% (the normal-spring beam above: -1.1%). With the disks' rotation
+/// left out of the contact-point shear velocity the lattice test still passes (nu 0.1751) and
+/// this one reads E 2.17e11 Pa against 1.78e10.
+#[test]
+fn bonded_hex_beam_bending_modulus_matches_timoshenko() {
+    let (e_formula, e_expected, _) = beam_bending(&unbreakable(table()));
+    assert!(rel(e_formula, e_expected) < 0.05, "bending E {e_formula} vs {e_expected}");
 }
 
 /// The failure guard of a bending test counts the bonds across the mid-span section. In a

@@ -14,11 +14,6 @@ use gpu_dem::solver::cpu::CpuSolver;
 use gpu_dem::solver::Solver;
 use gpu_dem::specimen::hexagonal::hexagonal_particles;
 
-/// The closed form of the triangular lattice: (E t, nu) from the bond stiffnesses kn, ks (N/m).
-fn lattice_closed_form(kn: f64, ks: f64) -> (f64, f64) {
-    (2.0 * 3f64.sqrt() * kn * (kn + ks) / (3.0 * kn + ks), (kn - ks) / (3.0 * kn + ks))
-}
-
 /// A hexagonal block of the table's Co disks, every neighbour bonded, squeezed by about 1e-4
 /// strain and held until static: its (E t, nu) from the gauges and the bonds' total normal and
 /// shear stiffness (contact plus parallel bond).

@@ -34,6 +34,12 @@ pub fn springs_only() -> MaterialTable {
     t
 }
 
+/// The closed form of a triangular lattice of bonds with normal and shear stiffness at the contact
+/// points (tests/lattice.rs): (E t, nu) from the bond stiffnesses kn, ks (N/m).
+pub fn lattice_closed_form(kn: f64, ks: f64) -> (f64, f64) {
+    (2.0 * 3f64.sqrt() * kn * (kn + ks) / (3.0 * kn + ks), (kn - ks) / (3.0 * kn + ks))
+}
+
 /// A system from particles, with bonds on all near pairs (gap < gap_ratio R) and no walls.
 pub fn bonded_system(p: Particles, table: &MaterialTable, gap_ratio: f64, damping: f64) -> System {
     let pairs = gpu_dem::specimen::bonds::near_pairs(&p, gap_ratio);
