@@ -418,6 +418,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
             v["e_gpa"] = b.e_gpa.into();
             v["deflection_at_peak_m"] = b.deflection_at_peak_m.into();
             v["travel_at_peak_m"] = b.travel_at_peak_m.into();
+            v["lateral_shift_at_peak_m"] = serde_json::to_value(b.lateral_shift_at_peak_m)?;
             v["e_definition"] = b.e_definition.clone().into();
             v["deflection_definition"] = b.deflection_definition.clone().into();
             v["slope_fit"] = serde_json::to_value(b.slope_fit)?;
@@ -476,6 +477,9 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path, cap: &str) {
             f("peak_force_n"),
             f("deflection_at_peak_m") * 1e3
         );
+        if let Some(d) = v["lateral_shift_at_peak_m"].as_f64() {
+            println!("  the beam had slid {:+.3} mm sideways on the rollers by the peak", d * 1e3);
+        }
     } else {
         println!(
             "  UCS {:.1} MPa   E {:.2} GPa   peak force {:.4e} N   strain at peak {:.4}",

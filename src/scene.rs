@@ -85,6 +85,12 @@ pub struct BendingSpec {
     /// Radius of the two supports and the loading roller, m.
     pub roller_radius_m: f64,
     pub roller_friction: f64,
+    /// Friction of the loading roller alone (None: `roller_friction`). On frictionless rollers the
+    /// beam is free to slide sideways, and it does (0.87 mm by the peak in the README's coarse
+    /// beam); the top fibre at mid-span does not move sideways in a symmetric bending test, so a
+    /// friction there pins the beam without restraining its bending (docs/LAB.md, "The beam
+    /// slides on frictionless rollers").
+    pub load_roller_friction: Option<f64>,
     /// Loading-roller speed, m/s (quasi-static default from the rate study in docs/).
     pub speed_m_s: f64,
     /// Stop when, after the peak, the force falls below this fraction of the peak.
@@ -131,6 +137,7 @@ impl Default for BendingSpec {
             span_m: 0.025,
             roller_radius_m: 1.0e-3,
             roller_friction: 0.0,
+            load_roller_friction: None,
             speed_m_s: 0.1,
             stop_force_fraction: 0.6,
             max_deflection_m: 6.0e-3,
@@ -804,6 +811,9 @@ impl Scene {
         }
         pos("bending.roller_radius_m", b.roller_radius_m)?;
         non_negative("bending.roller_friction", "a friction coefficient", b.roller_friction)?;
+        if let Some(f) = b.load_roller_friction {
+            non_negative("bending.load_roller_friction", "a friction coefficient", f)?;
+        }
         pos("bending.speed_m_s", b.speed_m_s)?;
         pos("bending.max_deflection_m", b.max_deflection_m)?;
         below_cap(
@@ -945,9 +955,11 @@ pub fn check_particles_across(side_m: f64, mean_radius_m: f64, radius_ratio: f64
     }
 }
 
-/// Parses scene text (for files and tests).
+/// Parses scene text (for files and tests). An optional field takes its bare value
+/// (`load_roller_friction: 0.3`) as well as `Some(0.3)`.
 pub fn parse_scene(text: &str, file: &str) -> Result<Scene, SceneError> {
-    ron::from_str::<Scene>(text).map_err(|e| SceneError {
+    let options = ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+    options.from_str::<Scene>(text).map_err(|e| SceneError {
         file: file.into(),
         line: Some(e.span.start.line),
         field: field_of_ron_error(text, &e),

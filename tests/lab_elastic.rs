@@ -45,9 +45,21 @@ fn hex_block_compression_modulus_equals_lattice_modulus() {
 /// Three-point bending of the 30 x 6 mm hexagonal beam of table `t` (L/h = 25/6), loaded
 /// statically: the formula's E from the slope between two held roller depths, and the lattice's
 /// closed-form E and nu (tests/lattice.rs) with the Timoshenko shear-deflection factor.
-fn beam_bending(t: &MaterialTable) -> (f64, f64, f64) {
-    let mut sys = lattice(30e-3, 6e-3, 144e-6, t);
+///
+/// On frictionless rollers the beam is free to slide sideways, and it does: the loading roller
+/// touches one disk off its axis and pushes sideways with about 6% of its force. A slide of a few
+/// disk diameters spoils the static readings (the same beam loaded four times as slowly slid
+/// up to 70 um and read E 17% low). `load_friction` at the loading roller pins the beam (the top fibre
+/// at mid-span does not move sideways in symmetric bending); it needs the contacts' shear
+/// stiffness, which the normal-spring lattice lacks. Either way the beam's mean x must stay
+/// within 5% of a radius of where it started, or the readings are not those of the test.
+fn beam_bending(t: &MaterialTable, load_friction: f64) -> (f64, f64, f64) {
+    let r = 144e-6;
+    let mut sys = lattice(30e-3, 6e-3, r, t);
     let g = bending::add_rollers(&mut sys, 25e-3, 1e-3, 0.0);
+    sys.walls[bending::LOAD_ROLLER].friction = load_friction;
+    let mean_x = |sys: &System| sys.particles.x.iter().sum::<f64>() / sys.particles.len() as f64;
+    let x0 = mean_x(&sys);
     sys.set_time_step(0.8, false);
     let b = &sys.bond_params[0];
     let (e_lattice, nu) = lattice_closed_form(b.kn + b.pb.kn_area_n_m, b.ks + b.pb.ks_area_n_m);
@@ -68,6 +80,8 @@ fn beam_bending(t: &MaterialTable) -> (f64, f64, f64) {
         let f = probe.force(s.wall_forces()[bending::LOAD_ROLLER]);
         let d = probe.displacement_in(s.system(), depth);
         pts.push((d, f));
+        let shift = mean_x(s.system()) - x0;
+        assert!(shift.abs() < 0.05 * r, "the beam slid {shift:.3e} m sideways at {target} m of roller travel");
     }
     let slope = (pts[1].1 - pts[0].1) / (pts[1].0 - pts[0].0);
     let e_formula = gpu_dem::lab::measure::bending_modulus_pa(slope, g.span_m, g.thickness_m, g.height_m);
@@ -83,7 +97,7 @@ fn beam_bending(t: &MaterialTable) -> (f64, f64, f64) {
 
 #[test]
 fn hex_beam_bending_modulus_matches_timoshenko() {
-    let (e_formula, e_expected, e_lattice) = beam_bending(&springs_only());
+    let (e_formula, e_expected, e_lattice) = beam_bending(&springs_only(), 0.0);
     // tolerance 5%: the beam is 24 rows deep, so its effective height is uncertain by about a
     // radius (1/48 of h enters cubed: ~3%), and the rollers load single particles
     assert!(rel(e_formula, e_expected) < 0.05, "bending E {e_formula} vs {e_expected}");
@@ -93,13 +107,15 @@ fn hex_beam_bending_modulus_matches_timoshenko() {
 /// The same beam with the paper's bonded model (Tables 5-6, unbreakable): shear springs lower nu
 /// to 0.1765 and with it the Timoshenko factor, and the disks turn (bending is not a homogeneous
 /// strain), so the rotational terms of the shear kinematics and the parallel bonds' moments take
-/// part, which the homogeneous lattice of tests/lattice.rs cannot see. The same 5% tolerance;
-/// measured 2026-12-24: -4.3% (the normal-spring beam above: -1.1%). With the disks' rotation
-/// left out of the contact-point shear velocity the lattice test still passes (nu 0.1751) and
-/// this one reads E 2.17e11 Pa against 1.78e10.
+/// part, which the homogeneous lattice of tests/lattice.rs cannot see. The loading roller has a
+/// friction of 0.5, which pins the beam. The same 5% tolerance; measured 2026-12-24: -4.6%, and
+/// the same E to six digits loaded four times as slowly. It is the beam's discreteness (24 rows;
+/// supports and roller load single disks): the same beam of disks of 72 and 48 um reads -3.8% and
+/// -1.6%. With the disks' rotation left out of the contact-point shear velocity the lattice test
+/// still passes (nu 0.1751) and this one reads E 2.17e11 Pa against 1.78e10.
 #[test]
 fn bonded_hex_beam_bending_modulus_matches_timoshenko() {
-    let (e_formula, e_expected, _) = beam_bending(&unbreakable(table()));
+    let (e_formula, e_expected, _) = beam_bending(&unbreakable(table()), 0.5);
     assert!(rel(e_formula, e_expected) < 0.05, "bending E {e_formula} vs {e_expected}");
 }
 

@@ -482,3 +482,26 @@ fn a_force_drop_that_recovers_is_no_failure_with_a_drop_hold() {
         assert!(run.curve[end - 1].travel_m - run.curve[start].travel_m < hold);
     }
 }
+
+/// `bending.load_roller_friction` reaches the loading roller alone, and a bending result reports
+/// how far the beam has slid sideways by its peak snapshot (a short capped run: the plumbing, not
+/// the physics; the pinning itself is measured in docs/LAB.md and by the elastic beam of
+/// tests/lab_elastic.rs).
+#[test]
+fn the_load_roller_friction_reaches_the_loading_roller_and_the_shift_is_reported() {
+    use gpu_dem::lab::bending::{LEFT_SUPPORT, LOAD_ROLLER, RIGHT_SUPPORT};
+    let sets = [
+        "bending.max_deflection_m=2e-6",
+        "bending.ramp_travel_m=1e-6",
+        "bending.load_roller_friction=0.4",
+    ]
+    .map(String::from);
+    let o = run(Test::Bending, &sets, 1);
+    let w = &o.run.end_system.walls;
+    assert_eq!((w[LOAD_ROLLER].friction, w[LEFT_SUPPORT].friction, w[RIGHT_SUPPORT].friction), (0.4, 0.0, 0.0));
+    let gpu_dem::lab::job::Measured::Bending(b) = &o.measured else {
+        panic!("not a bending result")
+    };
+    let shift = b.lateral_shift_at_peak_m.expect("a run with snapshots reports the shift");
+    assert!(shift.is_finite() && shift.abs() < 1e-6, "shift {shift} m in 2 um of travel");
+}

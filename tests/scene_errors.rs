@@ -672,3 +672,30 @@ fn an_unwritable_out_is_refused_before_any_simulation() {
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "only the file in the way is there");
 }
+
+/// `bending.load_roller_friction` is optional: absent it is the rollers' friction, a scene gives it
+/// bare or as `Some(..)`, `--set` gives it as a number, and a negative one names its line and field.
+#[test]
+fn load_roller_friction_is_optional_and_checked() {
+    let scene =
+        |b: &str| format!("(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0),\n    bending: (\n        roller_friction: 0.1,\n{b}    ),\n)\n");
+    let p = tmp_scene("lrf-absent.ron", &scene(""));
+    assert_eq!(load_scene(p.to_str().unwrap(), &[], None).unwrap().scene.bending.load_roller_friction, None);
+    for (name, line) in [
+        ("lrf-bare.ron", "        load_roller_friction: 0.4,\n"),
+        ("lrf-some.ron", "        load_roller_friction: Some(0.4),\n"),
+    ] {
+        let p = tmp_scene(name, &scene(line));
+        assert_eq!(
+            load_scene(p.to_str().unwrap(), &[], None).unwrap().scene.bending.load_roller_friction,
+            Some(0.4),
+            "{name}"
+        );
+    }
+    let p = tmp_scene("lrf-set.ron", &scene(""));
+    let ls = load_scene(p.to_str().unwrap(), &["bending.load_roller_friction=0.25".into()], None).unwrap();
+    assert_eq!(ls.scene.bending.load_roller_friction, Some(0.25));
+    let e = err_of("lrf-neg.ron", &scene("        load_roller_friction: -0.2,\n"));
+    assert_eq!(e.line, Some(6), "{e}");
+    assert_eq!(e.field.as_deref(), Some("bending.load_roller_friction"), "{e}");
+}

@@ -23,6 +23,14 @@ pub struct BendingGeometry {
     pub thickness_m: f64,
     pub roller_radius_m: f64,
     pub mid_x_m: f64,
+    /// Mean particle centre x at set-up, m: the reference of the beam's lateral shift.
+    pub mean_x_m: f64,
+}
+
+/// Mean particle centre x of a system, m.
+fn mean_x(sys: &System) -> f64 {
+    let p = &sys.particles;
+    p.x.iter().sum::<f64>() / p.len().max(1) as f64
 }
 
 /// Adds the three rollers to a specimen lying in [0, length] x [0, height].
@@ -68,6 +76,7 @@ pub fn add_rollers(sys: &mut System, span: f64, roller_r: f64, friction: f64) ->
         thickness_m: crate::physics::THICKNESS_M,
         roller_radius_m: roller_r,
         mid_x_m: mid,
+        mean_x_m: mean_x(sys),
     }
 }
 
@@ -125,6 +134,11 @@ pub struct BendingResult {
     pub peak_force_n: f64,
     pub deflection_at_peak_m: f64,
     pub travel_at_peak_m: f64,
+    /// How far the beam has slid sideways on the rollers by the peak snapshot, m (the mean
+    /// particle x there minus at set-up; positive to +x). Frictionless rollers leave the beam
+    /// free to slide; a friction at the loading roller pins it (`bending.load_roller_friction`,
+    /// docs/LAB.md, "The beam slides on frictionless rollers"). None in a run without snapshots.
+    pub lateral_shift_at_peak_m: Option<f64>,
     pub slope_fit: Option<measure::LineFit>,
     pub e_definition: String,
     pub deflection_definition: String,
@@ -166,6 +180,7 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64, 
         peak_force_n: pk.force_n,
         deflection_at_peak_m: pk.displacement_m,
         travel_at_peak_m: pk.travel_m,
+        lateral_shift_at_peak_m: (run.peak_system.step != run.curve[0].step).then(|| mean_x(&run.peak_system) - g.mean_x_m),
         slope_fit: fit,
         e_definition,
         deflection_definition: "mid-span bottom-fibre deflection relative to the bottom fibre above the supports (mean of particles within 2.5 mean radii)"

@@ -210,6 +210,9 @@ pub fn prepare(
     let (geometry, loading, probe): (Geometry, LoadingParams, Box<dyn Probe>) = match test {
         Test::Bending => {
             let g = bending::add_rollers(&mut sys, s.bending.span_m, s.bending.roller_radius_m, s.bending.roller_friction);
+            if let Some(f) = s.bending.load_roller_friction {
+                sys.walls[bending::LOAD_ROLLER].friction = f;
+            }
             added_mass = prepare_time_step(ls, &mut sys)?;
             let lp = LoadingParams::downward(
                 bending::LOAD_ROLLER,
