@@ -652,20 +652,15 @@ fn field_of_ron_error(text: &str, e: &ron::error::SpannedError) -> Option<String
 fn enclosing_ron_keys(text: &str, line: usize, col: usize) -> Vec<String> {
     let blanked = blank_ron_comments(text);
     let b = blanked.as_bytes();
-    // byte offset of the position
-    let mut end = b.len();
-    if let Some(start) = line.checked_sub(1).and_then(|l| {
-        if l == 0 {
-            Some(0)
-        } else {
-            blanked.match_indices('\n').nth(l - 1).map(|(i, _)| i + 1)
-        }
-    }) {
+    // byte offset of the position (the end of the text for a line 0 or past the last line)
+    let start: usize = blanked.split_inclusive('\n').take(line.saturating_sub(1)).map(str::len).sum();
+    let end = if line == 0 {
+        b.len()
+    } else {
         let rest = &blanked[start..];
         let line_len = rest.find('\n').unwrap_or(rest.len());
-        let in_line = rest[..line_len].char_indices().nth(col.saturating_sub(1)).map(|(i, _)| i).unwrap_or(line_len);
-        end = start + in_line;
-    }
+        start + rest[..line_len].char_indices().nth(col.saturating_sub(1)).map(|(i, _)| i).unwrap_or(line_len)
+    };
     // each open section's latest key
     let mut stack: Vec<Option<String>> = Vec::new();
     let mut token: Option<String> = None;

@@ -58,11 +58,9 @@ fn beam_bending(t: &MaterialTable, load_friction: f64) -> (f64, f64, f64) {
     let mut sys = lattice(30e-3, 6e-3, r, t);
     let g = bending::add_rollers(&mut sys, 25e-3, 1e-3, 0.0);
     sys.walls[bending::LOAD_ROLLER].friction = load_friction;
-    let mean_x = |sys: &System| sys.particles.x.iter().sum::<f64>() / sys.particles.len() as f64;
-    let x0 = mean_x(&sys);
     sys.set_time_step(0.8, false);
-    let b = &sys.bond_params[0];
-    let (e_lattice, nu) = lattice_closed_form(b.kn + b.pb.kn_area_n_m, b.ks + b.pb.ks_area_n_m);
+    let (kn, ks) = pair_stiffness(&sys.bond_params[0]);
+    let (e_lattice, nu) = lattice_closed_form(kn, ks);
     let mut probe = bending::BendingProbe::new(&sys, &g);
     let mut s = CpuSolver::new(sys);
     // static loading: push the roller to two depths, hold until at rest, read force and deflection
@@ -80,7 +78,7 @@ fn beam_bending(t: &MaterialTable, load_friction: f64) -> (f64, f64, f64) {
         let f = probe.force(s.wall_forces()[bending::LOAD_ROLLER]);
         let d = probe.displacement_in(s.system(), depth);
         pts.push((d, f));
-        let shift = mean_x(s.system()) - x0;
+        let shift = bending::mean_x(s.system()) - g.mean_x_m;
         assert!(shift.abs() < 0.05 * r, "the beam slid {shift:.3e} m sideways at {target} m of roller travel");
     }
     let slope = (pts[1].1 - pts[0].1) / (pts[1].0 - pts[0].0);

@@ -30,7 +30,7 @@ fn measure_lattice(t: &MaterialTable) -> (f64, f64, f64, f64) {
         sys.bond_params.iter().all(|q| q.kn == b.kn && q.ks == b.ks && q.pb == b.pb),
         "one bond type in an equal-disk lattice"
     );
-    let (kn, ks) = (b.kn + b.pb.kn_area_n_m, b.ks + b.pb.ks_area_n_m);
+    let (kn, ks) = pair_stiffness(b);
     let probe_sys = sys.clone();
     let p0 = &probe_sys.particles;
     // gauges: bands 3 rows in from each edge, away from the platens and free sides

@@ -27,8 +27,8 @@ pub struct BendingGeometry {
     pub mean_x_m: f64,
 }
 
-/// Mean particle centre x of a system, m.
-fn mean_x(sys: &System) -> f64 {
+/// Mean particle centre x of a system, m: where the beam is along the rollers' line.
+pub fn mean_x(sys: &System) -> f64 {
     let p = &sys.particles;
     p.x.iter().sum::<f64>() / p.len().max(1) as f64
 }

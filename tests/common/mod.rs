@@ -40,6 +40,12 @@ pub fn lattice_closed_form(kn: f64, ks: f64) -> (f64, f64) {
     (2.0 * 3f64.sqrt() * kn * (kn + ks) / (3.0 * kn + ks), (kn - ks) / (3.0 * kn + ks))
 }
 
+/// A bonded pair's total normal and shear stiffness (N/m): its contact spring and its parallel
+/// bond side by side, what the lattice's closed form takes.
+pub fn pair_stiffness(b: &gpu_dem::state::BondParams) -> (f64, f64) {
+    (b.kn + b.pb.kn_area_n_m, b.ks + b.pb.ks_area_n_m)
+}
+
 /// A system from particles, with bonds on all near pairs (gap < gap_ratio R) and no walls.
 pub fn bonded_system(p: Particles, table: &MaterialTable, gap_ratio: f64, damping: f64) -> System {
     let pairs = gpu_dem::specimen::bonds::near_pairs(&p, gap_ratio);
