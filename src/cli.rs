@@ -624,9 +624,13 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
         anyhow::bail!("--threads must be at least 1");
     }
     anyhow::ensure!(a.seeds >= 1, "--seeds must be at least 1");
+    crate::calibrate::cli::check_seed_count("--seeds", Some(usize::try_from(a.seeds).unwrap_or(usize::MAX)))?;
     let ls = a.run.load()?;
     let seed = a.run.seed(&ls);
-    let seeds: Vec<u64> = (0..a.seeds).map(|k| seed + k).collect();
+    let seeds: Vec<u64> = (0..a.seeds)
+        .map(|k| seed.checked_add(k))
+        .collect::<Option<_>>()
+        .ok_or_else(|| anyhow::anyhow!("--seed {seed} with --seeds {}: the seeds S..S+N-1 pass the largest seed, {}", a.seeds, u64::MAX))?;
     let test = match a.test {
         ShapeArg::Bending => Test::Bending,
         ShapeArg::Compression => Test::Compression,

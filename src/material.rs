@@ -123,14 +123,44 @@ impl PairMaterial {
     }
 }
 
+/// A map whose keys must all differ: a key given twice is an error, not the last one silently
+/// winning.
+fn unique_keys<'de, D, V>(d: D) -> Result<BTreeMap<String, V>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    V: Deserialize<'de>,
+{
+    struct Unique<V>(std::marker::PhantomData<V>);
+    impl<'de, V: Deserialize<'de>> serde::de::Visitor<'de> for Unique<V> {
+        type Value = BTreeMap<String, V>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a map of names to entries")
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(self, mut m: A) -> Result<Self::Value, A::Error> {
+            let mut out = BTreeMap::new();
+            while let Some(k) = m.next_key::<String>()? {
+                if out.contains_key(&k) {
+                    return Err(serde::de::Error::custom(format!("`{k}` is given twice")));
+                }
+                let v = m.next_value()?;
+                out.insert(k, v);
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_map(Unique(std::marker::PhantomData))
+}
+
 /// The material table: three particle kinds, six pairs and the ratios the paper does not give.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Materials {
     /// Keyed by kind name: "Co", "WC", "Ni".
+    #[serde(deserialize_with = "unique_keys")]
     pub particles: BTreeMap<String, ParticleMaterial>,
     /// Keyed by the paper's pair names ("Co-Co", "WC-WC", "Co-WC", "Ni-Ni", "Co-Ni", "Ni-WC");
     /// the reversed spelling ("WC-Co") is accepted as the same pair.
+    #[serde(deserialize_with = "unique_keys")]
     pub pairs: BTreeMap<String, PairMaterial>,
     /// kappa = kn / ks of ball-ball contacts. Not in the paper; default 2.5 (Potyondy & Cundall 2004).
     #[serde(default = "default_kappa")]

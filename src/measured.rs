@@ -277,7 +277,21 @@ impl Table {
     }
 }
 
-/// Rejects two rows of the same composition and property, and one name for two compositions.
+/// A file of a header and no data rows is an error.
+fn ensure_rows(file: &str, n: usize) -> Result<(), MeasuredError> {
+    if n == 0 {
+        return Err(MeasuredError {
+            file: file.into(),
+            line: 1,
+            column: None,
+            message: "no data rows".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Rejects two rows of the same composition and property, one name for two compositions and two
+/// names for one.
 fn check_unique(file: &str, items: &[(usize, String, Composition, Property)]) -> Result<(), MeasuredError> {
     for (k, a) in items.iter().enumerate() {
         for b in &items[..k] {
@@ -295,6 +309,14 @@ fn check_unique(file: &str, items: &[(usize, String, Composition, Property)]) ->
                     line: a.0,
                     column: Some("composition".into()),
                     message: format!("name {} is used on line {} for another composition", a.1, b.0),
+                });
+            }
+            if a.1 != b.1 && same_composition(&a.2, &b.2) {
+                return Err(MeasuredError {
+                    file: file.into(),
+                    line: a.0,
+                    column: Some("composition".into()),
+                    message: format!("{} is the composition named {} on line {}: give one composition one name", a.1, b.1, b.0),
                 });
             }
         }
@@ -317,14 +339,24 @@ pub fn parse_measured(text: &str, file: &str) -> Result<MeasuredSet, MeasuredErr
             None
         } else {
             let s = t.num(line, rec, "std")?;
-            if s < 0.0 {
-                return Err(t.err(line, "std", format!("{s} must be >= 0")));
+            if s <= 0.0 {
+                return Err(t.err(line, "std", format!("{s} must be > 0 (leave it empty where the source gives none)")));
             }
             Some(s)
         };
         let specimens = match t.get(rec, "specimens") {
             "" => None,
-            s => Some(s.parse::<u32>().map_err(|_| t.err(line, "specimens", format!("`{s}` is not a whole number")))?),
+            s => match s.parse::<u32>() {
+                Ok(0) => {
+                    return Err(t.err(
+                        line,
+                        "specimens",
+                        "0: a mean needs at least one specimen (leave it empty where the source gives none)".into(),
+                    ))
+                }
+                Ok(n) => Some(n),
+                Err(_) => return Err(t.err(line, "specimens", format!("`{s}` is not a whole number"))),
+            },
         };
         rows.push(MeasuredRow {
             line,
@@ -337,14 +369,7 @@ pub fn parse_measured(text: &str, file: &str) -> Result<MeasuredSet, MeasuredErr
             source: t.get(rec, "source").to_string(),
         });
     }
-    if rows.is_empty() {
-        return Err(MeasuredError {
-            file: file.into(),
-            line: 1,
-            column: None,
-            message: "no data rows".into(),
-        });
-    }
+    ensure_rows(file, rows.len())?;
     let items: Vec<_> = rows.iter().map(|r| (r.line, r.composition_name.clone(), r.composition, r.property)).collect();
     check_unique(file, &items)?;
     Ok(MeasuredSet { file: file.into(), rows })
@@ -381,6 +406,9 @@ pub fn parse_simulated(text: &str, file: &str) -> Result<Vec<SimulatedRow>, Meas
         let line = *line;
         let (name, c, p) = t.head(line, rec)?;
         let v = t.num(line, rec, "simulated")?;
+        if v <= 0.0 {
+            return Err(t.err(line, "simulated", format!("{v} must be positive")));
+        }
         rows.push(SimulatedRow {
             line,
             composition_name: name,
@@ -390,6 +418,7 @@ pub fn parse_simulated(text: &str, file: &str) -> Result<Vec<SimulatedRow>, Meas
             source: t.get(rec, "source").to_string(),
         });
     }
+    ensure_rows(file, rows.len())?;
     let items: Vec<_> = rows.iter().map(|r| (r.line, r.composition_name.clone(), r.composition, r.property)).collect();
     check_unique(file, &items)?;
     Ok(rows)

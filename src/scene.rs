@@ -778,7 +778,26 @@ impl Scene {
                 Err((f.to_string(), format!("must be in [0, {cap_name} = {cap}{unit}) (0: {zero}), got {v}")))
             }
         };
+        let n = &self.name;
+        if n.trim().is_empty() || n.starts_with('.') || n.chars().any(|ch| ch == '/' || ch == '\\' || ch.is_control()) {
+            return Err((
+                "name".into(),
+                format!("`{n}`: a scene name names its run folders, so it must be non-empty, not start with `.`, and hold no `/`, `\\` or control characters"),
+            ));
+        }
         self.composition.validate().map_err(|(f, m)| (format!("composition.{f}"), m))?;
+        let additives = self.composition.wc_wt + self.composition.ni_wt;
+        if self.count_convention == CountConvention::Paper && additives > 100.0 * crate::material::CO_SHARE_OF_COX + 1e-6 {
+            let f = if self.composition.wc_wt > 0.0 { "wc_wt" } else { "ni_wt" };
+            return Err((
+                format!("composition.{f}"),
+                format!(
+                    "WC + Ni = {additives} wt%: under the paper's count rule (additive particles = wt% / 70% of all \
+                     particles) the additives can be at most 70 wt% (CoX at least 30 wt%); set count_convention: Volume \
+                     for such compositions"
+                ),
+            ));
+        }
         let s = &self.specimen;
         pos("specimen.mean_radius_m", s.mean_radius_m)?;
         if !(s.radius_ratio >= 1.0 && s.radius_ratio.is_finite()) {

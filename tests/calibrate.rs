@@ -117,6 +117,27 @@ fn csv_errors_name_file_line_and_column() {
     assert_eq!((m.rows[0].std, m.rows[0].line), (None, 4));
 }
 
+/// Values a measured or simulated file may not hold: a zero std (leave it empty where the source
+/// gives none), a mean of no specimens, two names for one composition, a file of no rows, and a
+/// simulated value that is not positive.
+#[test]
+fn csv_values_that_are_no_measurement_are_refused() {
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,0,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("std")));
+    assert!(e.to_string().contains("must be > 0"), "{e}");
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,0,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("specimens")));
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,x\nOther,100,0,0,ucs_mpa,1681,80,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (3, Some("composition")));
+    assert!(e.to_string().contains("Other is the composition named CoX100 on line 2"), "{e}");
+    let sim_header = "composition,cox_wt,wc_wt,ni_wt,property,simulated,source\n";
+    let e = measured::parse_simulated(sim_header, "sim.csv").unwrap_err();
+    assert!(e.to_string().contains("no data rows"), "{e}");
+    let e = measured::parse_simulated(&format!("{sim_header}CoX100,100,0,0,trs_mpa,-5,x\n"), "sim.csv").unwrap_err();
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("simulated")));
+    assert!(measured::parse_simulated(&format!("{sim_header}CoX100,100,0,0,trs_mpa,1050,x\n"), "sim.csv").is_ok());
+}
+
 #[test]
 fn nothing_is_written_on_a_bad_file() {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibrate-bad-csv");
@@ -680,6 +701,48 @@ fn reused_specimen_matches_a_fresh_run() {
     assert_eq!(bc.measured.strength_mpa(), b.measured.strength_mpa());
 }
 
+/// `--e-from bending`: e_gpa is the beam's formula modulus, read from the bending runs that the
+/// TRS takes anyway, so a case of TRS and E runs no compression block; the default reads it from
+/// the block. Each equals the plain lab test of the same specimen (the small beam and block, loaded
+/// to failure: the evaluator refuses a beam unfailed at its cap).
+#[test]
+fn e_from_bending_reads_the_beams_modulus() {
+    let ls = load_scene("coX100.ron", &small_sets(), None).unwrap();
+    let beam = job::run_job(&ls, Test::Bending, Resolution::Coarse, 2, &job::cpu_factory, true).unwrap();
+    let block = job::run_job(&ls, Test::Compression, Resolution::Coarse, 2, &job::cpu_factory, true).unwrap();
+    assert!(beam.measured.e_gpa().is_finite() && block.measured.e_gpa().is_finite());
+    assert_ne!(beam.measured.e_gpa(), block.measured.e_gpa());
+    let case = Case {
+        name: "CoX100".into(),
+        composition: ls.scene.composition,
+        properties: vec![Property::Trs, Property::E],
+    };
+    let p0 = ParamSet::new(ls.materials.clone());
+    let mut st = EvalSettings::new(Resolution::Coarse, vec![2], 2);
+    st.e_from_bending = true;
+    assert_eq!(st.test_of(Property::E), Test::Bending);
+    assert!(st.e_source().contains("bending"));
+    let ev = Evaluator::new(ls.clone(), ls.materials.clone(), st).unwrap();
+    let r = ev.evaluate(std::slice::from_ref(&p0), std::slice::from_ref(&case));
+    assert_eq!(ev.simulations(), 1, "one beam, no block");
+    assert_eq!(r[0][0].properties[&Property::E].mean, beam.measured.e_gpa());
+    assert_eq!(r[0][0].properties[&Property::Trs].mean, beam.measured.strength_mpa());
+    let ev = Evaluator::new(ls.clone(), ls.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![2], 2)).unwrap();
+    let r = ev.evaluate(std::slice::from_ref(&p0), std::slice::from_ref(&case));
+    assert_eq!(ev.simulations(), 2, "a beam and a block");
+    assert_eq!(r[0][0].properties[&Property::E].mean, block.measured.e_gpa());
+    // predict takes the source from a calibration report
+    let v = predict_cox100_with_report(
+        "e-from-bending",
+        serde_json::json!({"resolution": "coarse", "seeds": [2], "e_from_bending": true, "threads": 2}),
+        "e",
+    );
+    assert_eq!(v["settings"]["e_from_bending"], serde_json::json!(true));
+    let mean = v["properties"][0]["mean"].as_f64().unwrap();
+    let want = beam.measured.e_gpa();
+    assert!((mean - want).abs() <= 1e-9 * want, "predicted E {mean}, the beam's {want}");
+}
+
 fn synthetic_set(rows: &[(Composition, Property, f64)], rel_std: f64) -> MeasuredSet {
     let mut text = HEADER.to_string();
     for (c, p, v) in rows {
@@ -921,6 +984,10 @@ fn fitted_scene_values_of_a_report_are_applied() {
 /// `gpu-dem predict` of the CoX100 UCS with the paper's materials and a calibration report holding
 /// `settings` (small specimens), in the folder `name`; its JSON output.
 fn predict_cox100_ucs_with_report(name: &str, settings: serde_json::Value) -> serde_json::Value {
+    predict_cox100_with_report(name, settings, "ucs")
+}
+
+fn predict_cox100_with_report(name: &str, settings: serde_json::Value, properties: &str) -> serde_json::Value {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -937,7 +1004,7 @@ fn predict_cox100_ucs_with_report(name: &str, settings: serde_json::Value) -> se
         .arg("predict")
         .arg("--materials")
         .arg(dir.join("m.ron"))
-        .args(["--composition", "cox=100", "--properties", "ucs", "--quiet", "--out"])
+        .args(["--composition", "cox=100", "--properties", properties, "--quiet", "--out"])
         .arg(&out)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()

@@ -152,6 +152,14 @@ fn statistics_helpers() {
     assert!(parse_hidden("bogus=1").is_err());
     assert_eq!(parse_label("CoX90-WC5-Ni5").unwrap().ni_wt, 5.0);
     assert!(parse_label("CoX90-WC5").is_err());
+    // a part given twice, a value that is no number, an effect hidden twice: refused, not the last one winning
+    let e = parse_label("CoX90-WC10-WC10").unwrap_err();
+    assert!(e.contains("WC given twice"), "{e}");
+    let e = parse_hidden("volume-fraction=nan").unwrap_err();
+    assert!(e.contains("finite"), "{e}");
+    let e = parse_hidden("weak-interface=0.7,weak-interface=0.8").unwrap_err();
+    assert!(e.contains("hidden twice"), "{e}");
+    assert!(parse_hidden("volume-fraction=1,volume-fraction=0").is_err());
     // the std synthetic data report: its standard error is the whole error of the data's mean
     // (measurement noise over 10 specimens plus the packing scatter of 3 simulated specimens),
     // checked by Monte Carlo; the noise alone would claim about 1/14 of the variance here

@@ -699,3 +699,75 @@ fn load_roller_friction_is_optional_and_checked() {
     assert_eq!(e.line, Some(6), "{e}");
     assert_eq!(e.field.as_deref(), Some("bending.load_roller_friction"), "{e}");
 }
+
+/// Inputs that were once accepted and then panicked, wrapped, or were turned into something else
+/// without a word: each is refused by name before any simulation, and nothing is written.
+#[test]
+fn sizes_seeds_names_and_duplicates_are_refused() {
+    let pred = ["predict", "--materials", "scenes/materials.ron", "--composition", "cox=100", "--quiet"];
+    let err = fails_writing_nothing("huge-seeds", &[&pred[..], &["--seeds", "4611686018427387904"]].concat());
+    assert!(err.contains("--seeds 4611686018427387904: at most 10000 specimens"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let err = fails_writing_nothing("seeds-and-list", &[&pred[..], &["--seeds", "2", "--seed-list", "5,6"]].concat());
+    assert!(err.contains("--seeds and --seed-list both given"), "{err}");
+    let err = fails_writing_nothing("seed-twice", &[&pred[..], &["--seed-list", "5,5"]].concat());
+    assert!(err.contains("--seed-list names seed 5 twice"), "{err}");
+    let err = fails_writing_nothing(
+        "rate-wrap",
+        &["rate-study", "--backend", "cpu", "--seed", "18446744073709551615", "--seeds", "2", "--quiet"],
+    );
+    assert!(err.contains("pass the largest seed"), "{err}");
+    // the paper's count rule (additive particles = wt% / 70%) cannot hold more than 70 wt% additives
+    let err = fails_writing_nothing(
+        "cox20",
+        &["predict", "--materials", "scenes/materials.ron", "--composition", "cox=20,wc=80", "--quiet"],
+    );
+    assert!(err.contains("composition.wc_wt") && err.contains("at most 70 wt%"), "{err}");
+    let spec = ["specimen", "--resolution", "coarse", "--shape", "compression", "--quiet"];
+    let err = fails_writing_nothing("tiny-radius", &[&spec[..], &["--set", "specimen.mean_radius_m=1e-300"]].concat());
+    assert!(err.contains("specimen.mean_radius_m") && err.contains("more than the 20000000"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let err = fails_writing_nothing(
+        "hex-huge",
+        &[
+            &spec[..],
+            &[
+                "--set",
+                "specimen.packing=Hexagonal",
+                "--set",
+                "specimen.columns=100000",
+                "--set",
+                "specimen.rows=100000",
+            ],
+        ]
+        .concat(),
+    );
+    assert!(err.contains("specimen.columns / specimen.rows"), "{err}");
+    let err = fails_writing_nothing("floaters", &[&spec[..], &["--set", "specimen.floater_min_contacts=1000"]].concat());
+    assert!(err.contains("specimen.floater_min_contacts") && err.contains("removed 508 of the 508"), "{err}");
+    let err = fails_writing_nothing("name-escape", &[&spec[..], &["--set", "name=../../escaped"]].concat());
+    assert!(err.contains("field `name`"), "{err}");
+    let err = fails_writing_nothing("name-empty", &[&spec[..], &["--set", "name="]].concat());
+    assert!(err.contains("field `name`"), "{err}");
+    // a material entry given twice is an error on the second one's line, not the last one winning
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron")).unwrap();
+    let line = text.lines().position(|l| l.trim_start().starts_with("\"Co\":")).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    let again = "        \"Co\": (density_kg_m3: 1.0, modulus_pa: 1.3e10, friction: 0.8),";
+    lines.insert(line + 1, again);
+    let dir = std::env::temp_dir().join(format!("gpu-dem-dup-materials-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = dir.join("dup.ron");
+    std::fs::write(&m, lines.join("\n")).unwrap();
+    let err = fails_writing_nothing("dup-materials", &[&spec[..], &["--materials", m.to_str().unwrap()]].concat());
+    assert!(err.contains(&format!("dup.ron:{}: `Co` is given twice", line + 2)), "{err}");
+    // calibrate: a bound on a parameter no step frees, a bound or a free given twice
+    let cal = ["calibrate", "--measured", "data/chen2018-measured.csv", "--quiet"];
+    let err = fails_writing_nothing("bound-unfree", &[&cal[..], &["--bound", "particles.Ni.friction=0.1:0.9"]].concat());
+    assert!(err.contains("--bound particles.Ni.friction: not a free parameter of any step"), "{err}");
+    let err = fails_writing_nothing(
+        "free-twice",
+        &[&cal[..], &["--free", "particles.WC.friction@R2", "--free", "particles.WC.friction@R2"]].concat(),
+    );
+    assert!(err.contains("--free particles.WC.friction: already free in step R2"), "{err}");
+}

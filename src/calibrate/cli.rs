@@ -34,6 +34,12 @@ pub struct EvalArgs {
     /// strength than beams: at coarse resolution 8 blocks cost about as much as one beam.
     #[arg(long)]
     pub compression_seeds: Option<usize>,
+    /// Which test's modulus `e_gpa` is compared with: `compression` (the blocks' secant modulus
+    /// at 50% of the peak) or `bending` (the beams' formula modulus from the force-deflection
+    /// slope, the way a three-point bending test measures E, as the reference study's E_c was).
+    /// Default: compression (validate and predict: the calibration's).
+    #[arg(long, value_enum)]
+    pub e_from: Option<EFrom>,
     /// Specimens of the compositions: `per-composition` gives each composition specimens of its
     /// own (seeds derived from the seed and the wt%), so that the simulation's packing error is
     /// independent across compositions, as a laboratory's specimens are; `shared` uses the same
@@ -265,6 +271,7 @@ struct ReportSettings {
     seeds: Vec<u64>,
     compression_seeds: Vec<u64>,
     per_composition_seeds: bool,
+    e_from_bending: bool,
     sets: Vec<String>,
     /// The calibration's fitted scene values (`path=value`): part of the model.
     fitted_sets: Vec<String>,
@@ -285,35 +292,62 @@ fn read_report(explicit: Option<&Path>, materials: &Path) -> Result<ReportSettin
     };
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading the calibration report {}", path.display()))?;
     let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let strs = |k: &str| -> Vec<String> {
-        v.get(k)
-            .and_then(|x| x.as_array())
-            .map(|a| a.iter().filter_map(|s| s.as_str().map(String::from)).collect())
-            .unwrap_or_default()
+    let file = path.display().to_string();
+    let bad = |k: &str, what: &str| anyhow::anyhow!("{file}: `{k}` must be {what} (a calibration report written by gpu-dem calibrate)");
+    let strs = |k: &str| -> Result<Vec<String>> {
+        match v.get(k) {
+            None => Ok(Vec::new()),
+            Some(x) => x
+                .as_array()
+                .and_then(|a| a.iter().map(|s| s.as_str().map(String::from)).collect::<Option<Vec<_>>>())
+                .ok_or_else(|| bad(k, "a list of strings")),
+        }
     };
-    let resolution = v.pointer("/settings/resolution").and_then(|x| x.as_str()).and_then(|s| match s {
-        "full" => Some(Resolution::Full),
-        "quick" => Some(Resolution::Quick),
-        "coarse" => Some(Resolution::Coarse),
-        _ => None,
-    });
-    let seed_array = |k: &str| -> Vec<u64> {
-        v.pointer(k)
-            .and_then(|x| x.as_array())
-            .map(|a| a.iter().filter_map(|s| s.as_u64()).collect())
-            .unwrap_or_default()
+    let resolution = match v.pointer("/settings/resolution") {
+        None => None,
+        Some(x) => Some(match x.as_str() {
+            Some("full") => Resolution::Full,
+            Some("quick") => Resolution::Quick,
+            Some("coarse") => Resolution::Coarse,
+            _ => return Err(bad("settings.resolution", "one of \"full\", \"quick\", \"coarse\"")),
+        }),
     };
-    let (seeds, compression_seeds) = (seed_array("/settings/seeds"), seed_array("/settings/compression_seeds"));
-    let per_composition_seeds = v.pointer("/settings/per_composition_seeds").and_then(|x| x.as_bool()).unwrap_or(false);
+    let seed_array = |k: &str, name: &str| -> Result<Vec<u64>> {
+        match v.pointer(k) {
+            None => Ok(Vec::new()),
+            Some(x) => x
+                .as_array()
+                .and_then(|a| a.iter().map(|s| s.as_u64()).collect::<Option<Vec<_>>>())
+                .ok_or_else(|| bad(name, "a list of whole, non-negative seeds")),
+        }
+    };
+    let (seeds, compression_seeds) = (
+        seed_array("/settings/seeds", "settings.seeds")?,
+        seed_array("/settings/compression_seeds", "settings.compression_seeds")?,
+    );
+    let per_composition_seeds = match v.pointer("/settings/per_composition_seeds") {
+        None => false,
+        Some(x) => x.as_bool().ok_or_else(|| bad("settings.per_composition_seeds", "true or false"))?,
+    };
+    let e_from_bending = match v.pointer("/settings/e_from_bending") {
+        None => false,
+        Some(x) => x.as_bool().ok_or_else(|| bad("settings.e_from_bending", "true or false"))?,
+    };
+    let scene = match v.get("scene") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(x) => Some(x.as_str().map(String::from).ok_or_else(|| bad("scene", "a string"))?),
+    };
+    let (sets, fitted_sets, fit_compositions) = (strs("scene_sets")?, strs("fitted_sets")?, strs("fit_compositions")?);
     Ok(ReportSettings {
         per_composition_seeds,
-        scene: v.get("scene").and_then(|x| x.as_str()).map(String::from),
+        e_from_bending,
+        scene,
         resolution,
         seeds,
         compression_seeds,
-        sets: strs("scene_sets"),
-        fitted_sets: strs("fitted_sets"),
-        fit_compositions: strs("fit_compositions"),
+        sets,
+        fitted_sets,
+        fit_compositions,
         found: Some(path),
     })
 }
@@ -335,9 +369,34 @@ fn resolve(a: &EvalArgs, rep: &ReportSettings, materials: Option<&Path>) -> Resu
     let base = load_scene(&scene, &sets, materials)?;
     Ok(Resolved {
         base,
-        settings: eval_settings(a, rep.resolution, &rep.seeds, &rep.compression_seeds, rep.per_composition_seeds)?,
+        settings: {
+            let mut st = eval_settings(a, rep.resolution, &rep.seeds, &rep.compression_seeds, rep.per_composition_seeds)?;
+            // without the flag, E comes from where the calibration took it
+            if a.e_from.is_none() {
+                st.e_from_bending = rep.e_from_bending;
+            }
+            st
+        },
         sets,
     })
+}
+
+/// The test `e_gpa` comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EFrom {
+    Compression,
+    Bending,
+}
+
+/// The most specimens per composition and test a flag may ask for.
+pub(crate) const MAX_SEEDS: usize = 10_000;
+
+/// A specimen count flag within 1..=MAX_SEEDS (0 is reported where it is used).
+pub(crate) fn check_seed_count(flag: &str, n: Option<usize>) -> Result<()> {
+    match n {
+        Some(n) if n > MAX_SEEDS => anyhow::bail!("{flag} {n}: at most {MAX_SEEDS} specimens per composition and test"),
+        _ => Ok(()),
+    }
 }
 
 /// The evaluation settings of the flags, else of a calibration report (`resolution`, `seeds`,
@@ -353,6 +412,16 @@ pub(crate) fn eval_settings(
     per_composition: bool,
 ) -> Result<EvalSettings> {
     let seed_flag = a.seeds.is_some() || !a.seed_list.is_empty();
+    anyhow::ensure!(
+        a.seeds.is_none() || a.seed_list.is_empty(),
+        "--seeds and --seed-list both given: name the specimens one way (--seeds N for seeds 1..=N, or --seed-list A,B,...)"
+    );
+    check_seed_count("--seeds", a.seeds)?;
+    check_seed_count("--compression-seeds", a.compression_seeds)?;
+    check_seed_count("--seed-list", (!a.seed_list.is_empty()).then_some(a.seed_list.len()))?;
+    if let Some(d) = a.seed_list.iter().enumerate().find_map(|(i, s)| a.seed_list[..i].contains(s).then_some(*s)) {
+        anyhow::bail!("--seed-list names seed {d} twice: a repeated specimen would understate the seed spread");
+    }
     let seeds: Vec<u64> = if !a.seed_list.is_empty() {
         a.seed_list.clone()
     } else if let Some(n) = a.seeds {
@@ -383,6 +452,7 @@ pub(crate) fn eval_settings(
         Some(SeedScheme::PerComposition) => true,
         None => per_composition,
     };
+    settings.e_from_bending = a.e_from == Some(EFrom::Bending);
     Ok(match crate::cli::gpu_device(a.backend.unwrap_or(BackendChoice::Auto))? {
         Some(ctx) => settings.on_gpu(ctx, ensemble),
         None => settings,
@@ -705,6 +775,9 @@ pub fn run_predict(a: &PredictArgs) -> Result<()> {
         crate::report::check_out_path(out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
     }
     let mut ev = Evaluator::new(r.base.clone(), materials.clone(), r.settings.clone())?;
+    // a composition the scene cannot build is an input error, refused before anything is written
+    ev.scene_for(&ParamSet::new(materials.clone()), &c.label(), &c)
+        .map_err(|e| anyhow::anyhow!("--composition {}: {e}", a.composition))?;
     // one point: nothing to reuse across strengths
     ev.set_strength_reuse(false);
     let mut p = super::predict(&ev, &ParamSet::new(materials), &c, &props);

@@ -30,8 +30,9 @@ use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
-/// Which test gives a property: TRS from bending; UCS and E from compression (the paper's E_c;
-/// see docs/CALIBRATION.md for why not the bending E).
+/// Which test gives a property by default: TRS from bending; UCS and E from compression (see
+/// docs/CALIBRATION.md, "Property mapping"). [`EvalSettings::test_of`] is the mapping an
+/// evaluation uses (`--e-from bending` takes E from the beams).
 pub fn test_of(p: Property) -> Test {
     match p {
         Property::Trs => Test::Bending,
@@ -85,6 +86,11 @@ pub struct EvalSettings {
     /// both cases.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub per_composition_seeds: bool,
+    /// E from the bending beams (the formula modulus of the force-deflection slope, the way a
+    /// laboratory's three-point bending test measures it, as the reference study's E_c was)
+    /// instead of the compression blocks' secant modulus (the default).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub e_from_bending: bool,
     /// Worker threads (jobs in parallel).
     pub threads: usize,
     /// What runs the simulations: "cpu" (a single-threaded `CpuSolver` per job on `threads`
@@ -117,6 +123,7 @@ impl EvalSettings {
             seeds,
             compression_seeds: Vec::new(),
             per_composition_seeds: false,
+            e_from_bending: false,
             threads,
             backend: "cpu".into(),
             gpu: None,
@@ -169,7 +176,22 @@ impl EvalSettings {
     }
     /// The seeds of the specimens that give `p`.
     pub fn seeds_of_property(&self, p: Property) -> &[u64] {
-        self.seeds_of(test_of(p))
+        self.seeds_of(self.test_of(p))
+    }
+    /// The test that gives property `p` under these settings.
+    pub fn test_of(&self, p: Property) -> Test {
+        match p {
+            Property::E if self.e_from_bending => Test::Bending,
+            _ => test_of(p),
+        }
+    }
+    /// Where E comes from, in words.
+    pub fn e_source(&self) -> &'static str {
+        if self.e_from_bending {
+            "the bending beams' formula modulus, L^3 m / (4 b h^3)"
+        } else {
+            "the compression modulus (secant at 50% of the peak)"
+        }
     }
 }
 
@@ -377,7 +399,15 @@ impl Evaluator {
     pub fn scene_for(&self, ps: &ParamSet, case_name: &str, c: &Composition) -> Result<LoadedScene, String> {
         let mut scene = self.base.scene.clone();
         scene.composition = *c;
-        scene.name = case_name.to_string();
+        // a data file's composition name may hold characters a scene name may not (`/`)
+        scene.name = case_name
+            .trim_start_matches('.')
+            .chars()
+            .map(|ch| if ch == '/' || ch == '\\' || ch.is_control() { '_' } else { ch })
+            .collect();
+        if scene.name.trim().is_empty() {
+            scene.name = "composition".into();
+        }
         let scene = apply_overrides(&scene, &ps.override_strings()).map_err(|e| e.to_string())?;
         scene.validate().map_err(|(f, m)| format!("scene of {case_name}: field `{f}`: {m}"))?;
         let table = ps.materials.table().map_err(|(f, m)| format!("materials: field `{f}`: {m}"))?;
@@ -668,7 +698,7 @@ impl Evaluator {
             for (ci, c) in cases.iter().enumerate() {
                 let tests: Vec<Test> = [Test::Bending, Test::Compression]
                     .into_iter()
-                    .filter(|t| c.properties.iter().any(|p| test_of(*p) == *t))
+                    .filter(|t| c.properties.iter().any(|p| self.settings.test_of(*p) == *t))
                     .collect();
                 for t in tests {
                     for s in self.settings.specimen_seeds(t, &c.composition) {
@@ -744,7 +774,7 @@ impl Evaluator {
                 let mut props = BTreeMap::new();
                 let compliance = scenes[pi][ci].as_ref().map_or(0.0, |ls| ls.scene.extensions.machine_compliance_per_gpa);
                 for p in &c.properties {
-                    let t = test_of(*p);
+                    let t = self.settings.test_of(*p);
                     let mut vals = Vec::new();
                     for (k, j) in jobs.iter().enumerate() {
                         if j.0 == pi && j.1 == ci && j.2 == t {

@@ -864,9 +864,24 @@ pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Ve
             p.name(),
             steps[idx].name
         );
+        anyhow::ensure!(
+            !steps[idx].free.contains(p),
+            "--free {}: already free in step {} (given twice, or free there by default)",
+            p.name(),
+            steps[idx].name
+        );
         steps[idx].free.push(p.clone());
     }
     apply_holds(&mut steps, cfg)?;
+    for (k, (p, _, _)) in cfg.bounds.iter().enumerate() {
+        anyhow::ensure!(!cfg.bounds[..k].iter().any(|(q, _, _)| q == p), "--bound {}: given twice", p.name());
+        anyhow::ensure!(
+            steps.iter().any(|s| s.free.contains(p)),
+            "--bound {}: not a free parameter of any step ({}), so the bound would do nothing",
+            p.name(),
+            step_names(&steps)
+        );
+    }
     Ok(steps)
 }
 

@@ -170,7 +170,10 @@ pub fn calibration_markdown(c: &Calibration, materials_path: &Path) -> String {
     for l in summary_lines(&c.targets) {
         s += &format!("- {l}\n");
     }
-    s += "\nProperties: trs_mpa from three-point bending TRS; ucs_mpa from compression UCS; e_gpa from the compression modulus (the paper's E_c).\n\n## Targets\n\n";
+    s += &format!(
+        "\nProperties: trs_mpa from three-point bending TRS; ucs_mpa from compression UCS; e_gpa from {}.\n\n## Targets\n\n",
+        c.settings.e_source()
+    );
     s += &comparison_table(&c.targets, true);
     s += "\n## Parameters\n\n| parameter | before | after | after/before | status |\n|---|---|---|---|---|\n";
     for p in &c.parameters {

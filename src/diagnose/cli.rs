@@ -247,14 +247,26 @@ pub fn run_synth(a: &SynthArgs) -> Result<()> {
         .map(|l| parse_label(l))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| anyhow::anyhow!(e))?;
+    if let Some((i, j)) = (0..comps.len()).find_map(|j| (0..j).find(|&i| comps[i] == comps[j]).map(|i| (i, j))) {
+        anyhow::bail!("--compositions names one composition twice (`{}` and `{}`)", labels[i], labels[j]);
+    }
     anyhow::ensure!(
         a.noise_pct.is_finite() && a.noise_pct >= 0.0,
         "--noise-pct must be a finite number >= 0, not {}",
         a.noise_pct
     );
+    anyhow::ensure!(a.specimens >= 1, "--specimens must be at least 1 (specimens behind each row's mean)");
     // the diagnoser only loads the scene: nothing is simulated before the checks
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     check_hidden(&d.ev.base.scene, &hidden, &comps)?;
+    if a.noise_pct == 0.0 {
+        if let Some(p) = crate::measured::Property::ALL.iter().find(|p| d.ev.settings.seeds_of_property(**p).len() < 2) {
+            anyhow::bail!(
+                "--noise-pct 0 with one specimen seed for {}: its rows would report std 0, which is no measurement; add noise or seeds",
+                p.key()
+            );
+        }
+    }
     crate::report::check_out_path(&a.out, crate::report::OutKind::File).map_err(anyhow::Error::msg)?;
     let text = synth(&d, &comps, &hidden, a.noise_pct, a.specimens, a.seed)?;
     // the file must read back as measured data, checked before anything is written

@@ -16,7 +16,7 @@ pub mod report;
 pub mod stats;
 pub mod via;
 
-use crate::calibrate::eval::{test_of, Case, EvalSettings, Evaluator};
+use crate::calibrate::eval::{Case, EvalSettings, Evaluator};
 use crate::calibrate::params::{apply_ties, Param, ParamSet, Tie};
 use crate::material::{pair_index, Composition, CountConvention, Kind, Materials};
 use crate::measured::{same_composition, MeasuredSet, Property};
@@ -926,7 +926,7 @@ impl Diagnoser {
         let (noise, seed_correlations) = if cfg.seed_covariance {
             let st = &self.ev.settings;
             let shares = |i: usize, j: usize| {
-                let (ti, tj) = (test_of(rows[i].property), test_of(rows[j].property));
+                let (ti, tj) = (st.test_of(rows[i].property), st.test_of(rows[j].property));
                 ti == tj && st.specimen_seeds(ti, &rows[i].comp) == st.specimen_seeds(tj, &rows[j].comp)
             };
             seed_covariance(&rows, &s0, &seed_se, &u, shares, &mut notes)
@@ -1699,11 +1699,19 @@ pub struct Hidden {
 /// numeric scene path (`extensions.interface_strength_factor.ni=0.8`).
 pub fn parse_hidden(s: &str) -> Result<Hidden, String> {
     let mut h = Hidden::default();
+    let mut seen_volume = false;
     for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         let (name, v) = part.split_once('=').ok_or_else(|| format!("--hide `{part}`: expected NAME=VALUE"))?;
         let v: f64 = v.trim().parse().map_err(|_| format!("--hide `{part}`: `{v}` is not a number"))?;
+        if !v.is_finite() {
+            return Err(format!("--hide `{part}`: the value must be a finite number"));
+        }
         let name = name.trim();
         if name == "volume-fraction" {
+            if seen_volume {
+                return Err("--hide names volume-fraction twice".into());
+            }
+            seen_volume = true;
             h.volume = v != 0.0;
             continue;
         }
@@ -1712,6 +1720,9 @@ pub fn parse_hidden(s: &str) -> Result<Hidden, String> {
             None if name.contains('.') => name.strip_prefix("scene.").unwrap_or(name).to_string(),
             None => return Err(format!("--hide `{name}`: not a candidate ({}) nor a scene path", CANDIDATES.join(", "))),
         };
+        if h.overrides.iter().any(|(p, _)| *p == path) {
+            return Err(format!("--hide `{name}`: {path} is hidden twice"));
+        }
         h.overrides.push((path, v));
     }
     Ok(h)
@@ -1724,16 +1735,20 @@ pub fn parse_label(s: &str) -> Result<Composition, String> {
         wc_wt: 0.0,
         ni_wt: 0.0,
     };
+    let mut seen = [false; 3];
     for part in s.trim().split('-') {
-        let (field, num) = if let Some(r) = part.strip_prefix("CoX") {
-            (&mut c.cox_wt, r)
+        let (k, field, num) = if let Some(r) = part.strip_prefix("CoX") {
+            (0, &mut c.cox_wt, r)
         } else if let Some(r) = part.strip_prefix("WC") {
-            (&mut c.wc_wt, r)
+            (1, &mut c.wc_wt, r)
         } else if let Some(r) = part.strip_prefix("Ni") {
-            (&mut c.ni_wt, r)
+            (2, &mut c.ni_wt, r)
         } else {
             return Err(format!("composition `{s}`: expected labels like CoX90-WC5-Ni5"));
         };
+        if std::mem::replace(&mut seen[k], true) {
+            return Err(format!("composition `{s}`: {} given twice", ["CoX", "WC", "Ni"][k]));
+        }
         *field = num.parse().map_err(|_| format!("composition `{s}`: `{num}` is not a number"))?;
     }
     c.validate().map_err(|(_, m)| format!("composition `{s}`: {m}"))?;

@@ -138,6 +138,16 @@ pub fn settings_for(ls: &LoadedScene, mean_radius: f64) -> Settings {
     }
 }
 
+/// The most particles one specimen may hold (the full-size beam has about 91,000).
+pub const MAX_PARTICLES: usize = 20_000_000;
+
+fn shape_name(shape: SpecimenShape) -> &'static str {
+    match shape {
+        SpecimenShape::Bending => "bending",
+        SpecimenShape::Compression => "compression",
+    }
+}
+
 /// Builds the bending or compression specimen of a scene at a resolution, with a seed.
 /// Walls are not included (the lab test adds its own).
 pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, seed: u64) -> Result<Specimen, GenesisError> {
@@ -151,6 +161,31 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
         let at = format!("at {} resolution", resolution.name());
         crate::scene::check_particles_across(w.min(h), mean_r, s.specimen.radius_ratio, &at)
             .map_err(|m| GenesisError::Invalid(format!("specimen.mean_radius_m: {m}")))?;
+    }
+    // the size of the specimen before anything is allocated
+    let planned = match s.specimen.packing {
+        Packing::Hexagonal => {
+            let (c, r) = hexagonal::fit_box(w, h, mean_r);
+            let c = if s.specimen.columns > 0 { s.specimen.columns as usize } else { c };
+            let r = if s.specimen.rows > 0 { s.specimen.rows as usize } else { r };
+            (c as f64) * (r as f64)
+        }
+        Packing::Random => {
+            let (rmin, rmax) = generate::radius_range(mean_r, s.specimen.radius_ratio);
+            let mean_r2 = (rmin * rmin + rmin * rmax + rmax * rmax) / 3.0;
+            (1.0 - s.specimen.porosity) * w * h / (std::f64::consts::PI * mean_r2)
+        }
+    };
+    if !(planned <= MAX_PARTICLES as f64) {
+        let field = match s.specimen.packing {
+            Packing::Hexagonal if s.specimen.columns > 0 || s.specimen.rows > 0 => "specimen.columns / specimen.rows",
+            _ => "specimen.mean_radius_m",
+        };
+        return Err(GenesisError::Invalid(format!(
+            "{field}: the {} specimen at {} resolution would hold {planned:.3e} particles, more than the {MAX_PARTICLES} one specimen may have",
+            shape_name(shape),
+            resolution.name()
+        )));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let gap = s.specimen.bond_gap_ratio;
@@ -191,6 +226,14 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
                 lattice_jitter: s.specimen.lattice_jitter,
             };
             let packed = generate::pack_random(&g, &mut rng, &gt)?;
+            let before = packed.particles.len() + packed.floaters_deleted;
+            if 2 * packed.floaters_deleted > before {
+                return Err(GenesisError::Invalid(format!(
+                    "specimen.floater_min_contacts: deleting the particles with fewer than {} contacts removed {} of the {before} packed \
+                     (porosity {porosity}): such a packing is no specimen; lower floater_min_contacts or the porosity",
+                    s.specimen.floater_min_contacts, packed.floaters_deleted
+                )));
+            }
             (
                 packed.particles,
                 (packed.steps, packed.unbalanced_force_ratio, packed.locked_in_stress_pa, packed.floaters_deleted),
