@@ -916,6 +916,13 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         cfg.hold_out.join(", ")
     );
     let start = with_scene_starts(start, cfg, &ev.base.scene)?;
+    let bending_speed = ev.base.scene.bending.speed_m_s;
+    let default_speed = crate::scene::BendingSpec::default().speed_m_s;
+    if ev.settings.e_from_bending && bending_speed > default_speed && rows.iter().any(|r| r.property == Property::E) {
+        notes.push(format!(
+            "e_gpa from the beams loaded at {bending_speed} m/s: above the quasi-static {default_speed} m/s the bending E is fitted in the start-up transient and reads low (docs/LAB.md, \"The speed ramp, the travel cap and the bending E\")"
+        ));
+    }
     // the optimiser moves moduli, strengths and scene values on a log scale (`v0 exp(x)`): one
     // that starts at 0 cannot move, and the report says so instead of calling it fitted
     for (p, _) in &cfg.extra_free {
