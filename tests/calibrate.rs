@@ -731,6 +731,16 @@ fn e_from_bending_reads_the_beams_modulus() {
     let r = ev.evaluate(std::slice::from_ref(&p0), std::slice::from_ref(&case));
     assert_eq!(ev.simulations(), 2, "a beam and a block");
     assert_eq!(r[0][0].properties[&Property::E].mean, block.measured.e_gpa());
+    // a calibration of E on beams loaded faster than the quasi-static speed says what it reads
+    let mut fast = EvalSettings::new(Resolution::Coarse, vec![2], 2);
+    fast.e_from_bending = true;
+    let note = calibrate::e_speed_note(&fast, &ls.scene, [Property::Trs, Property::E]).unwrap();
+    assert!(note.contains("loaded at 0.4 m/s") && note.contains("start-up transient"), "{note}");
+    assert_eq!(calibrate::e_speed_note(&fast, &ls.scene, [Property::Trs, Property::Ucs]), None);
+    let slow = load_scene("coX100.ron", &[], None).unwrap();
+    assert_eq!(calibrate::e_speed_note(&fast, &slow.scene, [Property::E]), None);
+    fast.e_from_bending = false;
+    assert_eq!(calibrate::e_speed_note(&fast, &ls.scene, [Property::E]), None);
     // predict takes the source from a calibration report
     let v = predict_cox100_with_report(
         "e-from-bending",

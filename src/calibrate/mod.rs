@@ -902,6 +902,19 @@ pub fn with_scene_starts(start: &ParamSet, cfg: &CalibrationConfig, scene: &crat
 /// Runs a calibration. `start` is the starting point (usually the paper's materials); the
 /// evaluator's reference materials build the specimens. `reference` values (the paper's own
 /// simulated values) only fill a column of the report.
+/// The note a calibration gives when its E data are compared with beams loaded faster than the
+/// quasi-static default: the bending E is then fitted in the start-up transient.
+pub fn e_speed_note(settings: &eval::EvalSettings, scene: &crate::scene::Scene, properties: impl IntoIterator<Item = Property>) -> Option<String> {
+    let speed = scene.bending.speed_m_s;
+    let quasi_static = crate::scene::BendingSpec::default().speed_m_s;
+    let e_data = properties.into_iter().any(|p| p == Property::E);
+    (settings.e_from_bending && e_data && speed > quasi_static).then(|| {
+        format!(
+            "e_gpa from the beams loaded at {speed} m/s: above the quasi-static {quasi_static} m/s the bending E is fitted in the start-up transient and reads low (docs/LAB.md, \"The speed ramp, the travel cap and the bending E\")"
+        )
+    })
+}
+
 pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, reference: &[SimulatedRow], cfg: &CalibrationConfig) -> anyhow::Result<Calibration> {
     let t0 = std::time::Instant::now();
     let mut notes = Vec::new();
@@ -916,13 +929,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
         cfg.hold_out.join(", ")
     );
     let start = with_scene_starts(start, cfg, &ev.base.scene)?;
-    let bending_speed = ev.base.scene.bending.speed_m_s;
-    let default_speed = crate::scene::BendingSpec::default().speed_m_s;
-    if ev.settings.e_from_bending && bending_speed > default_speed && rows.iter().any(|r| r.property == Property::E) {
-        notes.push(format!(
-            "e_gpa from the beams loaded at {bending_speed} m/s: above the quasi-static {default_speed} m/s the bending E is fitted in the start-up transient and reads low (docs/LAB.md, \"The speed ramp, the travel cap and the bending E\")"
-        ));
-    }
+    notes.extend(e_speed_note(&ev.settings, &ev.base.scene, rows.iter().map(|r| r.property)));
     // the optimiser moves moduli, strengths and scene values on a log scale (`v0 exp(x)`): one
     // that starts at 0 cannot move, and the report says so instead of calling it fitted
     for (p, _) in &cfg.extra_free {
