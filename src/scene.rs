@@ -779,7 +779,7 @@ impl Scene {
             }
         };
         let n = &self.name;
-        if n.trim().is_empty() || n.starts_with('.') || n.chars().any(|ch| ch == '/' || ch == '\\' || ch.is_control()) {
+        if n.trim().is_empty() || n.starts_with('.') || n.chars().any(not_in_scene_names) {
             return Err((
                 "name".into(),
                 format!("`{n}`: a scene name names its run folders, so it must be non-empty, not start with `.`, and hold no `/`, `\\` or control characters"),
@@ -967,6 +967,11 @@ pub fn check_particles_across(side_m: f64, mean_radius_m: f64, radius_ratio: f64
             "mean radius {mean_radius_m} m {at} is too large for the specimen: its thinnest side, {side_m} m, holds {across:.2} diameters of the largest particle (R_max {r_max:.3e} m), fewer than {MIN_PARTICLES_ACROSS}"
         ))
     }
+}
+
+/// A character a scene name may not hold: it names run folders (`/`, `\\`, control characters).
+pub fn not_in_scene_names(ch: char) -> bool {
+    ch == '/' || ch == '\\' || ch.is_control()
 }
 
 /// Parses scene text (for files and tests). An optional field takes its bare value

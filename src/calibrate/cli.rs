@@ -325,14 +325,13 @@ fn read_report(explicit: Option<&Path>, materials: &Path) -> Result<ReportSettin
         seed_array("/settings/seeds", "settings.seeds")?,
         seed_array("/settings/compression_seeds", "settings.compression_seeds")?,
     );
-    let per_composition_seeds = match v.pointer("/settings/per_composition_seeds") {
-        None => false,
-        Some(x) => x.as_bool().ok_or_else(|| bad("settings.per_composition_seeds", "true or false"))?,
+    let flag = |k: &str| -> Result<bool> {
+        match v.pointer(&format!("/settings/{k}")) {
+            None => Ok(false),
+            Some(x) => x.as_bool().ok_or_else(|| bad(&format!("settings.{k}"), "true or false")),
+        }
     };
-    let e_from_bending = match v.pointer("/settings/e_from_bending") {
-        None => false,
-        Some(x) => x.as_bool().ok_or_else(|| bad("settings.e_from_bending", "true or false"))?,
-    };
+    let (per_composition_seeds, e_from_bending) = (flag("per_composition_seeds")?, flag("e_from_bending")?);
     let scene = match v.get("scene") {
         None | Some(serde_json::Value::Null) => None,
         Some(x) => Some(x.as_str().map(String::from).ok_or_else(|| bad("scene", "a string"))?),

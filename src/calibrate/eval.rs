@@ -403,7 +403,7 @@ impl Evaluator {
         scene.name = case_name
             .trim_start_matches('.')
             .chars()
-            .map(|ch| if ch == '/' || ch == '\\' || ch.is_control() { '_' } else { ch })
+            .map(|ch| if crate::scene::not_in_scene_names(ch) { '_' } else { ch })
             .collect();
         if scene.name.trim().is_empty() {
             scene.name = "composition".into();

@@ -899,9 +899,6 @@ pub fn with_scene_starts(start: &ParamSet, cfg: &CalibrationConfig, scene: &crat
     Ok(start)
 }
 
-/// Runs a calibration. `start` is the starting point (usually the paper's materials); the
-/// evaluator's reference materials build the specimens. `reference` values (the paper's own
-/// simulated values) only fill a column of the report.
 /// The note a calibration gives when its E data are compared with beams loaded faster than the
 /// quasi-static default: the bending E is then fitted in the start-up transient.
 pub fn e_speed_note(settings: &eval::EvalSettings, scene: &crate::scene::Scene, properties: impl IntoIterator<Item = Property>) -> Option<String> {
@@ -915,6 +912,9 @@ pub fn e_speed_note(settings: &eval::EvalSettings, scene: &crate::scene::Scene, 
     })
 }
 
+/// Runs a calibration. `start` is the starting point (usually the paper's materials); the
+/// evaluator's reference materials build the specimens. `reference` values (the paper's own
+/// simulated values) only fill a column of the report.
 pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, reference: &[SimulatedRow], cfg: &CalibrationConfig) -> anyhow::Result<Calibration> {
     let t0 = std::time::Instant::now();
     let mut notes = Vec::new();

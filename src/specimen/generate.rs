@@ -40,8 +40,13 @@ pub fn radius_range(mean: f64, ratio: f64) -> (f64, f64) {
 
 /// Number of disks of radii uniform in [rmin, rmax] that give `porosity` in a w x h box.
 pub fn disk_count(w: f64, h: f64, rmin: f64, rmax: f64, porosity: f64) -> usize {
+    disk_count_unrounded(w, h, rmin, rmax, porosity).round() as usize
+}
+
+/// [`disk_count`] before rounding (infinite where the disks are too small for an f64 area).
+pub fn disk_count_unrounded(w: f64, h: f64, rmin: f64, rmax: f64, porosity: f64) -> f64 {
     let mean_r2 = (rmin * rmin + rmin * rmax + rmax * rmax) / 3.0;
-    ((1.0 - porosity) * w * h / (std::f64::consts::PI * mean_r2)).round() as usize
+    (1.0 - porosity) * w * h / (std::f64::consts::PI * mean_r2)
 }
 
 fn box_walls(w: f64, h: f64) -> Vec<Wall> {

@@ -141,6 +141,16 @@ pub fn settings_for(ls: &LoadedScene, mean_radius: f64) -> Settings {
 /// The most particles one specimen may hold (the full-size beam has about 91,000).
 pub const MAX_PARTICLES: usize = 20_000_000;
 
+/// Columns and rows of a hexagonal packing: the scene's where it sets them, else as many as fit.
+fn hexagonal_grid(ls: &LoadedScene, w: f64, h: f64, mean_r: f64) -> (usize, usize) {
+    let sp = &ls.scene.specimen;
+    let (c, r) = hexagonal::fit_box(w, h, mean_r);
+    (
+        if sp.columns > 0 { sp.columns as usize } else { c },
+        if sp.rows > 0 { sp.rows as usize } else { r },
+    )
+}
+
 fn shape_name(shape: SpecimenShape) -> &'static str {
     match shape {
         SpecimenShape::Bending => "bending",
@@ -165,15 +175,12 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     // the size of the specimen before anything is allocated
     let planned = match s.specimen.packing {
         Packing::Hexagonal => {
-            let (c, r) = hexagonal::fit_box(w, h, mean_r);
-            let c = if s.specimen.columns > 0 { s.specimen.columns as usize } else { c };
-            let r = if s.specimen.rows > 0 { s.specimen.rows as usize } else { r };
+            let (c, r) = hexagonal_grid(ls, w, h, mean_r);
             (c as f64) * (r as f64)
         }
         Packing::Random => {
             let (rmin, rmax) = generate::radius_range(mean_r, s.specimen.radius_ratio);
-            let mean_r2 = (rmin * rmin + rmin * rmax + rmax * rmax) / 3.0;
-            (1.0 - s.specimen.porosity) * w * h / (std::f64::consts::PI * mean_r2)
+            generate::disk_count_unrounded(w, h, rmin, rmax, s.specimen.porosity)
         }
     };
     if !(planned <= MAX_PARTICLES as f64) {
@@ -191,13 +198,7 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     let gap = s.specimen.bond_gap_ratio;
     let (mut particles, mut stats_extra) = match s.specimen.packing {
         Packing::Hexagonal => {
-            let (mut c, mut r) = hexagonal::fit_box(w, h, mean_r);
-            if s.specimen.columns > 0 {
-                c = s.specimen.columns as usize;
-            }
-            if s.specimen.rows > 0 {
-                r = s.specimen.rows as usize;
-            }
+            let (c, r) = hexagonal_grid(ls, w, h, mean_r);
             (hexagonal::hexagonal_particles(c, r, mean_r, &ls.table), (0u64, 0.0, 0.0, 0usize))
         }
         Packing::Random => {
