@@ -428,11 +428,26 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
             v["ucs_mpa"] = m.ucs_mpa.into();
             v["e_gpa"] = m.e_gpa.into();
             v["strain_at_peak"] = m.strain_at_peak.into();
+            v["travel_at_peak_m"] = m.travel_at_peak_m.into();
             v["e_definition"] = m.e_definition.clone().into();
             v["speed_m_s"] = ls.scene.compression.speed_m_s.into();
         }
     }
     std::fs::create_dir_all(&out)?;
+    // a folder used before: its old result.json goes first, so that a failure while this set is
+    // written never leaves the new curve beside the old result (result.json, written last, marks
+    // a whole set), and the old VTK files go where this run writes none
+    let stale: &[&str] = if c.vtk {
+        &["result.json"]
+    } else {
+        &["result.json", "particles_peak.vtk", "bonds_peak.vtk", "particles_end.vtk", "bonds_end.vtk"]
+    };
+    for f in stale {
+        let p = out.join(f);
+        if p.exists() {
+            std::fs::remove_file(&p).with_context(|| format!("removing the earlier run's {}", p.display()))?;
+        }
+    }
     report::write_atomic(&out.join("curve.csv"), curve_csv(run).as_bytes())?;
     report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
     write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds.unwrap_or_default())?;

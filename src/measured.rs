@@ -37,7 +37,8 @@ pub enum Property {
     /// Uniaxial compressive strength, MPa.
     #[serde(rename = "ucs_mpa")]
     Ucs,
-    /// Elastic modulus, GPa: the compression modulus (the paper's E_c), see docs/CALIBRATION.md.
+    /// Elastic modulus, GPa: compared with the compression modulus by default and with the bending
+    /// beams' with `--e-from bending` (the paper measured its E_c in bending), docs/CALIBRATION.md.
     #[serde(rename = "e_gpa")]
     E,
 }

@@ -254,8 +254,18 @@ fn the_command_resumes_a_killed_run() {
         v
     };
     let exe = crate::common::gpu_dem_exe();
+    // the straight run goes into a folder an earlier run with --vtk used: its result.json and
+    // VTK files do not survive beside the new set
+    std::fs::create_dir_all(&a).unwrap();
+    for f in ["result.json", "particles_peak.vtk", "bonds_end.vtk"] {
+        std::fs::write(a.join(f), b"an earlier run").unwrap();
+    }
     let straight = std::process::Command::new(&exe).args(args(&a, &[])).output().unwrap();
     assert!(straight.status.success(), "{}", String::from_utf8_lossy(&straight.stderr));
+    assert!(
+        !a.join("particles_peak.vtk").exists() && !a.join("bonds_end.vtk").exists(),
+        "an earlier run's VTK file is left"
+    );
     let mut child = std::process::Command::new(&exe)
         .args(args(&b, &["--checkpoint-every", "1000"]))
         .spawn()
@@ -295,6 +305,13 @@ fn the_command_resumes_a_killed_run() {
         assert_eq!(ja[k], jb[k], "{k}");
     }
     assert!(jb["checkpoint"]["resumed"]["at_step"].as_u64().unwrap() > 0);
+    // the gauge on the block reads less shortening than the platen travels (the platen contacts'
+    // compliance): strain_at_peak is the gauge's, travel_at_peak_m the platen's
+    let (travel, strain) = (ja["travel_at_peak_m"].as_f64().unwrap(), ja["strain_at_peak"].as_f64().unwrap());
+    assert!(
+        travel > 0.0 && strain > 0.0 && strain * 6e-3 < travel,
+        "gauge strain {strain}, platen travel {travel} m"
+    );
     assert!(jb["energy"]["peak"]["wall_work_j"].as_f64().unwrap() > 0.0, "{}", jb["energy"]);
     let left: Vec<_> = std::fs::read_dir(&b)
         .unwrap()

@@ -121,6 +121,59 @@ fn statistics_helpers() {
     assert!((stats::chi2_p_value(18.307, 10) - 0.05).abs() < 1e-3);
     assert!((stats::chi2_p_value(2.0, 2) - (-1.0f64).exp()).abs() < 1e-9);
     assert!((stats::aicc(3.0, 10, 2) - (3.0 + 4.0 + 12.0 / 7.0)).abs() < 1e-12);
+    // the report's verdict on the base model's chi-square: none where no degree of freedom is left
+    assert_eq!(diagnose::report::noise_verdict(stats::chi2_p_value(4.0, 1)), "the residuals exceed the noise");
+    assert_eq!(
+        diagnose::report::noise_verdict(stats::chi2_p_value(3.0, 1)),
+        "the residuals do not exceed the noise"
+    );
+    assert!(diagnose::report::noise_verdict(stats::chi2_p_value(3.0, 0)).starts_with("no test"));
+    // a system with a value that is not finite is no solution, not a panic
+    assert!(stats::solve_with_inverse(&[vec![1.0, 0.0], vec![0.0, f64::NAN]], &[1.0, 1.0]).is_none());
+    assert!(stats::solve_with_inverse(&[vec![2.0, 0.0], vec![0.0, 4.0]], &[1.0, 1.0]).is_some_and(|(x, _)| x == vec![0.5, 0.25]));
+    // the best candidate: among the re-linearised ones where any was (a candidate left on the
+    // start surrogate, AICc 19, cannot hide a re-linearised one, AICc 25), else the lowest AICc;
+    // never a NaN
+    assert_eq!(diagnose::best_candidate(&[19.0, 25.0, 30.0], &[false, true, true]), Some(1));
+    assert_eq!(diagnose::best_candidate(&[19.0, 25.0, 30.0], &[false; 3]), Some(0));
+    assert_eq!(diagnose::best_candidate(&[f64::NAN, 25.0, 20.0], &[true, true, false]), Some(1));
+    assert_eq!(diagnose::best_candidate(&[f64::INFINITY, f64::INFINITY], &[false; 2]), Some(0));
+    assert_eq!(diagnose::best_candidate(&[], &[]), None);
+    // the pooled seed spread: rms of sd / mean over a property's rows, times the row's mean, over
+    // sqrt(seeds); a row whose simulated mean is 0 gives no ratio and does not spoil the others
+    {
+        use gpu_dem::material::Composition;
+        use gpu_dem::measured::Property;
+        let row = |name: &str, wc: f64, p: Property| diagnose::Row {
+            composition: name.into(),
+            comp: Composition {
+                cox_wt: 100.0 - wc,
+                wc_wt: wc,
+                ni_wt: 0.0,
+            },
+            property: p,
+            measured: 100.0,
+            meas_se: 1.0,
+        };
+        let rows = vec![
+            row("a", 0.0, Property::Trs),
+            row("b", 5.0, Property::Trs),
+            row("c", 10.0, Property::Trs),
+            row("a", 0.0, Property::Ucs),
+        ];
+        let sims = vec![(500.0, 25.0, vec![]), (400.0, 40.0, vec![]), (0.0, 0.0, vec![]), (900.0, 9.0, vec![])];
+        let settings = EvalSettings::new(Resolution::Coarse, vec![1, 2, 3], 1);
+        let (se, unknown) = diagnose::pooled_seed_se(&rows, &sims, &settings);
+        let rms = ((0.05f64.powi(2) + 0.1f64.powi(2)) / 2.0).sqrt();
+        assert!((se[0] - rms * 500.0 / 3f64.sqrt()).abs() < 1e-9 * se[0], "{se:?}");
+        assert!((se[1] - rms * 400.0 / 3f64.sqrt()).abs() < 1e-9 * se[1], "{se:?}");
+        assert_eq!(se[2], 0.0);
+        assert!((se[3] - 0.01 * 900.0 / 3f64.sqrt()).abs() < 1e-9 * se[3], "{se:?}");
+        assert!(!unknown);
+        // a property whose every mean is 0: its spread is unknown, as with one seed
+        let (se, unknown) = diagnose::pooled_seed_se(&rows[2..3], &sims[2..3], &settings);
+        assert!(unknown && se == vec![0.0]);
+    }
     // a weighted fit recovers a line
     let a: Vec<Vec<f64>> = (0..5).map(|i| vec![1.0, i as f64]).collect();
     let y: Vec<f64> = (0..5).map(|i| 2.0 + 0.5 * i as f64).collect();

@@ -42,6 +42,23 @@ fn hex_block_compression_modulus_equals_lattice_modulus() {
     assert!(rel(e, e_lattice) < 0.04, "E {e} vs 2 kn / sqrt(3) = {e_lattice}");
 }
 
+/// A block too short for the strain gauge's two bands (3 to 7 mean radii inside each face) is
+/// refused by name; one just tall enough gets a positive gauge length.
+#[test]
+fn compression_gauge_needs_two_disjoint_bands() {
+    let t = springs_only();
+    let r = 144e-6;
+    let mut short = lattice(6e-3, 10.0 * r, r, &t);
+    let g = compression::add_platens(&mut short, 0.0);
+    let e = compression::GaugeProbe::new(&short, &g).err().expect("a block 10 radii tall has no gauge");
+    assert!(e.contains("14 mean radii") && e.contains("compression.height_m"), "{e}");
+    let mut tall = lattice(6e-3, 20.0 * r, r, &t);
+    let g = compression::add_platens(&mut tall, 0.0);
+    let mut probe = compression::GaugeProbe::new(&tall, &g).expect("a block 20 radii tall has a gauge");
+    let pos: Vec<[f64; 2]> = probe.particles().iter().map(|&i| [tall.particles.x[i], tall.particles.y[i]]).collect();
+    assert_eq!(probe.displacement(&pos, 0.0), 0.0);
+}
+
 /// Three-point bending of the 30 x 6 mm hexagonal beam of table `t` (L/h = 25/6), loaded
 /// statically: the formula's E from the slope between two held roller depths, and the lattice's
 /// closed-form E and nu (tests/lattice.rs) with the Timoshenko shear-deflection factor.

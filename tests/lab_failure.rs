@@ -62,6 +62,9 @@ fn coarse_bending_and_compression_are_quasi_static_and_break_as_a_lab_would_see(
         ("compression", &c1),
         ("compression at half speed", &c2),
     ] {
+        // a value to compare across speeds only where the specimen failed: a capped run's
+        // strength is the force at the cap
+        assert!(!o.run.no_failure_within_cap, "{name}: no failure within the travel cap");
         let e = o.run.energy_balance().peak.expect("the peak snapshot is a sample");
         eprintln!(
             "{name}: at the peak, wall work {:.4e} J, kinetic {:.2e} of it, bond strain {:.3}",
@@ -143,6 +146,31 @@ fn rate_study_decision_on_constructed_changes() {
         let e = sorted_speeds(bad).unwrap_err();
         assert!(e.contains(what), "{bad:?}: {e}");
     }
+}
+
+/// A rate study whose runs reach the travel cap unbroken is refused, naming the cap: their
+/// strengths are lower bounds, and two of them agreeing says nothing about the rate.
+#[test]
+fn rate_study_refuses_runs_that_reach_the_cap() {
+    use gpu_dem::lab::rate::{run_rate_study, RateBackend};
+    let ls = load_scene("coX100", &["compression.max_strain=0.002".to_string()], None).unwrap();
+    let e = run_rate_study(
+        &ls,
+        Test::Compression,
+        Resolution::Coarse,
+        &[1],
+        &[0.4, 0.2],
+        2.0,
+        RateBackend::Cpu { threads: 2 },
+        &|_| {},
+    )
+    .err()
+    .expect("capped runs are no rate study")
+    .to_string();
+    assert!(
+        e.contains("no failure within the travel cap") && e.contains("compression.max_strain = 0.002"),
+        "{e}"
+    );
 }
 
 /// A rate study of the coarse compression block on two specimens: every run is the plain test
@@ -347,6 +375,28 @@ fn a_bending_e_window_in_force_fits_exactly_those_samples() {
     assert_eq!(pf.to_force_n.to_bits(), (0.6 * run.curve[fb].force_n).to_bits());
     assert!(p.e_definition.contains("first bond break"), "{}", p.e_definition);
     assert_ne!(w.e_gpa, p.e_gpa);
+    // the same curve with no break by the peak: the window is 10-60% of the peak force, and the
+    // definition says so instead of naming a first break
+    let (peak_force, peak_index) = (run.curve[run.peak_index].force_n, run.peak_index);
+    let mut unbroken = windowed.run;
+    for c in &mut unbroken.curve[..=peak_index] {
+        c.broken = 0;
+    }
+    let g = gpu_dem::lab::bending::BendingGeometry {
+        span_m: b.span_m,
+        height_m: h,
+        thickness_m: t,
+        roller_radius_m: b.roller_radius_m,
+        mid_x_m: 0.5 * b.length_m,
+        mean_x_m: 0.5 * b.length_m,
+    };
+    let u = gpu_dem::lab::bending::evaluate(&unbroken, &g, 0.0, None);
+    assert!(
+        u.e_definition.contains("no bond broke by the peak") && !u.e_definition.contains("first bond break"),
+        "{}",
+        u.e_definition
+    );
+    assert_eq!(u.slope_fit.expect("a fit").to_force_n.to_bits(), (0.6 * peak_force).to_bits());
 }
 
 /// The stop rule's guard counts the breaks since the force first reached half the peak: with the

@@ -238,6 +238,20 @@ pub fn nested_choice(best: usize, cands: &[Candidate], rows: &[CandidateRow], th
         .unwrap_or(best)
 }
 
+/// The best candidate before the nesting rule: the lowest AICc among the candidates re-linearised
+/// at their fits where any was, else the lowest of all. A candidate left on the start surrogate
+/// keeps that surrogate's AICc, which can sit below a re-linearised candidate's (direct runs at the
+/// fit often read a larger misfit than the surrogate predicted), though it cannot pass: it was left
+/// there for not beating the baseline by the AICc threshold on the surrogate. Chosen by raw AICc,
+/// it would hide a re-linearised candidate that passes, and the answer would be a false `none`.
+/// NaN AICc values are never chosen.
+pub fn best_candidate(aicc: &[f64], relinearised: &[bool]) -> Option<usize> {
+    let any = relinearised.iter().any(|&r| r);
+    (0..aicc.len())
+        .filter(|&k| !aicc[k].is_nan() && (!any || relinearised[k]))
+        .min_by(|&a, &b| aicc[a].total_cmp(&aicc[b]))
+}
+
 /// Whether candidate `a` is nested in `b`: `a`'s parameters are a strict subset of `b`'s (by scene
 /// path; switches are never nested).
 pub fn nested(a: &Candidate, b: &Candidate) -> bool {
@@ -599,7 +613,8 @@ pub struct Diagnosis {
 /// Seed standard errors of simulated row means: per property, the relative seed spread pooled
 /// over the rows of that property (`sims[i].1 / sims[i].0`, root mean square) times the row's mean,
 /// over the square root of the property's seed count; and whether some property has one seed
-/// only (its rows get 0: the spread is unknown).
+/// only, or no row with a finite, nonzero mean (its rows get 0: the spread is unknown). A row
+/// whose mean is 0 or not finite gives no relative spread and gets 0 itself.
 pub fn pooled_seed_se(rows: &[Row], sims: &[(f64, f64, Vec<f64>)], settings: &EvalSettings) -> (Vec<f64>, bool) {
     let n = rows.len();
     let mut seed_se = vec![0.0; n];
@@ -614,9 +629,24 @@ pub fn pooled_seed_se(rows: &[Row], sims: &[(f64, f64, Vec<f64>)], settings: &Ev
             one_seed = true;
             continue;
         }
-        let v = idx.iter().map(|&i| (sims[i].1 / sims[i].0).powi(2)).sum::<f64>() / idx.len() as f64;
+        // rows with a finite, nonzero mean and a finite spread give the relative spread; without
+        // one the spread is unknown (as with one seed), not NaN for the whole property
+        let rel: Vec<f64> = idx
+            .iter()
+            .filter(|&&i| sims[i].0.is_finite() && sims[i].0 != 0.0 && sims[i].1.is_finite())
+            .map(|&i| (sims[i].1 / sims[i].0).powi(2))
+            .collect();
+        if rel.is_empty() {
+            one_seed = true;
+            continue;
+        }
+        let v = rel.iter().sum::<f64>() / rel.len() as f64;
         for &i in &idx {
-            seed_se[i] = v.sqrt() * sims[i].0.abs() / (nseeds as f64).sqrt();
+            seed_se[i] = if sims[i].0.is_finite() {
+                v.sqrt() * sims[i].0.abs() / (nseeds as f64).sqrt()
+            } else {
+                0.0
+            };
         }
     }
     (seed_se, one_seed)
@@ -1038,10 +1068,14 @@ impl Diagnoser {
             null_gain.push(best.1);
         }
         let q95 = |v: &mut Vec<f64>| -> f64 {
+            // a NaN replicate (no held-out error) has no rank: left out instead of panicking
+            v.retain(|x| !x.is_nan());
             if v.is_empty() {
                 return f64::NAN;
             }
-            v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            // the order statistic floor(0.95 R) + 1 of R replicates (the 381st of 400: one rank
+            // above the empirical quantile, on the side of fewer false alarms)
+            v.sort_by(|a, b| a.total_cmp(b));
             v[((v.len() as f64 * 0.95) as usize).min(v.len() - 1)]
         };
         let nq_a = q95(&mut null_daicc.clone());
@@ -1238,9 +1272,11 @@ impl Diagnoser {
                 signature: c.signature.clone(),
             });
         }
-        // the best candidate: the lowest AICc (the deltas have different references)
-        let by_aicc = |a: &usize, b: &usize| rows_out[*a].fit.aicc.partial_cmp(&rows_out[*b].fit.aicc).unwrap_or(std::cmp::Ordering::Equal);
-        let best = (0..cands.len()).min_by(by_aicc);
+        // the best candidate: the lowest AICc (the deltas have different references), among the
+        // re-linearised candidates where there are any
+        let aiccs: Vec<f64> = rows_out.iter().map(|r| r.fit.aicc).collect();
+        let relinearised: Vec<bool> = (0..cands.len()).map(|ci| relin.contains(&(ci + 1))).collect();
+        let best = best_candidate(&aiccs, &relinearised);
         let best = best.map(|b| nested_choice(b, &cands, &rows_out, th_a));
         let named = best.filter(|&b| rows_out[b].passes);
         let indistinguishable: Vec<String> = match named {

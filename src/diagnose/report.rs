@@ -57,11 +57,11 @@ pub fn markdown(d: &Diagnosis) -> String {
     let b = &d.baseline;
     let _ = writeln!(
         s,
-        "Base model: chi-square {} on {} degrees of freedom (p = {}): the residuals {} the noise.\n",
+        "Base model: chi-square {} on {} degrees of freedom (p = {}): {}.\n",
         f(b.chi2),
         b.dof,
         f(b.p_value),
-        if b.p_value < 0.05 { "exceed" } else { "do not exceed" }
+        noise_verdict(b.p_value)
     );
     let _ = writeln!(s, "Method: {}.\n", d.method);
     if let Some(v) = &d.fidelity {
@@ -313,7 +313,7 @@ pub fn write_report(d: &Diagnosis, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         if rs.is_empty() {
             continue;
         }
-        rs.sort_by(|a, b| (a.wc_wt + a.ni_wt).partial_cmp(&(b.wc_wt + b.ni_wt)).unwrap());
+        rs.sort_by(|a, b| (a.wc_wt + a.ni_wt).total_cmp(&(b.wc_wt + b.ni_wt)));
         let pct = |v: f64, m: f64| 100.0 * (v - m) / m;
         series.push(ResidualSeries {
             property: p.title().into(),
@@ -332,4 +332,16 @@ pub fn write_report(d: &Diagnosis, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = vec![json, md, png];
     out.extend(extra);
     Ok(out)
+}
+
+/// Whether the residuals exceed the noise, in words, from the chi-square p-value: no verdict
+/// where there is no p-value (no degrees of freedom left, as with as many parameters as rows).
+pub fn noise_verdict(p_value: f64) -> &'static str {
+    if p_value.is_nan() {
+        "no test of the residuals against the noise (no degrees of freedom left)"
+    } else if p_value < 0.05 {
+        "the residuals exceed the noise"
+    } else {
+        "the residuals do not exceed the noise"
+    }
 }

@@ -2,9 +2,13 @@
 //! the chi-square distribution, AICc and seeded normal deviates.
 
 /// Solves `A x = b` (A symmetric positive definite, n small) by Gaussian elimination with partial
-/// pivoting; also returns the inverse of A. None when A is singular.
+/// pivoting; also returns the inverse of A. None when A is singular or holds a value that is not
+/// finite.
 pub fn solve_with_inverse(a: &[Vec<f64>], b: &[f64]) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
     let n = b.len();
+    if a.iter().flatten().chain(b).any(|v| !v.is_finite()) {
+        return None;
+    }
     let mut m: Vec<Vec<f64>> = (0..n)
         .map(|i| {
             let mut r = a[i].clone();
@@ -14,7 +18,7 @@ pub fn solve_with_inverse(a: &[Vec<f64>], b: &[f64]) -> Option<(Vec<f64>, Vec<Ve
         })
         .collect();
     for c in 0..n {
-        let p = (c..n).max_by(|&i, &j| m[i][c].abs().partial_cmp(&m[j][c].abs()).unwrap())?;
+        let p = (c..n).max_by(|&i, &j| m[i][c].abs().total_cmp(&m[j][c].abs()))?;
         if m[p][c].abs() < 1e-300 {
             return None;
         }

@@ -153,7 +153,8 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64, 
     // the linear part ends where bonds start to break: fit between 10% and 60% of the force at
     // the first break (before the peak); a curve without such a part falls back to 10-50% of
     // the peak force
-    let first_break = run.curve.iter().position(|s| s.broken > 0).unwrap_or(run.peak_index).min(run.peak_index);
+    let broke = run.curve.iter().position(|s| s.broken > 0).filter(|&k| k <= run.peak_index);
+    let first_break = broke.unwrap_or(run.peak_index);
     let (fit, e_definition) = match e_fit_window_n {
         Some([lo, hi]) => {
             let fit = measure::fit_between(&xs, &ys, run.peak_index, lo, hi);
@@ -164,7 +165,8 @@ pub fn evaluate(run: &LoadingRun, g: &BendingGeometry, compliance_per_gpa: f64, 
             (fit, text)
         }
         None => match measure::fit_pre_peak(&xs, &ys, first_break, 0.1, 0.6) {
-            Some(f) => (Some(f), format!("E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the linear part before the first bond break: samples between 10% and 60% of the force at the first break ({:.4e} N)", ys[first_break])),
+            Some(f) if broke.is_some() => (Some(f), format!("E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the linear part before the first bond break: samples between 10% and 60% of the force at the first break ({:.4e} N)", ys[first_break])),
+            Some(f) => (Some(f), format!("E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the samples between 10% and 60% of the peak force ({:.4e} N; no bond broke by the peak)", ys[first_break])),
             None => (
                 measure::fit_pre_peak(&xs, &ys, run.peak_index, 0.1, 0.5),
                 "E = L^3 m / (4 b h^3), m = least-squares slope of force against mid-span deflection over the pre-peak samples between 10% and 50% of the peak force (no linear part before the first break was resolved)".to_string(),

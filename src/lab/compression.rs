@@ -1,10 +1,13 @@
 //! Uniaxial compression between two rigid platens (Figure 6a): the top platen is driven down at
-//! constant speed, the bottom one is fixed. Stress = platen force / (width b); strain = platen
-//! travel / initial height. UCS = peak stress; E = secant modulus at 50% of the peak (Potyondy &
-//! Cundall 2004).
+//! constant speed, the bottom one is fixed. Stress = platen force / (width b); strain = the
+//! specimen's shortening read by a strain gauge on it ([`GaugeProbe`]) / initial height. UCS = peak
+//! stress; E = secant modulus at 50% of the peak (Potyondy & Cundall 2004). The scene's strains of
+//! the loading (`compression.max_strain`, `ramp_strain`, `drop_hold_strain`) are platen travel /
+//! initial height, which includes the platen contacts' compliance: `strain_at_peak` is the gauge's,
+//! `travel_at_peak_m` the platen's.
 
 use super::{measure, run_loading, LoadingParams, LoadingRun, Probe};
-use crate::solver::{Solver, SolverError};
+use crate::solver::Solver;
 use crate::state::{System, Wall, WallShape};
 use serde::Serialize;
 
@@ -55,12 +58,28 @@ pub struct GaugeProbe {
 }
 
 impl GaugeProbe {
-    pub fn new(sys: &System, g: &CompressionGeometry) -> GaugeProbe {
+    /// The probe of a block, or why the block is too small for one: its two bands must hold
+    /// particles and must not overlap (a block at least 14 mean radii tall), so that the gauge
+    /// length is positive.
+    pub fn new(sys: &System, g: &CompressionGeometry) -> Result<GaugeProbe, String> {
         let p = &sys.particles;
         let b = sys.bounds();
         let rmean = p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
+        let too_small = |why: &str| {
+            Err(format!(
+                "the compression block is {:.4e} m tall, {:.1} mean radii ({rmean:.3e} m): {why}. Its strain gauge needs two disjoint bands of particles 3 to 7 mean radii inside its top and bottom faces, so a block at least 14 mean radii tall; make compression.height_m larger or specimen.mean_radius_m smaller",
+                g.height_m,
+                g.height_m / rmean
+            ))
+        };
+        if !(rmean > 0.0) || b[3] - 7.0 * rmean < b[1] + 7.0 * rmean {
+            return too_small("the gauge's bands overlap");
+        }
         let top: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] > b[3] - 7.0 * rmean && p.y[i] < b[3] - 3.0 * rmean).collect();
         let bottom: Vec<usize> = (0..p.len()).filter(|&i| p.y[i] < b[1] + 7.0 * rmean && p.y[i] > b[1] + 3.0 * rmean).collect();
+        if top.is_empty() || bottom.is_empty() {
+            return too_small("a band of the gauge holds no particle");
+        }
         let mut gp = GaugeProbe {
             top,
             bottom,
@@ -68,7 +87,10 @@ impl GaugeProbe {
             height: g.height_m,
         };
         gp.gauge0 = gp.gauge(sys);
-        gp
+        if !(gp.gauge0 > 0.0) {
+            return too_small("the gauge length is not positive");
+        }
+        Ok(gp)
     }
     fn gauge(&self, sys: &System) -> f64 {
         let p = &sys.particles;
@@ -97,7 +119,11 @@ pub struct CompressionResult {
     pub ucs_mpa: f64,
     pub e_gpa: f64,
     pub peak_force_n: f64,
+    /// The gauge's strain at the peak.
     pub strain_at_peak: f64,
+    /// The top platen's travel at the peak, m (the scene's cap `compression.max_strain` is in
+    /// this travel / height).
+    pub travel_at_peak_m: f64,
     pub e_definition: String,
 }
 
@@ -112,6 +138,7 @@ pub fn evaluate(run: &LoadingRun, g: &CompressionGeometry, compliance_per_gpa: f
         e_gpa: measure::apparent_modulus_gpa(e, compliance_per_gpa),
         peak_force_n: pk.force_n,
         strain_at_peak: pk.displacement_m / g.height_m,
+        travel_at_peak_m: pk.travel_m,
         e_definition: "secant modulus at 50% of the peak stress (pre-peak) of platen stress against specimen strain; strain from a gauge between the mean heights of two particle bands 3 to 7 mean radii inside the top and bottom faces".into(),
     }
 }
@@ -125,8 +152,8 @@ pub fn run(
     max_travel_m: f64,
     quiet: bool,
     label: &str,
-) -> Result<LoadingRun, SolverError> {
+) -> Result<LoadingRun, crate::lab::job::JobError> {
     let lp = LoadingParams::downward(TOP_PLATEN, speed_m_s, sample_every, stop_fraction, max_travel_m, quiet, label);
-    let probe = GaugeProbe::new(solver.system(), g);
-    run_loading(solver, lp, Box::new(probe))
+    let probe = GaugeProbe::new(solver.system(), g).map_err(crate::lab::job::JobError::Input)?;
+    Ok(run_loading(solver, lp, Box::new(probe))?)
 }

@@ -243,7 +243,7 @@ pub fn prepare(
             )
             .with_ramp(s.compression.ramp_strain * g.height_m)
             .with_drop_hold(s.compression.drop_hold_strain * g.height_m);
-            let probe = Box::new(compression::GaugeProbe::new(&sys, &g));
+            let probe = Box::new(compression::GaugeProbe::new(&sys, &g).map_err(JobError::Input)?);
             (Geometry::Compression(g), lp, probe)
         }
     };

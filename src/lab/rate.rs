@@ -168,6 +168,16 @@ pub fn run_rate_study(
         let out = job::prepare(&scene_at(v), test, sp.system.clone(), sp.stats.clone(), true, genesis_seconds)
             .and_then(|j| j.run(factory))
             .map_err(|e| JobError::Input(format!("the run at {v} m/s, seed {}: {e}", seeds[j % ns])))?;
+        if out.run.no_failure_within_cap {
+            // its largest force is a lower bound of the strength: two such runs agreeing says
+            // nothing about the rate
+            return Err(JobError::Input(format!(
+                "the run at {v} m/s, seed {}: no failure within the travel cap ({}), so its {} would be a lower bound, not a value to compare across speeds; raise the cap with --set",
+                seeds[j % ns],
+                test.travel_cap(&ls.scene),
+                test.strength_name()
+            )));
+        }
         progress(&format!(
             "speed {v} m/s, seed {}: {} {:.2} MPa, E {:.2} GPa, {} steps, {:.1} s",
             seeds[j % ns],
