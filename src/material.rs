@@ -341,8 +341,6 @@ pub struct Composition {
 
 /// Co content of CoX in wt (Co70-Cu27-Sn3).
 pub const CO_SHARE_OF_COX: f64 = 0.70;
-/// Density of the Cu27-Sn3 binder share used by the `volume` convention (bronze), kg/m^3.
-pub const CUSN_DENSITY_KG_M3: f64 = 8800.0;
 
 /// How many particles of each kind a composition gets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -348,6 +348,35 @@ fn optimisers_find_a_known_minimum() {
         },
     );
     assert!(r.x[0] <= 0.05);
+    // a point that evaluates to a NaN residual (a job with no E) counts as failed too: its column
+    // is left out and the other parameters move (with the NaN in the Jacobian every step went to
+    // the lower bounds and was refused, and the fit stayed at its start)
+    let mut nan_at = |pts: &[Vec<f64>]| {
+        pts.iter()
+            .map(|p| {
+                let mut r = model(p);
+                if p[1] > 0.05 {
+                    r[3] = f64::NAN;
+                }
+                Some(r)
+            })
+            .collect::<Vec<_>>()
+    };
+    let o = OptOptions {
+        max_iter: 3,
+        lower: vec![-5.0; 3],
+        upper: vec![5.0; 3],
+        ..Default::default()
+    };
+    let r = levenberg_marquardt(&mut nan_at, &[0.0, 0.0, 0.0], &o);
+    assert!(
+        r.x.iter().all(|v| v.is_finite() && v.abs() <= 2f64.ln() * o.max_iter as f64 + 1e-12),
+        "{:?}",
+        r.x
+    );
+    assert!(r.x[1] <= 0.05 && r.objective.is_finite(), "{r:?}");
+    let start = gpu_dem::calibrate::optim::objective(&Some(model(&[0.0, 0.0, 0.0])));
+    assert!(r.objective < 0.5 * start, "objective {} from {start}: {r:?}", r.objective);
 }
 
 /// Levenberg-Marquardt keeps the best point it evaluated: here the forward-difference point lowers
@@ -529,6 +558,50 @@ fn held_parameters_leave_the_plan() {
     };
     let joint = calibrate::plan(&rows, &cfg).unwrap();
     assert!(joint.len() == 1 && !joint[0].free.contains(&pbn));
+    // joint on every composition (no hold-out): R4 has data, and its held Ni-WC parallel-bond
+    // strengths follow the Co-WC and Co-Ni ratios as in stepwise, instead of staying at the
+    // paper's values; freed with --free, the tie goes
+    let all = calibrate::kept_rows(&m, &[]);
+    let ni_wc = Param::parse("pairs.Ni-WC.parallel_bond_normal_strength_pa").unwrap();
+    let joint_cfg = CalibrationConfig {
+        strategy: Strategy::Joint,
+        hold_out: Vec::new(),
+        ..Default::default()
+    };
+    let joint = calibrate::plan(&all, &joint_cfg).unwrap();
+    assert!(
+        joint[0].ties.iter().any(|t| t.target == ni_wc),
+        "{:?}",
+        joint[0].ties.iter().map(|t| t.target.name()).collect::<Vec<_>>()
+    );
+    assert!(joint[0].held.iter().any(|h| h.parameter == ni_wc.name()));
+    let freed = calibrate::plan(
+        &all,
+        &CalibrationConfig {
+            extra_free: vec![(ni_wc.clone(), None)],
+            ..joint_cfg.clone()
+        },
+    )
+    .unwrap();
+    assert!(freed[0].free.contains(&ni_wc) && !freed[0].ties.iter().any(|t| t.target == ni_wc));
+    // with the Table 8 compositions held out the joint plan's ties are those of the steps without
+    // data, as before
+    let table8 = calibrate::plan(
+        &rows,
+        &CalibrationConfig {
+            strategy: Strategy::Joint,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let stepwise = calibrate::plan(&rows, &cfg0).unwrap();
+    let want: Vec<String> = stepwise
+        .iter()
+        .flat_map(|s| if s.targets.is_empty() { s.init_ties.clone() } else { s.ties.clone() })
+        .map(|t| t.target.name())
+        .collect();
+    let got: Vec<String> = table8[0].ties.iter().map(|t| t.target.name()).collect();
+    assert_eq!(got, want);
     // errors name the flag
     let cfg = CalibrationConfig {
         hold: vec![(pbn, Some("R1".into()))],
@@ -890,6 +963,40 @@ fn mixed_differences_in_a_calibration_step() {
     );
     // the step then moved towards the truth's modulus
     assert!(cal.result.get(&co) < paper.get(&co), "{}", cal.result.get(&co) / paper.get(&co));
+}
+
+/// A step whose start point does not evaluate (here every beam reaches a 20 um travel cap
+/// unbroken, so TRS is no value) fits nothing: its parameters are reported as not fitted, with
+/// the reason, not as `fitted (R1)`.
+#[test]
+fn a_step_whose_start_fails_is_not_reported_fitted() {
+    let mut sets = small_sets();
+    sets.extend(["bending.max_deflection_m=2e-5".to_string(), "bending.ramp_travel_m=1e-6".to_string()]);
+    let ls = load_scene("coX100.ron", &sets, None).unwrap();
+    let paper = ParamSet::new(ls.materials.clone());
+    let ev = Evaluator::new(ls.clone(), paper.materials.clone(), EvalSettings::new(Resolution::Coarse, vec![1], 2)).unwrap();
+    let data = parse_measured(
+        &format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,x\nCoX100,100,0,0,ucs_mpa,1690,50,10,x\nCoX100,100,0,0,e_gpa,13.8,0.5,10,x\n"),
+        "start.csv",
+    )
+    .unwrap();
+    let cfg = CalibrationConfig {
+        baseline: false,
+        opt: OptOptions {
+            max_iter: 1,
+            max_evals: 4,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let cal = calibrate::calibrate(&ev, &paper, &data, &[], &cfg).unwrap();
+    let r1 = &cal.steps[0];
+    assert!(!r1.fitted && r1.stop_reason.contains("start point failed"), "{}", r1.stop_reason);
+    let co = Param::ParticleModulus(Kind::Co).name();
+    let st = &cal.parameters.iter().find(|p| p.parameter == co).expect("the Co modulus row").status;
+    assert!(st.starts_with("not fitted (R1)"), "{st}");
+    assert!(cal.notes.iter().any(|n| n.starts_with("R1: not fitted")), "{:?}", cal.notes);
+    assert_eq!(cal.result.get(&Param::ParticleModulus(Kind::Co)), paper.get(&Param::ParticleModulus(Kind::Co)));
 }
 
 #[test]

@@ -119,7 +119,8 @@ pub struct CalibrateArgs {
     /// Most parameter points per step.
     #[arg(long, default_value_t = 40)]
     pub max_evals: usize,
-    /// Finite-difference step of the Jacobian in log space.
+    /// Finite-difference step of the Jacobian in log space (for friction coefficients, which
+    /// move on a linear scale, the step is in friction units).
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
     pub fd_step: f64,
     /// Finite differences of the Levenberg-Marquardt Jacobian: central (2 points per free

@@ -834,7 +834,7 @@ pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Ve
                 ties: Vec::new(),
                 init_ties: Vec::new(),
             };
-            for s in st {
+            for s in &st {
                 j.targets.extend(s.targets.iter().cloned());
                 j.free.extend(s.free.iter().cloned());
                 j.held.extend(s.held.iter().cloned());
@@ -844,6 +844,16 @@ pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Ve
                 } else {
                     j.ties.extend(s.ties.iter().cloned());
                     // their start: paper x the ratios of the start (= paper values)
+                }
+            }
+            // a step with data ties its held parameters at its start in stepwise (R4's Ni-WC
+            // parallel bonds: the geometric mean of the Co-WC and Co-Ni ratios); in the one joint
+            // step they follow the fitted ratios throughout, unless something frees or ties them
+            for s in st.iter().filter(|s| !s.targets.is_empty()) {
+                for t in &s.init_ties {
+                    if !j.free.contains(&t.target) && !j.ties.iter().any(|u| u.target == t.target) {
+                        j.ties.push(t.clone());
+                    }
                 }
             }
             vec![j]
@@ -871,6 +881,12 @@ pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Ve
             steps[idx].name
         );
         steps[idx].free.push(p.clone());
+    }
+    // a parameter freed with --free is no tie's target in its step any more (a tie would set it
+    // from its sources at every evaluation, and the fit could not move it)
+    for s in &mut steps {
+        let free = s.free.clone();
+        s.ties.retain(|t| !free.contains(&t.target));
     }
     apply_holds(&mut steps, cfg)?;
     for (k, (p, _, _)) in cfg.bounds.iter().enumerate() {
@@ -1016,6 +1032,15 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
                 .map(|w| &w.rows[..]);
             let (best, r, bounds) = fit_step(ev, &cur, &start, &s.free, &s.ties, &s.targets, cfg, warm);
             cur = best;
+            // a step whose start point did not evaluate moved nothing: its parameters are not
+            // fitted, whatever the plan meant them to be
+            let start_failed = !r.objective.is_finite();
+            if start_failed {
+                for p in &s.free {
+                    status.insert(p.name(), format!("not fitted ({}): {}", s.name, r.stop_reason));
+                }
+                notes.push(format!("{}: not fitted, {}; its parameters keep their start values", s.name, r.stop_reason));
+            }
             if !r.jacobian.is_empty() {
                 out.jacobian = Some(StepJacobian {
                     step: s.name.clone(),
@@ -1025,12 +1050,12 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
                 });
             }
             for b in &bounds {
-                if !b.at.is_empty() {
+                if !b.at.is_empty() && !start_failed {
                     status.insert(b.parameter.clone(), format!("fitted ({}), at its {} bound", s.name, b.at));
                 }
             }
             out.bounds = bounds;
-            out.fitted = true;
+            out.fitted = !start_failed;
             out.iterations = r.iterations;
             out.evaluations = r.evaluations;
             out.objective_start = r.trace.first().map(|t| t.objective).unwrap_or(f64::NAN);

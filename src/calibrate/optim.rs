@@ -165,6 +165,10 @@ struct Recorder<'a, 'b> {
 }
 
 impl Recorder<'_, '_> {
+    /// Evaluates a batch and traces it. A point whose residuals are not all finite (a job that ran
+    /// but measured no E, say) counts as failed, as one that did not evaluate: a NaN residual in a
+    /// Jacobian point would otherwise reach the step, where projection into the box turns NaN
+    /// into the lower bound.
     fn eval(&mut self, xs: Vec<Vec<f64>>, role: &str) -> Vec<Option<Vec<f64>>> {
         let rs = (self.f)(&xs);
         for (x, r) in xs.into_iter().zip(rs.iter()) {
@@ -175,7 +179,7 @@ impl Recorder<'_, '_> {
                 role: role.into(),
             });
         }
-        rs
+        rs.into_iter().map(|r| r.filter(|v| v.iter().all(|x| x.is_finite()))).collect()
     }
 }
 

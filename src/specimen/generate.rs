@@ -200,9 +200,10 @@ pub fn pack_random<R: Rng>(g: &GenesisParams, rng: &mut R, table: &MaterialTable
     }
     let (k, ufr) = balance(&mut s, g.balance_force_ratio, 6000)?;
     steps += k;
-    // The packing is now at the target porosity with overlaps (about 4.6% of the pair diameter
-    // at the default 0.116). Its stress is reported; the bonds installed at step 4 take the
-    // current overlap as their reference, so the bonded specimen starts force-free.
+    // The packing is now at the target porosity, with overlaps where it is below the densest
+    // packing's (the default 0.08, README "Genesis"). Its stress is reported; the bonds installed
+    // at step 4 take the current overlap as their reference, so the bonded specimen starts
+    // force-free.
     let area = g.width_m * g.height_m;
     let (locked, _) = mean_stress(&s, area);
     // step 3: delete floaters (fewer than `floater_min_contacts` contacts, walls counted),

@@ -1,15 +1,19 @@
 //! Specimen genesis (the paper's Figure 1, four steps) and the hexagonal verification packing.
 //!
-//! 1. `generate`: disks with radii uniform in [R_min, R_max] at random positions in the box, at
-//!    reduced radii;
+//! 1. `generate`: disks with radii uniform in [R_min, R_max] on the sites of a hexagonal lattice,
+//!    each displaced at random by up to `lattice_jitter` of the spacing (uniform random positions
+//!    with `lattice_jitter` 0), at reduced radii;
 //! 2. radius growth and balancing inside four walls until the target porosity and a low mean
-//!    unbalanced-force ratio are reached, then the locked-in isotropic stress is released by a
-//!    uniform radius reduction;
-//! 3. floaters (fewer than 3 contacts) deleted;
-//! 4. contact and parallel bonds installed on all near-touching pairs, additive particles
-//!    assigned (replacing Co at random, or in clusters with the `additive-clustering` extension);
-//!    with the `additive-porosity` extension, vacancies are cut into the packing first
-//!    ([`bonds::cut_vacancies`]).
+//!    unbalanced-force ratio are reached. No isotropic stress is installed or released: the packing
+//!    stress is what the porosity gives (reported), and the bonds of step 4 take each pair's overlap
+//!    as their reference, so the bonded specimen starts force-free;
+//! 3. floaters (fewer than `floater_min_contacts` near pairs within the bond gap, walls counted)
+//!    deleted, repeatedly;
+//! 4. contact and parallel bonds installed on all pairs closer than `bond_gap_ratio` x their smaller
+//!    radius, additive particles assigned (replacing Co at random, or in clusters with the
+//!    `additive-clustering` extension); with the `additive-porosity` extension, vacancies are cut
+//!    into the packing first ([`bonds::cut_vacancies`]), after step 3 and without repeating it, so
+//!    particles next to vacancies can keep fewer than 3 bonds.
 
 pub mod bonds;
 pub mod generate;
