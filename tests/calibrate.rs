@@ -602,6 +602,18 @@ fn held_parameters_leave_the_plan() {
         .collect();
     let got: Vec<String> = table8[0].ties.iter().map(|t| t.target.name()).collect();
     assert_eq!(got, want);
+    // the default box is a factor 10 around the start, or around `bounds_centre` where given
+    // (a multi-fidelity correction fit starts at the previous fit and keeps the start's box)
+    let paper = ParamSet::new(gpu_dem::scene::load_scene("coX100.ron", &[], None).unwrap().materials);
+    let mut moved = paper.clone();
+    moved.set(&co, 3.0 * paper.get(&co));
+    let c0 = CalibrationConfig::default();
+    assert_eq!(calibrate::bounds_of(&co, &moved, &c0), (0.3 * paper.get(&co), 30.0 * paper.get(&co)));
+    let kept = CalibrationConfig {
+        bounds_centre: Some(paper.clone()),
+        ..Default::default()
+    };
+    assert_eq!(calibrate::bounds_of(&co, &moved, &kept), (0.1 * paper.get(&co), 10.0 * paper.get(&co)));
     // errors name the flag
     let cfg = CalibrationConfig {
         hold: vec![(pbn, Some("R1".into()))],

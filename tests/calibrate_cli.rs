@@ -112,6 +112,42 @@ fn validate_predicts_the_named_compositions_and_says_why_the_others_are_left_out
     assert!(named.exclude.contains(&"CoX90-WC5-Ni5".to_string()) && !named.exclude.contains(&"CoX80-WC10-Ni10".to_string()));
     assert!(named.notes.is_empty());
 
+    // a composition fitted under another name ("Pure") is left out of a file that calls it
+    // "CoX100-b": the report lists its label too
+    let pure = gpu_dem::calibrate::eval::Case {
+        name: "Pure".into(),
+        composition: gpu_dem::material::Composition {
+            cox_wt: 100.0,
+            wc_wt: 0.0,
+            ni_wt: 0.0,
+        },
+        properties: Vec::new(),
+    };
+    let names = gpu_dem::calibrate::fit_composition_names(&[pure]);
+    assert_eq!(names, vec!["Pure", "CoX100"]);
+    let renamed = gpu_dem::measured::parse_measured(
+        "composition,cox_wt,wc_wt,ni_wt,property,mean,std,specimens,source\nCoX100-b,100,0,0,trs_mpa,1120,38,10,x\nCoX90-WC10,90,10,0,trs_mpa,1000,30,10,x\n",
+        "other.csv",
+    )
+    .unwrap();
+    let ex = validation_exclusions(Some(&names), None, &renamed);
+    let kept = gpu_dem::calibrate::kept_rows(&renamed, &ex.exclude);
+    assert_eq!(kept.iter().map(|r| r.composition_name.as_str()).collect::<Vec<_>>(), vec!["CoX90-WC10"]);
+    // the paper's file: names are labels, the list is the names
+    let paper_cases: Vec<_> = m
+        .compositions()
+        .into_iter()
+        .map(|(name, composition)| gpu_dem::calibrate::eval::Case {
+            name,
+            composition,
+            properties: Vec::new(),
+        })
+        .collect();
+    assert_eq!(
+        gpu_dem::calibrate::fit_composition_names(&paper_cases),
+        m.compositions().into_iter().map(|(n, _)| n).collect::<Vec<_>>()
+    );
+
     // no report: the paper's Table 8
     let bare = validation_exclusions(None, None, &m);
     assert_eq!(bare.exclude, fitted);

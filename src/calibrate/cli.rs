@@ -550,6 +550,7 @@ pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
         bound_factor: a.bound_factor,
         bounds,
         warm_jacobians: Vec::new(),
+        bounds_centre: None,
         carry_jacobians: a.via_jacobian == ViaJacobian::Carry,
         via_check_start: a.via_start == ViaStart::Check,
     };

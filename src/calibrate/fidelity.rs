@@ -173,8 +173,10 @@ pub fn calibrate_via(
     } else {
         None
     };
+    // every cheap fit keeps the bounds of the start table (the corrected fits start elsewhere)
     let cheap_cfg = CalibrationConfig {
         baseline: false,
+        bounds_centre: Some(cfg.bounds_centre.clone().unwrap_or_else(|| start.clone())),
         ..cfg.clone()
     };
     let (fine_name, cheap_name) = (fine.settings.resolution.name(), cheap.settings.resolution.name());

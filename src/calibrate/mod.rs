@@ -63,7 +63,7 @@ pub struct ParamBound {
 pub fn bounds_of(p: &Param, start: &ParamSet, cfg: &CalibrationConfig) -> (f64, f64) {
     match cfg.bounds.iter().find(|(q, _, _)| q == p) {
         Some((_, lo, hi)) => (*lo, *hi),
-        None => p.default_bounds(start.get(p), cfg.bound_factor),
+        None => p.default_bounds(cfg.bounds_centre.as_ref().unwrap_or(start).get(p), cfg.bound_factor),
     }
 }
 
@@ -102,6 +102,10 @@ pub struct CalibrationConfig {
     /// free parameters and targets match uses it instead of finite differences): the corrected
     /// fits of a multi-fidelity calibration start from the previous fit's Jacobians.
     pub warm_jacobians: Vec<StepJacobian>,
+    /// The table the default bounds (a factor `bound_factor` either way) are centred on; None:
+    /// the calibration's start. The corrected fits of a multi-fidelity calibration start from the
+    /// previous fit and keep the box of the original start table.
+    pub bounds_centre: Option<ParamSet>,
     /// Multi-fidelity: each corrected fit starts from the previous fit's Jacobians (rescaled by
     /// the ratios) instead of finite differences.
     pub carry_jacobians: bool,
@@ -151,6 +155,7 @@ impl Default for CalibrationConfig {
             bound_factor: DEFAULT_BOUND_FACTOR,
             bounds: Vec::new(),
             warm_jacobians: Vec::new(),
+            bounds_centre: None,
             carry_jacobians: false,
             via_check_start: false,
         }
@@ -250,6 +255,21 @@ fn pbs(a: Kind, b: Kind) -> Param {
 /// Is `name` one of the hold-out entries (by name or by label)?
 pub fn is_held_out(hold_out: &[String], name: &str, c: &Composition) -> bool {
     hold_out.iter().any(|h| h == name || *h == c.label())
+}
+
+/// The names a calibration report lists as fitted: each case's name in the data file, and its
+/// label (`CoX100`) where the name differs, so that `validate` leaves a fitted composition out
+/// whatever another file calls it (it matches by name or label).
+pub fn fit_composition_names(cases: &[eval::Case]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for c in cases {
+        for n in [c.name.clone(), c.composition.label()] {
+            if !out.contains(&n) {
+                out.push(n);
+            }
+        }
+    }
+    out
 }
 
 /// The entries of a hold-out list that match no composition of `measured`.
@@ -1104,10 +1124,7 @@ pub fn calibrate(ev: &Evaluator, start: &ParamSet, measured: &MeasuredSet, refer
     let fitted_sets = fitted_sets_of(&cur);
     notes.extend(fitted_sets_note(&fitted_sets));
     notes.extend(record_genesis(&mut cur.materials, &ev.reference));
-    let mut fit_compositions: Vec<String> = Vec::new();
-    for c in &all_cases {
-        fit_compositions.push(c.name.clone());
-    }
+    let fit_compositions = fit_composition_names(&all_cases);
     Ok(Calibration {
         strategy: cfg.strategy,
         optimizer: cfg.optimizer,
