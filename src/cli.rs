@@ -177,7 +177,14 @@ pub enum ShapeArg {
 }
 
 pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
-    let cli = Cli::parse_from(args);
+    let r = run_command(Cli::parse_from(args));
+    if r.is_err() {
+        report::release_reserved_dirs();
+    }
+    r
+}
+
+fn run_command(cli: Cli) -> Result<()> {
     if let Command::Specimen { common, .. } | Command::Bending { common, .. } | Command::Compression { common, .. } = &cli.command {
         crate::progress::check_log_every(common.log_every).map_err(anyhow::Error::msg)?;
         crate::progress::set_log_every(common.log_every);
@@ -359,7 +366,8 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
             resume: ck.resume,
             stop_after: None,
         };
-        std::fs::create_dir_all(&out)?;
+        // the folder is made by the first checkpoint or the results (a run refused before either,
+        // a time step above the critical one say, leaves none)
         report::remove_stale_temporaries(&ck_path);
         match job::run_job_checkpointed(&ls, test, c.resolution, seed, c.run.quiet, &settings).with_context(context)? {
             Some(r) => r,

@@ -149,6 +149,8 @@ fn read_table(text: &str, file: &str, required: &[&str], optional: &[&str]) -> R
         column: column.map(|c| c.to_string()),
         message,
     };
+    // a byte-order mark (files saved by some spreadsheet programs) is no part of the header
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     // comment lines (#) are blanked, keeping the line structure, so byte offsets give lines
     let text: String = text
         .lines()

@@ -10,12 +10,18 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
     let tmp = dir.join(format!("{}{}", temp_prefix(&name), std::process::id()));
-    {
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        // a full disk, or a folder where the file should go: no temporary file is left behind
+        let _ = std::fs::remove_file(&tmp);
     }
-    std::fs::rename(&tmp, path)
+    written
 }
 
 /// The name of [`write_atomic`]'s temporary file for a file `name`, less the process id.
@@ -89,14 +95,40 @@ pub fn check_out_path(path: &Path, kind: OutKind) -> Result<(), String> {
     }
 }
 
-/// A new run folder `runs/<prefix>-<n>` that does not exist yet.
+thread_local! {
+    /// The run folders [`new_run_dir`] reserved on this thread (a command runs its choice of
+    /// folder on the thread that called it).
+    static RESERVED: std::cell::RefCell<Vec<PathBuf>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A new run folder `runs/<prefix>-<n>`, reserved: it is created at once (an atomic create that
+/// fails where the folder exists), so two commands started side by side never choose the same
+/// folder. A command that fails leaves no empty reserved folder ([`release_reserved_dirs`]).
+/// Where `runs/` cannot be written the first free name is returned unreserved, and the command's
+/// own check of its output path names the problem.
 pub fn new_run_dir(prefix: &str) -> PathBuf {
     let base = PathBuf::from("runs");
+    let _ = std::fs::create_dir_all(&base);
     for n in 1.. {
         let d = base.join(format!("{prefix}-{n:03}"));
-        if !d.exists() {
-            return d;
+        match std::fs::create_dir(&d) {
+            Ok(()) => {
+                RESERVED.with(|r| r.borrow_mut().push(d.clone()));
+                return d;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(_) if !d.exists() => return d,
+            Err(_) => continue,
         }
     }
     unreachable!()
+}
+
+/// Removes the run folders this thread reserved that are still empty (a command that failed
+/// before writing anything).
+pub fn release_reserved_dirs() {
+    for d in RESERVED.with(|r| std::mem::take(&mut *r.borrow_mut())) {
+        // remove_dir removes only an empty folder
+        let _ = std::fs::remove_dir(&d);
+    }
 }

@@ -730,12 +730,21 @@ fn field_name_of_ron_error(text: &str, e: &ron::error::SpannedError) -> Option<S
         }
     }
     let line = text.lines().nth(e.span.start.line.checked_sub(1)?)?;
-    let col = e.span.start.col.saturating_sub(1).min(line.len());
+    // RON counts the column in characters: the byte where that character starts
+    let col = e.span.start.col.saturating_sub(1);
+    let col = line.char_indices().nth(col).map_or(line.len(), |(i, _)| i);
     // the last `key:` before the error's column on its line
     let head = line.get(..col).unwrap_or(line);
     let colon = head.rfind(':')?;
     let key = head[..colon].trim_end().trim_end_matches('"');
-    let start = key.rfind(|c: char| !(c.is_alphanumeric() || c == '_')).map(|i| i + 1).unwrap_or(0);
+    // the byte after the last character that is not part of a key (which may be several bytes long:
+    // an invisible mark that RON reads as white space)
+    let start = key
+        .char_indices()
+        .rev()
+        .find(|&(_, c)| !(c.is_alphanumeric() || c == '_'))
+        .map(|(i, c)| i + c.len_utf8())
+        .unwrap_or(0);
     let key = &key[start..];
     (!key.is_empty() && !key.starts_with(|c: char| c.is_ascii_digit())).then(|| key.to_string())
 }
@@ -977,6 +986,8 @@ pub fn not_in_scene_names(ch: char) -> bool {
 /// Parses scene text (for files and tests). An optional field takes its bare value
 /// (`load_roller_friction: 0.3`) as well as `Some(0.3)`.
 pub fn parse_scene(text: &str, file: &str) -> Result<Scene, SceneError> {
+    // a byte-order mark, which RON does not read, is no part of the scene
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let options = ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
     options.from_str::<Scene>(text).map_err(|e| SceneError {
         file: file.into(),
@@ -995,6 +1006,7 @@ pub fn load_materials(path: &Path) -> Result<(Materials, MaterialTable), SceneEr
         field: None,
         message: format!("cannot read: {e}"),
     })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text).to_string();
     let m: Materials = ron::from_str(&text).map_err(|e| SceneError {
         file: file.clone(),
         line: Some(e.span.start.line),

@@ -115,6 +115,9 @@ fn csv_errors_name_file_line_and_column() {
     // empty std is allowed (not published), blank lines and # comments are skipped
     let m = parse_measured(&format!("# my lab\n{HEADER}\nX,90,5,5,trs_mpa,1035,,10,Table 8\n"), "ok.csv").unwrap();
     assert_eq!((m.rows[0].std, m.rows[0].line), (None, 4));
+    // a byte-order mark before the first line (a comment here) is no part of it
+    let m = parse_measured(&format!("\u{feff}# my lab\n{HEADER}X,90,5,5,trs_mpa,1035,,10,Table 8\n"), "bom.csv").unwrap();
+    assert_eq!((m.rows[0].composition_name.as_str(), m.rows[0].line), ("X", 3));
 }
 
 /// Values a measured or simulated file may not hold: a zero std (leave it empty where the source

@@ -95,6 +95,15 @@ fn reversed_pair_name_is_the_same_pair() {
 #[test]
 fn set_overrides_and_their_errors() {
     let s = parse_scene("(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))", "inline").unwrap();
+    // a byte-order mark before the scene is no part of it
+    assert_eq!(
+        parse_scene("\u{feff}(name: \"x\", composition: (cox_wt: 100.0, wc_wt: 0.0))", "bom.ron").unwrap(),
+        s
+    );
+    // an error after an invisible mark that RON reads as white space (several bytes long) names
+    // its field instead of panicking
+    let e = parse_scene("(name: \"x\",\n bending: (speed_m_s: 0.1,\u{200e}sample_every: fast),\n)", "mark.ron").unwrap_err();
+    assert_eq!((e.line, e.field.as_deref()), (Some(2), Some("bending.sample_every")), "{e}");
     let s2 = apply_overrides(&s, &["bending.speed_m_s=0.05".into(), "specimen.packing=Hexagonal".into(), "seed=9".into()]).unwrap();
     assert_eq!(s2.bending.speed_m_s, 0.05);
     assert_eq!(s2.seed, 9);
@@ -264,6 +273,25 @@ fn time_step_above_critical_is_refused_and_writes_nothing() {
             "--backend",
             "cpu",
             "--quiet",
+            "--set",
+            "solver.dt_s=1e-6",
+        ],
+    );
+    assert!(err.contains("solver.dt_s") && err.contains("critical time step"), "{err}");
+    // the same with checkpoints: the refused run makes no folder either
+    let err = fails_writing_nothing(
+        "dt-ck",
+        &[
+            "compression",
+            "--scene",
+            "coX100",
+            "--resolution",
+            "coarse",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--checkpoint-every",
+            "100",
             "--set",
             "solver.dt_s=1e-6",
         ],
@@ -550,6 +578,26 @@ fn fitting_flags_are_checked_before_any_simulation() {
     // negative numbers reach the range checks, written with or without `=`
     let err = fails_writing_nothing("synth-neg", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "-1", "--quiet"]);
     assert!(err.contains("--noise-pct must be a finite number >= 0, not -1"), "{err}");
+    // a sample longer than half the travel cap: refused once the time step is known, before loading
+    let err = fails_writing_nothing(
+        "bend-sample",
+        &[
+            "bending",
+            "--scene",
+            "coX100",
+            "--resolution",
+            "coarse",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--set",
+            "bending.sample_every=100000000",
+        ],
+    );
+    assert!(
+        err.contains("bending.sample_every = 100000000") && err.contains("bending.max_deflection_m = 0.006 m"),
+        "{err}"
+    );
     let err = fails_writing_nothing("bend-log", &["bending", "--scene", "coX100", "--log-every", "-1", "--quiet"]);
     assert!(err.contains("--log-every: must be a number of seconds >= 0"), "{err}");
     let err = fails_writing_nothing("rate-neg", &["rate-study", "--scene", "coX100", "--speeds", "-1,0.1", "--quiet"]);
@@ -770,4 +818,37 @@ fn sizes_seeds_names_and_duplicates_are_refused() {
         &[&cal[..], &["--free", "particles.WC.friction@R2", "--free", "particles.WC.friction@R2"]].concat(),
     );
     assert!(err.contains("--free particles.WC.friction: already free in step R2"), "{err}");
+}
+
+/// An atomic write that fails (here a folder stands where the file should go) leaves no
+/// temporary file behind, and the folder is untouched.
+#[test]
+fn a_failed_atomic_write_leaves_no_temporary_file() {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-atomic-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("x")).unwrap();
+    assert!(gpu_dem::report::write_atomic(&dir.join("x"), b"1").is_err());
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(names, vec!["x".to_string()]);
+    assert!(dir.join("x").is_dir());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A default run folder is reserved when it is chosen: two commands started side by side get two
+/// folders, and a command that fails leaves no empty one behind (its own reservations only).
+#[test]
+fn default_run_folders_are_reserved_and_released() {
+    let prefix = format!("reserve-test-{}", std::process::id());
+    let a = gpu_dem::report::new_run_dir(&prefix);
+    let b = gpu_dem::report::new_run_dir(&prefix);
+    assert_ne!(a, b);
+    assert!(a.is_dir() && b.is_dir());
+    std::fs::write(b.join("result.json"), b"{}").unwrap();
+    gpu_dem::report::release_reserved_dirs();
+    assert!(!a.exists(), "an empty reserved folder is left");
+    assert!(b.join("result.json").exists(), "a folder with results was removed");
+    let _ = std::fs::remove_dir_all(&b);
 }

@@ -18,7 +18,8 @@ pub struct DiagnoseArgs {
     /// Start material table (default: the base scene's, i.e. the paper's Tables 5 and 6).
     #[arg(long)]
     pub materials: Option<PathBuf>,
-    /// Output folder (report.json, report.md, residuals.png). Default: runs/diagnose.
+    /// Output folder (report.json, report.md, residuals.png). Default: a new folder
+    /// runs/diagnose-NNN.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Compositions never fitted (names of the file or labels like CoX90-WC5-Ni5), comma-separated,
@@ -160,7 +161,7 @@ pub fn run_diagnose(a: &DiagnoseArgs) -> Result<()> {
         Some(list) => crate::calibrate::cli::explicit_hold_out(list, &data)?,
         None => crate::calibrate::PAPER_HOLD_OUT.iter().map(|s| s.to_string()).collect(),
     };
-    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs/diagnose"));
+    let out = a.out.clone().unwrap_or_else(|| crate::report::new_run_dir("diagnose"));
     crate::report::check_out_path(&out, crate::report::OutKind::Folder).map_err(anyhow::Error::msg)?;
     let d = diagnoser(&a.eval, a.materials.as_deref())?;
     let cfg = DiagnoseConfig {

@@ -247,6 +247,22 @@ pub fn prepare(
             (Geometry::Compression(g), lp, probe)
         }
     };
+    // the loop checks the stop rules and the cap once per sample: a sample longer than half the
+    // cap would drive the wall far past it before the first check
+    let speed = (loading.velocity[0].powi(2) + loading.velocity[1].powi(2)).sqrt();
+    let per_sample = loading.sample_every as f64 * sys.settings.dt_s * speed;
+    if per_sample > 0.5 * loading.max_travel_m {
+        let field = match test {
+            Test::Bending => "bending.sample_every",
+            Test::Compression => "compression.sample_every",
+        };
+        return Err(JobError::Input(format!(
+            "{field} = {}: one sample is {per_sample:.3e} m of travel at this time step ({:.3e} s), more than half the travel cap ({}), so the stop rules and the cap would be checked fewer than twice; sample more often",
+            loading.sample_every,
+            sys.settings.dt_s,
+            test.travel_cap(s)
+        )));
+    }
     Ok(PreparedJob {
         test,
         system: sys,
