@@ -221,7 +221,8 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
     v["resolution"] = c.resolution.name().into();
     v["composition"] = ls.scene.composition.label().into();
     v["wall_seconds"] = t0.elapsed().as_secs_f64().into();
-    report::write_json(&out.join("specimen.json"), &v)?;
+    // a folder used before: specimen.json, written last, marks a whole set
+    report::remove_earlier_set(&out, "specimen.json", if c.vtk { &[] } else { &["particles.vtk", "bonds.vtk"] })?;
     crate::render::specimen_png(
         &sp.system,
         &out.join("specimen.png"),
@@ -238,6 +239,7 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
         crate::vtk::write_particles_vtk(&sp.system, &out.join("particles.vtk"))?;
         crate::vtk::write_bonds_vtk(&sp.system, &[], &out.join("bonds.vtk"))?;
     }
+    report::write_json(&out.join("specimen.json"), &v)?;
     if !c.run.quiet {
         println!("{}", serde_json::to_string_pretty(&v)?);
         println!("wrote {}", out.join("specimen.json").display());
@@ -446,16 +448,11 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
     // written never leaves the new curve beside the old result (result.json, written last, marks
     // a whole set), and the old VTK files go where this run writes none
     let stale: &[&str] = if c.vtk {
-        &["result.json"]
+        &[]
     } else {
-        &["result.json", "particles_peak.vtk", "bonds_peak.vtk", "particles_end.vtk", "bonds_end.vtk"]
+        &["particles_peak.vtk", "bonds_peak.vtk", "particles_end.vtk", "bonds_end.vtk"]
     };
-    for f in stale {
-        let p = out.join(f);
-        if p.exists() {
-            std::fs::remove_file(&p).with_context(|| format!("removing the earlier run's {}", p.display()))?;
-        }
-    }
+    report::remove_earlier_set(&out, "result.json", stale)?;
     report::write_atomic(&out.join("curve.csv"), curve_csv(run).as_bytes())?;
     report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
     write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds.unwrap_or_default())?;
@@ -693,7 +690,9 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
     };
     let (study, runs) = rate::run_rate_study(&ls, test, a.resolution, &seeds, &speeds, a.tolerance_pct, backend, &progress)
         .with_context(|| format!("rate study of {}", ls.path.display()))?;
-    // every file is written only once every speed has run
+    // every file is written only once every speed has run; a folder used before loses its earlier
+    // study first (rate.json, written last, marks a whole one; its curves of other speeds go too)
+    report::remove_earlier_set(&out, "rate.json", &["curve-*.csv"])?;
     for r in &runs {
         let name = if seeds.len() == 1 {
             format!("curve-{}.csv", r.speed_m_s)

@@ -132,3 +132,28 @@ pub fn release_reserved_dirs() {
         let _ = std::fs::remove_dir(&d);
     }
 }
+
+/// Before a command writes its set of files into a folder used before: removes the earlier set's
+/// summary file `marker` (written last, it marks a whole set; removed first, a failure while the
+/// new set is written never leaves new files beside the old summary) and the other files of the
+/// earlier set that this run will not write again (`stale`: exact names, or `prefix*suffix` with
+/// one `*`).
+pub fn remove_earlier_set(out: &Path, marker: &str, stale: &[&str]) -> std::io::Result<()> {
+    let gone = |p: &Path| match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(std::io::Error::new(e.kind(), format!("removing the earlier run's {}: {e}", p.display()))),
+        _ => Ok(()),
+    };
+    gone(&out.join(marker))?;
+    let Ok(entries) = std::fs::read_dir(out) else { return Ok(()) };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        let matches = stale.iter().any(|pat| match pat.split_once('*') {
+            Some((pre, suf)) => name.len() >= pre.len() + suf.len() && name.starts_with(pre) && name.ends_with(suf),
+            None => name == *pat,
+        });
+        if matches && e.path().is_file() {
+            gone(&e.path())?;
+        }
+    }
+    Ok(())
+}

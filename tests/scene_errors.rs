@@ -852,3 +852,42 @@ fn default_run_folders_are_reserved_and_released() {
     assert!(b.join("result.json").exists(), "a folder with results was removed");
     let _ = std::fs::remove_dir_all(&b);
 }
+
+/// A command writing into a folder used before removes the earlier set's summary first and the
+/// earlier files it will not write again: `specimen --vtk` then `specimen` leaves no VTK file,
+/// and the rate study's pattern takes only its own curves.
+#[test]
+fn a_reused_folder_keeps_no_file_of_the_earlier_set() {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-reuse-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        let mut args = vec!["specimen", "--scene", "coX100", "--resolution", "coarse", "--quiet", "--out", d];
+        args.extend_from_slice(extra);
+        let o = std::process::Command::new(crate::common::gpu_dem_exe()).args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["--vtk"]);
+    assert!(dir.join("particles.vtk").exists() && dir.join("bonds.vtk").exists());
+    run(&[]);
+    assert!(
+        !dir.join("particles.vtk").exists() && !dir.join("bonds.vtk").exists(),
+        "the earlier run's VTK files are left"
+    );
+    assert!(dir.join("specimen.json").exists() && dir.join("specimen.png").exists());
+    // the pattern form
+    for f in ["rate.json", "curve-0.1.csv", "curve-0.4-s2.csv", "curve.csv", "notes.txt"] {
+        std::fs::write(dir.join(f), b"x").unwrap();
+    }
+    gpu_dem::report::remove_earlier_set(&dir, "rate.json", &["curve-*.csv"]).unwrap();
+    for (f, kept) in [
+        ("rate.json", false),
+        ("curve-0.1.csv", false),
+        ("curve-0.4-s2.csv", false),
+        ("curve.csv", true),
+        ("notes.txt", true),
+    ] {
+        assert_eq!(dir.join(f).exists(), kept, "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
