@@ -311,6 +311,21 @@ pub struct Extensions {
     /// `matrix-friction`: relative rise of every contact's Coulomb friction per wt% of additive,
     /// mu = mu_table (1 + c_wc wc_wt + c_ni ni_wt) (0 = off).
     pub matrix_friction_per_wt: PerAdditive,
+    /// The contact of a pair whose contact and parallel bonds have both broken: `Installation`
+    /// (the default, every result documented before 2026-12-24) keeps the bond's reference
+    /// overlap, `kn (U - U_ref)`, so a pair bonded across a gap pushes back before its disks touch;
+    /// `Touching` is PFC2D's linear contact on the actual overlap for pairs bonded across a gap,
+    /// `kn max(0, U - max(U_ref, 0))` (pairs bonded with overlap keep their force-free start).
+    /// CPU path only. docs/LAB.md, "Differences from PFC2D 3.1".
+    pub broken_pair_contact: BrokenPairContact,
+}
+
+/// The reference of a broken pair's contact ([`Extensions::broken_pair_contact`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum BrokenPairContact {
+    #[default]
+    Installation,
+    Touching,
 }
 
 impl Extensions {
@@ -325,6 +340,7 @@ impl Extensions {
             wc: self.interface_strength_factor.wc,
             ni: self.interface_strength_factor.ni,
             rolling: self.rolling_by_kind(),
+            touching_after_break: self.broken_pair_contact == BrokenPairContact::Touching,
         }
     }
 }
@@ -338,6 +354,7 @@ impl Default for Extensions {
             machine_compliance_per_gpa: 0.0,
             additive_rolling_resistance: PerAdditive::default(),
             matrix_friction_per_wt: PerAdditive::default(),
+            broken_pair_contact: BrokenPairContact::Installation,
         }
     }
 }

@@ -115,6 +115,10 @@ pub struct BondParams {
     /// a specimen bonded in a dense packing starts force-free (as Yade's cohesive contacts and
     /// LAMMPS BPM bonds do); PFC2D 3.1 would keep the overlap force locked in.
     pub overlap_ref_m: f64,
+    /// The reference once both bonds have broken, m: `overlap_ref_m`, or with the scene's
+    /// `extensions.broken_pair_contact = Touching` `max(overlap_ref_m, 0)` (a pair bonded across a
+    /// gap then pushes back only once its disks touch, as PFC2D's linear contact).
+    pub broken_ref_m: f64,
     /// Contact-bond strengths as forces, N.
     pub cb_normal_n: f64,
     pub cb_shear_n: f64,
@@ -282,13 +286,19 @@ pub fn bond_params(p: &Particles, i: usize, j: usize, table: &MaterialTable, ext
     let ks = kn / table.kappa;
     let r_bar = rolling::effective_radius(ri, rj);
     let s = extension.strength_factor(ki, kj);
+    let overlap_ref_m = {
+        let d = ((p.x[j] - p.x[i]).powi(2) + (p.y[j] - p.y[i]).powi(2)).sqrt();
+        ri + rj - d
+    };
     BondParams {
         kn,
         ks,
         mu: contact::pair_friction(p.friction[i], p.friction[j]),
-        overlap_ref_m: {
-            let d = ((p.x[j] - p.x[i]).powi(2) + (p.y[j] - p.y[i]).powi(2)).sqrt();
-            ri + rj - d
+        overlap_ref_m,
+        broken_ref_m: if extension.touching_after_break {
+            overlap_ref_m.max(0.0)
+        } else {
+            overlap_ref_m
         },
         cb_normal_n: s * contact_bond::strength_force(pm.contact_bond_normal_strength_pa, ri, rj),
         cb_shear_n: s * contact_bond::strength_force(pm.contact_bond_shear_strength_pa, ri, rj),
@@ -311,6 +321,9 @@ pub struct BondScale {
     pub ni: f64,
     /// Rolling-resistance coefficient by particle kind (index `Kind as usize`; 0 = none).
     pub rolling: [f64; 3],
+    /// A pair whose bonds have both broken takes its contact about `max(U_ref, 0)` instead of
+    /// `U_ref` ([`BondParams::broken_ref_m`]).
+    pub touching_after_break: bool,
 }
 
 impl Default for BondScale {
@@ -319,6 +332,7 @@ impl Default for BondScale {
             wc: 1.0,
             ni: 1.0,
             rolling: [0.0; 3],
+            touching_after_break: false,
         }
     }
 }

@@ -896,3 +896,16 @@ fn a_scene_too_big_for_the_adapter_names_the_limit() {
     // and with the adapter's own limits the same beam uploads
     GpuSolver::with_context(c, sys, GpuOptions::default()).expect("the coarse beam fits this adapter");
 }
+
+/// `extensions.broken_pair_contact = Touching` is a law of the CPU path only: the GPU path
+/// refuses a system built with it, naming the setting, instead of running the other law.
+#[test]
+fn the_gpu_path_refuses_the_touching_broken_pair_law() {
+    let Some(c) = ctx() else { return };
+    let ls = load_scene("coX100", &["extensions.broken_pair_contact=Touching".into()], None).expect("scene");
+    let mut sys = specimen::build(&ls, SpecimenShape::Compression, Resolution::Coarse, 1).expect("genesis").system;
+    assert!(sys.bond_params.iter().any(|b| b.broken_ref_m != b.overlap_ref_m), "no pair bonded across a gap");
+    sys.set_time_step(0.8, true);
+    let e = GpuSolver::with_context(c, sys, GpuOptions::default()).err().expect("refused").to_string();
+    assert!(e.contains("extensions.broken_pair_contact = Touching") && e.contains("--backend cpu"), "{e}");
+}

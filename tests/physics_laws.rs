@@ -485,3 +485,48 @@ fn growing_energy_in_a_loading_is_a_blow_up_error() {
     eprintln!("unchecked: {} steps, TRS {trs:.1} MPa; checked: {err}", unchecked.run.steps);
     assert!(unchecked.run.steps < 1_000 && trs < 300.0, "{} steps, TRS {trs} MPa", unchecked.run.steps);
 }
+
+/// A pair bonded across a gap (0.05 R), its bonds broken, pushed to a gap of 0.02 R: with the
+/// default reference (`Installation`) its contact pushes back with kn (U - U_ref) = kn 0.03 R
+/// while the disks do not touch; with `extensions.broken_pair_contact = Touching` (PFC2D's linear
+/// contact) it carries nothing until they touch, then kn U. A pair bonded with overlap keeps its
+/// reference either way (no force jump when its bonds break).
+#[test]
+fn a_broken_pair_bonded_across_a_gap_pushes_only_once_touching() {
+    use gpu_dem::specimen::bonds::{install_bonds, near_pairs};
+    use gpu_dem::state::BondScale;
+    let t = table();
+    let r = 24e-6;
+    let force_at = |touching: bool, gap0: f64, gap: f64| -> f64 {
+        let mut p = pair(r, gap0, &t);
+        pin(&mut p, 0);
+        pin(&mut p, 1);
+        let scale = BondScale {
+            touching_after_break: touching,
+            ..Default::default()
+        };
+        let mut sys = bonded_system(p, &t, 0.1, 0.0);
+        let (bonds, params) = install_bonds(&sys.particles, &near_pairs(&sys.particles, 0.1), &t, &scale);
+        assert_eq!(bonds.len(), 1);
+        (sys.bonds, sys.bond_params) = (bonds, params);
+        sys.bonds[0].cb_intact = false;
+        sys.bonds[0].pb_intact = false;
+        sys.particles.x[1] = 2.0 * r + gap;
+        let kn = sys.bond_params[0].kn;
+        let mut s = CpuSolver::new(sys);
+        s.step().unwrap();
+        // force on particle 1 along +x, over kn
+        s.sys.particles.fx[1] / kn
+    };
+    // bonded across a gap of 0.05 R, now 0.02 R apart
+    let (g0, g) = (0.05 * r, 0.02 * r);
+    assert!(rel(force_at(false, g0, g), g0 - g) < 1e-9, "{}", force_at(false, g0, g));
+    assert_eq!(force_at(true, g0, g), 0.0);
+    // pushed into an overlap of 0.01 R: kn U with Touching, kn (U - U_ref) by default
+    assert!(rel(force_at(true, g0, -0.01 * r), 0.01 * r) < 1e-9, "{}", force_at(true, g0, -0.01 * r));
+    assert!(rel(force_at(false, g0, -0.01 * r), 0.06 * r) < 1e-9);
+    // bonded with an overlap of 0.01 R: the same reference either way
+    let o = -0.01 * r;
+    assert_eq!(force_at(true, o, -0.02 * r).to_bits(), force_at(false, o, -0.02 * r).to_bits());
+    assert!(rel(force_at(true, o, -0.02 * r), 0.01 * r) < 1e-9);
+}

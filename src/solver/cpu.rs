@@ -620,7 +620,9 @@ fn bonded_pair_step_with<const TRACK: bool>(
     inv: &[f64; 4],
 ) -> (PairResultant, u8) {
     let mut flags = 0u8;
-    let u = k.overlap_m - bp.overlap_ref_m;
+    // a pair whose bonds have both broken takes its contact about `broken_ref_m` (the same value
+    // as `overlap_ref_m` by default)
+    let u = k.overlap_m - if !b.cb_intact && !b.pb_intact { bp.broken_ref_m } else { bp.overlap_ref_m };
     if !b.cb_intact && !b.pb_intact && u <= 0.0 {
         b.cs_fs = 0.0;
         b.cs_mr = 0.0;

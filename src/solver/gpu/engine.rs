@@ -397,6 +397,11 @@ impl Engine {
                 if i >= n || j >= n {
                     return Err(SolverError::Gpu(format!("member {mi}: bond {k} names a particle out of range")));
                 }
+                if prm.broken_ref_m.to_bits() != prm.overlap_ref_m.to_bits() {
+                    return Err(SolverError::Gpu(
+                        "extensions.broken_pair_contact = Touching is a law of the CPU path only (the kernels keep the installation reference); run it with --backend cpu".into(),
+                    ));
+                }
                 let (si, sj) = (&ps[p0 + i], &ps[p0 + j]);
                 let (s0hx, s0hy) = (sj.hx - si.hx, sj.hy - si.hy);
                 let (s0lx, s0ly) = (sj.lx - si.lx, sj.ly - si.ly);
