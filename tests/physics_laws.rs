@@ -530,3 +530,106 @@ fn a_broken_pair_bonded_across_a_gap_pushes_only_once_touching() {
     assert_eq!(force_at(true, o, -0.02 * r).to_bits(), force_at(false, o, -0.02 * r).to_bits());
     assert!(rel(force_at(true, o, -0.02 * r), 0.01 * r) < 1e-9);
 }
+
+/// Cundall's local damping on a bonded pair oscillating along its axis (one disk pinned, the
+/// other started from rest position with a speed): the force is reduced by alpha where it drives
+/// the motion and raised where it opposes it, so each half-cycle's amplitude is the last times
+/// sqrt((1 - alpha) / (1 + alpha)) (energy balance of the two quarter-cycles), and the first
+/// amplitude is v0 / omega / sqrt(1 + alpha).
+#[test]
+fn local_damping_decays_by_its_closed_form_ratio() {
+    let t = unbreakable(table());
+    let r = 24e-6;
+    for alpha in [0.1, 0.3, 0.7] {
+        let mut p = pair(r, 0.0, &t);
+        pin(&mut p, 0);
+        let v0 = 0.01;
+        p.vx[1] = v0;
+        let mut sys = bonded_system(p, &t, 0.01, alpha);
+        let bp = sys.bond_params[0];
+        let k = bp.kn + bp.pb.kn_area_n_m;
+        let m = sys.particles.mass[1];
+        let omega = (k / m).sqrt();
+        // 4000 steps per period: the damping force flips with the velocity's sign within a step,
+        // an error of order one step per half-cycle (2% at 600 steps per period and alpha 0.7)
+        let dt = 2.0 * std::f64::consts::PI / omega / 4000.0;
+        sys.settings.dt_s = dt;
+        let x0 = sys.particles.x[1];
+        let mut s = CpuSolver::new(sys);
+        // the extremes of the displacement, by sign changes of the velocity
+        let mut extremes = Vec::new();
+        let mut last_v = v0;
+        for _ in 0..20_000 {
+            s.step().unwrap();
+            let v = s.sys.particles.vx[1];
+            if v.signum() != last_v.signum() && last_v != 0.0 {
+                extremes.push((s.sys.particles.x[1] - x0).abs());
+            }
+            last_v = v;
+            if extremes.len() == 4 {
+                break;
+            }
+        }
+        assert_eq!(extremes.len(), 4, "alpha {alpha}: {extremes:?}");
+        let a1 = v0 / omega / (1.0 + alpha).sqrt();
+        assert!(rel(extremes[0], a1) < 0.01, "alpha {alpha}: first amplitude {} vs {a1}", extremes[0]);
+        let ratio = ((1.0 - alpha) / (1.0 + alpha)).sqrt();
+        for w in extremes.windows(2) {
+            assert!(rel(w[1] / w[0], ratio) < 0.01, "alpha {alpha}: ratio {} vs {ratio} ({extremes:?})", w[1] / w[0]);
+        }
+    }
+}
+
+/// Two bonded disks (both pinned) sheared at constant speed across their axis: the contact bond
+/// breaks in shear when its shear force k_s y reaches its shear strength (a force, 2 R t tau_cb),
+/// the parallel bond in shear when |F_s| / A = k_s_bar y reaches tau_c; after the contact bond's
+/// break its shear force is held to the Coulomb limit mu F_n, here 0 (the disks do not overlap).
+/// The parallel bond's shear strength is lowered to 2e7 Pa so that it breaks at y = 1.9 um, 4% of
+/// the pair's diameter, where the axis has turned by 0.04 rad (with the paper's 3e8 Pa it breaks at
+/// 28 um, 31 degrees of turn, where shear along the turning tangent is no longer y).
+#[test]
+fn bonded_pair_in_shear_breaks_at_its_shear_strengths() {
+    use gpu_dem::material::{pair_index, Kind};
+    let mut t = table();
+    t.pair[pair_index(Kind::Co, Kind::Co)].parallel_bond_shear_strength_pa = 2e7;
+    let r = 24e-6;
+    let mut p = pair(r, 0.0, &t);
+    pin(&mut p, 0);
+    pin(&mut p, 1);
+    let v = 0.1;
+    p.vy[1] = v;
+    let mut sys = bonded_system(p, &t, 0.01, 0.0);
+    let bp = sys.bond_params[0];
+    let dt = 1e-9;
+    sys.settings.dt_s = dt;
+    let mut s = CpuSolver::new(sys);
+    let mut events = Vec::new();
+    let mut after_cb = Vec::new();
+    for _ in 0..100_000 {
+        s.step().unwrap();
+        events.extend(s.take_break_events());
+        let b = s.sys.bonds[0];
+        if !b.cb_intact {
+            after_cb.push(b.cs_fs);
+        }
+        if !b.pb_intact {
+            break;
+        }
+    }
+    assert_eq!(events.len(), 2, "{events:?}");
+    let y_at = |e: &gpu_dem::state::BreakEvent| v * dt * e.step as f64;
+    // the shear displacement at each break against its closed form (to the step: v dt = 1e-10 m)
+    let cb = events.iter().find(|e| e.part == BondPart::Contact).expect("a contact-bond break");
+    let pb = events.iter().find(|e| e.part == BondPart::Parallel).expect("a parallel-bond break");
+    assert_eq!((cb.mode, pb.mode), (BreakMode::Shear, BreakMode::Shear), "{events:?}");
+    let y_cb = bp.cb_shear_n / bp.ks;
+    let y_pb = bp.pb_shear_strength_pa * bp.pb.area_m2 / bp.pb.ks_area_n_m;
+    assert!(rel(y_at(cb), y_cb) < 2e-3, "contact bond broke at y = {}, expected {y_cb}", y_at(cb));
+    assert!(rel(y_at(pb), y_pb) < 2e-3, "parallel bond broke at y = {}, expected {y_pb}", y_at(pb));
+    // Coulomb after the break: no overlap, no shear force
+    assert!(
+        !after_cb.is_empty() && after_cb.iter().all(|&f| f == 0.0),
+        "{:?}",
+        &after_cb[..after_cb.len().min(5)]
+    );
+}
