@@ -178,9 +178,9 @@ pub enum ShapeArg {
 
 pub fn run(args: impl IntoIterator<Item = std::ffi::OsString>) -> Result<()> {
     let r = run_command(Cli::parse_from(args));
-    if r.is_err() {
-        report::release_reserved_dirs();
-    }
+    // the folders this command reserved: removed where it failed before writing into them, kept
+    // (and forgotten) where it succeeded
+    report::release_reserved_dirs(r.is_err());
     r
 }
 
@@ -265,6 +265,21 @@ pub fn gpu_device(choice: BackendChoice) -> Result<Option<std::sync::Arc<crate::
 
 /// Chooses the solver factory for `--backend` ([`gpu_device`]); returns it with a line saying
 /// what was chosen.
+/// The backend a lab command runs a scene on: `auto` takes the CPU path for a scene whose laws the
+/// GPU kernels do not have (`extensions.broken_pair_contact = Touching`), and `gpu` refuses such a
+/// scene before its specimen is built.
+pub fn backend_for(choice: BackendChoice, scene: &crate::scene::Scene) -> Result<BackendChoice> {
+    if scene.extensions.broken_pair_contact != crate::scene::BrokenPairContact::Touching {
+        return Ok(choice);
+    }
+    match choice {
+        BackendChoice::Gpu => {
+            anyhow::bail!("--backend gpu: extensions.broken_pair_contact = Touching is a law of the CPU path only; use --backend cpu (or auto)")
+        }
+        _ => Ok(BackendChoice::Cpu),
+    }
+}
+
 pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>, String)> {
     Ok(match gpu_device(choice)? {
         Some(ctx) => {
@@ -376,7 +391,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
             None => anyhow::bail!("the run stopped at a checkpoint"),
         }
     } else {
-        let (factory, chosen) = solver_factory(c.run.backend)?;
+        let (factory, chosen) = solver_factory(backend_for(c.run.backend, &ls.scene)?)?;
         if !c.run.quiet {
             eprintln!("backend: {chosen}");
         }
@@ -656,7 +671,7 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
         ShapeArg::Compression => Test::Compression,
     };
     let tname = test.name();
-    let device = gpu_device(a.run.backend)?;
+    let device = gpu_device(backend_for(a.run.backend, &ls.scene)?)?;
     let factory;
     let backend = match &device {
         Some(ctx) => {

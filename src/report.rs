@@ -124,25 +124,31 @@ pub fn new_run_dir(prefix: &str) -> PathBuf {
     unreachable!()
 }
 
-/// Removes the run folders this thread reserved that are still empty (a command that failed
-/// before writing anything).
-pub fn release_reserved_dirs() {
+/// Ends the reservations of this thread's run folders; with `remove_empty` (a command that
+/// failed) removes those still empty.
+pub fn release_reserved_dirs(remove_empty: bool) {
     for d in RESERVED.with(|r| std::mem::take(&mut *r.borrow_mut())) {
-        // remove_dir removes only an empty folder
-        let _ = std::fs::remove_dir(&d);
+        if remove_empty {
+            // remove_dir removes only an empty folder
+            let _ = std::fs::remove_dir(&d);
+        }
     }
 }
 
-/// Before a command writes its set of files into a folder used before: removes the earlier set's
-/// summary file `marker` (written last, it marks a whole set; removed first, a failure while the
-/// new set is written never leaves new files beside the old summary) and the other files of the
-/// earlier set that this run will not write again (`stale`: exact names, or `prefix*suffix` with
-/// one `*`).
+/// Before a command writes its set of files into a folder used before: where the folder holds an
+/// earlier set's summary file `marker` (written last, it marks a whole set), removes it first (a
+/// failure while the new set is written then never leaves new files beside the old summary) and
+/// the other files of that set this run will not write again (`stale`: exact names, or
+/// `prefix*suffix` with one `*`). A folder without the summary loses nothing.
 pub fn remove_earlier_set(out: &Path, marker: &str, stale: &[&str]) -> std::io::Result<()> {
     let gone = |p: &Path| match std::fs::remove_file(p) {
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(std::io::Error::new(e.kind(), format!("removing the earlier run's {}: {e}", p.display()))),
         _ => Ok(()),
     };
+    // only a folder that holds an earlier set (its summary) loses files by name or pattern
+    if !out.join(marker).is_file() {
+        return Ok(());
+    }
     gone(&out.join(marker))?;
     let Ok(entries) = std::fs::read_dir(out) else { return Ok(()) };
     for e in entries.flatten() {

@@ -847,7 +847,7 @@ fn default_run_folders_are_reserved_and_released() {
     assert_ne!(a, b);
     assert!(a.is_dir() && b.is_dir());
     std::fs::write(b.join("result.json"), b"{}").unwrap();
-    gpu_dem::report::release_reserved_dirs();
+    gpu_dem::report::release_reserved_dirs(true);
     assert!(!a.exists(), "an empty reserved folder is left");
     assert!(b.join("result.json").exists(), "a folder with results was removed");
     let _ = std::fs::remove_dir_all(&b);
@@ -879,6 +879,11 @@ fn a_reused_folder_keeps_no_file_of_the_earlier_set() {
     for f in ["rate.json", "curve-0.1.csv", "curve-0.4-s2.csv", "curve.csv", "notes.txt"] {
         std::fs::write(dir.join(f), b"x").unwrap();
     }
+    // without the summary nothing goes
+    std::fs::remove_file(dir.join("rate.json")).unwrap();
+    gpu_dem::report::remove_earlier_set(&dir, "rate.json", &["curve-*.csv"]).unwrap();
+    assert!(dir.join("curve-0.1.csv").exists(), "a folder without an earlier study lost a file");
+    std::fs::write(dir.join("rate.json"), b"x").unwrap();
     gpu_dem::report::remove_earlier_set(&dir, "rate.json", &["curve-*.csv"]).unwrap();
     for (f, kept) in [
         ("rate.json", false),
@@ -890,4 +895,20 @@ fn a_reused_folder_keeps_no_file_of_the_earlier_set() {
         assert_eq!(dir.join(f).exists(), kept, "{f}");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A scene with the CPU-only broken-pair law: `auto` takes the CPU path, `gpu` is refused by
+/// name before any specimen is built; other scenes keep the choice.
+#[test]
+fn the_cpu_only_law_picks_its_backend() {
+    use gpu_dem::cli::{backend_for, BackendChoice};
+    let touching = load_scene("coX100", &["extensions.broken_pair_contact=Touching".into()], None).unwrap().scene;
+    let plain = load_scene("coX100", &[], None).unwrap().scene;
+    assert_eq!(backend_for(BackendChoice::Auto, &touching).unwrap(), BackendChoice::Cpu);
+    assert_eq!(backend_for(BackendChoice::Cpu, &touching).unwrap(), BackendChoice::Cpu);
+    let e = backend_for(BackendChoice::Gpu, &touching).unwrap_err().to_string();
+    assert!(e.contains("--backend gpu") && e.contains("extensions.broken_pair_contact = Touching"), "{e}");
+    for c in [BackendChoice::Auto, BackendChoice::Gpu, BackendChoice::Cpu] {
+        assert_eq!(backend_for(c, &plain).unwrap(), c);
+    }
 }

@@ -862,18 +862,17 @@ pub fn plan(rows: &[&MeasuredRow], cfg: &CalibrationConfig) -> anyhow::Result<Ve
                     // no data: the step's parameters follow the fitted ratios throughout
                     j.ties.extend(s.init_ties.iter().cloned());
                 } else {
+                    // a step with data ties its held parameters at its start in stepwise (R4's
+                    // Ni-WC parallel bonds: the geometric mean of the Co-WC and Co-Ni ratios); in
+                    // the one joint step they follow the fitted ratios throughout, set before the
+                    // step's own ties, which may read them
+                    for t in &s.init_ties {
+                        if !s.free.contains(&t.target) && !s.ties.iter().any(|u| u.target == t.target) {
+                            j.ties.push(t.clone());
+                        }
+                    }
                     j.ties.extend(s.ties.iter().cloned());
                     // their start: paper x the ratios of the start (= paper values)
-                }
-            }
-            // a step with data ties its held parameters at its start in stepwise (R4's Ni-WC
-            // parallel bonds: the geometric mean of the Co-WC and Co-Ni ratios); in the one joint
-            // step they follow the fitted ratios throughout, unless something frees or ties them
-            for s in st.iter().filter(|s| !s.targets.is_empty()) {
-                for t in &s.init_ties {
-                    if !j.free.contains(&t.target) && !j.ties.iter().any(|u| u.target == t.target) {
-                        j.ties.push(t.clone());
-                    }
                 }
             }
             vec![j]

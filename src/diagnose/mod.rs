@@ -950,7 +950,10 @@ impl Diagnoser {
         // --- uncertainties: measurement SE + seed SE (pooled relative seed spread per property)
         let (seed_se, one_seed) = pooled_seed_se(&rows, &s0, &self.ev.settings);
         if one_seed {
-            notes.push("one seed: the seed spread is unknown and not part of the uncertainties".into());
+            notes.push(
+                "the seed spread of some property is unknown (one seed, or no simulated mean that is finite and not 0) and not part of its uncertainties"
+                    .into(),
+            );
         }
         let u: Vec<f64> = (0..n).map(|i| (rows[i].meas_se.powi(2) + seed_se[i].powi(2)).sqrt().max(1e-12)).collect();
         let (noise, seed_correlations) = if cfg.seed_covariance {

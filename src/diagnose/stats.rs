@@ -65,7 +65,18 @@ pub fn lstsq(a: &[Vec<f64>], y: &[f64], u: &[f64], prior: &[f64], rows: &[usize]
     for p in 0..k {
         n[p][p] += 1.0 / (prior[p] * prior[p]);
     }
-    solve_with_inverse(&n, &g).unwrap_or_else(|| (vec![0.0; k], vec![vec![0.0; k]; k]))
+    solve_or_null(&n, &g)
+}
+
+/// The normal equations' solution, or where they are singular the null fit (x = 0, covariance 0);
+/// where they hold a value that is not finite (a NaN value or Jacobian entry), NaN throughout, so
+/// the fit reads as failed instead of as a null fit of no uncertainty.
+fn solve_or_null(n: &[Vec<f64>], g: &[f64]) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let k = g.len();
+    if n.iter().flatten().chain(g).any(|v| !v.is_finite()) {
+        return (vec![f64::NAN; k], vec![vec![f64::NAN; k]; k]);
+    }
+    solve_with_inverse(n, g).unwrap_or_else(|| (vec![0.0; k], vec![vec![0.0; k]; k]))
 }
 
 /// ln Gamma(x) (Lanczos, g = 7).
@@ -347,7 +358,7 @@ impl Noise {
         for p in 0..k {
             n[p][p] += 1.0 / (prior[p] * prior[p]);
         }
-        solve_with_inverse(&n, &g).unwrap_or_else(|| (vec![0.0; k], vec![vec![0.0; k]; k]))
+        solve_or_null(&n, &g)
     }
 
     /// One draw of the rows' errors: u_i z_i, or L z with L the Cholesky factor of the covariance.
