@@ -419,6 +419,8 @@ fn bond_forces_match_cpu_from_identical_state() {
         if k % 2 == 0 {
             b.cb_intact = false;
             bp.overlap_ref_m -= 1e-3 * bp.r_bar_m;
+            // the default broken-pair law: the same reference after the bonds break
+            bp.broken_ref_m = bp.overlap_ref_m;
             bp.rolling_mu = 0.3;
             let limit = bp.rolling_mu * bp.r_bar_m * bp.kn * 1e-3 * bp.r_bar_m;
             b.cs_mr = rng.random_range(-1.2..1.2) * limit;
