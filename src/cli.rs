@@ -263,8 +263,6 @@ pub fn gpu_device(choice: BackendChoice) -> Result<Option<std::sync::Arc<crate::
     }
 }
 
-/// Chooses the solver factory for `--backend` ([`gpu_device`]); returns it with a line saying
-/// what was chosen.
 /// The backend a lab command runs a scene on: `auto` takes the CPU path for a scene whose laws the
 /// GPU kernels do not have (`extensions.broken_pair_contact = Touching`), and `gpu` refuses such a
 /// scene before its specimen is built.
@@ -280,6 +278,8 @@ pub fn backend_for(choice: BackendChoice, scene: &crate::scene::Scene) -> Result
     }
 }
 
+/// Chooses the solver factory for `--backend` ([`gpu_device`]); returns it with a line saying
+/// what was chosen.
 pub fn solver_factory(choice: BackendChoice) -> Result<(Box<job::SolverFactory>, String)> {
     Ok(match gpu_device(choice)? {
         Some(ctx) => {

@@ -258,45 +258,21 @@ fn bad_scene_writes_nothing() {
     assert!(String::from_utf8_lossy(&st.stderr).contains("tiny"));
 }
 
+/// The arguments of a quiet coarse coX100 `test` on the CPU path with one `--set`.
+fn coarse_cpu<'a>(test: &'a str, set: &'a str) -> [&'a str; 10] {
+    [test, "--scene", "coX100", "--resolution", "coarse", "--backend", "cpu", "--quiet", "--set", set]
+}
+
 /// A fixed time step above the specimen's critical step is refused before the run, naming the
 /// field, and nothing is written.
 #[test]
 fn time_step_above_critical_is_refused_and_writes_nothing() {
-    let err = fails_writing_nothing(
-        "dt",
-        &[
-            "compression",
-            "--scene",
-            "coX100",
-            "--resolution",
-            "coarse",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--set",
-            "solver.dt_s=1e-6",
-        ],
-    );
-    assert!(err.contains("solver.dt_s") && err.contains("critical time step"), "{err}");
-    // the same with checkpoints: the refused run makes no folder either
-    let err = fails_writing_nothing(
-        "dt-ck",
-        &[
-            "compression",
-            "--scene",
-            "coX100",
-            "--resolution",
-            "coarse",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--checkpoint-every",
-            "100",
-            "--set",
-            "solver.dt_s=1e-6",
-        ],
-    );
-    assert!(err.contains("solver.dt_s") && err.contains("critical time step"), "{err}");
+    let base = coarse_cpu("compression", "solver.dt_s=1e-6");
+    // plain, and with checkpoints: the refused run makes no folder either
+    for (tag, extra) in [("dt", &[][..]), ("dt-ck", &["--checkpoint-every", "100"][..])] {
+        let err = fails_writing_nothing(tag, &[&base[..], extra].concat());
+        assert!(err.contains("solver.dt_s") && err.contains("critical time step"), "{tag}: {err}");
+    }
 }
 
 /// A `--hold-out` composition the measured file does not hold is refused before any simulation
@@ -579,21 +555,7 @@ fn fitting_flags_are_checked_before_any_simulation() {
     let err = fails_writing_nothing("synth-neg", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "-1", "--quiet"]);
     assert!(err.contains("--noise-pct must be a finite number >= 0, not -1"), "{err}");
     // a sample longer than half the travel cap: refused once the time step is known, before loading
-    let err = fails_writing_nothing(
-        "bend-sample",
-        &[
-            "bending",
-            "--scene",
-            "coX100",
-            "--resolution",
-            "coarse",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--set",
-            "bending.sample_every=100000000",
-        ],
-    );
+    let err = fails_writing_nothing("bend-sample", &coarse_cpu("bending", "bending.sample_every=100000000"));
     assert!(
         err.contains("bending.sample_every = 100000000") && err.contains("bending.max_deflection_m = 0.006 m"),
         "{err}"

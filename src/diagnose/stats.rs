@@ -73,10 +73,11 @@ pub fn lstsq(a: &[Vec<f64>], y: &[f64], u: &[f64], prior: &[f64], rows: &[usize]
 /// the fit reads as failed instead of as a null fit of no uncertainty.
 fn solve_or_null(n: &[Vec<f64>], g: &[f64]) -> (Vec<f64>, Vec<Vec<f64>>) {
     let k = g.len();
-    if n.iter().flatten().chain(g).any(|v| !v.is_finite()) {
-        return (vec![f64::NAN; k], vec![vec![f64::NAN; k]; k]);
-    }
-    solve_with_inverse(n, g).unwrap_or_else(|| (vec![0.0; k], vec![vec![0.0; k]; k]))
+    solve_with_inverse(n, g).unwrap_or_else(|| {
+        // None: singular, or (checked again only here) a value that is not finite
+        let fill = if n.iter().flatten().chain(g).all(|v| v.is_finite()) { 0.0 } else { f64::NAN };
+        (vec![fill; k], vec![vec![fill; k]; k])
+    })
 }
 
 /// ln Gamma(x) (Lanczos, g = 7).

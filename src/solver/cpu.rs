@@ -622,8 +622,9 @@ fn bonded_pair_step_with<const TRACK: bool>(
     let mut flags = 0u8;
     // a pair whose bonds have both broken takes its contact about `broken_ref_m` (the same value
     // as `overlap_ref_m` by default)
-    let u = k.overlap_m - if !b.cb_intact && !b.pb_intact { bp.broken_ref_m } else { bp.overlap_ref_m };
-    if !b.cb_intact && !b.pb_intact && u <= 0.0 {
+    let both_broken = !b.cb_intact && !b.pb_intact;
+    let u = k.overlap_m - if both_broken { bp.broken_ref_m } else { bp.overlap_ref_m };
+    if both_broken && u <= 0.0 {
         b.cs_fs = 0.0;
         b.cs_mr = 0.0;
         return (PairResultant::default(), 0);
