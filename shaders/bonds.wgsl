@@ -35,6 +35,9 @@ fn bond_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let p = bp[b];
+    if members[pp[p.i].member].frozen != 0u {
+        return;
+    }
     let st = bs[b];
     let si = ps[p.i];
     let sj = ps[p.j];

@@ -19,6 +19,8 @@ const CTL_EVENTS: u32 = 5u;      // number of break events appended
 const CTL_BLOWUP: u32 = 6u;      // first step with a non-finite position (0xffffffff: none)
 const CTL_REBUILDS: u32 = 7u;
 const CTL_MAXD: u32 = 8u;        // + member: max squared displacement since rebuild (f32 bits)
+// then, per member m of n: CTL_MAXD + n + m its first blow-up step (0xffffffff: none), and
+// CTL_MAXD + 2 n + m its overflow bits (as CTL_OVERFLOW); host mirror: layout.rs ctl_len.
 
 struct Params {
     n_particles: u32,
@@ -62,7 +64,7 @@ struct Member {
     skin: f32, cell: f32, gx0h: f32, gy0h: f32,
     gx0l: f32, gy0l: f32, nx: u32, ny: u32,
     cell_off: u32, p0: u32, p1: u32, w0: u32,
-    nw: u32, pad0: u32, pad1: u32, pad2: u32,
+    nw: u32, frozen: u32, pad1: u32, pad2: u32, // frozen 1: the member rests (kernels skip it)
 }
 
 struct Wall {

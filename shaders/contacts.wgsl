@@ -88,6 +88,7 @@ fn find_contacts(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if over {
         atomicOr(&ctl[CTL_OVERFLOW], 1u);
+        atomicOr(&ctl[CTL_MAXD + 2u * params.n_members + pp[i].member], 1u);
     }
     // sort by j (insertion sort: few entries)
     for (var k = 1u; k < n; k++) {
@@ -135,6 +136,7 @@ fn link_incoming(@builtin(global_invocation_id) gid: vec3<u32>) {
             in_ref[j * params.cap_in + p] = i * cap + k;
         } else {
             atomicOr(&ctl[CTL_OVERFLOW], 2u);
+            atomicOr(&ctl[CTL_MAXD + 2u * params.n_members + pp[j].member], 2u);
         }
     }
 }
@@ -167,6 +169,9 @@ fn contact_forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let cap = params.cap_out;
     let pi = pp[i];
     let m = members[pi.member];
+    if m.frozen != 0u {
+        return;
+    }
     let si = ps[i];
     let n = atomicLoad(&pcount[3u * i]);
     for (var k = 0u; k < n; k++) {

@@ -3,7 +3,8 @@
 // partner: the CPU's order), adds the walls of its member (cpu.rs `wall_contact_step`, each
 // particle checks each wall; the force on the wall goes to a per-particle slot for the
 // fixed-order reduction in walls.wgsl), then the leapfrog step with Cundall local damping.
-// Positions advance as double-single numbers. No float atomics: the only atomic is the max of
+// Positions advance as double-single numbers. A frozen member's particles rest (no force, no
+// motion): a member that has ended, or blown up, costs its threads an early return. No float atomics: the only atomic is the max of
 // the squared displacement since the last rebuild, an atomicMax on the bits of a non-negative
 // f32 (order-independent).
 
@@ -31,6 +32,9 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let pr = pp[i];
     let mb = members[pr.member];
+    if mb.frozen != 0u {
+        return;
+    }
     var s = ps[i];
     var fx = 0.0;
     var fy = mb.gravity * pr.mass;
@@ -118,6 +122,8 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     if is_finite(d2) && sx * sx + sy * sy <= pr.radius * pr.radius {
         atomicMax(&ctl[CTL_MAXD + pr.member], bitcast<u32>(d2));
     } else {
-        atomicMin(&ctl[CTL_BLOWUP], atomicLoad(&ctl[CTL_STEP]));
+        let step = atomicLoad(&ctl[CTL_STEP]);
+        atomicMin(&ctl[CTL_BLOWUP], step);
+        atomicMin(&ctl[CTL_MAXD + params.n_members + pr.member], step);
     }
 }

@@ -672,6 +672,97 @@ fn ensemble_members_equal_solo_runs() {
     assert!(ens.system(1).unwrap().bonds == sb.bonds, "member 1 bonds differ from its solo run");
 }
 
+/// The bits of member `m`'s particle positions and velocities (NaN compares by its bits).
+fn member_bits(ens: &mut GpuEnsemble, m: usize) -> Vec<u64> {
+    let p = ens.system(m).unwrap().particles.clone();
+    p.x.iter().chain(&p.y).chain(&p.vx).chain(&p.vy).chain(&p.w).map(|v| v.to_bits()).collect()
+}
+
+/// A member that fails (overflows its contact slots, or blows up) stops alone: the device names
+/// it, with the error its solo run gives in the same advance, and freezes it, while the other
+/// members go on bit for bit as their solo runs. A member frozen on purpose (a test
+/// that has ended) rests: its state and walls stay as they are, and the others are not disturbed.
+#[test]
+fn a_members_blow_up_stops_that_member_alone() {
+    let Some(c) = ctx() else { return };
+    let a = platen_run_system();
+    // eight times the stable step and a kick: its particles pile up beyond their contact slots
+    let mut b = hex_specimen();
+    add_platens(&mut b, 0.02);
+    b.settings.dt_s *= 8.0;
+    b.particles.vx[0] = 1.0;
+    // one particle moving by twice its radius per step: a blow-up
+    let mut e = hex_specimen();
+    add_platens(&mut e, 0.01);
+    e.particles.vy[5] = 2.0 * e.particles.radius[5] / e.settings.dt_s;
+    let mut d = hex_specimen();
+    add_platens(&mut d, 0.03);
+    // the same contact slots for every run (by default they follow the upload's packing, which
+    // differs between the solo runs and the ensemble)
+    let opts = GpuOptions {
+        cap_out: Some(8),
+        cap_in: Some(8),
+        ..Default::default()
+    };
+    let mut solo_a = GpuSolver::with_context(c.clone(), a.clone(), opts).unwrap();
+    let mut solo_d = GpuSolver::with_context(c.clone(), d.clone(), opts).unwrap();
+    let mut solo_fail = Vec::new();
+    for (what, sys) in [("overflow", &b), ("blow-up", &e)] {
+        let mut solo = GpuSolver::with_context(c.clone(), sys.clone(), opts).unwrap();
+        let fail = (0..6).find_map(|round| solo.advance(50).err().map(|e| (round, e.to_string())));
+        let fail = fail.unwrap_or_else(|| panic!("the {what} member should fail within 300 steps"));
+        eprintln!("solo {what} in advance {}: {}", fail.0, fail.1);
+        let expect = if what == "overflow" { "contact slot capacity" } else { "numerical blow-up" };
+        assert!(fail.1.contains(expect), "{what}: {}", fail.1);
+        solo_fail.push(Some(fail));
+    }
+    let mut ens = GpuEnsemble::with_context(c, vec![a, b, e, d], opts).unwrap();
+    let mut ens_fail = vec![None, None];
+    for round in 0..6 {
+        ens.advance(50).unwrap();
+        solo_a.advance(50).unwrap();
+        solo_d.advance(50).unwrap();
+        assert_eq!(ens.wall_forces(0), solo_a.wall_forces(), "advance {round}: member 0");
+        assert_eq!(ens.wall_forces(3), solo_d.wall_forces(), "advance {round}: member 3");
+        assert!(ens.take_failure(0).is_none() && ens.take_failure(3).is_none());
+        for m in [1, 2] {
+            if let Some(e) = ens.take_failure(m) {
+                assert!(ens_fail[m - 1].is_none(), "a failure is reported once");
+                ens_fail[m - 1] = Some((round, e.to_string()));
+            }
+        }
+    }
+    assert_eq!(ens_fail, solo_fail, "the members' failures as their solo runs'");
+    let sa = solo_a.system().clone();
+    assert!(ens.system(0).unwrap().particles == sa.particles, "member 0 differs from its solo run");
+    let sd = solo_d.system().clone();
+    assert!(ens.system(3).unwrap().particles == sd.particles, "member 3 differs from its solo run");
+    // the failed members rest
+    let frozen = [member_bits(&mut ens, 1), member_bits(&mut ens, 2)];
+    ens.advance(50).unwrap();
+    solo_a.advance(50).unwrap();
+    assert!(
+        [member_bits(&mut ens, 1), member_bits(&mut ens, 2)] == frozen,
+        "a failed member moved after its failure"
+    );
+    // a member frozen on purpose rests too, its walls with it; the others go on as before
+    ens.freeze(3);
+    let (rest, walls) = (member_bits(&mut ens, 3), ens.wall_positions(3));
+    for _ in 0..2 {
+        ens.advance(50).unwrap();
+        solo_a.advance(50).unwrap();
+        assert_eq!(ens.wall_forces(0), solo_a.wall_forces());
+    }
+    assert!(member_bits(&mut ens, 3) == rest, "the frozen member moved");
+    assert_eq!(ens.wall_positions(3), walls, "the frozen member's walls moved");
+    let sa = solo_a.system().clone();
+    assert!(
+        ens.system(0).unwrap().particles == sa.particles,
+        "member 0 differs from its solo run after the freeze"
+    );
+    assert!(ens.system(0).unwrap().bonds == sa.bonds);
+}
+
 /// Watched particles (`watch.wgsl`) read back with the walls give the positions a full download
 /// gives, bit for bit, after several advances, for a solver and for two
 /// ensemble members with different lists; unwatched particles fall back to the download.

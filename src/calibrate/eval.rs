@@ -612,9 +612,9 @@ impl Evaluator {
 
     /// Runs the jobs whose results are not cached on GPU ensembles and caches them: one ensemble
     /// per test and sampling interval, split into ensembles of at most `max_members`. A member
-    /// whose ensemble failed as a whole (the device reports a blow-up without naming the member)
-    /// is re-run alone, so each job gets its own result or error, the same it would get alone
-    /// (a member advances bit for bit as its solo run).
+    /// that failed (its own blow-up or overflow, which freezes it alone, or a device error of the
+    /// whole ensemble) is re-run alone, so each job gets the error text it would get alone (a
+    /// member advances bit for bit as its solo run); the other members' results stand.
     fn run_on_gpu(&self, g: &GpuEval, jobs: &[(&LoadedScene, Test, u64)]) {
         let mut groups: BTreeMap<(u8, u64), GpuGroup> = BTreeMap::new();
         let mut seen = std::collections::HashSet::new();

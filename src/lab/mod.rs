@@ -710,12 +710,12 @@ pub fn run_loading(solver: &mut dyn Solver, lp: LoadingParams, probe: Box<dyn Pr
 }
 
 /// Runs the loadings of all members of an ensemble together: every member advances in the same
-/// dispatches, each with its own loop state, walls and stop. A member that has stopped rests (its
-/// driven wall halted) while the others go on. All loadings must sample at the same interval.
-/// Returns one result per member; a blow-up of one member's loop is that member's error, while an
-/// error of the ensemble's advance (a blow-up the device detects, which it does not attribute to
-/// a member) ends all members still running with it. `wall_seconds` of each run is the whole
-/// ensemble's wall time.
+/// dispatches, each with its own loop state, walls and stop. A member that has stopped is frozen
+/// (`GpuEnsemble::freeze`: its walls halted, its kernels' threads return at once) while the
+/// others go on. All loadings must sample at the same interval. Returns one result per member: a
+/// member's own blow-up (in its loop's checks or on the device, which names the member) or
+/// contact-slot overflow is that member's error alone, and only an error of the device itself
+/// ends all members still running. `wall_seconds` of each run is the whole ensemble's wall time.
 pub fn run_loading_ensemble(ensemble: &mut GpuEnsemble, loadings: Vec<(LoadingParams, Box<dyn Probe>)>) -> Vec<Result<LoadingRun, SolverError>> {
     assert_eq!(loadings.len(), ensemble.len(), "one loading per ensemble member");
     let Some(every) = loadings.first().map(|l| l.0.sample_every) else {
@@ -738,33 +738,42 @@ pub fn run_loading_ensemble(ensemble: &mut GpuEnsemble, loadings: Vec<(LoadingPa
     }
     while states.iter().any(|s| s.is_some()) {
         if let Err(e) = ensemble.advance(every) {
+            // the device's error: every member still running stops with it
             let text = e.to_string();
             for (m, st) in states.iter_mut().enumerate() {
                 if st.take().is_some() {
-                    done[m] = Some(Err(match &e {
-                        SolverError::BlowUp { step, what, cause } => SolverError::BlowUp {
-                            step: *step,
-                            what: format!("in an ensemble of {} members: {what}", done.len()),
-                            cause: cause.clone(),
-                        },
-                        _ => SolverError::Gpu(text.clone()),
-                    }));
+                    done[m] = Some(Err(SolverError::Gpu(format!("in an ensemble of {} members: {text}", done.len()))));
                 }
             }
             break;
         }
         for m in 0..states.len() {
             let Some(Ok(l)) = states[m].as_mut() else { continue };
+            // a member's own blow-up or overflow ends that member alone (the device froze it)
+            if let Some(e) = ensemble.take_failure(m) {
+                states[m] = None;
+                done[m] = Some(Err(match e {
+                    SolverError::BlowUp { step, what, cause } => SolverError::BlowUp {
+                        step,
+                        what: format!("member {m} of an ensemble of {}: {what}", done.len()),
+                        cause,
+                    },
+                    other => other,
+                }));
+                continue;
+            }
             let wall = l.lp.driven_wall;
             match l.sample(&mut MemberRig { ensemble: &mut *ensemble, m }) {
                 Ok(None) => {}
                 Ok(Some(_)) => {
                     let Some(Ok(l)) = states[m].take() else { unreachable!() };
                     done[m] = Some(l.finish(&mut MemberRig { ensemble: &mut *ensemble, m }));
+                    ensemble.freeze(m);
                 }
                 Err(e) => {
                     states[m] = None;
                     ensemble.set_wall_velocity(m, wall, [0.0, 0.0]);
+                    ensemble.freeze(m);
                     done[m] = Some(Err(e));
                 }
             }

@@ -11,7 +11,7 @@ pub const BLOW_UP_CAUSE: &str =
     "time step too large for the stiffest contact (check solver.dt_s, solver.dt_safety, solver.density_scaling), or an initial overlap too large";
 
 /// Errors a run can stop with.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum SolverError {
     #[error("numerical blow-up at step {step}: {what}. Likely cause: {cause}")]
     BlowUp { step: u64, what: String, cause: String },

@@ -71,6 +71,11 @@ pub struct MemberHost {
     pub watch: Vec<usize>,
     /// Positions of the watched particles after the last advance, m (world frame).
     pub watch_pos: Vec<[f64; 2]>,
+    /// Why this member stopped (a blow-up or a contact-slot overflow of its own), until taken
+    /// ([`Engine::take_failure`]). A member that fails is frozen: the others go on.
+    pub failure: Option<SolverError>,
+    /// The member rests on the device ([`Engine::freeze`]).
+    pub frozen: bool,
 }
 
 /// World position of a particle's double-single frame position, m.
@@ -243,6 +248,9 @@ pub struct Engine {
     wall_vel: Vec<[f32; 2]>,
     /// Full-state downloads so far ([`Engine::download`]).
     pub downloads: usize,
+    /// The members' device records (the host copy of `b_members`; [`Engine::freeze`] writes one).
+    gm: Vec<Member>,
+    b_members: wgpu::Buffer,
     _keep: Vec<wgpu::Buffer>,
 }
 
@@ -515,6 +523,8 @@ impl Engine {
                 fresh: true,
                 watch: Vec::new(),
                 watch_pos: Vec::new(),
+                failure: None,
+                frozen: false,
                 sys,
             });
             p0 += n;
@@ -572,9 +582,12 @@ impl Engine {
             one: 1.0,
             ..Default::default()
         };
-        let mut ctl = vec![0u32; CTL_MAXD + members.len()];
+        let mut ctl = vec![0u32; ctl_len(members.len())];
         ctl[CTL_FORCE_REBUILD] = 1;
         ctl[CTL_BLOWUP] = u32::MAX;
+        for m in 0..members.len() {
+            ctl[ctl_blowup(members.len(), m)] = u32::MAX;
+        }
         let b_params = ctx.storage("params", std::slice::from_ref(&params));
         let b_members = ctx.storage("members", &gm);
         let b_ps = ctx.storage("pstate", &ps);
@@ -689,7 +702,9 @@ impl Engine {
             b_wstate,
             wall_vel,
             downloads: 0,
-            _keep: vec![b_params, b_members, b_pp, b_args_full, b_fill, b_bond_off, b_bond_ent, b_bond_partner, b_bp],
+            gm,
+            b_members,
+            _keep: vec![b_params, b_pp, b_args_full, b_fill, b_bond_off, b_bond_ent, b_bond_partner, b_bp],
         })
     }
 
@@ -805,7 +820,8 @@ impl Engine {
     }
 
     fn read_back(&mut self, start: u64) -> Result<(), SolverError> {
-        let nctl = (CTL_MAXD + self.members.len()) as u64 * 4;
+        let nm = self.members.len();
+        let nctl = ctl_len(nm) as u64 * 4;
         let nwatch: usize = self.members.iter().map(|m| m.watch.len()).sum();
         let mut ranges = vec![(&self.b_ctl, 0, nctl), (&self.b_walls, 0, self.nw as u64 * 80)];
         if let Some((_, b_out, _, _)) = &self.watch {
@@ -873,21 +889,57 @@ impl Engine {
             }
             m.sys.step += n;
         }
-        if ctl[CTL_OVERFLOW] != 0 {
-            return Err(SolverError::Gpu(format!(
-                "contact slot capacity exceeded ({} outgoing, {} incoming per particle; flags {}): raise GpuOptions::cap_out/cap_in",
-                self.cap_out, self.cap_in, ctl[CTL_OVERFLOW]
-            )));
-        }
-        if ctl[CTL_BLOWUP] != u32::MAX {
-            return Err(SolverError::BlowUp {
-                step: self.members[0].step0 + ctl[CTL_BLOWUP] as u64,
-                what: "a particle position became NaN or infinite, or a particle moved by more than its radius in one step: particles are flying off (GPU)"
-                    .into(),
-                cause: crate::solver::BLOW_UP_CAUSE.into(),
-            });
+        // each member's own failure: it is frozen, and the others go on
+        for m in 0..nm {
+            let mh = &self.members[m];
+            if mh.frozen {
+                continue;
+            }
+            let over = ctl[ctl_overflow(nm, m)];
+            let blow = ctl[ctl_blowup(nm, m)];
+            let failure = if over != 0 {
+                Some(SolverError::Gpu(format!(
+                    "contact slot capacity exceeded ({} outgoing, {} incoming per particle; flags {over}): raise GpuOptions::cap_out/cap_in",
+                    self.cap_out, self.cap_in
+                )))
+            } else if blow != u32::MAX {
+                Some(SolverError::BlowUp {
+                    step: mh.step0 + blow as u64,
+                    what: "a particle position became NaN or infinite, or a particle moved by more than its radius in one step: particles are flying off (GPU)"
+                        .into(),
+                    cause: crate::solver::BLOW_UP_CAUSE.into(),
+                })
+            } else {
+                None
+            };
+            if let Some(f) = failure {
+                self.members[m].failure = Some(f);
+                self.freeze(m);
+            }
         }
         Ok(())
+    }
+
+    /// Member `m`'s failure since the last call, if it failed (see [`MemberHost::failure`]).
+    pub fn take_failure(&mut self, m: usize) -> Option<SolverError> {
+        self.members[m].failure.take()
+    }
+
+    /// Lets member `m` rest from the next step on: its walls stop, and the bond, contact-force
+    /// and integration kernels skip its bonds and particles (its state stays as it is). A member
+    /// that has ended its test, or blown up, costs the others nothing more than early returns:
+    /// members share no particles, cells or walls, so the others' steps are the same bit for bit.
+    pub fn freeze(&mut self, m: usize) {
+        if self.members[m].frozen {
+            return;
+        }
+        for w in 0..self.members[m].nw {
+            self.set_wall_velocity(m, w, [0.0, 0.0]);
+        }
+        self.members[m].frozen = true;
+        self.gm[m].frozen = 1;
+        let size = std::mem::size_of::<Member>();
+        self.ctx.queue.write_buffer(&self.b_members, (m * size) as u64, bytemuck::bytes_of(&self.gm[m]));
     }
 
     /// Sets wall `w` of member `m` moving at `v` (m/s) from the next step on.

@@ -12,6 +12,23 @@ pub const CTL_EVENTS: usize = 5;
 pub const CTL_BLOWUP: usize = 6;
 pub const CTL_REBUILDS: usize = 7;
 pub const CTL_MAXD: usize = 8;
+
+/// Length of the control words of an engine of `n` members: after the fixed words, per member
+/// its largest squared displacement since the rebuild ([`CTL_MAXD`] + m), the first step at which
+/// it blew up ([`ctl_blowup`]) and its contact-slot overflow bits ([`ctl_overflow`]).
+pub fn ctl_len(n: usize) -> usize {
+    CTL_MAXD + 3 * n
+}
+
+/// Control word of member `m` (of `n`): its first blow-up step (u32::MAX: none).
+pub fn ctl_blowup(n: usize, m: usize) -> usize {
+    CTL_MAXD + n + m
+}
+
+/// Control word of member `m` (of `n`): its contact-slot overflow bits (as [`CTL_OVERFLOW`]).
+pub fn ctl_overflow(n: usize, m: usize) -> usize {
+    CTL_MAXD + 2 * n + m
+}
 pub const MAX_WALLS: usize = 4;
 
 #[repr(C)]
@@ -88,7 +105,8 @@ pub struct Member {
     pub p1: u32,
     pub w0: u32,
     pub nw: u32,
-    pub pad0: u32,
+    /// 1: the member rests (its particles, bonds and contacts are skipped; see `Engine::freeze`).
+    pub frozen: u32,
     pub pad1: u32,
     pub pad2: u32,
 }

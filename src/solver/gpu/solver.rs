@@ -40,7 +40,11 @@ impl Solver for GpuSolver {
             return Err(e);
         }
         self.synced = false;
-        self.engine.advance(n)
+        self.engine.advance(n)?;
+        match self.engine.take_failure(0) {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
     }
     fn wall_forces(&mut self) -> Vec<[f64; 2]> {
         self.engine.members[0].wall_force.clone()
@@ -108,10 +112,21 @@ impl GpuEnsemble {
     pub fn is_empty(&self) -> bool {
         self.engine.members.is_empty()
     }
-    /// Advances every member `n` steps (each with its own time step).
+    /// Advances every member that is not frozen `n` steps (each with its own time step). An
+    /// error is the device's, for all members; a member's own blow-up or contact-slot overflow
+    /// freezes that member alone and waits in [`GpuEnsemble::take_failure`].
     pub fn advance(&mut self, n: u64) -> Result<(), SolverError> {
         self.synced = false;
         self.engine.advance(n)
+    }
+    /// Member `m`'s own failure in the advances since the last call (it is frozen since).
+    pub fn take_failure(&mut self, m: usize) -> Option<SolverError> {
+        self.engine.take_failure(m)
+    }
+    /// Lets member `m` rest (see `Engine::freeze`): a member whose test has ended stops costing
+    /// the others' dispatches its work.
+    pub fn freeze(&mut self, m: usize) {
+        self.engine.freeze(m);
     }
     /// Force on each wall of member `m` in the last step, N.
     pub fn wall_forces(&self, m: usize) -> Vec<[f64; 2]> {
