@@ -56,6 +56,10 @@ fn find_contacts(@builtin(global_invocation_id) gid: vec3<u32>) {
     let cap = params.cap_out;
     let base = i * cap;
     let m = members[pp[i].member];
+    if m.frozen != 0u {
+        // not in the cells (grid.wgsl); its old lists stay, unused
+        return;
+    }
     let si = ps[i];
     let ri = pp[i].radius;
     let c = cell_of[i] - m.cell_off;
@@ -125,6 +129,9 @@ fn find_contacts(@builtin(global_invocation_id) gid: vec3<u32>) {
 fn link_incoming(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if i >= params.n_particles {
+        return;
+    }
+    if members[pp[i].member].frozen != 0u {
         return;
     }
     let cap = params.cap_out;

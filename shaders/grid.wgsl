@@ -39,6 +39,10 @@ fn cell_count(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let m = members[pp[i].member];
+    if m.frozen != 0u {
+        // a frozen member's particles stay out of the cells (its contacts are not rebuilt)
+        return;
+    }
     let s = ps[i];
     let cx = cell_coord(s.hx, s.lx, m.gx0h, m.gx0l, m.cell, m.nx);
     let cy = cell_coord(s.hy, s.ly, m.gy0h, m.gy0l, m.cell, m.ny);
@@ -55,6 +59,9 @@ fn cell_count(@builtin(global_invocation_id) gid: vec3<u32>) {
 fn scatter(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if i >= params.n_particles {
+        return;
+    }
+    if members[pp[i].member].frozen != 0u {
         return;
     }
     let c = cell_of[i];

@@ -714,6 +714,8 @@ fn a_members_blow_up_stops_that_member_alone() {
         eprintln!("solo {what} in advance {}: {}", fail.0, fail.1);
         let expect = if what == "overflow" { "contact slot capacity" } else { "numerical blow-up" };
         assert!(fail.1.contains(expect), "{what}: {}", fail.1);
+        let again = solo.advance(50).err().map(|e| e.to_string());
+        assert_eq!(again.as_ref(), Some(&fail.1), "a failed solo run fails again");
         solo_fail.push(Some(fail));
     }
     let mut ens = GpuEnsemble::with_context(c, vec![a, b, e, d], opts).unwrap();
@@ -748,6 +750,7 @@ fn a_members_blow_up_stops_that_member_alone() {
     // a member frozen on purpose rests too, its walls with it; the others go on as before
     ens.freeze(3);
     let (rest, walls) = (member_bits(&mut ens, 3), ens.wall_positions(3));
+    let step = ens.system(3).unwrap().step;
     for _ in 0..2 {
         ens.advance(50).unwrap();
         solo_a.advance(50).unwrap();
@@ -755,6 +758,7 @@ fn a_members_blow_up_stops_that_member_alone() {
     }
     assert!(member_bits(&mut ens, 3) == rest, "the frozen member moved");
     assert_eq!(ens.wall_positions(3), walls, "the frozen member's walls moved");
+    assert_eq!(ens.system(3).unwrap().step, step, "the frozen member's clock ran on");
     let sa = solo_a.system().clone();
     assert!(
         ens.system(0).unwrap().particles == sa.particles,

@@ -728,11 +728,12 @@ pub fn run_loading_ensemble(ensemble: &mut GpuEnsemble, loadings: Vec<(LoadingPa
         states.push(Some(Loading::begin(&mut MemberRig { ensemble: &mut *ensemble, m }, lp, probe)));
     }
     let mut done: Vec<Option<Result<LoadingRun, SolverError>>> = (0..states.len()).map(|_| None).collect();
-    // a member whose begin failed ends at once
+    // a member whose begin failed ends at once, and rests
     for (m, st) in states.iter_mut().enumerate() {
         if matches!(st, Some(Err(_))) {
             if let Some(Err(e)) = st.take() {
                 done[m] = Some(Err(e));
+                ensemble.freeze(m);
             }
         }
     }

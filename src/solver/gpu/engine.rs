@@ -883,7 +883,8 @@ impl Engine {
         }
         // host-side step and time (same accumulation as the CPU)
         let n = self.steps - start;
-        for m in &mut self.members {
+        // a member frozen before this advance did not step (one failing in it did, to its end)
+        for m in self.members.iter_mut().filter(|m| !m.frozen) {
             for _ in 0..n {
                 m.sys.time_s += m.sys.settings.dt_s;
             }
@@ -925,10 +926,11 @@ impl Engine {
         self.members[m].failure.take()
     }
 
-    /// Lets member `m` rest from the next step on: its walls stop, and the bond, contact-force
-    /// and integration kernels skip its bonds and particles (its state stays as it is). A member
-    /// that has ended its test, or blown up, costs the others nothing more than early returns:
-    /// members share no particles, cells or walls, so the others' steps are the same bit for bit.
+    /// Lets member `m` rest from the next step on: its walls stop, its particles leave the cell
+    /// lists, and the bond, contact and integration kernels skip its bonds and particles (its
+    /// state, step count and clock stay as they are). A member that has ended its test, or blown
+    /// up, costs the others nothing more than early returns: members share no particles, cells or
+    /// walls, so the others' steps are the same bit for bit.
     pub fn freeze(&mut self, m: usize) {
         if self.members[m].frozen {
             return;

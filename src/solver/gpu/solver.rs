@@ -15,6 +15,9 @@ pub struct GpuSolver {
     /// A download that failed in [`Solver::system`] (which cannot return it): the next
     /// [`Solver::advance`] returns it, so a run does not go on from a stale host state.
     download_error: Option<SolverError>,
+    /// The system's blow-up or overflow: every later advance returns it again (the engine froze
+    /// the system).
+    failure: Option<SolverError>,
 }
 
 impl GpuSolver {
@@ -30,6 +33,7 @@ impl GpuSolver {
             engine: Engine::new(ctx, vec![system], opts)?,
             synced: true,
             download_error: None,
+            failure: None,
         })
     }
 }
@@ -39,10 +43,14 @@ impl Solver for GpuSolver {
         if let Some(e) = self.download_error.take() {
             return Err(e);
         }
+        if let Some(e) = &self.failure {
+            return Err(e.clone());
+        }
         self.synced = false;
         self.engine.advance(n)?;
-        match self.engine.take_failure(0) {
-            Some(e) => Err(e),
+        self.failure = self.engine.take_failure(0);
+        match &self.failure {
+            Some(e) => Err(e.clone()),
             None => Ok(()),
         }
     }
