@@ -6,7 +6,7 @@
 //! 3. one GPU ensemble: all M specimens advance in the same dispatches (`run_prepared_ensemble`).
 //!
 //! Prints wall seconds, the ratios, and the ensemble's useful share of member-steps (members that
-//! stopped rest until the last one stops). Specimens are built before the timing; the jobs keep no
+//! stopped are frozen until the last one stops: their threads return at once). Specimens are built before the timing; the jobs keep no
 //! peak and end snapshots, as the calibration's. On a machine
 //! without a GPU the adapter is lavapipe (Vulkan on the CPU): figures there are correctness
 //! figures, not GPU performance.
