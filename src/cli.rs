@@ -498,11 +498,12 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path, cap: &str) {
         v["backend"].as_str().unwrap_or("")
     );
     println!(
-        "  particles {}  bonds {}  porosity {:.4}  coordination {:.2}",
+        "  particles {}  bonds {}  porosity {:.4}  coordination {:.2}  under 3 bonds {}",
         v["particles"],
         v["bonds"],
         v["specimen"]["porosity"].as_f64().unwrap_or(0.0),
-        v["specimen"]["coordination"].as_f64().unwrap_or(0.0)
+        v["specimen"]["coordination"].as_f64().unwrap_or(0.0),
+        v["specimen"]["particles_under_3_bonds"]
     );
     if v.get("trs_mpa").is_some() {
         println!(

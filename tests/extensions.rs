@@ -40,6 +40,29 @@ fn additive_porosity_grows_with_additive_content() {
     let (ka, kb, kc) = (key(&a), key(&b), key(&c));
     assert!(kb.is_subset(&kc) && kc.is_subset(&ka), "nested vacancies");
     assert!(kb.len() < kc.len() && kc.len() < ka.len());
+    // the vacancies, cut after the floater deletion, leave particles with fewer than 3 bonds:
+    // the specimen says how many (counted here from the bond list)
+    let under = |sp: &specimen::Specimen| {
+        let mut n = vec![0usize; sp.system.particles.len()];
+        for b in &sp.system.bonds {
+            n[b.i as usize] += 1;
+            n[b.j as usize] += 1;
+        }
+        (n.iter().filter(|&&k| k < 3).count(), n.iter().filter(|&&k| k == 0).count())
+    };
+    for sp in [&a, &b, &c] {
+        assert_eq!((sp.stats.particles_under_3_bonds, sp.stats.unbonded_particles), under(sp));
+    }
+    eprintln!(
+        "under 3 bonds: {} / {} / {} (porosity 0, 0.002, 0.004 per wt%); unbonded {} / {} / {}",
+        a.stats.particles_under_3_bonds,
+        c.stats.particles_under_3_bonds,
+        b.stats.particles_under_3_bonds,
+        a.stats.unbonded_particles,
+        c.stats.unbonded_particles,
+        b.stats.unbonded_particles
+    );
+    assert!(b.stats.particles_under_3_bonds > a.stats.particles_under_3_bonds);
 }
 
 #[test]

@@ -49,6 +49,13 @@ pub struct SpecimenStats {
     pub height_m: f64,
     pub mean_radius_m: f64,
     pub floaters_deleted: usize,
+    /// Particles of the finished specimen with fewer than 3 bonds (PFC's floater rule, which the
+    /// genesis applies to contacts before the bonds are installed: particles at the specimen's
+    /// edges and corners, and next to the vacancies that `additive-porosity` cuts afterwards).
+    pub particles_under_3_bonds: usize,
+    /// Particles of the finished specimen with no bond at all (free grains; a vacancy next to a
+    /// particle can leave it unbonded).
+    pub unbonded_particles: usize,
     pub genesis_steps: u64,
     /// Mean isotropic stress of the packing when the bonds were installed, Pa. The bonds take the
     /// overlaps of that moment as their reference, so it is not locked into the bonded specimen.
@@ -69,6 +76,11 @@ impl SpecimenStats {
         let nb = sys.bonds.len().max(1) as f64;
         let frac = by_pair.iter().map(|(k, v)| (k.clone(), *v as f64 / nb)).collect();
         let area: f64 = p.radius.iter().map(|r| std::f64::consts::PI * r * r).sum();
+        let mut per_particle = vec![0u32; p.len()];
+        for b in &sys.bonds {
+            per_particle[b.i as usize] += 1;
+            per_particle[b.j as usize] += 1;
+        }
         SpecimenStats {
             particles: p.len(),
             particles_by_kind: by_kind,
@@ -83,6 +95,8 @@ impl SpecimenStats {
             height_m: height,
             mean_radius_m: p.radius.iter().sum::<f64>() / p.len().max(1) as f64,
             floaters_deleted: 0,
+            particles_under_3_bonds: per_particle.iter().filter(|&&n| n < 3).count(),
+            unbonded_particles: per_particle.iter().filter(|&&n| n == 0).count(),
             genesis_steps: 0,
             packing_stress_pa: 0.0,
         }
