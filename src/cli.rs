@@ -608,6 +608,7 @@ pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &
                 (
                     (f.x_from * 1e3, (f.slope * f.x_from + f.intercept) / 1e3),
                     (f.x_to * 1e3, (f.slope * f.x_to + f.intercept) / 1e3),
+                    "linear fit for E",
                 )
             });
             plot::curve_png(
@@ -617,16 +618,15 @@ pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &
                 "loading-roller force per unit thickness (kN/m)",
                 &xs,
                 &ys,
+                ("mm", "kN/m"),
                 Some((pk.displacement_m * 1e3, pk.force_n / 1e3)),
                 fit,
             )?;
         }
         Measured::Compression(m) => {
-            let h = ls.scene.compression.height_m;
-            let w = ls.scene.compression.width_m;
-            let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m / h * 100.0).collect();
-            let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n / w / 1e6).collect();
-            let sec = crate::lab::measure::secant_at(&xs, &ys, run.peak_index, 0.5).map(|(_, x, y)| ((0.0, 0.0), (x, y)));
+            // over the measured specimen's size, as the UCS and E in the title (not the scene's nominal one)
+            let (xs, ys) = crate::lab::compression::plot_points(run, m);
+            let sec = crate::lab::measure::secant_at(&xs, &ys, run.peak_index, 0.5).map(|(_, x, y)| ((0.0, 0.0), (x, y), "secant to 50% of the peak (E)"));
             plot::curve_png(
                 &out.join("curve.png"),
                 &format!("{name} compression: UCS {:.0} MPa, E {:.2} GPa", m.ucs_mpa, m.e_gpa),
@@ -634,7 +634,8 @@ pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &
                 "axial stress (MPa)",
                 &xs,
                 &ys,
-                Some((pk.displacement_m / h * 100.0, pk.force_n / w / 1e6)),
+                ("%", "MPa"),
+                Some((xs[run.peak_index], ys[run.peak_index])),
                 sec,
             )?;
         }

@@ -74,6 +74,15 @@ pub fn fmt_sig(v: f64) -> String {
     }
 }
 
+/// A tick label: [`fmt_sig`], with a value within 1e-9 of the axis span of zero written as 0
+/// (the tick generator steps by accumulation and can land on +-1e-16 instead of 0).
+pub fn fmt_tick(v: f64, span: f64) -> String {
+    if v.abs() <= 1e-9 * span.abs() {
+        return "0".to_string();
+    }
+    fmt_sig(v)
+}
+
 /// Padded axis range over values; starts at 0 when `from_zero` and all values are >= 0.
 fn axis_range(vals: impl Iterator<Item = f64>, from_zero: bool) -> Range<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -152,14 +161,18 @@ where
     X: Ranged<ValueType = f64> + ValueFormatter<f64>,
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    let (xr, yr) = (chart.x_range(), chart.y_range());
+    let (x_span, y_span) = (xr.end - xr.start, yr.end - yr.start);
+    let x_tick = move |v: &f64| fmt_tick(*v, x_span);
+    let y_tick = move |v: &f64| fmt_tick(*v, y_span);
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(y_label)
         .axis_desc_style(("sans-serif", AXIS_DESC_FONT_PX))
         .label_style(("sans-serif", TICK_FONT_PX))
-        .x_label_formatter(&|v| fmt_sig(*v))
-        .y_label_formatter(&|v| fmt_sig(*v))
+        .x_label_formatter(&x_tick)
+        .y_label_formatter(&y_tick)
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(io_err)
@@ -206,8 +219,9 @@ pub fn curve_png(
     y_label: &str,
     xs: &[f64],
     ys: &[f64],
+    units: (&str, &str),
     peak: Option<(f64, f64)>,
-    fit: Option<((f64, f64), (f64, f64))>,
+    fit: Option<((f64, f64), (f64, f64), &str)>,
 ) -> std::io::Result<()> {
     let pts: Vec<(f64, f64)> = xs
         .iter()
@@ -221,7 +235,7 @@ pub fn curve_png(
         all_x.push(px);
         all_y.push(py);
     }
-    if let Some((a, b)) = fit {
+    if let Some((a, b, _)) = fit {
         all_x.extend([a.0, b.0]);
         all_y.extend([a.1, b.1]);
     }
@@ -229,7 +243,7 @@ pub fn curve_png(
     let yr = axis_range(all_y.into_iter(), true);
     let yr = yr.start..(yr.end + 0.06 * (yr.end - yr.start)); // room for the peak label
     let mut occupied = densify(&pts);
-    if let Some((a, b)) = fit {
+    if let Some((a, b, _)) = fit {
         occupied.extend(densify(&[a, b]));
     }
     if let Some(pk) = peak {
@@ -244,18 +258,18 @@ pub fn curve_png(
             .map_err(io_err)?
             .label(y_label)
             .legend(|(x, y)| Rectangle::new([(x, y - 2), (x + LEGEND_SWATCH_PX, y + 2)], CURVE_COLOUR.filled()));
-        if let Some((a, b)) = fit {
+        if let Some((a, b, what)) = fit {
             chart
                 .draw_series(DashedLineSeries::new([a, b], 18, 10, FIT_COLOUR.stroke_width(FIT_WIDTH_PX)))
                 .map_err(io_err)?
-                .label(format!("linear fit, slope {}", fmt_sig((b.1 - a.1) / (b.0 - a.0))))
+                .label(format!("{what}, slope {} {} per {}", fmt_sig((b.1 - a.1) / (b.0 - a.0)), units.1, units.0))
                 .legend(|(x, y)| Rectangle::new([(x, y - 3), (x + LEGEND_SWATCH_PX, y + 3)], FIT_COLOUR.filled()));
         }
         if let Some((px, py)) = peak {
             chart
                 .draw_series(std::iter::once(Circle::new((px, py), PEAK_MARKER_PX, PEAK_COLOUR.filled())))
                 .map_err(io_err)?
-                .label(format!("peak {} at {}", fmt_sig(py), fmt_sig(px)))
+                .label(format!("peak {} {} at {} {}", fmt_sig(py), units.1, fmt_sig(px), units.0))
                 .legend(|(x, y)| Circle::new((x + LEGEND_SWATCH_PX / 2, y), 8, PEAK_COLOUR.filled()));
             // label above the marker, left or right of it so it stays inside the plot
             let right_half = px > 0.5 * (xr.start + xr.end);
@@ -265,7 +279,7 @@ pub fn curve_png(
                 .pos(Pos::new(anchor, VPos::Bottom));
             let (mx, my) = chart.backend_coord(&(px, py));
             let dx = if right_half { -14 } else { 14 };
-            root.draw(&Text::new(format!("peak {}", fmt_sig(py)), (mx + dx, my - 12), style))
+            root.draw(&Text::new(format!("peak {} {}", fmt_sig(py), units.1), (mx + dx, my - 12), style))
                 .map_err(io_err)?;
         }
         draw_legend(&mut chart, corner)?;

@@ -40,6 +40,11 @@ fn hex_block_compression_modulus_equals_lattice_modulus() {
     // radius, 1/(2 cols) = 2.5% of it (measured: -2.9%; a static test away from the edges in
     // tests/lattice.rs agrees to 0.5%)
     assert!(rel(e, e_lattice) < 0.04, "E {e} vs 2 kn / sqrt(3) = {e_lattice}");
+    // curve.png plots over the same measured size: its peak is the UCS, its secant the E
+    let (xs, ys) = compression::plot_points(&run, &m);
+    assert_eq!(ys[run.peak_index], m.ucs_mpa);
+    let (slope, _, _) = gpu_dem::lab::measure::secant_at(&xs, &ys, run.peak_index, 0.5).unwrap();
+    assert!(rel(slope / 10.0, m.e_gpa) < 1e-9, "plotted secant {} MPa per % vs E {} GPa", slope, m.e_gpa);
 }
 
 /// A block too short for the strain gauge's two bands (3 to 7 mean radii inside each face) is

@@ -430,6 +430,18 @@ fn crack_png_marks_bonds_broken_without_events() {
     assert_eq!(render::break_counts(&sys, &[]).without_event, [5, 0]);
 }
 
+/// Tick labels: a tick the generator put at +-1e-16 instead of 0 reads 0; small real ticks keep
+/// their value.
+#[test]
+fn a_zero_tick_reads_zero() {
+    assert_eq!(plot::fmt_tick(-2.220446049250313e-16, 1.0), "0");
+    assert_eq!(plot::fmt_tick(1.1e-16, 0.5), "0");
+    assert_eq!(plot::fmt_tick(0.0, 3.0), "0");
+    assert_eq!(plot::fmt_tick(0.25, 1.0), "0.25");
+    assert_eq!(plot::fmt_tick(2e-4, 1e-3), plot::fmt_sig(2e-4));
+    assert_eq!(plot::fmt_tick(-3e-12, 1e-9), plot::fmt_sig(-3e-12));
+}
+
 #[test]
 fn curve_png_has_curve_peak_and_fit() {
     let xs: Vec<f64> = (0..200).map(|i| i as f64 * 0.005).collect();
@@ -446,8 +458,9 @@ fn curve_png_has_curve_peak_and_fit() {
         "force (kN)",
         &xs,
         &ys,
+        ("mm", "kN"),
         Some((xs[ip], ys[ip])),
-        Some(((0.05, 0.145), (0.25, 0.625))),
+        Some(((0.05, 0.145), (0.25, 0.625), "linear fit")),
     )
     .unwrap();
     let img = load(&path);
@@ -461,7 +474,7 @@ fn curve_png_has_curve_peak_and_fit() {
     let mut ys2 = ys.clone();
     ys2[10] = f64::NAN;
     let path2 = out_dir("plot").join("curve_plain.png");
-    plot::curve_png(&path2, "plain", "strain (-)", "stress (MPa)", &xs, &ys2, None, None).unwrap();
+    plot::curve_png(&path2, "plain", "strain (-)", "stress (MPa)", &xs, &ys2, ("-", "MPa"), None, None).unwrap();
     let img2 = load(&path2);
     assert!(count(&img2, c(plot::CURVE_COLOUR)) > 500);
     assert_eq!(count(&img2, c(plot::PEAK_COLOUR)), 0);

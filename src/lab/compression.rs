@@ -125,6 +125,20 @@ pub struct CompressionResult {
     /// this travel / height).
     pub travel_at_peak_m: f64,
     pub e_definition: String,
+    /// The specimen's measured size that the stress and strain are taken over (its bounding box
+    /// at set-up), for plots that must agree with the UCS and E.
+    pub geometry: CompressionGeometry,
+}
+
+/// The stress-strain curve as `curve.png` plots it: strain in %, stress in MPa, over the
+/// specimen's measured size (`m.geometry`), so its peak is the UCS and its secant at 50% of the
+/// peak the E (before any compliance) of [`evaluate`].
+pub fn plot_points(run: &LoadingRun, m: &CompressionResult) -> (Vec<f64>, Vec<f64>) {
+    let h = m.geometry.height_m;
+    let area = m.geometry.width_m * m.geometry.thickness_m;
+    let xs = run.curve.iter().map(|s| s.displacement_m / h * 100.0).collect();
+    let ys = run.curve.iter().map(|s| s.force_n / area / 1e6).collect();
+    (xs, ys)
 }
 
 pub fn evaluate(run: &LoadingRun, g: &CompressionGeometry, compliance_per_gpa: f64) -> CompressionResult {
@@ -139,6 +153,7 @@ pub fn evaluate(run: &LoadingRun, g: &CompressionGeometry, compliance_per_gpa: f
         peak_force_n: pk.force_n,
         strain_at_peak: pk.displacement_m / g.height_m,
         travel_at_peak_m: pk.travel_m,
+        geometry: *g,
         e_definition: "secant modulus at 50% of the peak stress (pre-peak) of platen stress against specimen strain; strain from a gauge between the mean heights of two particle bands 3 to 7 mean radii inside the top and bottom faces".into(),
     }
 }
