@@ -74,6 +74,9 @@ pub fn fmt_sig(v: f64) -> String {
     }
 }
 
+/// A straight line drawn over a curve (from, to) and the legend's name for it.
+pub type FitLine<'a> = ((f64, f64), (f64, f64), &'a str);
+
 /// A tick label: [`fmt_sig`], with a value within 1e-9 of the axis span of zero written as 0
 /// (the tick generator steps by accumulation and can land on +-1e-16 instead of 0).
 pub fn fmt_tick(v: f64, span: f64) -> String {
@@ -221,7 +224,7 @@ pub fn curve_png(
     ys: &[f64],
     units: (&str, &str),
     peak: Option<(f64, f64)>,
-    fit: Option<((f64, f64), (f64, f64), &str)>,
+    fit: Option<FitLine<'_>>,
 ) -> std::io::Result<()> {
     let pts: Vec<(f64, f64)> = xs
         .iter()
