@@ -11,8 +11,12 @@
 //! without a GPU the adapter is lavapipe (Vulkan on the CPU): figures there are correctness
 //! figures, not GPU performance.
 //!
+//! It also runs the ensemble a second time with the stopped members integrated on instead of
+//! frozen (`GpuOptions::rest_stopped = false`) and prints the two times.
+//!
 //! Run: `cargo bench --bench ensemble_lab`. `ENSEMBLE_LAB_M` (default 8), `ENSEMBLE_LAB_TEST`
-//! (`compression`, default, or `bending`), `ENSEMBLE_LAB_SPEED` (m/s, default 0.4).
+//! (`compression`, default, or `bending`), `ENSEMBLE_LAB_SPEED` (m/s, default 0.4),
+//! `ENSEMBLE_LAB_SKIP_SOLO` (set: no one-at-a-time GPU runs).
 
 use gpu_dem::lab::job::{self, PreparedJob, Test};
 use gpu_dem::scene::{load_scene, LoadedScene, Resolution};
@@ -76,17 +80,39 @@ fn main() {
         }
     };
     println!("adapter: {}", ctx.describe());
+    let skip_solo = std::env::var("ENSEMBLE_LAB_SKIP_SOLO").is_ok();
     let t = Instant::now();
     let gpu = job::gpu_factory(ctx.clone());
-    let solo: Vec<job::JobOutput> = (0..m).map(|k| prepared(k).run(gpu.as_ref()).expect("gpu run")).collect();
+    let solo: Vec<job::JobOutput> = if skip_solo {
+        Vec::new()
+    } else {
+        (0..m).map(|k| prepared(k).run(gpu.as_ref()).expect("gpu run")).collect()
+    };
     let t_solo = t.elapsed().as_secs_f64();
-    println!("gpu, one specimen at a time: {t_solo:.1} s");
+    if !skip_solo {
+        println!("gpu, one specimen at a time: {t_solo:.1} s");
+    }
 
     let t = Instant::now();
     let ens = job::run_prepared_ensemble(ctx.clone(), (0..m).map(prepared).collect()).expect("ensemble");
     let t_ens = t.elapsed().as_secs_f64();
     let ens: Vec<job::JobOutput> = ens.into_iter().map(|r| r.expect("member")).collect();
-    let same = ens.iter().zip(&solo).all(|(e, s)| e.run.curve == s.run.curve);
+    // the same ensemble with the stopped members integrated on (their walls halted), as before
+    // they were frozen: the same curves, and the time the frozen members save
+    let t = Instant::now();
+    let opts = gpu_dem::solver::gpu::GpuOptions {
+        rest_stopped: false,
+        ..Default::default()
+    };
+    let on = job::run_prepared_ensemble_with(ctx.clone(), (0..m).map(prepared).collect(), opts).expect("ensemble");
+    let t_on = t.elapsed().as_secs_f64();
+    let on: Vec<job::JobOutput> = on.into_iter().map(|r| r.expect("member")).collect();
+    let same_on = ens.iter().zip(&on).all(|(e, s)| e.run.curve == s.run.curve);
+    println!(
+        "gpu, the same ensemble with stopped members integrated on: {t_on:.1} s (frozen / integrated on {:.2}); the same curves: {same_on}",
+        t_ens / t_on
+    );
+    let same = skip_solo || ens.iter().zip(&solo).all(|(e, s)| e.run.curve == s.run.curve);
     let member_steps: Vec<u64> = ens.iter().map(|o| o.run.steps).collect();
     let longest = *member_steps.iter().max().unwrap_or(&1);
     let useful = member_steps.iter().sum::<u64>() as f64 / (longest as f64 * m as f64);
@@ -94,7 +120,11 @@ fn main() {
         "gpu, one ensemble of {m}: {t_ens:.1} s; useful member-steps {:.0}%; members equal their solo runs: {same}",
         100.0 * useful
     );
-    println!("ratios: cpu / ensemble {:.2}, gpu solo / ensemble {:.2}", t_cpu / t_ens, t_solo / t_ens);
+    if skip_solo {
+        println!("ratios: cpu / ensemble {:.2}", t_cpu / t_ens);
+    } else {
+        println!("ratios: cpu / ensemble {:.2}, gpu solo / ensemble {:.2}", t_cpu / t_ens, t_solo / t_ens);
+    }
     let mean = |v: &[job::JobOutput]| v.iter().map(|o| o.measured.strength_mpa()).sum::<f64>() / v.len() as f64;
     println!("mean strength: cpu {:.1} MPa, gpu {:.1} MPa", mean(&cpu), mean(&ens));
 }

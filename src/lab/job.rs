@@ -424,6 +424,15 @@ pub fn run_job_checkpointed(
 /// [`crate::lab::run_loading_ensemble`] for how errors are attributed. Each result's
 /// `run.wall_seconds` is the ensemble's wall time.
 pub fn run_prepared_ensemble(ctx: std::sync::Arc<GpuContext>, jobs: Vec<PreparedJob>) -> Result<Vec<Result<JobOutput, JobError>>, JobError> {
+    run_prepared_ensemble_with(ctx, jobs, GpuOptions::default())
+}
+
+/// [`run_prepared_ensemble`] with the ensemble's options.
+pub fn run_prepared_ensemble_with(
+    ctx: std::sync::Arc<GpuContext>,
+    jobs: Vec<PreparedJob>,
+    opts: GpuOptions,
+) -> Result<Vec<Result<JobOutput, JobError>>, JobError> {
     let mut systems = Vec::new();
     let mut loadings = Vec::new();
     let mut finishers = Vec::new();
@@ -433,7 +442,7 @@ pub fn run_prepared_ensemble(ctx: std::sync::Arc<GpuContext>, jobs: Vec<Prepared
         loadings.push((lp, probe));
         finishers.push(fin);
     }
-    let mut ens = GpuEnsemble::with_context(ctx, systems, GpuOptions::default())?;
+    let mut ens = GpuEnsemble::with_context(ctx, systems, opts)?;
     let name = format!("{} (ensemble of {})", ens.backend_name(), ens.len());
     let runs = run_loading_ensemble(&mut ens, loadings);
     Ok(runs

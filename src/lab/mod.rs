@@ -769,12 +769,16 @@ pub fn run_loading_ensemble(ensemble: &mut GpuEnsemble, loadings: Vec<(LoadingPa
                 Ok(Some(_)) => {
                     let Some(Ok(l)) = states[m].take() else { unreachable!() };
                     done[m] = Some(l.finish(&mut MemberRig { ensemble: &mut *ensemble, m }));
-                    ensemble.freeze(m);
+                    if ensemble.engine.opts.rest_stopped {
+                        ensemble.freeze(m);
+                    }
                 }
                 Err(e) => {
                     states[m] = None;
                     ensemble.set_wall_velocity(m, wall, [0.0, 0.0]);
-                    ensemble.freeze(m);
+                    if ensemble.engine.opts.rest_stopped {
+                        ensemble.freeze(m);
+                    }
                     done[m] = Some(Err(e));
                 }
             }

@@ -29,6 +29,10 @@ pub struct GpuOptions {
     /// Contact slots per particle (outgoing, incoming); None: from the upload packing.
     pub cap_out: Option<u32>,
     pub cap_in: Option<u32>,
+    /// A lab ensemble freezes a member once its test has ended (`lab::run_loading_ensemble`);
+    /// false leaves it integrated on with its walls halted, as before 2026-12-25 (for the bench's
+    /// comparison). Members that fail are frozen either way.
+    pub rest_stopped: bool,
 }
 
 impl Default for GpuOptions {
@@ -38,6 +42,7 @@ impl Default for GpuOptions {
             steps_per_submit: 256,
             cap_out: None,
             cap_in: None,
+            rest_stopped: true,
         }
     }
 }
