@@ -558,7 +558,8 @@ fn print_summary(v: &serde_json::Value, out: &std::path::Path, cap: &str) {
 /// The view of a lab run's crack pictures: the frame of [`crate::render::crack_frame`] (in
 /// bending reaching out to the end's particles by at most the roller's travel; in compression
 /// the specimen and platens before loading, so fragments ejected sideways do not shrink the
-/// picture), with a margin of 3% of its larger side, 3000 pixels wide.
+/// picture), with a margin of 3% of its larger side, which `View::from_box` pads by its own
+/// `VIEW_PAD_FRACTION` of the larger side again (about 6% in all), 3000 pixels wide.
 pub fn crack_view(test: Test, run: &crate::lab::LoadingRun) -> crate::render::View {
     let reach = match test {
         Test::Bending => run.curve.last().map_or(0.0, |s| s.travel_m.max(0.0)),
