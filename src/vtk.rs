@@ -7,13 +7,16 @@
 //!   (sphere, scale by `radius`, factor 2) to see disks.
 //! * [`write_bonds_vtk`]: the particle centres as points and one line cell per bonded pair, with
 //!   cell data `contact_bond_intact`, `parallel_bond_intact` (0/1), `state` ([`bond_state`]),
-//!   `pair` (index into [`crate::material::PAIR_NAMES`]) and `break_mode` ([`break_mode_code`]).
+//!   `pair` (index into [`crate::material::PAIR_NAMES`]), `break_mode` ([`break_mode_code`]: the
+//!   last break of the pair) and, per part, `contact_bond_break_mode` and
+//!   `parallel_bond_break_mode` (the same codes: a pair whose contact bond broke in shear and
+//!   parallel bond in tension shows both).
 //!
 //! Non-finite values (which ASCII VTK readers cannot parse) are written as 0; the header line
 //! records how many were replaced.
 
 use crate::physics::BreakMode;
-use crate::state::{Bond, BreakEvent, System};
+use crate::state::{Bond, BondPart, BreakEvent, System};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -129,9 +132,12 @@ pub fn write_bonds_vtk(sys: &System, events: &[BreakEvent], path: &Path) -> std:
         ));
     }
     let mut last_mode: Vec<Option<BreakMode>> = vec![None; nb];
+    let mut part_mode: [Vec<Option<BreakMode>>; 2] = [vec![None; nb], vec![None; nb]];
     for e in events {
         if let Some(m) = last_mode.get_mut(e.bond as usize) {
             *m = Some(e.mode);
+            let k = if e.part == BondPart::Contact { 0 } else { 1 };
+            part_mode[k][e.bond as usize] = Some(e.mode);
         }
     }
     let mut o = Out {
@@ -149,6 +155,8 @@ pub fn write_bonds_vtk(sys: &System, events: &[BreakEvent], path: &Path) -> std:
     o.scalars_i("state", sys.bonds.iter().map(|b| bond_state(b) as i64));
     o.scalars_i("pair", sys.bonds.iter().map(|b| b.pair as i64));
     o.scalars_i("break_mode", last_mode.iter().map(|m| break_mode_code(*m) as i64));
+    o.scalars_i("contact_bond_break_mode", part_mode[0].iter().map(|m| break_mode_code(*m) as i64));
+    o.scalars_i("parallel_bond_break_mode", part_mode[1].iter().map(|m| break_mode_code(*m) as i64));
     let text = o.finish("bonds", sys);
     crate::report::write_atomic(path, text.as_bytes())
 }

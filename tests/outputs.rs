@@ -644,6 +644,9 @@ fn vtk_files_parse_back() {
     assert_eq!(&ints("parallel_bond_intact")[..4], &[1, 0, 0, 1]);
     let modes = ints("break_mode");
     assert_eq!(&modes[..4], &[1, 0, 2, 0], "last event of bond 2 was a shear break");
+    // per part: bond 2's contact bond broke in tension and its parallel bond in shear
+    assert_eq!(&ints("contact_bond_break_mode")[..4], &[1, 0, 1, 0]);
+    assert_eq!(&ints("parallel_bond_break_mode")[..4], &[0, 0, 2, 0]);
     let pair = ints("pair");
     assert!(pair.iter().zip(&sys.bonds).all(|(p, b)| *p == b.pair));
     assert!(pair.iter().any(|&p| p != 0), "mixed pairs expected");
