@@ -14,13 +14,14 @@ const CTL_STEP: u32 = 0u;        // step index (since upload) of the step being 
 const CTL_STEP_NEXT: u32 = 1u;
 const CTL_FORCE_REBUILD: u32 = 2u;
 const CTL_REBUILD: u32 = 3u;     // 1 while this step rebuilds the contact lists
-const CTL_OVERFLOW: u32 = 4u;    // bit 0: out slots, bit 1: in slots
+// word 4: unused (one overflow word for all members before the per-member words below)
 const CTL_EVENTS: u32 = 5u;      // number of break events appended
-const CTL_BLOWUP: u32 = 6u;      // first step with a non-finite position (0xffffffff: none)
+// word 6: unused (one blow-up word for all members before the per-member words below)
 const CTL_REBUILDS: u32 = 7u;
 const CTL_MAXD: u32 = 8u;        // + member: max squared displacement since rebuild (f32 bits)
 // then, per member m of n: CTL_MAXD + n + m its first blow-up step (0xffffffff: none), and
-// CTL_MAXD + 2 n + m its overflow bits (as CTL_OVERFLOW); host mirror: layout.rs ctl_len.
+// CTL_MAXD + 2 n + m its overflow bits (bit 0: out slots, bit 1: in slots); host mirror:
+// layout.rs ctl_len.
 
 struct Params {
     n_particles: u32,

@@ -91,7 +91,6 @@ fn find_contacts(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     if over {
-        atomicOr(&ctl[CTL_OVERFLOW], 1u);
         atomicOr(&ctl[CTL_MAXD + 2u * params.n_members + pp[i].member], 1u);
     }
     // sort by j (insertion sort: few entries)
@@ -142,7 +141,6 @@ fn link_incoming(@builtin(global_invocation_id) gid: vec3<u32>) {
         if p < params.cap_in {
             in_ref[j * params.cap_in + p] = i * cap + k;
         } else {
-            atomicOr(&ctl[CTL_OVERFLOW], 2u);
             atomicOr(&ctl[CTL_MAXD + 2u * params.n_members + pp[j].member], 2u);
         }
     }

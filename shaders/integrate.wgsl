@@ -122,8 +122,6 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     if is_finite(d2) && sx * sx + sy * sy <= pr.radius * pr.radius {
         atomicMax(&ctl[CTL_MAXD + pr.member], bitcast<u32>(d2));
     } else {
-        let step = atomicLoad(&ctl[CTL_STEP]);
-        atomicMin(&ctl[CTL_BLOWUP], step);
-        atomicMin(&ctl[CTL_MAXD + params.n_members + pr.member], step);
+        atomicMin(&ctl[CTL_MAXD + params.n_members + pr.member], atomicLoad(&ctl[CTL_STEP]));
     }
 }

@@ -50,8 +50,8 @@ pub struct SpecimenStats {
     pub mean_radius_m: f64,
     pub floaters_deleted: usize,
     /// Particles of the finished specimen with fewer than 3 bonds (PFC's floater rule, which the
-    /// genesis applies to contacts before the bonds are installed: particles at the specimen's
-    /// edges and corners, and next to the vacancies that `additive-porosity` cuts afterwards).
+    /// genesis applies to contacts before the bonds are installed; for example particles next to
+    /// the vacancies that `additive-porosity` cuts afterwards).
     pub particles_under_3_bonds: usize,
     /// Particles of the finished specimen with no bond at all (free grains; a vacancy next to a
     /// particle can leave it unbonded).

@@ -79,8 +79,6 @@ pub struct MemberHost {
     /// Why this member stopped (a blow-up or a contact-slot overflow of its own), until taken
     /// ([`Engine::take_failure`]). A member that fails is frozen: the others go on.
     pub failure: Option<SolverError>,
-    /// The member rests on the device ([`Engine::freeze`]).
-    pub frozen: bool,
 }
 
 /// World position of a particle's double-single frame position, m.
@@ -529,7 +527,6 @@ impl Engine {
                 watch: Vec::new(),
                 watch_pos: Vec::new(),
                 failure: None,
-                frozen: false,
                 sys,
             });
             p0 += n;
@@ -589,7 +586,6 @@ impl Engine {
         };
         let mut ctl = vec![0u32; ctl_len(members.len())];
         ctl[CTL_FORCE_REBUILD] = 1;
-        ctl[CTL_BLOWUP] = u32::MAX;
         for m in 0..members.len() {
             ctl[ctl_blowup(members.len(), m)] = u32::MAX;
         }
@@ -889,7 +885,7 @@ impl Engine {
         // host-side step and time (same accumulation as the CPU)
         let n = self.steps - start;
         // a member frozen before this advance did not step (one failing in it did, to its end)
-        for m in self.members.iter_mut().filter(|m| !m.frozen) {
+        for (m, _) in self.members.iter_mut().zip(&self.gm).filter(|(_, g)| g.frozen == 0) {
             for _ in 0..n {
                 m.sys.time_s += m.sys.settings.dt_s;
             }
@@ -897,10 +893,10 @@ impl Engine {
         }
         // each member's own failure: it is frozen, and the others go on
         for m in 0..nm {
-            let mh = &self.members[m];
-            if mh.frozen {
+            if self.is_frozen(m) {
                 continue;
             }
+            let mh = &self.members[m];
             let over = ctl[ctl_overflow(nm, m)];
             let blow = ctl[ctl_blowup(nm, m)];
             let failure = if over != 0 {
@@ -937,16 +933,20 @@ impl Engine {
     /// up, costs the others nothing more than early returns: members share no particles, cells or
     /// walls, so the others' steps are the same bit for bit.
     pub fn freeze(&mut self, m: usize) {
-        if self.members[m].frozen {
+        if self.is_frozen(m) {
             return;
         }
         for w in 0..self.members[m].nw {
             self.set_wall_velocity(m, w, [0.0, 0.0]);
         }
-        self.members[m].frozen = true;
         self.gm[m].frozen = 1;
         let size = std::mem::size_of::<Member>();
         self.ctx.queue.write_buffer(&self.b_members, (m * size) as u64, bytemuck::bytes_of(&self.gm[m]));
+    }
+
+    /// Whether member `m` rests ([`Engine::freeze`]; its device record's flag).
+    pub fn is_frozen(&self, m: usize) -> bool {
+        self.gm[m].frozen != 0
     }
 
     /// Sets wall `w` of member `m` moving at `v` (m/s) from the next step on.

@@ -7,9 +7,7 @@ pub const CTL_STEP: usize = 0;
 pub const CTL_STEP_NEXT: usize = 1;
 pub const CTL_FORCE_REBUILD: usize = 2;
 pub const CTL_REBUILD: usize = 3;
-pub const CTL_OVERFLOW: usize = 4;
 pub const CTL_EVENTS: usize = 5;
-pub const CTL_BLOWUP: usize = 6;
 pub const CTL_REBUILDS: usize = 7;
 pub const CTL_MAXD: usize = 8;
 
@@ -25,7 +23,8 @@ pub fn ctl_blowup(n: usize, m: usize) -> usize {
     CTL_MAXD + n + m
 }
 
-/// Control word of member `m` (of `n`): its contact-slot overflow bits (as [`CTL_OVERFLOW`]).
+/// Control word of member `m` (of `n`): its contact-slot overflow bits (bit 0: out slots, bit 1:
+/// in slots). Words 4 and 6 are unused: one word for all members held these until 2026-12-25.
 pub fn ctl_overflow(n: usize, m: usize) -> usize {
     CTL_MAXD + 2 * n + m
 }

@@ -15,9 +15,6 @@ pub struct GpuSolver {
     /// A download that failed in [`Solver::system`] (which cannot return it): the next
     /// [`Solver::advance`] returns it, so a run does not go on from a stale host state.
     download_error: Option<SolverError>,
-    /// The system's blow-up or overflow: every later advance returns it again (the engine froze
-    /// the system).
-    failure: Option<SolverError>,
 }
 
 impl GpuSolver {
@@ -33,7 +30,6 @@ impl GpuSolver {
             engine: Engine::new(ctx, vec![system], opts)?,
             synced: true,
             download_error: None,
-            failure: None,
         })
     }
 }
@@ -43,13 +39,13 @@ impl Solver for GpuSolver {
         if let Some(e) = self.download_error.take() {
             return Err(e);
         }
-        if let Some(e) = &self.failure {
-            return Err(e.clone());
+        // the system's blow-up or overflow stays in the engine (not taken), so every later
+        // advance returns it again (the engine froze the system)
+        if self.engine.members[0].failure.is_none() {
+            self.synced = false;
+            self.engine.advance(n)?;
         }
-        self.synced = false;
-        self.engine.advance(n)?;
-        self.failure = self.engine.take_failure(0);
-        match &self.failure {
+        match &self.engine.members[0].failure {
             Some(e) => Err(e.clone()),
             None => Ok(()),
         }
