@@ -285,7 +285,13 @@ impl Materials {
                 let p = self
                     .find_pair(a, b)
                     .ok_or_else(|| (format!("pairs.{name}"), format!("missing pair {name} in the material table")))?;
-                let path = |f: &str| format!("pairs.{name}.{f}");
+                // errors name the pair as the file spells it ("WC-Co" or "Co-WC"), so that the
+                // field's line is found
+                let spelt = match name.split_once('-') {
+                    Some((x, y)) if !self.pairs.contains_key(name) => format!("{y}-{x}"),
+                    _ => name.to_string(),
+                };
+                let path = |f: &str| format!("pairs.{spelt}.{f}");
                 for (f, v) in PairMaterial::STRENGTH_FIELDS.into_iter().zip(p.strengths_pa()) {
                     if !(v >= 0.0 && v.is_finite()) {
                         return Err((path(f), format!("must be finite and >= 0, got {v}")));

@@ -10,7 +10,11 @@
 //! * `property` is one of `trs_mpa` (three-point bending TRS, MPa), `ucs_mpa` (uniaxial compressive
 //!   strength, MPa) and `e_gpa` (elastic modulus from compression, GPa);
 //! * `cox_wt + wc_wt + ni_wt` must be 100 (within 1e-6);
-//! * `std` may be empty (not published); `specimens` and `source` may be empty.
+//! * `std` may be empty (not published); `specimens` and `source` may be empty;
+//! * `mean` and `std` are positive, `std` at most the mean, and a value above
+//!   [`Property::plausible_max`] (20,000 MPa, 2,000 GPa) is refused as one in another unit;
+//! * a line whose first non-blank character is `#` is a comment, blank lines are skipped, and a
+//!   line ends at LF, CR LF or CR; the file is UTF-8 (a byte-order mark is allowed).
 //!
 //! Every error names the file, the line (1-based, the header is line 1) and the column.
 
@@ -83,6 +87,60 @@ impl Property {
             Property::E => "E",
         }
     }
+    /// The largest value a file may give, in [`Property::unit`]: far above any metal matrix (a
+    /// cemented carbide's TRS is about 4,000 MPa, its UCS about 7,000 MPa; diamond's modulus is about
+    /// 1,200 GPa), so a larger value is a value in another unit (Pa, kPa, or MPa for a modulus).
+    pub fn plausible_max(self) -> f64 {
+        match self {
+            Property::Trs | Property::Ucs => 20_000.0,
+            Property::E => 2_000.0,
+        }
+    }
+}
+
+/// A value of `p` above [`Property::plausible_max`] as an error message, or None.
+fn implausible(p: Property, v: f64) -> Option<String> {
+    (v > p.plausible_max()).then(|| {
+        format!(
+            "{v} {} for {} is more than any metal matrix reaches (at most {} {}): is it in another unit?",
+            p.unit(),
+            p.key(),
+            p.plausible_max(),
+            p.unit()
+        )
+    })
+}
+
+/// Whether `line` leaves a quoted field open: a field is quoted when its first character is `"`
+/// (as the CSV reader has it: a quote later in a field is a character of it), and it is closed by
+/// a `"` that is not doubled.
+fn leaves_quote_open(line: &str) -> bool {
+    let b = line.as_bytes();
+    let mut k = 0;
+    loop {
+        // at the start of a field
+        if k < b.len() && b[k] == b'"' {
+            k += 1;
+            loop {
+                if k >= b.len() {
+                    return true;
+                }
+                if b[k] == b'"' {
+                    if k + 1 < b.len() && b[k + 1] == b'"' {
+                        k += 2;
+                        continue;
+                    }
+                    k += 1;
+                    break;
+                }
+                k += 1;
+            }
+        }
+        match b[k.min(b.len())..].iter().position(|&c| c == b',') {
+            Some(d) => k += d + 1,
+            None => return false,
+        }
+    }
 }
 
 /// One measured row.
@@ -151,13 +209,21 @@ fn read_table(text: &str, file: &str, required: &[&str], optional: &[&str]) -> R
     };
     // a byte-order mark (files saved by some spreadsheet programs) is no part of the header
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    // a line ends at LF, CR LF or a lone CR (the CSV reader ends records at each), so that the
+    // lines counted below are the reader's
+    let text = text.replace("\r\n", "\n").replace('\r', "\n");
     // comment lines (#) are blanked, keeping the line structure, so byte offsets give lines
     let text: String = text
-        .lines()
+        .split('\n')
         .map(|l| if l.trim_start().starts_with('#') { "" } else { l })
         .collect::<Vec<_>>()
         .join("\n");
     let text = text.as_str();
+    // no field of these files holds a line break: a quote left open on its line (the last line
+    // too, where the reader would take it as closed by the end of the file) is an error there
+    if let Some(k) = text.split('\n').position(leaves_quote_open) {
+        return Err(err(k + 1, None, "not valid CSV: a quoted field is not closed on its line".into()));
+    }
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
@@ -338,12 +404,22 @@ pub fn parse_measured(text: &str, file: &str) -> Result<MeasuredSet, MeasuredErr
         if mean <= 0.0 {
             return Err(t.err(line, "mean", format!("{mean} must be positive")));
         }
+        if let Some(m) = implausible(p, mean) {
+            return Err(t.err(line, "mean", m));
+        }
         let std = if t.get(rec, "std").is_empty() {
             None
         } else {
             let s = t.num(line, rec, "std")?;
             if s <= 0.0 {
                 return Err(t.err(line, "std", format!("{s} must be > 0 (leave it empty where the source gives none)")));
+            }
+            if s > mean {
+                return Err(t.err(
+                    line,
+                    "std",
+                    format!("{s} is larger than the mean {mean}: a spread above 100% is no measurement of one material (another unit?)"),
+                ));
             }
             Some(s)
         };
@@ -378,15 +454,35 @@ pub fn parse_measured(text: &str, file: &str) -> Result<MeasuredSet, MeasuredErr
     Ok(MeasuredSet { file: file.into(), rows })
 }
 
-/// Loads a measured CSV file.
-pub fn load_measured(path: &Path) -> Result<MeasuredSet, MeasuredError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| MeasuredError {
-        file: file.clone(),
+/// A CSV file's text; a file that is not UTF-8 is an error on the line of its first invalid byte.
+fn read_text(path: &Path, file: &str) -> Result<String, MeasuredError> {
+    let bytes = std::fs::read(path).map_err(|e| MeasuredError {
+        file: file.into(),
         line: 0,
         column: None,
         message: format!("cannot read: {e}"),
     })?;
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let b = e.as_bytes();
+        let line_start = b[..at].iter().rposition(|&c| c == b'\n').map_or(0, |k| k + 1);
+        MeasuredError {
+            file: file.into(),
+            line: b[..at].iter().filter(|&&c| c == b'\n').count() + 1,
+            column: None,
+            message: format!(
+                "not valid UTF-8 (byte {} of the line, 0x{:02x}): save the file as UTF-8",
+                at - line_start + 1,
+                b[at]
+            ),
+        }
+    })
+}
+
+/// Loads a measured CSV file.
+pub fn load_measured(path: &Path) -> Result<MeasuredSet, MeasuredError> {
+    let file = path.display().to_string();
+    let text = read_text(path, &file)?;
     parse_measured(&text, &file)
 }
 
@@ -412,6 +508,9 @@ pub fn parse_simulated(text: &str, file: &str) -> Result<Vec<SimulatedRow>, Meas
         if v <= 0.0 {
             return Err(t.err(line, "simulated", format!("{v} must be positive")));
         }
+        if let Some(m) = implausible(p, v) {
+            return Err(t.err(line, "simulated", m));
+        }
         rows.push(SimulatedRow {
             line,
             composition_name: name,
@@ -430,12 +529,7 @@ pub fn parse_simulated(text: &str, file: &str) -> Result<Vec<SimulatedRow>, Meas
 /// Loads a simulated-values CSV file.
 pub fn load_simulated(path: &Path) -> Result<Vec<SimulatedRow>, MeasuredError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| MeasuredError {
-        file: file.clone(),
-        line: 0,
-        column: None,
-        message: format!("cannot read: {e}"),
-    })?;
+    let text = read_text(path, &file)?;
     parse_simulated(&text, &file)
 }
 

@@ -102,8 +102,8 @@ pub struct BendingSpec {
     /// The roller's speed ramps up linearly over this much travel, m (0: 1% of
     /// `max_deflection_m`). Default 3e-5 m, the bits of 1% of the 3 mm cap that was the default
     /// before 2026-12-23, so every test that stopped before 3 mm is the same run bit for bit.
-    /// Set it when changing the cap, so that the cap stays a stop rule and the loading history
-    /// (and with it E) stays the same.
+    /// Being explicit, it does not follow a changed cap, so a capped run keeps the loading history
+    /// (and with it E) of the whole test; set 0 and the ramp follows the cap again.
     pub ramp_travel_m: f64,
     /// A force drop ends the test only once the force has stayed below `stop_force_fraction` of
     /// the peak over this much roller travel, m (0: at the first sample below it). Set it where a
@@ -1006,12 +1006,45 @@ pub fn parse_scene(text: &str, file: &str) -> Result<Scene, SceneError> {
     // a byte-order mark, which RON does not read, is no part of the scene
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let options = ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
-    options.from_str::<Scene>(text).map_err(|e| SceneError {
+    options.from_str::<Scene>(text).map_err(|e| scene_error_of_ron(text, file, &e))
+}
+
+/// A RON parse error as a scene error. Where the text runs out inside an open bracket, RON
+/// reports the end of the text ("Expected comma" after the last value), not where the bracket
+/// opened: the message says so, and names no field (the last key read is not the one at fault).
+fn scene_error_of_ron(text: &str, file: &str, e: &ron::error::SpannedError) -> SceneError {
+    let at_end = ron_rest_is_blank(text, e.span.start.line, e.span.start.col);
+    let (field, message) = match &e.code {
+        ron::Error::ExpectedComma | ron::Error::Eof if at_end => (
+            None,
+            format!(
+                "the text ends before every `(`, `[` or `{{` is closed ({}; a closing bracket is missing)",
+                e.code
+            ),
+        ),
+        ron::Error::ExpectedComma => (
+            field_of_ron_error(text, e),
+            "Expected comma (a `,` missing between two values, or a `)`, `]` or `}` missing before this point)".into(),
+        ),
+        c => (field_of_ron_error(text, e), c.to_string()),
+    };
+    SceneError {
         file: file.into(),
         line: Some(e.span.start.line),
-        field: field_of_ron_error(text, &e),
-        message: e.code.to_string(),
-    })
+        field,
+        message,
+    }
+}
+
+/// Whether nothing but white space and comments follows a position (1-based line and character
+/// column) of RON text.
+fn ron_rest_is_blank(text: &str, line: usize, col: usize) -> bool {
+    let blanked = blank_ron_comments(text);
+    let start: usize = blanked.split_inclusive('\n').take(line.saturating_sub(1)).map(str::len).sum();
+    let Some(rest) = blanked.get(start..) else { return true };
+    let line_len = rest.find('\n').unwrap_or(rest.len());
+    let at = rest[..line_len].char_indices().nth(col.saturating_sub(1)).map_or(line_len, |(i, _)| i);
+    rest[at..].trim().is_empty()
 }
 
 /// Loads a material table file.
@@ -1024,12 +1057,7 @@ pub fn load_materials(path: &Path) -> Result<(Materials, MaterialTable), SceneEr
         message: format!("cannot read: {e}"),
     })?;
     let text = text.strip_prefix('\u{feff}').unwrap_or(&text).to_string();
-    let m: Materials = ron::from_str(&text).map_err(|e| SceneError {
-        file: file.clone(),
-        line: Some(e.span.start.line),
-        field: field_of_ron_error(&text, &e),
-        message: e.code.to_string(),
-    })?;
+    let m: Materials = ron::from_str(&text).map_err(|e| scene_error_of_ron(&text, &file, &e))?;
     let t = m.table().map_err(|(f, msg)| SceneError {
         file: file.clone(),
         line: find_field_line(&text, &f),

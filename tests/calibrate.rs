@@ -118,6 +118,31 @@ fn csv_errors_name_file_line_and_column() {
     // a byte-order mark before the first line (a comment here) is no part of it
     let m = parse_measured(&format!("\u{feff}# my lab\n{HEADER}X,90,5,5,trs_mpa,1035,,10,Table 8\n"), "bom.csv").unwrap();
     assert_eq!((m.rows[0].composition_name.as_str(), m.rows[0].line), ("X", 3));
+    // lines ended by a lone CR (as old Mac programs save them) are counted as lines, comments too
+    let cr = HEADER.replace('\n', "\r");
+    let e = err_of(&format!(
+        "# lab\r{cr}CoX100,100,0,0,trs_mpa,1120,38,10,a\rCoX100,100,0,0,trs_mpa,1120,38,10,a\r"
+    ));
+    assert_eq!((e.line, e.column.as_deref()), (4, Some("property")));
+    assert!(e.to_string().contains("already given on line 3"), "{e}");
+    let e = err_of(&format!("{cr}CoX100,100,0,0,trs_mpa,1120,38,10,a\r\r\nCoX100,100,0,0,ucs_mpa,-5,80,10,a\r"));
+    assert_eq!((e.line, e.column.as_deref()), (4, Some("mean")));
+    // a quote left open on the last line, where the reader would close it at the end of the file
+    let e = err_of(&format!(
+        "{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,a\nCoX97-WC3,97,3,0,trs_mpa,1054,85,10,\"Table 7"
+    ));
+    assert_eq!(e.line, 3);
+    assert!(e.to_string().starts_with("my.csv:3:") && e.to_string().contains("not closed"), "{e}");
+    // a file that is not UTF-8 (a Latin-1 u-umlaut in `source` on line 3) names the line
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("csv-latin1");
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("latin1.csv");
+    let mut bytes = format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,38,10,a\nCoX100,100,0,0,ucs_mpa,1681,80,10,M").into_bytes();
+    bytes.extend([0xfc, b'l', b'l', b'e', b'r', b'\n']);
+    std::fs::write(&f, bytes).unwrap();
+    let e = measured::load_measured(&f).unwrap_err();
+    assert_eq!(e.line, 3, "{e}");
+    assert!(e.to_string().contains("latin1.csv:3: not valid UTF-8 (byte 36 of the line, 0xfc)"), "{e}");
 }
 
 /// Values a measured or simulated file may not hold: a zero std (leave it empty where the source
@@ -139,6 +164,23 @@ fn csv_values_that_are_no_measurement_are_refused() {
     let e = measured::parse_simulated(&format!("{sim_header}CoX100,100,0,0,trs_mpa,-5,x\n"), "sim.csv").unwrap_err();
     assert_eq!((e.line, e.column.as_deref()), (2, Some("simulated")));
     assert!(measured::parse_simulated(&format!("{sim_header}CoX100,100,0,0,trs_mpa,1050,x\n"), "sim.csv").is_ok());
+    // a value in another unit: an E in MPa, a strength in kPa, a spread above the mean
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,e_gpa,13800,800,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("mean")));
+    assert!(
+        e.to_string()
+            .contains("13800 GPa for e_gpa is more than any metal matrix reaches (at most 2000 GPa)"),
+        "{e}"
+    );
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120000,38000,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("mean")));
+    let e = err_of(&format!("{HEADER}CoX100,100,0,0,trs_mpa,1120,5000,10,x\n"));
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("std")));
+    assert!(e.to_string().contains("larger than the mean 1120"), "{e}");
+    let e = measured::parse_simulated(&format!("{sim_header}CoX100,100,0,0,ucs_mpa,1.7e9,x\n"), "sim.csv").unwrap_err();
+    assert_eq!((e.line, e.column.as_deref()), (2, Some("simulated")));
+    // the largest values allowed are accepted
+    assert!(parse_measured(&format!("{HEADER}CoX100,100,0,0,e_gpa,2000,2000,10,x\n"), "ok.csv").is_ok());
 }
 
 #[test]

@@ -121,6 +121,16 @@ fn statistics_helpers() {
     assert!((stats::chi2_p_value(18.307, 10) - 0.05).abs() < 1e-3);
     assert!((stats::chi2_p_value(2.0, 2) - (-1.0f64).exp()).abs() < 1e-9);
     assert!((stats::aicc(3.0, 10, 2) - (3.0 + 4.0 + 12.0 / 7.0)).abs() < 1e-12);
+    // Akaike weights: exp(-delta / 2) normalised; 0 for an undefined AICc; all 0, not NaN, when
+    // no model has one (three data points, a base model of two parameters and candidates of more)
+    let w = stats::akaike_weights(&[10.0, 12.0, f64::INFINITY]);
+    let e = (-1.0f64).exp();
+    assert!(
+        (w[0] - 1.0 / (1.0 + e)).abs() < 1e-15 && (w[1] - e / (1.0 + e)).abs() < 1e-15 && w[2] == 0.0,
+        "{w:?}"
+    );
+    assert_eq!(stats::aicc(1.0, 3, 2), f64::INFINITY);
+    assert_eq!(stats::akaike_weights(&[stats::aicc(1.0, 3, 2), stats::aicc(0.5, 3, 3)]), vec![0.0, 0.0]);
     // the report's verdict on the base model's chi-square: none where no degree of freedom is left
     assert_eq!(diagnose::report::noise_verdict(stats::chi2_p_value(4.0, 1)), "the residuals exceed the noise");
     assert_eq!(

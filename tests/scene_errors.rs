@@ -31,6 +31,33 @@ fn unknown_key_names_line() {
 }
 
 #[test]
+fn an_unclosed_bracket_is_named_as_the_likely_cause() {
+    // RON meets the missing `)` only where the text runs out: the message says what to look for
+    let e = parse_scene(
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0, ni_wt: 0.0),\n    specimen: (porosity: 0.1\n)\n",
+        "open.ron",
+    )
+    .unwrap_err();
+    let s = e.to_string();
+    assert!(s.starts_with("open.ron:5:") && s.contains("a closing bracket is missing"), "{s}");
+    assert_eq!(e.field, None, "the last key read is not the one at fault: {s}");
+    let e = parse_scene("(\n    name: \"x\",\n    composition: (cox_wt: 100.0, wc_wt: 0.0, ni_wt: 0.0)\n", "eof.ron").unwrap_err();
+    let s = e.to_string();
+    assert!(
+        s.starts_with("eof.ron:3:") && s.contains("a closing bracket is missing") && !s.contains("ni_wt"),
+        "{s}"
+    );
+    // a comma missing between two values keeps its line and the key before it
+    let e = parse_scene(
+        "(\n    name: \"x\",\n    composition: (cox_wt: 100.0 wc_wt: 0.0, ni_wt: 0.0),\n)\n",
+        "comma.ron",
+    )
+    .unwrap_err();
+    let s = e.to_string();
+    assert!(s.starts_with("comma.ron:3:") && s.contains("Expected comma (a `,` missing"), "{s}");
+}
+
+#[test]
 fn negative_radius_names_file_line_and_field() {
     let e = err_of(
         "neg.ron",
@@ -90,6 +117,30 @@ fn reversed_pair_name_is_the_same_pair() {
     let t = mats.table().unwrap();
     let t0: gpu_dem::material::Materials = ron::from_str(&m).unwrap();
     assert_eq!(t, t0.table().unwrap());
+}
+
+/// A bad value in a pair spelt in reverse ("WC-Co") is reported on its own line, under the
+/// spelling the file uses.
+#[test]
+fn a_reversed_pairs_bad_value_names_its_line() {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-rev-pair-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let m = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/materials.ron")).unwrap();
+    let line = m.lines().position(|l| l.contains("\"Co-WC\"")).unwrap() + 1;
+    let bad = m.replace(
+        "\"Co-WC\": (contact_bond_normal_strength_pa: 1.0e8",
+        "\"WC-Co\": (contact_bond_normal_strength_pa: -1.0e8",
+    );
+    assert_ne!(bad, m);
+    std::fs::write(dir.join("materials.ron"), &bad).unwrap();
+    std::fs::write(dir.join("s.ron"), "(name: \"x\", composition: (cox_wt: 90.0, wc_wt: 10.0))").unwrap();
+    let s = load_scene(dir.join("s.ron").to_str().unwrap(), &[], None).unwrap_err().to_string();
+    assert!(
+        s.contains(&format!(
+            "materials.ron:{line}: field `pairs.WC-Co.contact_bond_normal_strength_pa`: must be finite and >= 0"
+        )),
+        "{s}"
+    );
 }
 
 #[test]
@@ -550,10 +601,12 @@ fn fitting_flags_are_checked_before_any_simulation() {
     );
     assert!(err.contains("--fd-step must be a finite step > 0"), "{err}");
     let err = fails_writing_nothing("synth-inf", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "inf", "--quiet"]);
-    assert!(err.contains("--noise-pct must be a finite number >= 0"), "{err}");
+    assert!(err.contains("--noise-pct must be a number from 0 to 100"), "{err}");
+    let err = fails_writing_nothing("synth-big", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "150", "--quiet"]);
+    assert!(err.contains("--noise-pct must be a number from 0 to 100") && err.contains("not 150"), "{err}");
     // negative numbers reach the range checks, written with or without `=`
     let err = fails_writing_nothing("synth-neg", &["synth", "--hide", "weak-interface=0.7", "--noise-pct", "-1", "--quiet"]);
-    assert!(err.contains("--noise-pct must be a finite number >= 0, not -1"), "{err}");
+    assert!(err.contains("--noise-pct must be a number from 0 to 100") && err.contains("not -1"), "{err}");
     // a sample longer than half the travel cap: refused once the time step is known, before loading
     let err = fails_writing_nothing("bend-sample", &coarse_cpu("bending", "bending.sample_every=100000000"));
     assert!(

@@ -1,7 +1,8 @@
 //! Small derivative-free optimisers over log-parameters (no dependency):
 //!
 //! * [`levenberg_marquardt`]: Gauss-Newton with Levenberg-Marquardt damping on the weighted
-//!   residuals (z-scores), a forward-difference Jacobian evaluated as one parallel batch, Broyden
+//!   residuals (z-scores), a finite-difference Jacobian (central, forward or mixed, as asked)
+//!   evaluated as one parallel batch, Broyden
 //!   rank-one updates after each step (no new Jacobian unless two steps in a row fail). In log
 //!   space the DEM responses are close to power laws (E scales with the stiffnesses, strengths with
 //!   the bond strengths), so the local log-linear model is a good response surface and a few

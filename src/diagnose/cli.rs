@@ -91,7 +91,7 @@ pub struct SynthArgs {
     pub compositions: Vec<String>,
     /// Measurement noise per specimen, % of the mean. The file's std is this noise together
     /// with the packing scatter of the simulated specimens (with several seeds), the scatter a
-    /// laboratory reports.
+    /// laboratory reports. At most 100.
     #[arg(long, allow_negative_numbers = true, default_value_t = 5.0)]
     pub noise_pct: f64,
     /// Specimens per row (the mean carries measurement noise of noise / sqrt(specimens)).
@@ -252,8 +252,8 @@ pub fn run_synth(a: &SynthArgs) -> Result<()> {
         anyhow::bail!("--compositions names one composition twice (`{}` and `{}`)", labels[i], labels[j]);
     }
     anyhow::ensure!(
-        a.noise_pct.is_finite() && a.noise_pct >= 0.0,
-        "--noise-pct must be a finite number >= 0, not {}",
+        a.noise_pct.is_finite() && (0.0..=100.0).contains(&a.noise_pct),
+        "--noise-pct must be a number from 0 to 100 (% of the mean; measured data refuse a std above the mean), not {}",
         a.noise_pct
     );
     anyhow::ensure!(a.specimens >= 1, "--specimens must be at least 1 (specimens behind each row's mean)");

@@ -1221,9 +1221,12 @@ impl Diagnoser {
         }
         // --- candidate rows and the decision
         let base_s = fits[0].1.clone();
-        let amin = fits.iter().map(|f| f.1.aicc).fold(f64::INFINITY, f64::min);
-        let wsum: f64 = fits.iter().map(|f| (-(f.1.aicc - amin) / 2.0).exp()).sum();
-        let weight = |a: f64| (-(a - amin) / 2.0).exp() / wsum;
+        let weights = stats::akaike_weights(&fits.iter().map(|f| f.1.aicc).collect::<Vec<_>>());
+        if fits.iter().all(|f| !f.1.aicc.is_finite()) {
+            notes.push(format!(
+                "AICc is undefined for every model (the fitted data points are no more than the parameters plus one; the base model has {nb}), so no model can be compared with another: the cause is none and the Akaike weights are 0"
+            ));
+        }
         let scale_of = |s: &ModelSummary| if s.dof > 0 { (s.chi2 / s.dof as f64).max(1.0).sqrt() } else { 1.0 };
         let mut rows_out = Vec::new();
         for (ci, c) in cands.iter().enumerate() {
@@ -1269,7 +1272,7 @@ impl Diagnoser {
                 gain: g,
                 reference_aicc: reference.aicc,
                 reference_heldout_rms_z: reference.heldout_rms_z,
-                akaike_weight: weight(s.aicc),
+                akaike_weight: weights[ci + 1],
                 passes: d > th_a && g > th_g,
                 basis: c.basis.clone(),
                 signature: c.signature.clone(),
@@ -1432,7 +1435,7 @@ impl Diagnoser {
         let extended_set = best.map(|b| (set_of(direct_pts[1].0, &direct_pts[1].1), cands[b].switch));
         let (cause, confidence, gain) = match named {
             Some(b) => (rows_out[b].name.clone(), rows_out[b].akaike_weight, rows_out[b].gain),
-            None => ("none".to_string(), weight(base_s.aicc), 0.0),
+            None => ("none".to_string(), weights[0], 0.0),
         };
         let held_out = match (&baseline_set, &extended_set, best) {
             (Some(bs), Some((es, vol)), Some(b)) if !held.is_empty() => {
