@@ -237,9 +237,15 @@ impl Materials {
 
     /// Looks up a pair by either spelling ("Co-WC" or "WC-Co").
     pub fn find_pair(&self, a: Kind, b: Kind) -> Option<&PairMaterial> {
+        self.find_pair_entry(a, b).map(|(_, p)| p)
+    }
+
+    /// [`Materials::find_pair`] with the pair's name as the file spells it.
+    fn find_pair_entry(&self, a: Kind, b: Kind) -> Option<(&str, &PairMaterial)> {
         let k1 = format!("{}-{}", a.name(), b.name());
         let k2 = format!("{}-{}", b.name(), a.name());
-        self.pairs.get(&k1).or_else(|| self.pairs.get(&k2))
+        let (k, p) = self.pairs.get_key_value(&k1).or_else(|| self.pairs.get_key_value(&k2))?;
+        Some((k.as_str(), p))
     }
 
     /// Resolves names into the indexed table; returns the missing or invalid field path on error.
@@ -282,15 +288,11 @@ impl Materials {
                     continue;
                 }
                 let name = PAIR_NAMES[idx];
-                let p = self
-                    .find_pair(a, b)
-                    .ok_or_else(|| (format!("pairs.{name}"), format!("missing pair {name} in the material table")))?;
                 // errors name the pair as the file spells it ("WC-Co" or "Co-WC"), so that the
                 // field's line is found
-                let spelt = match name.split_once('-') {
-                    Some((x, y)) if !self.pairs.contains_key(name) => format!("{y}-{x}"),
-                    _ => name.to_string(),
-                };
+                let (spelt, p) = self
+                    .find_pair_entry(a, b)
+                    .ok_or_else(|| (format!("pairs.{name}"), format!("missing pair {name} in the material table")))?;
                 let path = |f: &str| format!("pairs.{spelt}.{f}");
                 for (f, v) in PairMaterial::STRENGTH_FIELDS.into_iter().zip(p.strengths_pa()) {
                     if !(v >= 0.0 && v.is_finite()) {
