@@ -612,7 +612,7 @@ fn finds_a_weak_ni_interface() {
 }
 
 #[test]
-#[ignore = "additive clustering has no systematic signature with the Table 6 strengths (WC-WC within 20% of Co-WC); named with the size wrong (3.6 for 8): docs/DIAGNOSIS.md"]
+#[ignore = "additive clustering has no systematic signature with the Table 6 strengths (WC-WC within 20% of Co-WC): the lowest AICc (delta 151) but a held-out gain of 39% under the 46% threshold of three compositions, its size 3.6 for 8; none over five compositions: docs/DIAGNOSIS.md"]
 fn finds_additive_clustering() {
     let r = scenario("additive-clustering=8", 15, 1);
     assert_eq!(r.cause, "additive-clustering");
