@@ -223,6 +223,7 @@ fn cmd_specimen(c: &Common, shape: ShapeArg) -> Result<()> {
     v["wall_seconds"] = t0.elapsed().as_secs_f64().into();
     // a folder used before: specimen.json, written last, marks a whole set
     report::remove_earlier_set(&out, "specimen.json", if c.vtk { &[] } else { &["particles.vtk", "bonds.vtk"] })?;
+    report::remove_other_sets(&out, "specimen.json")?;
     crate::render::specimen_png(
         &sp.system,
         &out.join("specimen.png"),
@@ -468,6 +469,7 @@ fn cmd_lab(c: &Common, ck: &CheckpointFlags, test: Test) -> Result<()> {
         &["particles_peak.vtk", "bonds_peak.vtk", "particles_end.vtk", "bonds_end.vtk"]
     };
     report::remove_earlier_set(&out, "result.json", stale)?;
+    report::remove_other_sets(&out, "result.json")?;
     report::write_atomic(&out.join("curve.csv"), curve_csv(run).as_bytes())?;
     report::write_atomic(&out.join("broken_bonds.csv"), events_csv(run).as_bytes())?;
     write_pictures(&out, &ls, test, &jo, c.vtk, c.crack_bonds.unwrap_or_default())?;
@@ -584,12 +586,25 @@ pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &
         Test::Compression => "compression",
     };
     let which = bonds.title();
+    let pk = &run.curve[run.peak_index];
+    // the load state of a snapshot: the force of the curve's sample at its step, against the peak
+    // (the peak snapshot is taken at the peak's sample, or at the first sample after it when the
+    // force fell before the next snapshot was due)
+    let state = |step: u64| -> String {
+        let f = run.curve.iter().rev().find(|s| s.step <= step).map_or(f64::NAN, |s| s.force_n);
+        let pct = 100.0 * f / pk.force_n;
+        if step == pk.step {
+            format!("step {step}, force {:.1} kN/m, the peak", f / 1e3)
+        } else {
+            format!("step {step}, force {:.1} kN/m, {pct:.1}% of the peak at step {}", f / 1e3, pk.step)
+        }
+    };
     render::crack_png_of(
         &run.peak_system,
         &at_peak,
         &view,
         &out.join("crack_peak.png"),
-        &format!("{name} {tname}: {which} at the peak (step {peak_step})"),
+        &format!("{name} {tname}: {which} at the peak ({})", state(peak_step)),
         bonds,
     )?;
     render::crack_png_of(
@@ -597,21 +612,36 @@ pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &
         &run.events,
         &view,
         &out.join("crack_end.png"),
-        &format!("{name} {tname}: {which} at the end (step {})", run.end_system.step),
+        &format!("{name} {tname}: {which} at the end ({})", state(run.end_system.step)),
         bonds,
     )?;
-    let pk = &run.curve[run.peak_index];
     match &jo.measured {
         Measured::Bending(b) => {
             let xs: Vec<f64> = run.curve.iter().map(|s| s.displacement_m * 1e3).collect();
             let ys: Vec<f64> = run.curve.iter().map(|s| s.force_n / 1e3).collect();
-            let fit = b.slope_fit.map(|f| {
-                (
+            // the fitted line drawn on from its window (a few per cent of the travel to the peak,
+            // too short to see on the whole curve) to 80% of the peak force, where the curve's
+            // departure from it shows
+            let fit_label: String;
+            let fit = if let Some(f) = b.slope_fit {
+                let x_on = if f.slope > 0.0 {
+                    ((0.8 * pk.force_n - f.intercept) / f.slope).max(f.x_to)
+                } else {
+                    f.x_to
+                };
+                fit_label = format!(
+                    "linear fit for E over {}-{} mm, drawn on",
+                    plot::fmt_sig(f.x_from * 1e3),
+                    plot::fmt_sig(f.x_to * 1e3)
+                );
+                Some((
                     (f.x_from * 1e3, (f.slope * f.x_from + f.intercept) / 1e3),
-                    (f.x_to * 1e3, (f.slope * f.x_to + f.intercept) / 1e3),
-                    "linear fit for E",
-                )
-            });
+                    (x_on * 1e3, (f.slope * x_on + f.intercept) / 1e3),
+                    fit_label.as_str(),
+                ))
+            } else {
+                None
+            };
             plot::curve_png(
                 &out.join("curve.png"),
                 &format!("{name} three-point bending: TRS {:.0} MPa, E {:.2} GPa", b.trs_mpa, b.e_gpa),
@@ -711,6 +741,7 @@ fn cmd_rate_study(a: &RateStudyArgs) -> Result<()> {
     // every file is written only once every speed has run; a folder used before loses its earlier
     // study first (rate.json, written last, marks a whole one; its curves of other speeds go too)
     report::remove_earlier_set(&out, "rate.json", &["curve-*.csv"])?;
+    report::remove_other_sets(&out, "rate.json")?;
     for r in &runs {
         let name = if seeds.len() == 1 {
             format!("curve-{}.csv", r.speed_m_s)

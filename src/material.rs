@@ -265,19 +265,13 @@ impl Materials {
             particles.push(p.clone());
         }
         for key in self.pairs.keys() {
-            let ok = key
-                .split_once('-')
-                .map(|(a, b)| Kind::parse(a).is_some() && Kind::parse(b).is_some())
-                .unwrap_or(false);
-            if !ok {
+            let Some((a, b)) = key.split_once('-').filter(|(a, b)| Kind::parse(a).is_some() && Kind::parse(b).is_some()) else {
                 return Err((format!("pairs.{key}"), "unknown pair name (expected two of Co, WC, Ni joined by '-')".into()));
-            }
+            };
             // both spellings of one pair: which one holds would be a silent choice
-            if let Some((a, b)) = key.split_once('-') {
-                let other = format!("{b}-{a}");
-                if a != b && self.pairs.contains_key(&other) {
-                    return Err((format!("pairs.{key}"), format!("the pair is given twice, as {key} and as {other}: keep one")));
-                }
+            let other = format!("{b}-{a}");
+            if a != b && self.pairs.contains_key(&other) {
+                return Err((format!("pairs.{key}"), format!("the pair is given twice, as {key} and as {other}: keep one")));
             }
         }
         let mut pairs: Vec<Option<PairMaterial>> = vec![None; 6];

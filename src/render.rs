@@ -49,7 +49,7 @@ pub const KIND_COLOURS: [[u8; 3]; 3] = [
 ];
 /// Muted (lightened) material colours of the crack picture, indexed by `Kind as usize`.
 pub const KIND_COLOURS_MUTED: [[u8; 3]; 3] = [
-    [218, 221, 226], // Co
+    [200, 205, 213], // Co
     [247, 222, 166], // WC
     [166, 222, 207], // Ni
 ];
@@ -596,7 +596,7 @@ fn kind_counts(sys: &System) -> [usize; 3] {
 
 fn info_line(sys: &System) -> String {
     format!(
-        "{} particles, {} bonds, step {}, t = {:.4e} s",
+        "{} particles, {} bonded pairs, step {}, t = {:.4e} s",
         sys.particles.len(),
         sys.bonds.len(),
         sys.step,
@@ -606,8 +606,10 @@ fn info_line(sys: &System) -> String {
 
 fn material_row(sys: &System, colours: &[[u8; 3]; 3]) -> Vec<(Swatch, String)> {
     let n = kind_counts(sys);
+    // only the kinds the specimen holds: a CoX100 beam's legend names no WC or Ni
     Kind::ALL
         .iter()
+        .filter(|k| n[**k as usize] > 0)
         .map(|k| (Swatch::Disk(colours[*k as usize]), format!("{}: {} particles", k.name(), n[*k as usize])))
         .collect()
 }

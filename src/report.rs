@@ -135,6 +135,39 @@ pub fn release_reserved_dirs(remove_empty: bool) {
     }
 }
 
+/// The sets of files the lab commands write into a folder, each marked by its summary file (written
+/// last): `specimen`, `bending` / `compression`, `rate-study`. Names as in [`remove_earlier_set`].
+const FILE_SETS: [(&str, &[&str]); 3] = [
+    ("specimen.json", &["specimen.png", "particles.vtk", "bonds.vtk"]),
+    (
+        "result.json",
+        &[
+            "curve.csv",
+            "broken_bonds.csv",
+            "curve.png",
+            "crack_peak.png",
+            "crack_end.png",
+            "particles_peak.vtk",
+            "bonds_peak.vtk",
+            "particles_end.vtk",
+            "bonds_end.vtk",
+        ],
+    ),
+    ("rate.json", &["rate.md", "rate.png", "curve-*.csv"]),
+];
+
+/// Before a command writes its set (summary file `own`) into a folder used before: removes the
+/// whole set of any other command found there (its summary and the files of its set), so that a
+/// folder never holds the files of two commands' runs side by side. A checkpoint is kept.
+pub fn remove_other_sets(out: &Path, own: &str) -> std::io::Result<()> {
+    for (marker, files) in FILE_SETS {
+        if marker != own {
+            remove_earlier_set(out, marker, files)?;
+        }
+    }
+    Ok(())
+}
+
 /// Before a command writes its set of files into a folder used before: where the folder holds an
 /// earlier set's summary file `marker` (written last, it marks a whole set), removes it first (a
 /// failure while the new set is written then never leaves new files beside the old summary) and

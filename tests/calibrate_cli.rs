@@ -171,3 +171,33 @@ fn run_from_env() {
     };
     r.unwrap();
 }
+
+/// `validate` whose every run fails (a beam too thin to build at coarse resolution) is an error
+/// that names the cause and writes nothing, instead of a report of 0 of N within 10%.
+#[test]
+fn validate_with_every_run_failed_is_an_error_and_writes_nothing() {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-validate-fail-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("v");
+    let o = std::process::Command::new(crate::common::gpu_dem_exe())
+        .args(["validate", "--materials", "scenes/materials.ron", "--measured", "data/chen2018-measured.csv"])
+        .args(["--resolution", "coarse", "--seeds", "1", "--backend", "cpu", "--quiet"])
+        .args([
+            "--set",
+            "bending.height_m=0.0003",
+            "--set",
+            "compression.height_m=0.0003",
+            "--set",
+            "compression.width_m=0.0003",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "a validation with no simulated value succeeded: {err}");
+    assert!(err.contains("validation failed") && err.contains("nothing written"), "{err}");
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "files were written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

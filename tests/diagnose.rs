@@ -129,6 +129,16 @@ fn statistics_helpers() {
         (w[0] - 1.0 / (1.0 + e)).abs() < 1e-15 && (w[1] - e / (1.0 + e)).abs() < 1e-15 && w[2] == 0.0,
         "{w:?}"
     );
+    // the diagnosis's weights from like-with-like deltas: candidates that do not beat their own
+    // references (negative deltas) leave the base model the largest weight, whatever their raw AICc
+    let ww = diagnose::like_with_like_weights(&[-2.0, -6.0]);
+    let sum = 1.0 + (-1.0f64).exp() + (-3.0f64).exp();
+    assert!((ww[0] - 1.0 / sum).abs() < 1e-15 && (ww[1] - (-1.0f64).exp() / sum).abs() < 1e-15, "{ww:?}");
+    let ww = diagnose::like_with_like_weights(&[8.0, f64::NAN]);
+    assert!((ww[1] - 4.0f64.exp() / (1.0 + 4.0f64.exp())).abs() < 1e-15 && ww[2] == 0.0, "{ww:?}");
+    // a failed fit's NaN AICc gets weight 0 and leaves the others' weights as without it
+    let wn = stats::akaike_weights(&[10.0, f64::NAN, 12.0]);
+    assert!(wn[1] == 0.0 && (wn[0] - w[0]).abs() < 1e-15 && (wn[2] - w[1]).abs() < 1e-15, "{wn:?}");
     assert_eq!(stats::aicc(1.0, 3, 2), f64::INFINITY);
     assert_eq!(stats::akaike_weights(&[stats::aicc(1.0, 3, 2), stats::aicc(0.5, 3, 3)]), vec![0.0, 0.0]);
     // the report's verdict on the base model's chi-square: none where no degree of freedom is left

@@ -219,6 +219,31 @@ fn specimen_png_shows_materials_walls_and_legend() {
     assert!(title_dark > 200, "title: {title_dark} dark px");
 }
 
+/// A legend names only the materials the specimen holds: a pure-Co specimen shows no WC or Ni swatch.
+#[test]
+fn legend_lists_only_the_materials_present() {
+    let (_, table) = load_materials(Path::new("scenes/materials.ron")).unwrap();
+    let mut sys = system(60, 12, 5e-5);
+    for i in 0..sys.particles.len() {
+        sys.particles.set_kind(i, Kind::Co, &table);
+    }
+    let view = View::fit_size(&sys, 1200, 1000);
+    let path = out_dir("legend-co-only").join("specimen.png");
+    render::specimen_png_in_view(&sys, &view, &path, "pure Co").unwrap();
+    let img = load(&path);
+    let top = view.legend_top_px();
+    let in_legend = |c: [u8; 3]| {
+        (top..img.height())
+            .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == c)
+            .count()
+    };
+    assert!(in_legend(render::KIND_COLOURS[0]) > 20, "the Co swatch is drawn");
+    for k in 1..3 {
+        assert_eq!(count(&img, render::KIND_COLOURS[k]), 0, "kind {k}: no particle and no swatch");
+    }
+}
+
 /// A 60 x 12 specimen of radius-`r` particles (r = 50 um), its bounds, a vertical crack line x = xc
 /// at 30% of its width (between two particle columns) and the view of the intact specimen.
 fn crack_setup() -> (System, f64, [f64; 4], f64, View) {

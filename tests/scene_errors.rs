@@ -282,6 +282,8 @@ fn a_radius_too_large_for_the_specimen_is_refused() {
     let e = gpu_dem::specimen::build(&ls, gpu_dem::specimen::SpecimenShape::Bending, gpu_dem::scene::Resolution::Coarse, 1).unwrap_err();
     let s = e.to_string();
     assert!(s.contains("specimen.mean_radius_m") && s.contains("at coarse resolution"), "{s}");
+    // the error names the scene file and the side that is too thin
+    assert!(s.contains("big.ron") && s.contains("bending.height_m"), "{s}");
     // a strain cap of 1 or more would drive the platens through each other
     let e = err_of(
         "strain.ron",
@@ -909,6 +911,49 @@ fn a_reused_folder_keeps_no_file_of_the_earlier_set() {
     ] {
         assert_eq!(dir.join(f).exists(), kept, "{f}");
     }
+    // another command's set in the folder goes whole: a specimen run into a folder that holds a
+    // bending run's files (and a rate study's) leaves only its own set, the checkpoint and
+    // unrelated files
+    for f in [
+        "result.json",
+        "curve.csv",
+        "curve.png",
+        "crack_peak.png",
+        "crack_end.png",
+        "broken_bonds.csv",
+        "bonds_end.vtk",
+        "checkpoint.bin",
+        "rate.json",
+        "rate.md",
+        "curve-0.1.csv",
+    ] {
+        std::fs::write(dir.join(f), b"x").unwrap();
+    }
+    run(&[]);
+    for (f, kept) in [
+        ("specimen.json", true),
+        ("specimen.png", true),
+        ("result.json", false),
+        ("curve.csv", false),
+        ("curve.png", false),
+        ("crack_peak.png", false),
+        ("crack_end.png", false),
+        ("broken_bonds.csv", false),
+        ("bonds_end.vtk", false),
+        ("rate.json", false),
+        ("rate.md", false),
+        ("curve-0.1.csv", false),
+        ("checkpoint.bin", true),
+        ("notes.txt", true),
+    ] {
+        assert_eq!(dir.join(f).exists(), kept, "after specimen over other sets: {f}");
+    }
+    // and the other way round: a folder's specimen set goes when a rate study's or a test's lands
+    gpu_dem::report::remove_other_sets(&dir, "result.json").unwrap();
+    assert!(
+        !dir.join("specimen.json").exists() && !dir.join("specimen.png").exists(),
+        "the specimen set is left"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

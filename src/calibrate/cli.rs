@@ -743,6 +743,16 @@ pub fn run_validate(a: &ValidateArgs) -> Result<()> {
     v.materials_file = a.materials.display().to_string();
     v.excluded_because = which.because;
     v.notes.splice(0..0, which.notes);
+    // a validation none of whose runs gave a value is a failure, not a report of errors: nothing
+    // is written
+    if !v.rows.is_empty() && v.rows.iter().all(|r| !r.simulated.is_finite()) {
+        let why = if v.notes.is_empty() {
+            "no simulated value".to_string()
+        } else {
+            v.notes.join("; ")
+        };
+        anyhow::bail!("validation failed: every prediction's runs failed ({why}); nothing written");
+    }
     let written = report::write_validation(&v, &out)?;
     if !a.eval.quiet {
         if let Some(p) = &rep.found {

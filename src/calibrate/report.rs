@@ -132,9 +132,24 @@ fn summary_lines(rows: &[Comparison]) -> Vec<String> {
     let w10 = rows.iter().filter(|r| r.within_10pct).count();
     let with_std: Vec<&Comparison> = rows.iter().filter(|r| r.within_1std.is_some()).collect();
     let w1 = with_std.iter().filter(|r| r.within_1std == Some(true)).count();
-    let maxe = rows.iter().map(|r| r.error_pct.abs()).fold(0.0, f64::max);
+    let missing = rows.iter().filter(|r| !r.simulated.is_finite()).count();
+    let maxe = rows
+        .iter()
+        .filter(|r| r.error_pct.is_finite())
+        .map(|r| r.error_pct.abs())
+        .fold(f64::NAN, f64::max);
+    let largest = if maxe.is_finite() {
+        format!("largest |error| {maxe:.1}%")
+    } else {
+        "no simulated value".to_string()
+    };
+    let missing = if missing > 0 && missing < n {
+        format!(" ({missing} of {n} without a simulated value: their runs failed, see the notes)")
+    } else {
+        String::new()
+    };
     vec![format!(
-        "{w10} of {n} within 10% (largest |error| {maxe:.1}%); {w1} of {} with a published std within one std",
+        "{w10} of {n} within 10% ({largest}){missing}; {w1} of {} with a published std within one std",
         with_std.len()
     )]
 }

@@ -1221,8 +1221,8 @@ impl Diagnoser {
         }
         // --- candidate rows and the decision
         let base_s = fits[0].1.clone();
-        let weights = stats::akaike_weights(&fits.iter().map(|f| f.1.aicc).collect::<Vec<_>>());
-        if fits.iter().all(|f| !f.1.aicc.is_finite()) {
+        let no_aicc = fits.iter().all(|f| !f.1.aicc.is_finite());
+        if no_aicc {
             notes.push(format!(
                 "AICc is undefined for every model (the fitted data points are no more than the parameters plus one; the base model has {nb}), so no model can be compared with another: the cause is none and the Akaike weights are 0"
             ));
@@ -1272,11 +1272,23 @@ impl Diagnoser {
                 gain: g,
                 reference_aicc: reference.aicc,
                 reference_heldout_rms_z: reference.heldout_rms_z,
-                akaike_weight: weights[ci + 1],
+                akaike_weight: f64::NAN,
                 passes: d > th_a && g > th_g,
                 basis: c.basis.clone(),
                 signature: c.signature.clone(),
             });
+        }
+        // Akaike weights like with like: each candidate enters by its delta AICc against its own
+        // reference (the base model on the candidate's local model), the base model at delta 0; raw
+        // AICc values of different local models (the start surrogate's, a re-linearised one's)
+        // would not be comparable
+        let weights = if no_aicc {
+            vec![0.0; rows_out.len() + 1]
+        } else {
+            like_with_like_weights(&rows_out.iter().map(|r| r.delta_aicc).collect::<Vec<_>>())
+        };
+        for (r, w) in rows_out.iter_mut().zip(&weights[1..]) {
+            r.akaike_weight = *w;
         }
         // the best candidate: the lowest AICc (the deltas have different references), among the
         // re-linearised candidates where there are any
@@ -1289,7 +1301,7 @@ impl Diagnoser {
             Some(b) => rows_out
                 .iter()
                 .enumerate()
-                .filter(|(k, r)| *k != b && r.passes && r.fit.aicc - rows_out[b].fit.aicc <= cfg.tie_aicc)
+                .filter(|(k, r)| *k != b && r.passes && (r.fit.aicc - rows_out[b].fit.aicc).abs() <= cfg.tie_aicc)
                 .map(|(_, r)| r.name.clone())
                 .collect(),
             None => Vec::new(),
@@ -1493,7 +1505,6 @@ impl Diagnoser {
     pub(crate) fn predict_held_out(&self, held: &[Row], base: &ParamSet, ext: (&ParamSet, bool), name: &str, notes: &mut Vec<String>) -> HeldOut {
         let sims0 = self.simulations();
         let r = self.simulate_sets(&[(base.clone(), false, None), (ext.0.clone(), ext.1, None)], held);
-        let nseeds = |p: Property| self.ev.settings.seeds_of_property(p).len().max(1) as f64;
         let nan = vec![(f64::NAN, f64::NAN, Vec::new()); held.len()];
         let mut get = |k: usize, what: &str| match &r[k] {
             Ok(s) => s.clone(),
@@ -1503,8 +1514,12 @@ impl Diagnoser {
             }
         };
         let (sb, se) = (get(0, "base"), get(1, "extended"));
-        let z =
-            |row: &Row, &(m, sd, _): &(f64, f64, Vec<f64>)| (m - row.measured) / (row.meas_se.powi(2) + sd.powi(2) / nseeds(row.property)).sqrt().max(1e-12);
+        // the seed standard error pooled per property over the held-out rows, as step 1 pools it
+        // over the fitted ones (a row's own sd of two seeds has one degree of freedom, and a
+        // chance-small one would inflate its z)
+        let (pb, _) = pooled_seed_se(held, &sb, &self.ev.settings);
+        let (pe, _) = pooled_seed_se(held, &se, &self.ev.settings);
+        let z = |row: &Row, m: f64, seed_se: f64| (m - row.measured) / (row.meas_se.powi(2) + seed_se.powi(2)).sqrt().max(1e-12);
         let pct = |row: &Row, m: f64| 100.0 * (m - row.measured) / row.measured;
         let rows: Vec<HeldOutRow> = held
             .iter()
@@ -1517,11 +1532,11 @@ impl Diagnoser {
                 baseline: sb[i].0,
                 baseline_sd: sb[i].1,
                 baseline_error_pct: pct(row, sb[i].0),
-                z_baseline: z(row, &sb[i]),
+                z_baseline: z(row, sb[i].0, pb[i]),
                 extended: se[i].0,
                 extended_sd: se[i].1,
                 extended_error_pct: pct(row, se[i].0),
-                z_extended: z(row, &se[i]),
+                z_extended: z(row, se[i].0, pe[i]),
             })
             .collect();
         let rms = |v: Vec<f64>| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
@@ -1539,6 +1554,14 @@ impl Diagnoser {
             simulations: self.simulations() - sims0,
         }
     }
+}
+
+/// Akaike weights of the base model (first) and the candidates from each candidate's delta AICc
+/// against its own reference (the base model on the candidate's local model): the base model
+/// enters at delta 0, a candidate at AICc(reference) - AICc(candidate). Raw AICc values of models
+/// fitted on different local models are not comparable; their deltas are.
+pub fn like_with_like_weights(delta_aicc: &[f64]) -> Vec<f64> {
+    stats::akaike_weights(&std::iter::once(0.0).chain(delta_aicc.iter().map(|d| -d)).collect::<Vec<_>>())
 }
 
 /// The pooled correlation of the seed errors of one kind of row pair (rows that share specimens).

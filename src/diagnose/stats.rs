@@ -171,13 +171,15 @@ pub fn aicc(chi2: f64, n: usize, k: usize) -> f64 {
 
 /// Akaike weights `exp(-(AICc_i - AICc_min) / 2) / sum`, one per model; all 0 where no model has
 /// a finite AICc (every fit has n <= k + 1, so none can be compared), instead of the NaN of
-/// `inf - inf`. A model of infinite AICc beside finite ones gets weight 0.
+/// `inf - inf`. A model of infinite or NaN AICc (a fit that failed) beside finite ones gets weight
+/// 0 and leaves the others' weights as they would be without it.
 pub fn akaike_weights(aicc: &[f64]) -> Vec<f64> {
-    let amin = aicc.iter().cloned().fold(f64::INFINITY, f64::min);
+    let a: Vec<f64> = aicc.iter().map(|&x| if x.is_nan() { f64::INFINITY } else { x }).collect();
+    let amin = a.iter().cloned().fold(f64::INFINITY, f64::min);
     if !amin.is_finite() {
         return vec![0.0; aicc.len()];
     }
-    let w: Vec<f64> = aicc.iter().map(|a| (-(a - amin) / 2.0).exp()).collect();
+    let w: Vec<f64> = a.iter().map(|x| (-(x - amin) / 2.0).exp()).collect();
     let sum: f64 = w.iter().sum();
     w.into_iter().map(|x| x / sum).collect()
 }

@@ -187,8 +187,19 @@ pub fn build(ls: &LoadedScene, shape: SpecimenShape, resolution: Resolution, see
     let mean_r = s.specimen.mean_radius_m * resolution.radius_scale();
     if s.specimen.packing == Packing::Random {
         let at = format!("at {} resolution", resolution.name());
-        crate::scene::check_particles_across(w.min(h), mean_r, s.specimen.radius_ratio, &at)
-            .map_err(|m| GenesisError::Invalid(format!("specimen.mean_radius_m: {m}")))?;
+        // the error names the scene and the side too thin (a `--set` of a side is a common cause)
+        let side = match (shape, h <= w) {
+            (SpecimenShape::Bending, true) => "bending.height_m",
+            (SpecimenShape::Bending, false) => "bending.length_m",
+            (SpecimenShape::Compression, true) => "compression.height_m",
+            (SpecimenShape::Compression, false) => "compression.width_m",
+        };
+        crate::scene::check_particles_across(w.min(h), mean_r, s.specimen.radius_ratio, &at).map_err(|m| {
+            GenesisError::Invalid(format!(
+                "{}: field specimen.mean_radius_m (or {side}): {m}; make the specimen larger or take a finer resolution",
+                ls.path.display()
+            ))
+        })?;
     }
     // the size of the specimen before anything is allocated
     let planned = match s.specimen.packing {
