@@ -590,13 +590,16 @@ pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &
     // the load state of a snapshot: the force of the curve's sample at its step, against the peak
     // (the peak snapshot is taken at the peak's sample, or at the first sample after it when the
     // force fell before the next snapshot was due)
+    // (the info line right of the title gives the snapshot's step)
     let state = |step: u64| -> String {
         let f = run.curve.iter().rev().find(|s| s.step <= step).map_or(f64::NAN, |s| s.force_n);
         let pct = 100.0 * f / pk.force_n;
         if step == pk.step {
-            format!("step {step}, force {:.1} kN/m, the peak", f / 1e3)
+            format!("force {:.1} kN/m", f / 1e3)
+        } else if step > pk.step && step < run.end_system.step {
+            format!("force {:.1} kN/m, {pct:.2}% of the peak at step {}", f / 1e3, pk.step)
         } else {
-            format!("step {step}, force {:.1} kN/m, {pct:.1}% of the peak at step {}", f / 1e3, pk.step)
+            format!("force {:.1} kN/m, {pct:.1}% of the peak", f / 1e3)
         }
     };
     render::crack_png_of(

@@ -486,12 +486,22 @@ fn annotate_and_encode(mut cv: Canvas, view: &View, title: &str, info: &str, row
         let err = |e: DrawingAreaErrorKind<_>| std::io::Error::other(format!("drawing: {e:?}"));
         let title_style = TextStyle::from(("sans-serif", font * 1.25).into_font()).color(&fg);
         let text_style = TextStyle::from(("sans-serif", font).into_font()).color(&fg);
-        root.draw(&Text::new(title.to_string(), (MARGIN_PX as i32, (font * 0.6) as i32), title_style))
+        root.draw(&Text::new(title.to_string(), (MARGIN_PX as i32, (font * 0.6) as i32), title_style.clone()))
             .map_err(err)?;
         if !info.is_empty() {
-            let s = text_style.pos(Pos::new(HPos::Right, VPos::Top));
-            root.draw(&Text::new(info.to_string(), ((w - MARGIN_PX) as i32, (font * 0.8) as i32), s))
-                .map_err(err)?;
+            // the info line right of the title, in a smaller font where the two would meet, and
+            // left out where even that does not fit (the title is the picture's name)
+            let (tw, _) = root.estimate_text_size(title, &title_style).map_err(err)?;
+            let room = w as f64 - 2.0 * MARGIN_PX as f64 - tw as f64 - 2.0 * font;
+            let (iw, _) = root.estimate_text_size(info, &text_style).map_err(err)?;
+            let shrink = if iw as f64 <= room { 1.0 } else { room / iw as f64 };
+            if shrink >= 0.6 {
+                let s = TextStyle::from(("sans-serif", font * shrink).into_font())
+                    .color(&fg)
+                    .pos(Pos::new(HPos::Right, VPos::Top));
+                root.draw(&Text::new(info.to_string(), ((w - MARGIN_PX) as i32, (font * 0.8) as i32), s))
+                    .map_err(err)?;
+            }
         }
         // frame around the plot area
         let r = view.plot_rect();
