@@ -129,13 +129,13 @@ fn statistics_helpers() {
         (w[0] - 1.0 / (1.0 + e)).abs() < 1e-15 && (w[1] - e / (1.0 + e)).abs() < 1e-15 && w[2] == 0.0,
         "{w:?}"
     );
-    // the diagnosis's weights from like-with-like deltas: candidates that do not beat their own
-    // references (negative deltas) leave the base model the largest weight, whatever their raw AICc
-    let ww = diagnose::like_with_like_weights(&[-2.0, -6.0]);
-    let sum = 1.0 + (-1.0f64).exp() + (-3.0f64).exp();
-    assert!((ww[0] - 1.0 / sum).abs() < 1e-15 && (ww[1] - (-1.0f64).exp() / sum).abs() < 1e-15, "{ww:?}");
-    let ww = diagnose::like_with_like_weights(&[8.0, f64::NAN]);
-    assert!((ww[1] - 4.0f64.exp() / (1.0 + 4.0f64.exp())).abs() < 1e-15 && ww[2] == 0.0, "{ww:?}");
+    // the diagnosis's weights among comparable models: a candidate left on the start surrogate (its
+    // AICc of another local model, here far below the rest) gets 0 and leaves the baseline and the
+    // re-linearised candidates their weights; with none re-linearised all enter
+    let ww = diagnose::comparable_weights(10.0, &[12.0, -50.0], &[true, false]);
+    assert!((ww[0] - w[0]).abs() < 1e-15 && (ww[1] - w[1]).abs() < 1e-15 && ww[2] == 0.0, "{ww:?}");
+    let ww = diagnose::comparable_weights(10.0, &[12.0, f64::INFINITY], &[false, false]);
+    assert!((ww[0] - w[0]).abs() < 1e-15 && (ww[1] - w[1]).abs() < 1e-15 && ww[2] == 0.0, "{ww:?}");
     // a failed fit's NaN AICc gets weight 0 and leaves the others' weights as without it
     let wn = stats::akaike_weights(&[10.0, f64::NAN, 12.0]);
     assert!(wn[1] == 0.0 && (wn[0] - w[0]).abs() < 1e-15 && (wn[2] - w[1]).abs() < 1e-15, "{wn:?}");
@@ -622,7 +622,7 @@ fn finds_a_weak_ni_interface() {
 }
 
 #[test]
-#[ignore = "additive clustering has no systematic signature with the Table 6 strengths (WC-WC within 20% of Co-WC): the lowest AICc (delta 151) but a held-out gain of 39% under the 46% threshold of three compositions, its size 3.6 for 8; none over five compositions: docs/DIAGNOSIS.md"]
+#[ignore = "additive clustering has no systematic signature with the Table 6 strengths (WC-WC within 20% of Co-WC): named under the decision's null (gain 39% against 25%) but its size recovered as 3.6 +- 1.3 for 8, outside 4-16; none over five compositions: docs/DIAGNOSIS.md"]
 fn finds_additive_clustering() {
     let r = scenario("additive-clustering=8", 15, 1);
     assert_eq!(r.cause, "additive-clustering");

@@ -533,15 +533,23 @@ pub struct ContentSlope {
 /// Selection thresholds.
 #[derive(Debug, Clone, Serialize)]
 pub struct Thresholds {
+    /// The decision's thresholds: a named cause's delta AICc and gain must exceed them.
     pub delta_aicc: f64,
     pub gain: f64,
-    /// 95% quantile under the null (baseline true, Gaussian noise of the stated uncertainties) of
-    /// the largest delta AICc over the candidates.
+    /// 95% quantile under the decision's null (each candidate's reference true on the local model
+    /// the candidate is judged on, Gaussian noise of the stated uncertainties) of the delta AICc of
+    /// the candidate the decision would take as the best.
     pub null_q95_delta_aicc: f64,
-    /// 95% quantile under the null of the best candidate's held-out gain.
+    /// 95% quantile under the decision's null of that candidate's held-out gain.
     pub null_q95_gain: f64,
-    /// Fraction of null replicates in which some candidate would have been named.
+    /// Fraction of the decision's null replicates in which that candidate passes both thresholds
+    /// (in sample: the thresholds are quantiles of the same replicates).
     pub null_false_positive_rate: f64,
+    /// The screen's thresholds (the null on the start surrogate: the baseline there true, the
+    /// largest delta AICc over the candidates): they choose the candidates re-linearised, and are
+    /// the decision's where no candidate was.
+    pub screen_delta_aicc: f64,
+    pub screen_gain: f64,
     pub bootstrap: usize,
 }
 
@@ -1085,18 +1093,12 @@ impl Diagnoser {
         let nq_g = q95(&mut null_gain.clone());
         let th_a = if nq_a.is_finite() { cfg.min_delta_aicc.max(nq_a) } else { cfg.min_delta_aicc };
         let th_g = if nq_g.is_finite() { cfg.min_gain.max(nq_g) } else { cfg.min_gain };
-        let fpr = if null_daicc.is_empty() {
-            f64::NAN
-        } else {
-            null_daicc.iter().zip(&null_gain).filter(|(a, g)| **a > th_a && **g > th_g).count() as f64 / null_daicc.len() as f64
-        };
-        let thresholds = Thresholds {
-            delta_aicc: th_a,
-            gain: th_g,
-            null_q95_delta_aicc: nq_a,
-            null_q95_gain: nq_g,
-            null_false_positive_rate: fpr,
-            bootstrap: cfg.bootstrap,
+        let fpr_of = |da: &[f64], dg: &[f64], ta: f64, tg: f64| {
+            if da.is_empty() {
+                f64::NAN
+            } else {
+                da.iter().zip(dg).filter(|(a, g)| **a > ta && **g > tg).count() as f64 / da.len() as f64
+            }
         };
         // --- re-linearisation: the baseline and every candidate that passes the AICc screen get a
         // local model anchored at a direct run at their fit, with secant columns for the candidate's
@@ -1219,6 +1221,70 @@ impl Diagnoser {
                 relin.sort_unstable();
             }
         }
+        // --- the decision's null: the screen's null above runs on the start surrogate, while a
+        // re-linearised candidate is judged against the base model on its own local model and the
+        // best is taken among the re-linearised candidates; here each candidate's reference is the
+        // truth on the local model the candidate is judged on (common noise draws across the
+        // candidates), and each replicate keeps the candidate the decision would take as the best
+        let judged_on = |ci: usize| -> (&Local, &Local) {
+            if !relin.contains(&(ci + 1)) {
+                (&start_local, &start_local)
+            } else if cands[ci].switch {
+                (&locals[ci + 1], &locals[0])
+            } else {
+                (&locals[ci + 1], &locals[ci + 1])
+            }
+        };
+        let any_relin = relin.iter().any(|&mi| mi > 0);
+        let (th_a_dec, th_g_dec, nq_a_dec, nq_g_dec, fpr) = if any_relin && cfg.bootstrap > 0 {
+            let judged: Vec<usize> = (0..cands.len()).filter(|&ci| relin.contains(&(ci + 1))).collect();
+            let truth: Vec<Vec<f64>> = judged.iter().map(|&ci| summarise(&models[0], judged_on(ci).1, &m).0.pred).collect();
+            let mut rng = stats::Normal::new(20181);
+            let (mut da, mut dg) = (Vec::new(), Vec::new());
+            for _ in 0..cfg.bootstrap {
+                let e = noise.sample(&mut rng);
+                let mut best: Option<(f64, f64, f64)> = None; // (aicc, delta, gain)
+                for (k, &ci) in judged.iter().enumerate() {
+                    let (lc, lr) = judged_on(ci);
+                    let y: Vec<f64> = (0..n).map(|i| truth[k][i] + e[i]).collect();
+                    let b = summarise(&models[0], lr, &y).1;
+                    let c = summarise(&models[ci + 1], lc, &y).1;
+                    if !c.aicc.is_nan() && best.is_none_or(|(a, _, _)| c.aicc < a) {
+                        best = Some((c.aicc, b.aicc - c.aicc, 1.0 - c.heldout_rms_z / b.heldout_rms_z));
+                    }
+                }
+                if let Some((_, d, g)) = best {
+                    da.push(d);
+                    dg.push(g);
+                }
+            }
+            let qa = q95(&mut da.clone());
+            let qg = q95(&mut dg.clone());
+            let ta = if qa.is_finite() { cfg.min_delta_aicc.max(qa) } else { cfg.min_delta_aicc };
+            let tg = if qg.is_finite() { cfg.min_gain.max(qg) } else { cfg.min_gain };
+            (ta, tg, qa, qg, fpr_of(&da, &dg, ta, tg))
+        } else {
+            (th_a, th_g, nq_a, nq_g, fpr_of(&null_daicc, &null_gain, th_a, th_g))
+        };
+        if any_relin && cfg.bootstrap > 0 {
+            notes.push(format!(
+                "thresholds of the decision, from its null on the local models the candidates are judged on: delta AICc {:.1}, gain {:.0}% (the screen's on the start surrogate: {:.1}, {:.0}%)",
+                th_a_dec,
+                100.0 * th_g_dec,
+                th_a,
+                100.0 * th_g
+            ));
+        }
+        let thresholds = Thresholds {
+            delta_aicc: th_a_dec,
+            gain: th_g_dec,
+            null_q95_delta_aicc: nq_a_dec,
+            null_q95_gain: nq_g_dec,
+            null_false_positive_rate: fpr,
+            screen_delta_aicc: th_a,
+            screen_gain: th_g,
+            bootstrap: cfg.bootstrap,
+        };
         // --- candidate rows and the decision
         let base_s = fits[0].1.clone();
         let no_aicc = fits.iter().all(|f| !f.1.aicc.is_finite());
@@ -1273,29 +1339,27 @@ impl Diagnoser {
                 reference_aicc: reference.aicc,
                 reference_heldout_rms_z: reference.heldout_rms_z,
                 akaike_weight: f64::NAN,
-                passes: d > th_a && g > th_g,
+                passes: d > th_a_dec && g > th_g_dec,
                 basis: c.basis.clone(),
                 signature: c.signature.clone(),
             });
-        }
-        // Akaike weights like with like: each candidate enters by its delta AICc against its own
-        // reference (the base model on the candidate's local model), the base model at delta 0; raw
-        // AICc values of different local models (the start surrogate's, a re-linearised one's)
-        // would not be comparable
-        let weights = if no_aicc {
-            vec![0.0; rows_out.len() + 1]
-        } else {
-            like_with_like_weights(&rows_out.iter().map(|r| r.delta_aicc).collect::<Vec<_>>())
-        };
-        for (r, w) in rows_out.iter_mut().zip(&weights[1..]) {
-            r.akaike_weight = *w;
         }
         // the best candidate: the lowest AICc (the deltas have different references), among the
         // re-linearised candidates where there are any
         let aiccs: Vec<f64> = rows_out.iter().map(|r| r.fit.aicc).collect();
         let relinearised: Vec<bool> = (0..cands.len()).map(|ci| relin.contains(&(ci + 1))).collect();
+        // Akaike weights among the models that decision compares (the start surrogate's AICc
+        // values are of another local model than the re-linearised ones)
+        let weights = if no_aicc {
+            vec![0.0; rows_out.len() + 1]
+        } else {
+            comparable_weights(base_s.aicc, &aiccs, &relinearised)
+        };
+        for (r, w) in rows_out.iter_mut().zip(&weights[1..]) {
+            r.akaike_weight = *w;
+        }
         let best = best_candidate(&aiccs, &relinearised);
-        let best = best.map(|b| nested_choice(b, &cands, &rows_out, th_a));
+        let best = best.map(|b| nested_choice(b, &cands, &rows_out, th_a_dec));
         let named = best.filter(|&b| rows_out[b].passes);
         let indistinguishable: Vec<String> = match named {
             Some(b) => rows_out
@@ -1556,12 +1620,18 @@ impl Diagnoser {
     }
 }
 
-/// Akaike weights of the base model (first) and the candidates from each candidate's delta AICc
-/// against its own reference (the base model on the candidate's local model): the base model
-/// enters at delta 0, a candidate at AICc(reference) - AICc(candidate). Raw AICc values of models
-/// fitted on different local models are not comparable; their deltas are.
-pub fn like_with_like_weights(delta_aicc: &[f64]) -> Vec<f64> {
-    stats::akaike_weights(&std::iter::once(0.0).chain(delta_aicc.iter().map(|d| -d)).collect::<Vec<_>>())
+/// Akaike weights of the base model (first, `base_aicc`: its AICc on its own local model) and the
+/// candidates, among the models the decision compares: where any candidate was re-linearised, the
+/// baseline and the re-linearised candidates (each fitted on its own local model at its fit, as
+/// the choice of the best candidate compares them); a candidate left on the start surrogate then
+/// gets weight 0, its AICc being of another local model. Where none was, every model is on the
+/// start surrogate and all enter.
+pub fn comparable_weights(base_aicc: f64, cand_aicc: &[f64], relinearised: &[bool]) -> Vec<f64> {
+    let any = relinearised.iter().any(|&r| r);
+    let a: Vec<f64> = std::iter::once(base_aicc)
+        .chain(cand_aicc.iter().zip(relinearised).map(|(&a, &r)| if !any || r { a } else { f64::NAN }))
+        .collect();
+    stats::akaike_weights(&a)
 }
 
 /// The pooled correlation of the seed errors of one kind of row pair (rows that share specimens).

@@ -150,13 +150,15 @@ pub fn markdown(d: &Diagnosis) -> String {
     let t = &d.thresholds;
     let _ = writeln!(
         s,
-        "\nThresholds: delta AICc > {} (null 95%: {}), gain > {:.0}% (null 95%: {:.0}%); null false-positive rate {} over {} replicates.\n",
+        "\nThresholds: delta AICc > {} (null 95%: {}), gain > {:.0}% (null 95%: {:.0}%); null false-positive rate {} over {} replicates (in sample). The screen on the start surrogate: delta AICc > {}, gain > {:.0}%.\n",
         f(t.delta_aicc),
         f(t.null_q95_delta_aicc),
         100.0 * t.gain,
         100.0 * t.null_q95_gain,
         f(t.null_false_positive_rate),
-        t.bootstrap
+        t.bootstrap,
+        f(t.screen_delta_aicc),
+        100.0 * t.screen_gain
     );
     if let Some(c) = &d.surrogate_check {
         let _ = writeln!(
