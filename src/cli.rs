@@ -26,6 +26,12 @@ pub enum BackendChoice {
     Cpu,
 }
 
+/// A specimen seed: a whole number of at least 0 (a negative one is named as such, not taken for
+/// an unknown flag).
+fn parse_seed(s: &str) -> Result<u64, String> {
+    s.trim().parse::<u64>().map_err(|_| format!("expected a whole number >= 0, got `{s}`"))
+}
+
 /// The scene, backend and output flags of every command that runs lab tests.
 #[derive(Args, Debug, Clone)]
 pub struct SceneFlags {
@@ -35,7 +41,7 @@ pub struct SceneFlags {
     #[arg(long, value_enum, default_value = "auto")]
     pub backend: BackendChoice,
     /// Seed of the specimen (default: the scene's).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_seed)]
     pub seed: Option<u64>,
     /// Output folder (default: a new folder under runs/).
     #[arg(long)]

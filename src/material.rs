@@ -377,7 +377,13 @@ impl Composition {
         }
         let sum = self.cox_wt + self.wc_wt + self.ni_wt;
         if (sum - 100.0).abs() > 1e-6 {
-            return Err(("cox_wt".into(), format!("composition sums to {sum} wt%, not 100")));
+            return Err((
+                "cox_wt".into(),
+                format!(
+                    "composition sums to {sum} wt% (cox_wt {} + wc_wt {} + ni_wt {}), not 100",
+                    self.cox_wt, self.wc_wt, self.ni_wt
+                ),
+            ));
         }
         Ok(())
     }

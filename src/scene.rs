@@ -448,7 +448,15 @@ pub fn resolve_scene_path(name: &str) -> Result<PathBuf, SceneError> {
     if p.is_file() {
         return Ok(p);
     }
-    let mut candidates = vec![scenes_dir().join(name)];
+    if p.is_dir() {
+        return Err(SceneError {
+            file: name.into(),
+            line: None,
+            field: None,
+            message: "is a folder, not a scene file (give a .ron file, or a bare name from scenes/)".into(),
+        });
+    }
+    let mut candidates = vec![p.clone(), scenes_dir().join(name)];
     if !name.ends_with(".ron") {
         candidates.push(scenes_dir().join(format!("{name}.ron")));
     }

@@ -972,3 +972,26 @@ fn the_cpu_only_law_picks_its_backend() {
         assert_eq!(backend_for(c, &plain).unwrap(), c);
     }
 }
+
+/// A negative or fractional `--seed` is named as a bad seed (not taken for an unknown flag), and a
+/// folder given as `--scene` is named as a folder; neither writes anything.
+#[test]
+fn bad_seeds_and_folder_scenes_are_named() {
+    let dir = std::env::temp_dir().join(format!("gpu-dem-bad-seed-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(crate::common::gpu_dem_exe()).args(args).output().unwrap();
+        assert!(!o.status.success(), "{args:?} succeeded");
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    for s in ["-1", "1.5"] {
+        let e = run(&["specimen", "--scene", "coX100", "--resolution", "coarse", "--seed", s, "--out", d]);
+        assert!(e.contains("--seed") && e.contains("expected a whole number >= 0"), "{e}");
+    }
+    let e = run(&["specimen", "--scene", "scenes", "--resolution", "coarse", "--out", d]);
+    assert!(e.contains("scenes: is a folder, not a scene file"), "{e}");
+    let e = run(&["specimen", "--scene", "./no-such-scene.ron", "--resolution", "coarse", "--out", d]);
+    assert!(e.contains("looked for ./no-such-scene.ron,"), "{e}");
+    assert!(!dir.exists(), "a failed command wrote its folder");
+}
