@@ -593,10 +593,10 @@ pub fn write_pictures(out: &std::path::Path, ls: &LoadedScene, test: Test, jo: &
     };
     let which = bonds.title();
     let pk = &run.curve[run.peak_index];
-    // the load state of a snapshot: the force of the curve's sample at its step, against the peak
-    // (the peak snapshot is taken at the peak's sample, or at the first sample after it when the
-    // force fell before the next snapshot was due)
-    // (the info line right of the title gives the snapshot's step)
+    // the load state of a snapshot for its title: the force of the curve's sample at its step,
+    // against the peak (the peak snapshot is taken at the peak's sample, or at the first sample
+    // after it when the force fell before the next snapshot was due); the info line beside the
+    // title gives the step
     let state = |step: u64| -> String {
         let f = run.curve.iter().rev().find(|s| s.step <= step).map_or(f64::NAN, |s| s.force_n);
         let pct = 100.0 * f / pk.force_n;

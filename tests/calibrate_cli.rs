@@ -180,21 +180,29 @@ fn validate_with_every_run_failed_is_an_error_and_writes_nothing() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("v");
-    let o = std::process::Command::new(crate::common::gpu_dem_exe())
-        .args(["validate", "--materials", "scenes/materials.ron", "--measured", "data/chen2018-measured.csv"])
-        .args(["--resolution", "coarse", "--seeds", "1", "--backend", "cpu", "--quiet"])
-        .args([
+    let o = crate::common::gpu_dem_out(
+        &[
+            "validate",
+            "--materials",
+            "scenes/materials.ron",
+            "--measured",
+            "data/chen2018-measured.csv",
+            "--resolution",
+            "coarse",
+            "--seeds",
+            "1",
+            "--backend",
+            "cpu",
+            "--quiet",
             "--set",
             "bending.height_m=0.0003",
             "--set",
             "compression.height_m=0.0003",
             "--set",
             "compression.width_m=0.0003",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+        ],
+        &out,
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "a validation with no simulated value succeeded: {err}");
     assert!(err.contains("validation failed") && err.contains("nothing written"), "{err}");

@@ -129,13 +129,12 @@ fn statistics_helpers() {
         (w[0] - 1.0 / (1.0 + e)).abs() < 1e-15 && (w[1] - e / (1.0 + e)).abs() < 1e-15 && w[2] == 0.0,
         "{w:?}"
     );
-    // the diagnosis's weights among comparable models: a candidate left on the start surrogate (its
-    // AICc of another local model, here far below the rest) gets 0 and leaves the baseline and the
-    // re-linearised candidates their weights; with none re-linearised all enter
-    let ww = diagnose::comparable_weights(10.0, &[12.0, -50.0], &[true, false]);
-    assert!((ww[0] - w[0]).abs() < 1e-15 && (ww[1] - w[1]).abs() < 1e-15 && ww[2] == 0.0, "{ww:?}");
-    let ww = diagnose::comparable_weights(10.0, &[12.0, f64::INFINITY], &[false, false]);
-    assert!((ww[0] - w[0]).abs() < 1e-15 && (ww[1] - w[1]).abs() < 1e-15 && ww[2] == 0.0, "{ww:?}");
+    // the diagnosis's weights: a candidate against its own reference, the pair alone; a failed
+    // fit's NaN AICc gets 0, and none is defined where neither AICc is
+    let pw = diagnose::pair_weights(10.0, 12.0);
+    assert!((pw[0] - w[0]).abs() < 1e-15 && (pw[1] - w[1]).abs() < 1e-15, "{pw:?}");
+    assert_eq!(diagnose::pair_weights(10.0, f64::NAN), [1.0, 0.0]);
+    assert_eq!(diagnose::pair_weights(f64::INFINITY, f64::INFINITY), [0.0, 0.0]);
     // a failed fit's NaN AICc gets weight 0 and leaves the others' weights as without it
     let wn = stats::akaike_weights(&[10.0, f64::NAN, 12.0]);
     assert!(wn[1] == 0.0 && (wn[0] - w[0]).abs() < 1e-15 && (wn[2] - w[1]).abs() < 1e-15, "{wn:?}");

@@ -979,19 +979,18 @@ fn the_cpu_only_law_picks_its_backend() {
 fn bad_seeds_and_folder_scenes_are_named() {
     let dir = std::env::temp_dir().join(format!("gpu-dem-bad-seed-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let d = dir.to_str().unwrap();
     let run = |args: &[&str]| {
-        let o = std::process::Command::new(crate::common::gpu_dem_exe()).args(args).output().unwrap();
+        let o = crate::common::gpu_dem_out(args, &dir);
         assert!(!o.status.success(), "{args:?} succeeded");
         String::from_utf8_lossy(&o.stderr).to_string()
     };
     for s in ["-1", "1.5"] {
-        let e = run(&["specimen", "--scene", "coX100", "--resolution", "coarse", "--seed", s, "--out", d]);
+        let e = run(&["specimen", "--scene", "coX100", "--resolution", "coarse", "--seed", s]);
         assert!(e.contains("--seed") && e.contains("expected a whole number >= 0"), "{e}");
     }
-    let e = run(&["specimen", "--scene", "scenes", "--resolution", "coarse", "--out", d]);
+    let e = run(&["specimen", "--scene", "scenes", "--resolution", "coarse"]);
     assert!(e.contains("scenes: is a folder, not a scene file"), "{e}");
-    let e = run(&["specimen", "--scene", "./no-such-scene.ron", "--resolution", "coarse", "--out", d]);
+    let e = run(&["specimen", "--scene", "./no-such-scene.ron", "--resolution", "coarse"]);
     assert!(e.contains("looked for ./no-such-scene.ron,"), "{e}");
     assert!(!dir.exists(), "a failed command wrote its folder");
 }

@@ -1226,6 +1226,13 @@ impl Diagnoser {
         // best is taken among the re-linearised candidates; here each candidate's reference is the
         // truth on the local model the candidate is judged on (common noise draws across the
         // candidates), and each replicate keeps the candidate the decision would take as the best
+        //
+        // Like with like: a candidate is compared with the base model on the same local model (a
+        // candidate with its parameters at their null values is the base model). `judged_on(ci)`:
+        // the candidate's local model and its reference's. A re-linearised candidate: the base
+        // parameters fitted on its own local model; one that was not: the start surrogate's
+        // baseline; a re-linearised switch (part of its anchor, no base-only model there): the
+        // baseline's own local model.
         let judged_on = |ci: usize| -> (&Local, &Local) {
             if !relin.contains(&(ci + 1)) {
                 (&start_local, &start_local)
@@ -1235,10 +1242,13 @@ impl Diagnoser {
                 (&locals[ci + 1], &locals[ci + 1])
             }
         };
+        // each candidate's reference fitted on the data (the start surrogate's baseline and the
+        // baseline's own local model give `screen[0]` and `fits[0]` again)
+        let references: Vec<(Fit, ModelSummary)> = (0..cands.len()).map(|ci| summarise(&models[0], judged_on(ci).1, &m)).collect();
         let any_relin = relin.iter().any(|&mi| mi > 0);
         let (th_a_dec, th_g_dec, nq_a_dec, nq_g_dec, fpr) = if any_relin && cfg.bootstrap > 0 {
             let judged: Vec<usize> = (0..cands.len()).filter(|&ci| relin.contains(&(ci + 1))).collect();
-            let truth: Vec<Vec<f64>> = judged.iter().map(|&ci| summarise(&models[0], judged_on(ci).1, &m).0.pred).collect();
+            let truth: Vec<&[f64]> = judged.iter().map(|&ci| references[ci].0.pred.as_slice()).collect();
             let mut rng = stats::Normal::new(20181);
             let (mut da, mut dg) = (Vec::new(), Vec::new());
             for _ in 0..cfg.bootstrap {
@@ -1316,18 +1326,8 @@ impl Diagnoser {
                     }
                 })
                 .collect();
-            // Like with like: a candidate is compared with the base model on the same local model
-            // (a candidate with its parameters at their null values is the base model). A
-            // re-linearised candidate: the base parameters fitted on its own local model; one that
-            // was not: the start surrogate's baseline; a re-linearised switch (part of its anchor,
-            // no base-only model there): the baseline's own local model.
-            let reference = if !relin.contains(&(ci + 1)) {
-                screen[0].1.clone()
-            } else if c.switch {
-                base_s.clone()
-            } else {
-                summarise(&models[0], &locals[ci + 1], &m).1
-            };
+            // like with like: against the reference on the candidate's local model (`judged_on`)
+            let reference = &references[ci].1;
             let d = reference.aicc - s.aicc;
             let g = 1.0 - s.heldout_rms_z / reference.heldout_rms_z;
             rows_out.push(CandidateRow {
@@ -1338,7 +1338,7 @@ impl Diagnoser {
                 gain: g,
                 reference_aicc: reference.aicc,
                 reference_heldout_rms_z: reference.heldout_rms_z,
-                akaike_weight: f64::NAN,
+                akaike_weight: pair_weights(reference.aicc, s.aicc)[1],
                 passes: d > th_a_dec && g > th_g_dec,
                 basis: c.basis.clone(),
                 signature: c.signature.clone(),
@@ -1348,18 +1348,15 @@ impl Diagnoser {
         // re-linearised candidates where there are any
         let aiccs: Vec<f64> = rows_out.iter().map(|r| r.fit.aicc).collect();
         let relinearised: Vec<bool> = (0..cands.len()).map(|ci| relin.contains(&(ci + 1))).collect();
-        // Akaike weights among the models that decision compares (the start surrogate's AICc
-        // values are of another local model than the re-linearised ones)
-        let weights = if no_aicc {
-            vec![0.0; rows_out.len() + 1]
-        } else {
-            comparable_weights(base_s.aicc, &aiccs, &relinearised)
-        };
-        for (r, w) in rows_out.iter_mut().zip(&weights[1..]) {
-            r.akaike_weight = *w;
-        }
         let best = best_candidate(&aiccs, &relinearised);
         let best = best.map(|b| nested_choice(b, &cands, &rows_out, th_a_dec));
+        // the base model's weight against the best candidate, in the same pairwise comparison (1
+        // with no candidate to weigh it against, 0 where no AICc is defined)
+        let base_weight = match best {
+            Some(b) => pair_weights(rows_out[b].reference_aicc, rows_out[b].fit.aicc)[0],
+            None if no_aicc => 0.0,
+            None => 1.0,
+        };
         let named = best.filter(|&b| rows_out[b].passes);
         let indistinguishable: Vec<String> = match named {
             Some(b) => rows_out
@@ -1511,7 +1508,7 @@ impl Diagnoser {
         let extended_set = best.map(|b| (set_of(direct_pts[1].0, &direct_pts[1].1), cands[b].switch));
         let (cause, confidence, gain) = match named {
             Some(b) => (rows_out[b].name.clone(), rows_out[b].akaike_weight, rows_out[b].gain),
-            None => ("none".to_string(), weights[0], 0.0),
+            None => ("none".to_string(), base_weight, 0.0),
         };
         let held_out = match (&baseline_set, &extended_set, best) {
             (Some(bs), Some((es, vol)), Some(b)) if !held.is_empty() => {
@@ -1620,18 +1617,13 @@ impl Diagnoser {
     }
 }
 
-/// Akaike weights of the base model (first, `base_aicc`: its AICc on its own local model) and the
-/// candidates, among the models the decision compares: where any candidate was re-linearised, the
-/// baseline and the re-linearised candidates (each fitted on its own local model at its fit, as
-/// the choice of the best candidate compares them); a candidate left on the start surrogate then
-/// gets weight 0, its AICc being of another local model. Where none was, every model is on the
-/// start surrogate and all enter.
-pub fn comparable_weights(base_aicc: f64, cand_aicc: &[f64], relinearised: &[bool]) -> Vec<f64> {
-    let any = relinearised.iter().any(|&r| r);
-    let a: Vec<f64> = std::iter::once(base_aicc)
-        .chain(cand_aicc.iter().zip(relinearised).map(|(&a, &r)| if !any || r { a } else { f64::NAN }))
-        .collect();
-    stats::akaike_weights(&a)
+/// Akaike weights of a candidate's reference (first) and the candidate (second) in their own
+/// comparison: the two fitted on the same local model, the weights `exp(delta / 2)`-proportioned by
+/// the candidate's delta AICc against that reference. Weights of models fitted on different local
+/// models (the start surrogate's, a re-linearised one's) would not compare like with like.
+pub fn pair_weights(reference_aicc: f64, candidate_aicc: f64) -> [f64; 2] {
+    let w = stats::akaike_weights(&[reference_aicc, candidate_aicc]);
+    [w[0], w[1]]
 }
 
 /// The pooled correlation of the seed errors of one kind of row pair (rows that share specimens).
